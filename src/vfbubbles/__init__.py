@@ -1,0 +1,30 @@
+"""vfbubbles: bubbles of every size from volume-fraction multi-fluid simulations.
+
+Implements Ren, Jiang, Li and Lin, "A simple approach for bubble modelling from multiphase fluid
+simulation", Computational Visual Media 1(2), 2015.
+"""
+
+__version__ = "0.1.0"
+
+from .categories import BubbleKind, categorize  # noqa: E402
+from .eulerian import EulerianBubbleModel, EulerianParams, VelocitySource, run_eulerian  # noqa: E402
+from .frames import Boundary, FrameError, GridFrame, ParticleFrame, UniformGrid  # noqa: E402
+from .phases import Phases, mass_fractions, volume_fractions  # noqa: E402
+
+__all__ = [
+    "Boundary",
+    "BubbleKind",
+    "EulerianBubbleModel",
+    "EulerianParams",
+    "FrameError",
+    "GridFrame",
+    "ParticleFrame",
+    "Phases",
+    "UniformGrid",
+    "VelocitySource",
+    "__version__",
+    "categorize",
+    "mass_fractions",
+    "run_eulerian",
+    "volume_fractions",
+]

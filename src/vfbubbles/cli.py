@@ -1,0 +1,226 @@
+"""The ``vfbubbles`` command line: it parses options and calls the library, nothing more."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+
+log = logging.getLogger("vfbubbles")
+
+
+def _bubble_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("bubble model (defaults: see 'vfbubbles.EulerianParams')")
+    g.add_argument("--theta1", type=float, help="gas volume fraction between small and medium bubbles (default 0.3)")
+    g.add_argument("--theta2", type=float, help="gas mass fraction at which a cell is gas region, where bubbles pop (default 0.1)")
+    g.add_argument("--velocity", choices=["auto", "liquid", "gas"], help="velocity that moves the bubbles; auto: gas when the data has it (default auto)")
+    g.add_argument("--substeps", type=int, help="secondary steps per stored frame (default 5)")
+    g.add_argument("--min-volume", type=float, metavar="M3", help="smallest bubble spawned, m^3 (default 1e-4 of a cell; 0 spawns every deficit)")
+    g.add_argument("--seed", type=int, help="seed of every random choice (default 0)")
+    g.add_argument("--config", type=Path, metavar="FILE.toml", help="parameters from a TOML file ([bubbles] table); options given here win")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``vfbubbles`` (documented by ``--help``)."""
+    top = argparse.ArgumentParser(
+        prog="vfbubbles",
+        description="Bubbles of every size from volume-fraction multi-fluid simulations "
+        "(Ren, Jiang, Li and Lin, CVM 2015).",
+    )
+    top.add_argument("--version", action="version", version=f"vfbubbles {__version__}")
+    verbosity = argparse.ArgumentParser(add_help=False)
+    verbosity.add_argument("-q", "--quiet", action="store_true", help="no progress bar, errors only")
+    verbosity.add_argument("-v", "--verbose", action="store_true", help="more detail on what happens")
+    sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    b = sub.add_parser("bubbles", parents=[verbosity], help="add bubbles to a stored simulation",
+                       description="Run the Eulerian bubble model (paper Sec. 4.2) on a frame cache and "
+                       "write OUT/bubbles/frame_NNNNNN.ply, OUT/stats.csv and OUT/run.json.")  # fmt: skip
+    b.add_argument("source", type=Path, help="a vfbubbles frame cache (Zarr folder)")
+    b.add_argument("--out", type=Path, required=True, help="output folder")
+    b.add_argument("--frames", metavar="START:STOP", help="frames to use, a Python slice over the stored frames (5:8 is 5, 6, 7)")
+    b.add_argument("--resume", action="store_true", help="continue an interrupted run into the same OUT")
+    _bubble_options(b)
+
+    s = sub.add_parser("synthetic", parents=[verbosity], help="write the synthetic swirling bubbly flow as a frame cache",
+                       description="A 20 x 20 x 100 swirling bubbly column (gas fraction near 0.3, a box obstacle, "
+                       "a gas layer on top): the flow of the benchmark and the demo.")  # fmt: skip
+    s.add_argument("out", type=Path, help="cache folder to write (replaced if it is a cache)")
+    s.add_argument("--frames", type=int, default=50, help="number of frames (default 50)")
+    s.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25)")
+    s.add_argument("--no-obstacle", action="store_true", help="leave out the box obstacle")
+
+    d = sub.add_parser("demo", parents=[verbosity], help="the default scene end to end: flow, bubbles, pictures, video",
+                       description="Write the synthetic flow, add bubbles, draw every frame and the statistics, "
+                       "and encode a video, all under OUT/synthetic/.")  # fmt: skip
+    d.add_argument("--out", type=Path, default=Path("out"), help="output root (default out/)")
+    d.add_argument("--frames", type=int, default=50, help="number of frames (default 50)")
+    _bubble_options(d)
+
+    r = sub.add_parser("render", parents=[verbosity], help="draw the frames of a bubbles output, its video and stats plot",
+                       description="Preview pictures (matplotlib, headless): OUT/frames/frame_NNNNNN.png, "
+                       "OUT/video.mp4 and OUT/stats.png.")  # fmt: skip
+    r.add_argument("out", type=Path, help="a folder written by 'vfbubbles bubbles'")
+    r.add_argument("--fps", type=float, default=25.0, help="video frames per second (default 25)")
+    return top
+
+
+def _params(args):
+    from .config import load_params, params_from_dict
+
+    overrides = {
+        "theta1": args.theta1, "theta2": args.theta2, "velocity": args.velocity,
+        "substeps": args.substeps, "min_volume": args.min_volume, "seed": args.seed,
+    }  # fmt: skip
+    if args.config is not None:
+        return load_params(args.config, overrides)
+    return params_from_dict({}, "options", overrides)
+
+
+class _Progress:
+    """A tqdm bar when wanted, else nothing."""
+
+    def __init__(self, enabled: bool, desc: str, unit: str = "frame"):
+        self.bar = None
+        self.enabled = enabled
+        self.desc = desc
+        self.unit = unit
+
+    def __call__(self, done: int, total: int, row: dict | None = None) -> None:
+        if not self.enabled:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.desc, unit=self.unit, initial=done - 1)
+        self.bar.update(done - self.bar.n)
+        if row:
+            self.bar.set_postfix(bubbles=row["n_small"] + row["n_medium"], eq1=f"{row['eq1_residual']:.1e}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _run_bubbles(source: Path, out: Path, args, quiet: bool):
+    from .pipeline import add_bubbles, parse_slice
+
+    frames = parse_slice(args.frames) if getattr(args, "frames", None) else None
+    bar = _Progress(not quiet, "bubbles")
+    try:
+        return add_bubbles(source, out, _params(args), frames=frames,
+                           resume=getattr(args, "resume", False), progress=bar)  # fmt: skip
+    finally:
+        bar.close()
+
+
+def cmd_bubbles(args) -> int:
+    t0 = time.perf_counter()
+    s = _run_bubbles(args.source, args.out, args, args.quiet)
+    last = s.stats[-1]
+    log.info(
+        "%d frames in %.1f s (velocity: %s); last frame: %d small, %d medium bubbles, "
+        "eq1_residual %.2e; wrote %s/bubbles/, %s/stats.csv",
+        len(s.frames), time.perf_counter() - t0, s.velocity, last["n_small"], last["n_medium"],
+        last["eq1_residual"], s.out, s.out,
+    )  # fmt: skip
+    return 0
+
+
+def cmd_synthetic(args) -> int:
+    from .synthetic import write_swirl_cache
+
+    if args.frames < 1:
+        raise ValueError(f"--frames {args.frames}: expected at least 1 frame")
+    bar = _Progress(not args.quiet, "synthetic flow")
+    try:
+        write_swirl_cache(args.out, args.frames, args.fps, not args.no_obstacle, progress=bar)
+    finally:
+        bar.close()
+    log.info("wrote %d frames to %s", args.frames, args.out)
+    return 0
+
+
+def cmd_render(args) -> int:
+    from .preview import render_preview
+
+    paths = render_preview(args.out, _grid_of_run(args.out), fps=args.fps, progress=not args.quiet)
+    log.info("wrote %d pictures to %s/frames/, %s and %s", len(paths["frames"]), args.out,
+             paths["video"], paths["stats_plot"])  # fmt: skip
+    return 0
+
+
+def _grid_of_run(out: Path):
+    """The grid of the source a bubbles output was made from, when that source is still there."""
+    import json
+
+    from .cache import FrameCache, is_cache
+
+    try:
+        source = json.loads((out / "run.json").read_text())["source"]
+    except (OSError, ValueError, KeyError):
+        return None
+    return FrameCache.open(source).grid if is_cache(source) else None
+
+
+def cmd_demo(args) -> int:
+    from .preview import render_preview
+    from .synthetic import write_swirl_cache
+
+    t0 = time.perf_counter()
+    root = args.out / "synthetic"
+    source = root / "flow.zarr"
+    quiet = args.quiet
+    bar = _Progress(not quiet, "synthetic flow")
+    try:
+        write_swirl_cache(source, args.frames, progress=bar)
+    finally:
+        bar.close()
+    s = _run_bubbles(source, root, args, quiet)
+    from .cache import FrameCache
+
+    cache = FrameCache.open(source)
+    solid = cache.frame(int(cache.indices[0])).cell_solid
+    paths = render_preview(root, cache.grid, solid=solid, progress=not quiet)
+    last = s.stats[-1]
+    summary = [
+        f"demo finished in {time.perf_counter() - t0:.0f} s: {len(s.frames)} frames, "
+        f"{last['n_small'] + last['n_medium']} bubbles in the last one "
+        f"(max eq1_residual {max(r['eq1_residual'] for r in s.stats):.1e})",
+        f"  flow (frame cache)  {source}",
+        f"  bubbles (PLY)       {root / 'bubbles'}/",
+        f"  statistics          {root / 'stats.csv'}, {paths['stats_plot']}",
+        f"  pictures            {root / 'frames'}/",
+        f"  video               {paths['video']}",
+    ]
+    if not quiet:
+        print("\n".join(summary))
+    return 0
+
+
+COMMANDS = {"bubbles": cmd_bubbles, "synthetic": cmd_synthetic, "demo": cmd_demo, "render": cmd_render}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: returns the exit status (0 ok, 2 bad input or options)."""
+    args = build_parser().parse_args(argv)
+    level = logging.ERROR if args.quiet else logging.DEBUG if args.verbose else logging.INFO
+    logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
+    from .frames import FrameError
+
+    try:
+        return COMMANDS[args.command](args)
+    except (FrameError, ValueError, FileExistsError, FileNotFoundError, OverflowError) as e:
+        print(f"vfbubbles {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"vfbubbles {args.command}: interrupted; finished frames are kept (--resume continues)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""Bubble-model parameters from a TOML file, validated with a clear message for every wrong key.
+
+A config file holds the fields of ``EulerianParams`` at the top level or in a ``[bubbles]``
+table, for example::
+
+    [bubbles]
+    theta1 = 0.3
+    theta2 = 0.1
+    velocity = "gas"      # "auto", "liquid" or "gas"
+    substeps = 5
+    min_volume = 1e-10    # m^3
+    seed = 7
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+from pathlib import Path
+
+from .eulerian import EulerianParams
+
+_TYPES = {"theta1": float, "theta2": float, "velocity": str, "substeps": int, "min_volume": float,
+          "seed": int}  # fmt: skip
+
+
+class ConfigError(ValueError):
+    """A wrong config file: the message names the file, the key and what was expected."""
+
+
+def load_params(path: str | os.PathLike, overrides: dict | None = None) -> EulerianParams:
+    """Parameters from a TOML file, then ``overrides`` (e.g. command-line options) on top.
+
+    Raises:
+        ConfigError: unreadable file, unknown key, wrong type or value.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    if "bubbles" in data:
+        extra = sorted(set(data) - {"bubbles"})
+        if extra:
+            raise ConfigError(f"{path}: unknown top-level keys {extra}; put parameters in [bubbles]")
+        data = data["bubbles"]
+    return params_from_dict(data, str(path), overrides)
+
+
+def params_from_dict(data: dict, where: str = "config", overrides: dict | None = None) -> EulerianParams:
+    """Validated ``EulerianParams`` from a plain dict (keys as the dataclass fields)."""
+    known = {f.name for f in dataclasses.fields(EulerianParams)}
+    values = {}
+    for key, value in data.items():
+        if key not in known:
+            raise ConfigError(f"{where}: unknown key {key!r}; expected one of {sorted(known)}")
+        want = _TYPES[key]
+        ok = isinstance(value, want) or (want is float and isinstance(value, int))
+        if isinstance(value, bool) or not ok:
+            raise ConfigError(
+                f"{where}: {key} = {value!r} is a {type(value).__name__}, expected {want.__name__}"
+            )
+        values[key] = value
+    values.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    try:
+        return EulerianParams(**values)
+    except ValueError as e:
+        raise ConfigError(f"{where}: {e}") from None

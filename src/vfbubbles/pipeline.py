@@ -1,0 +1,192 @@
+"""Adding bubbles to a stored simulation: read frames, run the bubble model, write every output.
+
+``add_bubbles`` is what ``vfbubbles bubbles`` calls. It writes into ``OUT/``:
+
+- ``bubbles/frame_NNNNNN.ply``: the bubbles of each frame (see ``writers.PLY_PROPERTIES``);
+- ``stats.csv``: one row per frame (see ``eulerian.STATS_COLUMNS``);
+- ``run.json``: the source, the parameters and the velocity used;
+- ``.state/checkpoint.npz``: the bubble model's state after the last finished frame, so that
+  ``resume=True`` continues an interrupted run and gives the same files as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .bubbles import Bubbles
+from .cache import FrameCache, is_cache
+from .eulerian import (
+    STATS_COLUMNS,
+    EulerianBubbleModel,
+    EulerianParams,
+    resolve_velocity,
+    run_eulerian,
+)
+from .frames import FrameError
+from .writers import StatsCsv, atomic_write_bytes, frame_name, write_bubbles_ply
+
+log = logging.getLogger("vfbubbles")
+
+
+@dataclass
+class RunSummary:
+    """What a run wrote.
+
+    Attributes:
+        out: Output folder.
+        frames: Frame indices written by this call.
+        stats: Every ``stats.csv`` row of the run (resumed rows included).
+        velocity: Velocity that advected the bubbles (``"liquid"`` or ``"gas"``).
+    """
+
+    out: Path
+    frames: list[int]
+    stats: list[dict]
+    velocity: str
+
+
+def open_source(source: str | os.PathLike) -> FrameCache:
+    """Open a frame sequence for the bubble model; a clear error when it is not one we read."""
+    path = Path(source)
+    if not path.exists():
+        raise FrameError(f"{path}: no such file or directory")
+    if not is_cache(path):
+        raise FrameError(
+            f"{path}: not a vfbubbles frame cache (a Zarr folder written by vfbubbles, e.g. by "
+            "'vfbubbles synthetic'); other formats are not read yet"
+        )
+    return FrameCache.open(path)
+
+
+def select_frames(indices: np.ndarray, frames: slice | None) -> list[int]:
+    """The frame indices a Python slice picks out of the available ones, in order."""
+    picked = [int(i) for i in indices[frames if frames is not None else slice(None)]]
+    if frames is not None and frames.step not in (None, 1):
+        raise ValueError(f"frames {frames}: a step is not supported, the model needs every frame")
+    return picked
+
+
+def parse_slice(text: str) -> slice:
+    """``"5:8"`` -> ``slice(5, 8)``; ``"5:"``, ``":8"`` and ``"7"`` (one frame) work too."""
+    try:
+        if ":" not in text:
+            i = int(text)
+            return slice(i, i + 1 if i != -1 else None)
+        parts = text.split(":")
+        if len(parts) > 3:
+            raise ValueError
+        vals = [int(p) if p.strip() else None for p in parts]
+        return slice(*vals)
+    except ValueError:
+        raise ValueError(f"frames {text!r}: expected START:STOP as a Python slice, e.g. 5:8") from None
+
+
+def add_bubbles(
+    source: str | os.PathLike,
+    out: str | os.PathLike,
+    params: EulerianParams | None = None,
+    frames: slice | None = None,
+    resume: bool = False,
+    progress: Callable[[int, int, dict], None] | None = None,
+) -> RunSummary:
+    """Run the Eulerian bubble model on a stored grid sequence and write its outputs.
+
+    Args:
+        source: A vfbubbles frame cache.
+        out: Output folder (created).
+        params: Model parameters; defaults when None.
+        frames: Which of the available frames, as a Python slice over their positions.
+        resume: Continue after the last finished frame of an earlier run into ``out`` with the
+            same source, parameters and frames; start afresh when there is none.
+        progress: Called after each frame with ``(done, total, stats_row)``.
+
+    Returns:
+        A ``RunSummary``.
+    """
+    params = params or EulerianParams()
+    cache = open_source(source)
+    if cache.kind != "grid":
+        raise FrameError(f"{source}: holds {cache.kind} frames; the Lagrangian model is not built yet")
+    grid = cache.grid
+    picked = select_frames(cache.indices, frames)
+    if not picked:
+        raise FrameError(f"{source}: frames {frames} select no frame of the {len(cache)} present")
+    out = Path(out)
+    first = cache.frame(picked[0])
+    use_gas = resolve_velocity(params, first, f"{source} frame {picked[0]}")
+    run = {
+        "vfbubbles": __version__,
+        "model": "eulerian",
+        "source": str(Path(source).resolve()),
+        "frames": picked,
+        "params": params.to_dict(),
+        "velocity": "gas" if use_gas else "liquid",
+        "min_volume_m3": params.resolved_min_volume(grid),
+    }
+    model = EulerianBubbleModel(grid, params)
+    stats = StatsCsv(out / "stats.csv", STATS_COLUMNS)
+    todo = picked
+    previous = None
+    ckpt = out / ".state" / "checkpoint.npz"
+    if resume and ckpt.exists():
+        done, rows = _load_checkpoint(ckpt, run, model)
+        stats.rows = rows
+        todo = picked[picked.index(done) + 1 :]
+        previous = (done, cache.frame(done))
+        log.info("resuming after frame %d: %d frames left", done, len(todo))
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out / "run.json", (json.dumps(run, indent=2) + "\n").encode())
+
+    def lazily():
+        for i in todo:
+            yield i, (first if i == picked[0] else cache.frame(i))
+
+    written = []
+    for result in run_eulerian(grid, lazily(), params, model=model, previous=previous):
+        write_bubbles_ply(out / "bubbles" / frame_name(result.index, "ply"), result.bubbles, result.time)
+        stats.append(result.stats)
+        _save_checkpoint(ckpt, run, model, result.index, stats.rows)
+        written.append(result.index)
+        if progress:
+            progress(len(stats.rows), len(picked), result.stats)
+    return RunSummary(out, written, stats.rows, run["velocity"])
+
+
+def _save_checkpoint(path: Path, run: dict, model: EulerianBubbleModel, index: int, rows) -> None:
+    arrays = model.bubbles.state_arrays()
+    meta = {
+        "run": run,
+        "frame": index,
+        "next_id": model.bubbles.next_id,
+        "rng": model.rng.bit_generator.state,
+        "rows": rows,
+    }
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.array(json.dumps(meta)), **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_checkpoint(path: Path, run: dict, model: EulerianBubbleModel) -> tuple[int, list[dict]]:
+    try:
+        with np.load(path) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {name: z[name] for name in z.files if name != "meta"}
+    except (OSError, ValueError, KeyError) as e:
+        raise FrameError(f"{path}: unreadable checkpoint ({e}); delete it to start afresh") from None
+    if meta["run"] != json.loads(json.dumps(run)):
+        raise FrameError(
+            f"{path}: the earlier run used other source, frames or parameters; "
+            "use a new output folder or run without --resume"
+        )
+    model.bubbles = Bubbles.from_state_arrays(arrays, meta["next_id"])
+    model.rng.bit_generator.state = meta["rng"]
+    return int(meta["frame"]), meta["rows"]

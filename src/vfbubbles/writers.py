@@ -1,0 +1,146 @@
+"""Per-frame outputs: bubble PLY files and the statistics CSV, written atomically.
+
+Every file is written to a temporary name in the same directory and renamed into place, so an
+interrupted run never leaves a half-written file behind.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from plyfile import PlyData, PlyElement
+
+from .categories import BubbleKind
+
+#: Per-vertex properties of a bubble PLY file, in file order: (name, PLY dtype, unit).
+PLY_PROPERTIES = (
+    ("x", "f4", "m"),
+    ("y", "f4", "m"),
+    ("z", "f4", "m"),
+    ("vx", "f4", "m/s"),
+    ("vy", "f4", "m/s"),
+    ("vz", "f4", "m/s"),
+    ("radius", "f4", "m"),
+    ("volume", "f8", "m^3"),
+    ("id", "u4", "1"),
+    ("kind", "u1", "0 small, 1 medium"),
+    ("age", "f4", "s"),
+)
+
+
+def frame_name(index: int, ext: str) -> str:
+    """``frame_NNNNNN.<ext>``: the per-frame file name used in every output folder."""
+    return f"frame_{index:06d}.{ext}"
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same directory and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def sphere_radius(volume: np.ndarray) -> np.ndarray:
+    """Radius of a sphere of the given volume, ``(3 V / (4 pi))^(1/3)``."""
+    return np.cbrt(3.0 * np.asarray(volume) / (4.0 * np.pi))
+
+
+def bubbles_ply_bytes(bubbles: dict[str, np.ndarray], time: float) -> bytes:
+    """Binary little-endian PLY of one frame's bubbles (see ``PLY_PROPERTIES``).
+
+    Args:
+        bubbles: ``id`` (n,) int, ``x`` (n, 3) m, ``v`` (n, 3) m/s, ``volume`` (n,) m^3, ``kind``
+            (n,) int, ``birth`` (n,) s.
+        time: Time of the frame, s (the age is ``time - birth``).
+    """
+    n = int(bubbles["id"].shape[0])
+    if n and int(bubbles["id"].max()) > np.iinfo(np.uint32).max:
+        raise OverflowError("bubble ids beyond 2^32 - 1 do not fit the PLY 'uint' property")
+    vertex = np.empty(n, dtype=[(name, dt) for name, dt, _ in PLY_PROPERTIES])
+    for a, name in enumerate("xyz"):
+        vertex[name] = bubbles["x"][:, a]
+        vertex["v" + name] = bubbles["v"][:, a]
+    vertex["radius"] = sphere_radius(bubbles["volume"])
+    vertex["volume"] = bubbles["volume"]
+    vertex["id"] = bubbles["id"]
+    vertex["kind"] = bubbles["kind"]
+    vertex["age"] = time - bubbles["birth"]
+    comments = [
+        "vfbubbles bubbles",
+        f"time {time!r}",
+        "kind " + " ".join(f"{k.value}={k.label}" for k in BubbleKind),
+        "units " + " ".join(f"{name}:{unit.replace(' ', '_')}" for name, _, unit in PLY_PROPERTIES),
+    ]
+    buf = io.BytesIO()
+    PlyData([PlyElement.describe(vertex, "vertex")], text=False, byte_order="<", comments=comments).write(
+        buf
+    )
+    return buf.getvalue()
+
+
+def write_bubbles_ply(path: str | os.PathLike, bubbles: dict[str, np.ndarray], time: float) -> None:
+    """Write one frame's bubbles as PLY, atomically."""
+    atomic_write_bytes(path, bubbles_ply_bytes(bubbles, time))
+
+
+def read_bubbles_ply(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], float]:
+    """Read a bubble PLY file written by :func:`write_bubbles_ply`.
+
+    Returns:
+        ``(columns, time)``: every per-vertex property by name, and the frame time (s).
+    """
+    ply = PlyData.read(str(path))
+    v = ply["vertex"].data
+    time = float("nan")
+    for c in ply.comments:
+        if c.startswith("time "):
+            time = float(c.split()[1])
+    return {name: np.asarray(v[name]) for name in v.dtype.names}, time
+
+
+class StatsCsv:
+    """``stats.csv``, one row per frame, rewritten atomically after every row.
+
+    Rewriting the whole (small) file keeps it valid at every moment, so a killed run leaves the
+    rows of every finished frame.
+    """
+
+    def __init__(self, path: str | os.PathLike, columns: Sequence[str], rows: list[dict] | None = None):
+        self.path = Path(path)
+        self.columns = tuple(columns)
+        self.rows: list[dict] = list(rows or [])
+
+    def append(self, row: dict) -> None:
+        """Add one row and rewrite the file."""
+        self.rows.append(row)
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=self.columns, lineterminator="\n")
+        w.writeheader()
+        for r in self.rows:
+            w.writerow({c: _fmt(r[c]) for c in self.columns})
+        atomic_write_bytes(self.path, buf.getvalue().encode())
+
+    @staticmethod
+    def read(path: str | os.PathLike) -> list[dict[str, str]]:
+        """The rows of a stats file as strings keyed by column."""
+        with open(path, newline="") as f:
+            return list(csv.DictReader(f))
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float | np.floating):
+        return repr(float(value))
+    return str(value)
