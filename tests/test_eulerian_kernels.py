@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-import reference_eulerian as ref
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import reference_eulerian as ref
 from vfbubbles import eulerian_kernels as k
 
 seeds = st.integers(0, 2**32 - 1)
@@ -35,7 +36,9 @@ def test_locate_and_scale_matches_reference(seed):
     v = volume.copy()
     cell = np.zeros(n, np.int64)
     status = np.zeros(n, np.int8)
-    k.locate_and_scale(x, alpha_prev, origin, 1 / dx, np.array(shape), alpha, permitted, v, cell, status)
+    k.locate_and_scale(
+        x, alpha_prev, origin, 1 / dx, np.array(shape), alpha, permitted, v, cell, status
+    )
     rv, rc, rs = ref.locate_and_scale(x, alpha_prev, volume, origin, dx, shape, alpha, permitted)
     np.testing.assert_array_equal(cell, rc)
     np.testing.assert_allclose(v, rv, rtol=1e-14)
@@ -74,7 +77,7 @@ def test_water_filling_by_hand():
 @settings(max_examples=60, deadline=None)
 @given(seeds)
 def test_apply_spawn_conserve_and_keep_order(seed):
-    rng, shape, n_cells, origin, dx, x, alpha, permitted, volume, alpha_prev = random_case(seed)
+    rng, shape, n_cells, origin, dx, x, alpha, permitted, volume, _ = random_case(seed)
     n = x.shape[0]
     cell = ref.cell_index(x, origin, dx, shape)
     status = np.where(permitted[cell], 0, 2).astype(np.int8)
@@ -112,7 +115,9 @@ def test_apply_spawn_conserve_and_keep_order(seed):
     assert m2 == m + n_spawn
     new = slice(m, m2)
     np.testing.assert_array_equal(arrays["id"][new], 100 + np.arange(n_spawn))
-    np.testing.assert_array_equal(ref.cell_index(arrays["x"][new], origin, dx, shape), np.flatnonzero(spawn))
+    np.testing.assert_array_equal(
+        ref.cell_index(arrays["x"][new], origin, dx, shape), np.flatnonzero(spawn)
+    )
     assert np.all(arrays["birth"][new] == 2.5)
     # Eq. 1 exactly in every permitted cell after correction and spawning.
     np.testing.assert_allclose(after[permitted], gas[permitted], rtol=1e-9, atol=1e-15)
@@ -135,7 +140,9 @@ def test_interpolation_and_advection_match_reference(seed):
     q = x.copy()
     v = np.zeros_like(x)
     status = np.zeros(x.shape[0], np.int8)
-    gone = k.advect(x.shape[0], u, origin, 1 / dx, np.array(shape), open_faces, solid, dt, q, v, status)
+    gone = k.advect(
+        x.shape[0], u, origin, 1 / dx, np.array(shape), open_faces, solid, dt, q, v, status
+    )
     rq, rv, rs = ref.advect(x, u, origin, dx, shape, open_faces, solid, dt)
     np.testing.assert_array_equal(status, rs)
     assert gone == (rs == 3).sum()
@@ -148,7 +155,10 @@ def test_trilinear_reproduces_linear_fields():
     shape = (4, 5, 3)
     origin = np.array([0.1, -0.2, 0.3])
     dx = np.array([0.2, 0.1, 0.3])
-    centres = origin + (np.stack(np.meshgrid(*[np.arange(s) for s in shape], indexing="ij"), -1) + 0.5) * dx
+    centres = (
+        origin
+        + (np.stack(np.meshgrid(*[np.arange(s) for s in shape], indexing="ij"), -1) + 0.5) * dx
+    )
     a = np.array([[1.0, -2.0, 0.5], [0.3, 0.2, -1.0], [2.0, 0.0, 1.0]])
     u = centres @ a.T
     rng = np.random.default_rng(1)
@@ -158,3 +168,22 @@ def test_trilinear_reproduces_linear_fields():
     out = np.zeros_like(p)
     k.interpolate_velocity(p, u, origin, 1 / dx, np.array(shape), out)
     np.testing.assert_allclose(out, p @ a.T, rtol=1e-12, atol=1e-12)
+
+
+def test_water_filling_with_equal_volumes_terminates():
+    # Ties at the share used to be able to cycle under rounding; three equal bubbles all go.
+    volume = np.array([0.1, 0.1, 0.1, 0.5])
+    share = np.zeros(1)
+    spawn = np.zeros(1)
+    k.cell_corrections(volume, np.zeros(4, np.int64), np.zeros(4, np.int8), np.array([0.2]),
+                       np.array([True]), 0.0, share, spawn)  # fmt: skip
+    assert share[0] == pytest.approx(0.3)
+    rng = np.random.default_rng(0)
+    for _ in range(200):  # many identical bubbles, the uniform-flow case
+        n = int(rng.integers(2, 40))
+        v = np.full(n, rng.uniform(1e-6, 1e-3))
+        gas = np.array([rng.uniform(0, v.sum())])
+        k.cell_corrections(v, np.zeros(n, np.int64), np.zeros(n, np.int8), gas, np.array([True]),
+                           0.0, share, spawn)  # fmt: skip
+        left = v - share[0]
+        assert left[left > 0].sum() == pytest.approx(gas[0], rel=1e-9, abs=1e-18)

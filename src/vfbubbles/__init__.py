@@ -6,10 +6,10 @@ simulation", Computational Visual Media 1(2), 2015.
 
 __version__ = "0.1.0"
 
-from .categories import BubbleKind, categorize  # noqa: E402
-from .eulerian import EulerianBubbleModel, EulerianParams, VelocitySource, run_eulerian  # noqa: E402
-from .frames import Boundary, FrameError, GridFrame, ParticleFrame, UniformGrid  # noqa: E402
-from .phases import Phases, mass_fractions, volume_fractions  # noqa: E402
+from .categories import BubbleKind, categorize
+from .eulerian import EulerianBubbleModel, EulerianParams, VelocitySource, run_eulerian
+from .frames import Boundary, FrameError, GridFrame, ParticleFrame, UniformGrid
+from .phases import Phases, mass_fractions, volume_fractions
 
 __all__ = [
     "Boundary",

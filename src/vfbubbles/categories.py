@@ -28,9 +28,7 @@ class BubbleKind(IntEnum):
         return self.name.lower()
 
 
-def categorize(
-    alpha_g: np.ndarray, c_g: np.ndarray, theta1: float, theta2: float
-) -> np.ndarray:
+def categorize(alpha_g: np.ndarray, c_g: np.ndarray, theta1: float, theta2: float) -> np.ndarray:
     """Category of each sample (paper Sec. 3.1).
 
     Args:

@@ -15,13 +15,35 @@ log = logging.getLogger("vfbubbles")
 
 def _bubble_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("bubble model (defaults: see 'vfbubbles.EulerianParams')")
-    g.add_argument("--theta1", type=float, help="gas volume fraction between small and medium bubbles (default 0.3)")
-    g.add_argument("--theta2", type=float, help="gas mass fraction at which a cell is gas region, where bubbles pop (default 0.1)")
-    g.add_argument("--velocity", choices=["auto", "liquid", "gas"], help="velocity that moves the bubbles; auto: gas when the data has it (default auto)")
+    g.add_argument(
+        "--theta1",
+        type=float,
+        help="gas volume fraction between small and medium bubbles (default 0.3)",
+    )
+    g.add_argument(
+        "--theta2",
+        type=float,
+        help="gas mass fraction at which a cell is gas region, where bubbles pop (default 0.1)",
+    )
+    g.add_argument(
+        "--velocity",
+        choices=["auto", "liquid", "gas"],
+        help="velocity that moves the bubbles; auto: gas when the data has it (default auto)",
+    )
     g.add_argument("--substeps", type=int, help="secondary steps per stored frame (default 5)")
-    g.add_argument("--min-volume", type=float, metavar="M3", help="smallest bubble spawned, m^3 (default 1e-4 of a cell; 0 spawns every deficit)")
+    g.add_argument(
+        "--min-volume",
+        type=float,
+        metavar="M3",
+        help="smallest bubble spawned, m^3 (default 1e-4 of a cell; 0 spawns every deficit)",
+    )
     g.add_argument("--seed", type=int, help="seed of every random choice (default 0)")
-    g.add_argument("--config", type=Path, metavar="FILE.toml", help="parameters from a TOML file ([bubbles] table); options given here win")
+    g.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE.toml",
+        help="parameters from a TOML file ([bubbles] table); options given here win",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,8 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     top.add_argument("--version", action="version", version=f"vfbubbles {__version__}")
     verbosity = argparse.ArgumentParser(add_help=False)
-    verbosity.add_argument("-q", "--quiet", action="store_true", help="no progress bar, errors only")
-    verbosity.add_argument("-v", "--verbose", action="store_true", help="more detail on what happens")
+    verbosity.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bar, errors only"
+    )
+    verbosity.add_argument(
+        "-v", "--verbose", action="store_true", help="more detail on what happens"
+    )
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("bubbles", parents=[verbosity], help="add bubbles to a stored simulation",
@@ -42,8 +68,14 @@ def build_parser() -> argparse.ArgumentParser:
                        "write OUT/bubbles/frame_NNNNNN.ply, OUT/stats.csv and OUT/run.json.")  # fmt: skip
     b.add_argument("source", type=Path, help="a vfbubbles frame cache (Zarr folder)")
     b.add_argument("--out", type=Path, required=True, help="output folder")
-    b.add_argument("--frames", metavar="START:STOP", help="frames to use, a Python slice over the stored frames (5:8 is 5, 6, 7)")
-    b.add_argument("--resume", action="store_true", help="continue an interrupted run into the same OUT")
+    b.add_argument(
+        "--frames",
+        metavar="START:STOP",
+        help="frames to use, a Python slice over the stored frames (5:8 is 5, 6, 7)",
+    )
+    b.add_argument(
+        "--resume", action="store_true", help="continue an interrupted run into the same OUT"
+    )
     _bubble_options(b)
 
     s = sub.add_parser("synthetic", parents=[verbosity], help="write the synthetic swirling bubbly flow as a frame cache",
@@ -99,7 +131,9 @@ class _Progress:
             self.bar = tqdm(total=total, desc=self.desc, unit=self.unit, initial=done - 1)
         self.bar.update(done - self.bar.n)
         if row:
-            self.bar.set_postfix(bubbles=row["n_small"] + row["n_medium"], eq1=f"{row['eq1_residual']:.1e}")
+            self.bar.set_postfix(
+                bubbles=row["n_small"] + row["n_medium"], eq1=f"{row['eq1_residual']:.1e}"
+            )
 
     def close(self) -> None:
         if self.bar is not None:
@@ -202,7 +236,12 @@ def cmd_demo(args) -> int:
     return 0
 
 
-COMMANDS = {"bubbles": cmd_bubbles, "synthetic": cmd_synthetic, "demo": cmd_demo, "render": cmd_render}
+COMMANDS = {
+    "bubbles": cmd_bubbles,
+    "synthetic": cmd_synthetic,
+    "demo": cmd_demo,
+    "render": cmd_render,
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -218,7 +257,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"vfbubbles {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"vfbubbles {args.command}: interrupted; finished frames are kept (--resume continues)", file=sys.stderr)
+        print(
+            f"vfbubbles {args.command}: interrupted; finished frames are kept (--resume continues)",
+            file=sys.stderr,
+        )
         return 130
 
 

@@ -45,12 +45,16 @@ def load_params(path: str | os.PathLike, overrides: dict | None = None) -> Euler
     if "bubbles" in data:
         extra = sorted(set(data) - {"bubbles"})
         if extra:
-            raise ConfigError(f"{path}: unknown top-level keys {extra}; put parameters in [bubbles]")
+            raise ConfigError(
+                f"{path}: unknown top-level keys {extra}; put parameters in [bubbles]"
+            )
         data = data["bubbles"]
     return params_from_dict(data, str(path), overrides)
 
 
-def params_from_dict(data: dict, where: str = "config", overrides: dict | None = None) -> EulerianParams:
+def params_from_dict(
+    data: dict, where: str = "config", overrides: dict | None = None
+) -> EulerianParams:
     """Validated ``EulerianParams`` from a plain dict (keys as the dataclass fields)."""
     known = {f.name for f in dataclasses.fields(EulerianParams)}
     values = {}

@@ -84,7 +84,9 @@ class EulerianParams:
             raise ValueError(f"theta2 = {self.theta2}: expected a gas mass fraction in (0, 1]")
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise ValueError(f"substeps = {self.substeps}: expected an integer >= 1")
-        if self.min_volume is not None and not (self.min_volume >= 0 and math.isfinite(self.min_volume)):
+        if self.min_volume is not None and not (
+            self.min_volume >= 0 and math.isfinite(self.min_volume)
+        ):
             raise ValueError(f"min_volume = {self.min_volume}: expected a volume >= 0 m^3")
 
     def resolved_min_volume(self, grid: UniformGrid) -> float:
@@ -317,7 +319,7 @@ def run_eulerian(
     grid: UniformGrid,
     frames: Iterable[tuple[int, GridFrame]],
     params: EulerianParams,
-    on_step: Callable[[float, float], None] | None = None,
+    on_step: Callable[[CellFields, float], None] | None = None,
     model: EulerianBubbleModel | None = None,
     previous: tuple[int, GridFrame] | None = None,
 ) -> Iterator[FrameResult]:
@@ -333,7 +335,7 @@ def run_eulerian(
         grid: The grid all frames live on.
         frames: ``(index, frame)`` pairs in time order; read lazily.
         params: Model parameters.
-        on_step: Called after every correction with ``(time, eq1_residual_of_that_step)``.
+        on_step: Called after every correction with ``(fields, eq1_residual)`` of that step.
         model: A model to continue (resume); a new one when None.
         previous: With ``model``: the frame the model's bubbles stand at (resume).
 
@@ -351,9 +353,9 @@ def run_eulerian(
         counts = StepCounts()
         if prev is None:
             f = blend_fields(frame, frame, 0.0, grid, params, use_gas)
-            cell_after = model.correct(f, counts)
+            model.correct(f, counts)
             if on_step:
-                on_step(f.time, eq1_residual(cell_after, f))
+                on_step(f, counts.eq1_residual)
         else:
             p_index, p_frame = prev
             if not frame.time > p_frame.time:
@@ -365,9 +367,9 @@ def run_eulerian(
             for j in range(params.substeps):
                 f = blend_fields(p_frame, frame, j / params.substeps, grid, params, use_gas)
                 step = StepCounts()
-                cell_after = model.correct(f, step)
+                model.correct(f, step)
                 if on_step:
-                    on_step(f.time, step.eq1_residual)
+                    on_step(f, step.eq1_residual)
                 model.advect(f, dt, step)
                 _accumulate(counts, step)
         end = blend_fields(frame, frame, 0.0, grid, params, use_gas)
@@ -375,7 +377,9 @@ def run_eulerian(
             # Bubbles that the last advection carried into the gas region or onto a solid pop now,
             # as the next correction would delete them, so no written bubble stands where none may.
             model.remove_forbidden(end, counts)
-        yield FrameResult(index, frame.time, model.bubbles.view(), _stats(index, model, end, counts))
+        yield FrameResult(
+            index, frame.time, model.bubbles.view(), _stats(index, model, end, counts)
+        )
         prev = (index, frame)
 
 

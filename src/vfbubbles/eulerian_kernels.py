@@ -131,28 +131,32 @@ def cell_corrections(
             if start[c + 1] > start[c]:
                 idx[fill[c]] = b
                 fill[c] += 1
+    gone_flag = np.zeros(start[n_cells], dtype=np.bool_)
     for c in range(n_cells):
         lo = start[c]
         hi = start[c + 1]
         if hi == lo:
             continue
-        # Fixed point of s = (E - sum_{V_b <= s} V_b) / #{V_b > s}; s only grows, so it ends.
+        # Fixed point of s = (E - sum_{V_b <= s} V_b) / #{V_b > s}. In exact arithmetic s only
+        # grows; the deleted set is kept monotone so rounding cannot make the iteration cycle.
         excess = cell_sum[c] - cell_gas_volume[c]
-        share = excess / (hi - lo)
+        gone = 0.0
+        left = hi - lo
+        share = excess / left
         while True:
-            gone = 0.0
-            left = 0
+            more = False
             for q in range(lo, hi):
                 v = bubble_volume[idx[q]]
-                if v <= share:
+                if not gone_flag[q] and v <= share:
+                    gone_flag[q] = True
                     gone += v
-                else:
-                    left += 1
-            new = (excess - gone) / left if left > 0 else np.inf
-            if new == share or left == 0:
-                share = new
+                    left -= 1
+                    more = True
+            if not more:
                 break
-            share = new
+            share = (excess - gone) / left if left > 0 else np.inf
+            if left == 0:
+                break
         cell_share[c] = share
 
 
@@ -318,7 +322,9 @@ def interpolate_velocity(points, cell_u, origin, inv_dx, shape, out):
         out: Output velocities, (n, 3) float64, m/s.
     """
     for b in range(points.shape[0]):
-        ux, uy, uz = _trilinear3(cell_u, points[b, 0], points[b, 1], points[b, 2], origin, inv_dx, shape)
+        ux, uy, uz = _trilinear3(
+            cell_u, points[b, 0], points[b, 1], points[b, 2], origin, inv_dx, shape
+        )
         out[b, 0] = ux
         out[b, 1] = uy
         out[b, 2] = uz
@@ -392,7 +398,9 @@ def mark_forbidden(n, bubble_x, origin, inv_dx, shape, cell_permitted, bubble_st
     """Give status 2 to bubbles in cells that do not permit bubbles. Returns how many."""
     count = 0
     for b in range(n):
-        if not cell_permitted[_cell_of(bubble_x[b, 0], bubble_x[b, 1], bubble_x[b, 2], origin, inv_dx, shape)]:
+        if not cell_permitted[
+            _cell_of(bubble_x[b, 0], bubble_x[b, 1], bubble_x[b, 2], origin, inv_dx, shape)
+        ]:
             bubble_status[b] = DEL_REGION
             count += 1
     return count

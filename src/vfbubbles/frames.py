@@ -42,7 +42,9 @@ class UniformGrid:
     origin: np.ndarray
     cell_size: np.ndarray
     shape: tuple[int, int, int]
-    boundary: dict[str, Boundary] = field(default_factory=lambda: dict.fromkeys(FACES, Boundary.WALL))
+    boundary: dict[str, Boundary] = field(
+        default_factory=lambda: dict.fromkeys(FACES, Boundary.WALL)
+    )
 
     def __post_init__(self) -> None:
         origin = np.asarray(self.origin, dtype=np.float64).reshape(-1)
@@ -93,7 +95,9 @@ class UniformGrid:
 
     def cell_centres(self) -> np.ndarray:
         """Cell centres, shape (nx, ny, nz, 3), float64, m."""
-        axes = [self.origin[a] + (np.arange(self.shape[a]) + 0.5) * self.cell_size[a] for a in range(3)]
+        axes = [
+            self.origin[a] + (np.arange(self.shape[a]) + 0.5) * self.cell_size[a] for a in range(3)
+        ]
         return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
 
     def to_dict(self) -> dict:
@@ -193,7 +197,9 @@ class GridFrame:
             time=float(self.time),
             cell_alpha_g=_check_field(where, "cell_alpha_g", self.cell_alpha_g, s, 0.0, 1.0),
             cell_c_g=_check_field(where, "cell_c_g", self.cell_c_g, s, 0.0, 1.0),
-            cell_u_liquid=_check_field(where, "cell_u_liquid", self.cell_u_liquid, (*s, 3), None, None),
+            cell_u_liquid=_check_field(
+                where, "cell_u_liquid", self.cell_u_liquid, (*s, 3), None, None
+            ),
             cell_u_gas=None
             if self.cell_u_gas is None
             else _check_field(where, "cell_u_gas", self.cell_u_gas, (*s, 3), None, None),
@@ -243,11 +249,17 @@ class ParticleFrame:
         k = len(phases.names)
         ids = np.asarray(self.particle_id)
         if ids.shape != (n,) or not np.issubdtype(ids.dtype, np.integer):
-            raise FrameError(f"{where}: field particle_id must be ({n},) integers, got {ids.dtype} {ids.shape}")
+            raise FrameError(
+                f"{where}: field particle_id must be ({n},) integers, got {ids.dtype} {ids.shape}"
+            )
         if np.unique(ids).size != n:
-            raise FrameError(f"{where}: field particle_id has {n - np.unique(ids).size} repeated ids")
+            raise FrameError(
+                f"{where}: field particle_id has {n - np.unique(ids).size} repeated ids"
+            )
         if not (np.isfinite(self.smoothing_length) and self.smoothing_length > 0):
-            raise FrameError(f"{where}: smoothing_length is {self.smoothing_length}, expected > 0 m")
+            raise FrameError(
+                f"{where}: smoothing_length is {self.smoothing_length}, expected > 0 m"
+            )
         alpha = _check_field(where, "particle_alpha", self.particle_alpha, (n, k), 0.0, 1.0)
         sums = alpha.sum(axis=1)
         off = np.abs(sums - 1.0) > 1e-6
@@ -257,7 +269,9 @@ class ParticleFrame:
                 f"(first at particle {int(np.argmax(off))}: {sums[np.argmax(off)]:.6g})"
             )
         mass = _check_field(where, "particle_mass", self.particle_mass, (n,), None, None)
-        rho = _check_field(where, "particle_rest_density", self.particle_rest_density, (n,), None, None)
+        rho = _check_field(
+            where, "particle_rest_density", self.particle_rest_density, (n,), None, None
+        )
         for name, arr in (("particle_mass", mass), ("particle_rest_density", rho)):
             if np.any(arr <= 0):
                 raise FrameError(f"{where}: field {name} has {int((arr <= 0).sum())} values <= 0")

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Phases:
     """The phases of a multi-fluid simulation.
 
@@ -42,6 +42,18 @@ class Phases:
             raise ValueError(f"phases: rest densities must be finite and > 0, got {rho.tolist()}")
         if not 0 <= self.gas < len(self.names):
             raise ValueError(f"phases: gas index {self.gas} is not in 0..{len(self.names) - 1}")
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Phases):
+            return NotImplemented
+        return (
+            self.names == other.names
+            and self.gas == other.gas
+            and np.array_equal(self.rest_density, other.rest_density)
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.names, self.gas, self.rest_density.tobytes()))
 
     @classmethod
     def two_phase(

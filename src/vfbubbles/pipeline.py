@@ -87,7 +87,9 @@ def parse_slice(text: str) -> slice:
         vals = [int(p) if p.strip() else None for p in parts]
         return slice(*vals)
     except ValueError:
-        raise ValueError(f"frames {text!r}: expected START:STOP as a Python slice, e.g. 5:8") from None
+        raise ValueError(
+            f"frames {text!r}: expected START:STOP as a Python slice, e.g. 5:8"
+        ) from None
 
 
 def add_bubbles(
@@ -115,7 +117,9 @@ def add_bubbles(
     params = params or EulerianParams()
     cache = open_source(source)
     if cache.kind != "grid":
-        raise FrameError(f"{source}: holds {cache.kind} frames; the Lagrangian model is not built yet")
+        raise FrameError(
+            f"{source}: holds {cache.kind} frames; the Lagrangian model is not built yet"
+        )
     grid = cache.grid
     picked = select_frames(cache.indices, frames)
     if not picked:
@@ -152,7 +156,9 @@ def add_bubbles(
 
     written = []
     for result in run_eulerian(grid, lazily(), params, model=model, previous=previous):
-        write_bubbles_ply(out / "bubbles" / frame_name(result.index, "ply"), result.bubbles, result.time)
+        write_bubbles_ply(
+            out / "bubbles" / frame_name(result.index, "ply"), result.bubbles, result.time
+        )
         stats.append(result.stats)
         _save_checkpoint(ckpt, run, model, result.index, stats.rows)
         written.append(result.index)
@@ -181,7 +187,9 @@ def _load_checkpoint(path: Path, run: dict, model: EulerianBubbleModel) -> tuple
             meta = json.loads(str(z["meta"]))
             arrays = {name: z[name] for name in z.files if name != "meta"}
     except (OSError, ValueError, KeyError) as e:
-        raise FrameError(f"{path}: unreadable checkpoint ({e}); delete it to start afresh") from None
+        raise FrameError(
+            f"{path}: unreadable checkpoint ({e}); delete it to start afresh"
+        ) from None
     if meta["run"] != json.loads(json.dumps(run)):
         raise FrameError(
             f"{path}: the earlier run used other source, frames or parameters; "

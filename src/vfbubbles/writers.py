@@ -85,9 +85,9 @@ def bubbles_ply_bytes(bubbles: dict[str, np.ndarray], time: float) -> bytes:
         "units " + " ".join(f"{name}:{unit.replace(' ', '_')}" for name, _, unit in PLY_PROPERTIES),
     ]
     buf = io.BytesIO()
-    PlyData([PlyElement.describe(vertex, "vertex")], text=False, byte_order="<", comments=comments).write(
-        buf
-    )
+    PlyData(
+        [PlyElement.describe(vertex, "vertex")], text=False, byte_order="<", comments=comments
+    ).write(buf)
     return buf.getvalue()
 
 
@@ -118,7 +118,9 @@ class StatsCsv:
     rows of every finished frame.
     """
 
-    def __init__(self, path: str | os.PathLike, columns: Sequence[str], rows: list[dict] | None = None):
+    def __init__(
+        self, path: str | os.PathLike, columns: Sequence[str], rows: list[dict] | None = None
+    ):
         self.path = Path(path)
         self.columns = tuple(columns)
         self.rows: list[dict] = list(rows or [])
