@@ -140,10 +140,11 @@ class _Progress:
             self.bar.close()
 
 
-def _run_bubbles(source: Path, out: Path, args, quiet: bool):
+def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None = None):
     from .pipeline import add_bubbles, parse_slice
 
-    frames = parse_slice(args.frames) if getattr(args, "frames", None) else None
+    # ``frames`` is the START:STOP text of 'bubbles'; 'demo' has an int --frames (a count) of its own
+    frames = parse_slice(frames) if frames else None
     bar = _Progress(not quiet, "bubbles")
     try:
         return add_bubbles(source, out, _params(args), frames=frames,
@@ -154,7 +155,7 @@ def _run_bubbles(source: Path, out: Path, args, quiet: bool):
 
 def cmd_bubbles(args) -> int:
     t0 = time.perf_counter()
-    s = _run_bubbles(args.source, args.out, args, args.quiet)
+    s = _run_bubbles(args.source, args.out, args, args.quiet, args.frames)
     last = s.stats[-1]
     log.info(
         "%d frames in %.1f s (velocity: %s); last frame: %d small, %d medium bubbles, "
@@ -170,6 +171,8 @@ def cmd_synthetic(args) -> int:
 
     if args.frames < 1:
         raise ValueError(f"--frames {args.frames}: expected at least 1 frame")
+    if not args.fps > 0:
+        raise ValueError(f"--fps {args.fps}: expected a number of frames per second > 0")
     bar = _Progress(not args.quiet, "synthetic flow")
     try:
         write_swirl_cache(args.out, args.frames, args.fps, not args.no_obstacle, progress=bar)

@@ -42,6 +42,8 @@ def load_params(path: str | os.PathLike, overrides: dict | None = None) -> Euler
         raise ConfigError(f"{path}: no such config file") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    except OSError as e:  # a directory, no permission, ...
+        raise ConfigError(f"{path}: cannot read config file ({e.strerror or e})") from None
     if "bubbles" in data:
         extra = sorted(set(data) - {"bubbles"})
         if extra:
@@ -49,6 +51,8 @@ def load_params(path: str | os.PathLike, overrides: dict | None = None) -> Euler
                 f"{path}: unknown top-level keys {extra}; put parameters in [bubbles]"
             )
         data = data["bubbles"]
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: bubbles = {data!r}; expected a [bubbles] table")
     return params_from_dict(data, str(path), overrides)
 
 
@@ -69,6 +73,8 @@ def params_from_dict(
             )
         values[key] = value
     values.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    if values.get("seed", 0) < 0:  # numpy's own message would not name the seed
+        raise ConfigError(f"{where}: seed = {values['seed']}: expected an integer >= 0")
     try:
         return EulerianParams(**values)
     except ValueError as e:

@@ -39,6 +39,10 @@ def frame_name(index: int, ext: str) -> str:
     return f"frame_{index:06d}.{ext}"
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same directory and a rename."""
     path = Path(path)
@@ -47,6 +51,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give what open() would
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -66,6 +71,7 @@ def bubbles_ply_bytes(bubbles: dict[str, np.ndarray], time: float) -> bytes:
             (n,) int, ``birth`` (n,) s.
         time: Time of the frame, s (the age is ``time - birth``).
     """
+    time = float(time)  # a numpy scalar's repr ("np.float64(...)") would not read back
     n = int(bubbles["id"].shape[0])
     if n and int(bubbles["id"].max()) > np.iinfo(np.uint32).max:
         raise OverflowError("bubble ids beyond 2^32 - 1 do not fit the PLY 'uint' property")

@@ -1,0 +1,189 @@
+"""OpenFOAM cases (shared/data): values as foamlib reads them, mapping by cell centres, the
+bubble model on real data, resampling of graded meshes, and clear errors on bad input."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from foamlib import FoamFile
+
+from vfbubbles import EulerianParams, FrameError, run_eulerian
+from vfbubbles.readers.mesh import BoxMesh, Resampler, resample_grid
+from vfbubbles.readers.openfoam import OpenFOAMCase
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "openfoam"
+CASES = ["bubbleColumn2D", "bubbleColumn3D"]
+needs_data = pytest.mark.skipif(
+    not DATA.is_dir(), reason="shared/data/openfoam is not beside the repo"
+)
+
+
+def internal(path: Path) -> np.ndarray:
+    return np.asarray(FoamFile(path)["internalField"], dtype=np.float64)
+
+
+@pytest.fixture(scope="module", params=CASES)
+def case(request):
+    return OpenFOAMCase(DATA / request.param)
+
+
+@needs_data
+def test_phases_solver_and_mapping_by_cell_centres(case):
+    assert case.solver == "twoPhaseEulerFoam"
+    assert case.phases.names == ("air", "water") and case.phases.gas_name == "air"
+    assert case.mesh_kind == "uniform"
+    assert case.grid.boundary["y+"] == "open" and case.grid.boundary["y-"] == "open"
+    assert case.grid.boundary["x-"] == "wall"
+    c = internal(case.path / "0" / "C")
+    centres = case.grid.cell_centres().reshape(-1, 3)
+    np.testing.assert_allclose(centres, c[case._perm], atol=1e-6)
+
+
+@needs_data
+def test_values_equal_foamlibs_own_reading(case):
+    for index in (1, len(case) - 1):
+        f = case.frame(index)
+        d = case._time_dirs[index][1]
+        perm = case._perm
+        air = internal(d / "alpha.air")
+        np.testing.assert_array_equal(f.cell_alpha_g.reshape(-1), air[perm])
+        np.testing.assert_array_equal(f.cell_u_gas.reshape(-1, 3), internal(d / "U.air")[perm])
+        np.testing.assert_array_equal(f.cell_u_liquid.reshape(-1, 3), internal(d / "U.water")[perm])
+        p = internal(d / "p")
+        rho_w = 1027.0 + p / (3000.0 * internal(d / "T.water"))  # perfectFluid, constant/
+        rho_a = p * 28.9 / (8314.47 * internal(d / "T.air"))  # perfectGas
+        water = internal(d / "alpha.water") if (d / "alpha.water").is_file() else 1 - air
+        c_g = air * rho_a / (air * rho_a + water * rho_w)
+        np.testing.assert_allclose(f.cell_c_g.reshape(-1), c_g[perm], rtol=1e-12)
+        assert f.time == pytest.approx(float(d.name))
+
+
+@needs_data
+def test_missing_water_fraction_is_derived_and_uniform_fields_broadcast():
+    case = OpenFOAMCase(DATA / "bubbleColumn2D")
+    assert not (case.path / "0" / "alpha.water").exists()
+    f = case.frame(0)  # p and T.* are uniform in 0/
+    assert np.all(np.isfinite(f.cell_c_g))
+
+
+@needs_data
+@pytest.mark.parametrize("name", CASES)
+def test_bubble_model_on_frames_10_to_20(name):
+    case = OpenFOAMCase(DATA / name)
+    frames = [(i, case.frame(i)) for i in range(10, min(20, len(case)))]
+    for params, bound in ((EulerianParams(), 1e-2), (EulerianParams(min_volume=0.0), 1e-9)):
+        steps: list[float] = []
+        results = list(
+            run_eulerian(case.grid, frames, params, on_step=lambda f, r, s=steps: s.append(r))
+        )
+        assert max(steps) < bound
+        assert all(r.stats["eq1_residual"] < bound for r in results)
+        assert all(np.isfinite(r.stats["eq1_residual_output"]) for r in results)
+        assert results[-1].stats["n_small"] + results[-1].stats["n_medium"] > 100
+
+
+def test_resampling_a_graded_mesh_conserves_gas_volume():
+    rng = np.random.default_rng(2)
+    edges = [np.cumsum(np.r_[0, rng.uniform(0.5, 2.0, n)]) * 0.01 for n in (7, 9, 5)]  # graded
+    lo = np.stack(np.meshgrid(*[e[:-1] for e in edges], indexing="ij"), -1).reshape(-1, 3)
+    hi = np.stack(np.meshgrid(*[e[1:] for e in edges], indexing="ij"), -1).reshape(-1, 3)
+    mesh = BoxMesh(lo, hi)
+    alpha = rng.uniform(size=mesh.n_cells)
+    for cell_size in (None, 0.007, 0.013):
+        r = Resampler(mesh, resample_grid(mesh, cell_size))
+        before = (alpha * mesh.volumes).sum()
+        after = (r.volume_fraction(alpha) * r.grid.cell_volume).sum()
+        assert after == pytest.approx(before, rel=1e-9)
+        assert not r.solid.any()
+        # a constant field stays constant
+        np.testing.assert_allclose(r.volume_fraction(np.full(mesh.n_cells, 0.3)), 0.3, rtol=1e-12)
+        np.testing.assert_allclose(r.mean(np.full((mesh.n_cells, 3), 2.0)), 2.0, rtol=1e-12)
+
+
+def test_cells_outside_a_mesh_with_a_hole_are_solid():
+    edges = np.arange(5) * 0.1
+    lo = np.stack(np.meshgrid(edges[:-1], edges[:-1], edges[:1], indexing="ij"), -1).reshape(-1, 3)
+    keep = ~((lo[:, 0] == 0.1) & (lo[:, 1] == 0.1))  # cut out one cell: an obstacle
+    mesh = BoxMesh(lo[keep], lo[keep] + 0.1)
+    r = Resampler(mesh, resample_grid(mesh))
+    assert r.solid.sum() == 1 and r.solid[1, 1, 0]
+    alpha = np.full(mesh.n_cells, 0.4)
+    assert (r.volume_fraction(alpha) * r.grid.cell_volume).sum() == pytest.approx(
+        (alpha * mesh.volumes).sum(), rel=1e-12
+    )
+
+
+@pytest.fixture
+def small_case(tmp_path):
+    """A writable copy of the 2D case with three times."""
+    if not DATA.is_dir():
+        pytest.skip("shared/data/openfoam is not beside the repo")
+    src = DATA / "bubbleColumn2D"
+    dst = tmp_path / "case"
+    dst.mkdir()
+    for name in ("constant", "system", "0", "5", "10"):
+        shutil.copytree(src / name, dst / name)
+    for p in dst.rglob("*"):
+        p.chmod(0o755 if p.is_dir() else 0o644)
+    return dst
+
+
+@needs_data
+def test_graded_openfoam_mesh_is_resampled_conservatively(small_case):
+    f = FoamFile(small_case / "constant" / "polyMesh" / "points")
+    p = np.asarray(f[None]).copy()
+    p[:, 1] = p[:, 1] ** 1.5  # grade the cells along y; they stay boxes
+    f[None] = p
+    (small_case / "0" / "C").unlink()
+    case = OpenFOAMCase(small_case)
+    assert case.mesh_kind == "resampled"
+    alpha = internal(small_case / "5" / "alpha.air")
+    before = (alpha * case._mesh.volumes).sum()
+    after = (case.frame(1).cell_alpha_g * case.grid.cell_volume).sum()
+    assert after == pytest.approx(before, rel=1e-9)
+
+
+@needs_data
+def test_bad_input_is_named(small_case):
+    case = OpenFOAMCase(small_case)
+    with pytest.raises(FrameError, match="no frame 7"):
+        case.frame(7)
+    with pytest.raises(FrameError, match="not a phase"):
+        OpenFOAMCase(small_case, gas="nitrogen")
+    (small_case / "5" / "U.water").unlink()
+    with pytest.raises(FrameError, match=r"5/U.water: field U.water is missing"):
+        OpenFOAMCase(small_case).frame(1)
+    text = (small_case / "10" / "alpha.air").read_text()
+    (small_case / "10" / "alpha.air").write_text(text[: len(text) // 2])  # truncated
+    with pytest.raises(FrameError, match=r"10/alpha.air: truncated or corrupt"):
+        OpenFOAMCase(small_case).frame(2)
+
+
+@needs_data
+def test_nan_and_out_of_range_fractions_say_where_and_how_many(small_case):
+    path = small_case / "5" / "alpha.air"
+    ff = FoamFile(path)
+    a = np.asarray(ff["internalField"]).copy()
+    a[[3, 9]] = np.nan
+    ff["internalField"] = a
+    with pytest.raises(FrameError, match=r"alpha.air has 2 non-finite values \(first at cell 3\)"):
+        OpenFOAMCase(small_case).frame(1)
+    a[[3, 9]] = 0.2
+    a[[4, 5, 6]] = 1.5
+    ff["internalField"] = a
+    with pytest.raises(FrameError, match=r"alpha.air: 3 values outside \[0, 1\].*first at cell 4"):
+        OpenFOAMCase(small_case).frame(1)
+
+
+@needs_data
+def test_non_box_mesh_is_refused_clearly(small_case):
+    f = FoamFile(small_case / "constant" / "polyMesh" / "points")
+    p = np.asarray(f[None]).copy()
+    p[30, 0] += 0.002  # skew one interior point: its cells are no longer boxes
+    f[None] = p
+    (small_case / "0" / "C").unlink()
+    with pytest.raises(FrameError, match="not axis-aligned boxes"):
+        OpenFOAMCase(small_case)
