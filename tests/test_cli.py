@@ -189,7 +189,7 @@ def write_text(path: Path, text: str) -> Path:
 # (name, argv after "bubbles" with SRC/OUT/DIR placeholders, config text, words the message names)
 BAD_INPUTS = [
     ("missing source", ["DIR/nothing.zarr"], None, ["nothing.zarr", "no such file"]),
-    ("plain folder", ["DIR"], None, ["not a vfbubbles frame cache"]),
+    ("plain folder", ["DIR"], None, ["not a frame sequence vfbubbles reads", "OpenFOAM case"]),
     ("frames not numbers", ["SRC", "--frames", "a:b"], None, ["'a:b'", "START:STOP"]),
     ("frames select nothing", ["SRC", "--frames", "50:60"], None, ["select no frame"]),
     ("frames with a step", ["SRC", "--frames", "::2"], None, ["step"]),

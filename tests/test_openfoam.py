@@ -187,3 +187,30 @@ def test_non_box_mesh_is_refused_clearly(small_case):
     (small_case / "0" / "C").unlink()
     with pytest.raises(FrameError, match="not axis-aligned boxes"):
         OpenFOAMCase(small_case)
+
+
+@needs_data
+def test_cli_on_an_openfoam_case_matches_the_api_and_info_describes_it(tmp_path, capsys):
+    from vfbubbles.cli import main
+    from vfbubbles.pipeline import add_bubbles
+
+    src = DATA / "bubbleColumn2D"
+    assert main(["bubbles", str(src), "--out", str(tmp_path / "cli"), "--times", "5:7", "-q"]) == 0
+    add_bubbles(src, tmp_path / "api", times=slice(5.0, 7.0))
+    names = sorted(p.name for p in (tmp_path / "cli" / "bubbles").iterdir())
+    assert names == [f"frame_{i:06d}.ply" for i in (10, 11, 12, 13)]  # t = 5, 5.5, 6, 6.5
+    for name in [*(f"bubbles/{n}" for n in names), "stats.csv"]:
+        assert (tmp_path / "cli" / name).read_bytes() == (tmp_path / "api" / name).read_bytes()
+    capsys.readouterr()
+    assert main(["info", str(src)]) == 0
+    text = capsys.readouterr().out
+    for want in ("twoPhaseEulerFoam", "gas: air", "perfectGas", "perfectFluid", "(25, 75, 1)",
+                 "41: 0 .. 20 s", "alpha.water"):  # fmt: skip
+        assert want in text
+    assert main(["bubbles", str(src), "--out", str(tmp_path / "bad"), "--gas", "helium", "-q"]) == 2
+    assert "not a phase" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
+    assert (
+        main(["bubbles", str(src), "--out", str(tmp_path / "bad"), "--times", "30:40", "-q"]) == 2
+    )
+    assert "select no frame" in capsys.readouterr().err

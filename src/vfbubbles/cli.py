@@ -46,6 +46,15 @@ def _bubble_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _source_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("source")
+    g.add_argument(
+        "--gas", metavar="NAME", help="gas phase of an OpenFOAM case (default: the lighter phase)"
+    )
+    g.add_argument("--cell-size", type=float, metavar="M", help="resample onto a uniform grid of this cell size, m "
+                   "(default: a uniform mesh is mapped exactly, others resampled at their smallest cell)")  # fmt: skip
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``vfbubbles`` (documented by ``--help``)."""
     top = argparse.ArgumentParser(
@@ -64,10 +73,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("bubbles", parents=[verbosity], help="add bubbles to a stored simulation",
-                       description="Run the Eulerian bubble model (paper Sec. 4.2) on a frame cache and "
-                       "write OUT/bubbles/frame_NNNNNN.ply, OUT/stats.csv and OUT/run.json.")  # fmt: skip
-    b.add_argument("source", type=Path, help="a vfbubbles frame cache (Zarr folder)")
+                       description="Run the Eulerian bubble model (paper Sec. 4.2) on a stored grid "
+                       "simulation and write OUT/bubbles/frame_NNNNNN.ply, OUT/stats.csv and OUT/run.json.")  # fmt: skip
+    b.add_argument(
+        "source", type=Path, help="a vfbubbles frame cache (Zarr folder) or an OpenFOAM case folder"
+    )
     b.add_argument("--out", type=Path, required=True, help="output folder")
+    b.add_argument(
+        "--times",
+        metavar="START:STOP",
+        help="frames with START <= time < STOP (seconds; either end may be left out)",
+    )
     b.add_argument(
         "--frames",
         metavar="START:STOP",
@@ -76,7 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--resume", action="store_true", help="continue an interrupted run into the same OUT"
     )
+    _source_options(b)
     _bubble_options(b)
+
+    i = sub.add_parser("info", parents=[verbosity], help="what a source holds and what the bubble model will use",
+                       description="Print the solver, phases and densities, mesh kind and size, fields, "
+                       "times, and what the bubble model will use.")  # fmt: skip
+    i.add_argument("source", type=Path, help="a vfbubbles frame cache or an OpenFOAM case folder")
+    _source_options(i)
 
     s = sub.add_parser("synthetic", parents=[verbosity], help="write the synthetic swirling bubbly flow as a frame cache",
                        description="A 20 x 20 x 100 swirling bubbly column (gas fraction near 0.3, a box obstacle, "
@@ -141,14 +164,17 @@ class _Progress:
 
 
 def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None = None):
-    from .pipeline import add_bubbles, parse_slice
+    from .pipeline import add_bubbles, parse_slice, parse_time_range
 
     # ``frames`` is the START:STOP text of 'bubbles'; 'demo' has an int --frames (a count) of its own
     frames = parse_slice(frames) if frames else None
+    times = getattr(args, "times", None)
+    times = parse_time_range(times) if times else None
     bar = _Progress(not quiet, "bubbles")
     try:
-        return add_bubbles(source, out, _params(args), frames=frames,
-                           resume=getattr(args, "resume", False), progress=bar)  # fmt: skip
+        return add_bubbles(source, out, _params(args), frames=frames, times=times,
+                           resume=getattr(args, "resume", False), progress=bar,
+                           gas=getattr(args, "gas", None), cell_size=getattr(args, "cell_size", None))  # fmt: skip
     finally:
         bar.close()
 
@@ -163,6 +189,16 @@ def cmd_bubbles(args) -> int:
         len(s.frames), time.perf_counter() - t0, s.velocity, last["n_small"], last["n_medium"],
         last["eq1_residual"], s.out, s.out,
     )  # fmt: skip
+    return 0
+
+
+def cmd_info(args) -> int:
+    from .readers import describe, open_source
+
+    src = open_source(args.source, gas=args.gas, cell_size=args.cell_size)
+    lines = describe(src)
+    width = max(len(k) for k, _ in lines)
+    print("\n".join(f"{k:>{width}}: {v}" for k, v in lines))
     return 0
 
 
@@ -240,6 +276,7 @@ def cmd_demo(args) -> int:
 
 
 COMMANDS = {
+    "info": cmd_info,
     "bubbles": cmd_bubbles,
     "synthetic": cmd_synthetic,
     "demo": cmd_demo,
@@ -251,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point: returns the exit status (0 ok, 2 bad input or options)."""
     args = build_parser().parse_args(argv)
     level = logging.ERROR if args.quiet else logging.DEBUG if args.verbose else logging.INFO
-    logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
+    logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr, force=True)
     from .frames import FrameError
 
     try:

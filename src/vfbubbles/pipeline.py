@@ -23,7 +23,6 @@ import numpy as np
 
 from . import __version__
 from .bubbles import Bubbles
-from .cache import FrameCache, is_cache
 from .eulerian import (
     STATS_COLUMNS,
     EulerianBubbleModel,
@@ -32,6 +31,7 @@ from .eulerian import (
     run_eulerian,
 )
 from .frames import FrameError
+from .readers import open_source
 from .writers import StatsCsv, atomic_write_bytes, frame_name, write_bubbles_ply
 
 log = logging.getLogger("vfbubbles")
@@ -54,25 +54,49 @@ class RunSummary:
     velocity: str
 
 
-def open_source(source: str | os.PathLike) -> FrameCache:
-    """Open a frame sequence for the bubble model; a clear error when it is not one we read."""
-    path = Path(source)
-    if not path.exists():
-        raise FrameError(f"{path}: no such file or directory")
-    if not is_cache(path):
-        raise FrameError(
-            f"{path}: not a vfbubbles frame cache (a Zarr folder written by vfbubbles, e.g. by "
-            "'vfbubbles synthetic'); other formats are not read yet"
-        )
-    return FrameCache.open(path)
+def select_frames(
+    indices: np.ndarray,
+    times: np.ndarray,
+    frames: slice | None = None,
+    by_time: slice | None = None,
+) -> list[int]:
+    """The frame indices picked by a Python slice over the stored frames, and/or by a time range.
 
-
-def select_frames(indices: np.ndarray, frames: slice | None) -> list[int]:
-    """The frame indices a Python slice picks out of the available ones, in order."""
-    picked = [int(i) for i in indices[frames if frames is not None else slice(None)]]
+    Args:
+        indices: Stored frame indices, in time order.
+        times: Their times, s.
+        frames: Slice over the positions of the stored frames (``5:8``: the 6th to 8th).
+        by_time: ``start:stop`` in seconds: frames with ``start <= t < stop`` (either end open).
+    """
     if frames is not None and frames.step not in (None, 1):
-        raise ValueError(f"frames {frames}: a step is not supported, the model needs every frame")
-    return picked
+        raise ValueError(
+            f"frames {_fmt_slice(frames)}: a step is not supported, the model needs every frame"
+        )
+    pos = np.arange(len(indices))[frames if frames is not None else slice(None)]
+    if by_time is not None:
+        t = np.asarray(times)[pos]
+        keep = np.ones(t.size, bool)
+        if by_time.start is not None:
+            keep &= t >= by_time.start
+        if by_time.stop is not None:
+            keep &= t < by_time.stop
+        pos = pos[keep]
+    return [int(indices[p]) for p in pos]
+
+
+def _fmt_slice(s: slice) -> str:
+    a = "" if s.start is None else f"{s.start:g}"
+    b = "" if s.stop is None else f"{s.stop:g}"
+    return f"{a}:{b}"
+
+
+def parse_time_range(text: str) -> slice:
+    """``"2.5:5"`` -> ``slice(2.5, 5.0)`` (seconds, start included, stop excluded)."""
+    try:
+        a, b = text.split(":")
+        return slice(float(a) if a.strip() else None, float(b) if b.strip() else None)
+    except ValueError:
+        raise ValueError(f"times {text!r}: expected START:STOP in seconds, e.g. 2.5:5") from None
 
 
 def parse_slice(text: str) -> slice:
@@ -99,31 +123,43 @@ def add_bubbles(
     frames: slice | None = None,
     resume: bool = False,
     progress: Callable[[int, int, dict], None] | None = None,
+    times: slice | None = None,
+    gas: str | None = None,
+    cell_size: float | None = None,
 ) -> RunSummary:
     """Run the Eulerian bubble model on a stored grid sequence and write its outputs.
 
     Args:
-        source: A vfbubbles frame cache.
+        source: A vfbubbles frame cache or an OpenFOAM case (see ``vfbubbles.readers``).
         out: Output folder (created).
         params: Model parameters; defaults when None.
         frames: Which of the available frames, as a Python slice over their positions.
         resume: Continue after the last finished frame of an earlier run into ``out`` with the
             same source, parameters and frames; start afresh when there is none.
         progress: Called after each frame with ``(done, total, stats_row)``.
+        times: Keep the frames with ``times.start <= t < times.stop`` (s).
+        gas: Gas phase name (OpenFOAM); default the lighter phase.
+        cell_size: Resample onto a uniform grid of this cell size, m (see ``open_source``).
 
     Returns:
         A ``RunSummary``.
     """
     params = params or EulerianParams()
-    cache = open_source(source)
+    cache = open_source(source, gas=gas, cell_size=cell_size)
     if cache.kind != "grid":
         raise FrameError(
             f"{source}: holds {cache.kind} frames; the Lagrangian model is not built yet"
         )
     grid = cache.grid
-    picked = select_frames(cache.indices, frames)
+    picked = select_frames(cache.indices, cache.times, frames, times)
     if not picked:
-        raise FrameError(f"{source}: frames {frames} select no frame of the {len(cache)} present")
+        what = " and ".join(
+            f"{name} {_fmt_slice(s)}" for name, s in (("frames", frames), ("times", times)) if s
+        )
+        raise FrameError(
+            f"{source}: {what} select no frame of the {len(cache)} present "
+            f"(times {cache.times[0]:g} .. {cache.times[-1]:g} s)"
+        )
     out = Path(out)
     first = cache.frame(picked[0])
     use_gas = resolve_velocity(params, first, f"{source} frame {picked[0]}")
@@ -131,6 +167,9 @@ def add_bubbles(
         "vfbubbles": __version__,
         "model": "eulerian",
         "source": str(Path(source).resolve()),
+        "source_kind": type(cache).__name__,
+        "gas": cache.phases.gas_name,
+        "cell_size": grid.cell_size.tolist(),
         "frames": picked,
         "params": params.to_dict(),
         "velocity": "gas" if use_gas else "liquid",
@@ -148,6 +187,8 @@ def add_bubbles(
         previous = (done, cache.frame(done))
         log.info("resuming after frame %d: %d frames left", done, len(todo))
     out.mkdir(parents=True, exist_ok=True)
+    if previous is None:
+        _remove_stale(out, picked)
     atomic_write_bytes(out / "run.json", (json.dumps(run, indent=2) + "\n").encode())
 
     def lazily():
@@ -165,6 +206,15 @@ def add_bubbles(
         if progress:
             progress(len(stats.rows), len(picked), result.stats)
     return RunSummary(out, written, stats.rows, run["velocity"])
+
+
+def _remove_stale(out: Path, picked: list[int]) -> None:
+    """A fresh run replaces an earlier run's bubble files: drop frames it will not write."""
+    keep = {frame_name(i, "ply") for i in picked}
+    for f in (out / "bubbles").glob("frame_*.ply"):
+        if f.name not in keep:
+            f.unlink()
+    (out / ".state" / "checkpoint.npz").unlink(missing_ok=True)
 
 
 def _save_checkpoint(path: Path, run: dict, model: EulerianBubbleModel, index: int, rows) -> None:
