@@ -48,6 +48,8 @@ def _bubble_options(p: argparse.ArgumentParser) -> None:
 
 def _source_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("source")
+    g.add_argument("--map", metavar="NAME=FIELD,...", help="field names the reader cannot guess (VTK, EnSight): "
+                   "alpha_g, c_g, u_liquid, u_gas, rho_gas, rho_liquid, solid")  # fmt: skip
     g.add_argument(
         "--gas", metavar="NAME", help="gas phase of an OpenFOAM case (default: the lighter phase)"
     )
@@ -165,6 +167,7 @@ class _Progress:
 
 def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None = None):
     from .pipeline import add_bubbles, parse_slice, parse_time_range
+    from .readers import parse_map
 
     # ``frames`` is the START:STOP text of 'bubbles'; 'demo' has an int --frames (a count) of its own
     frames = parse_slice(frames) if frames else None
@@ -174,7 +177,8 @@ def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None 
     try:
         return add_bubbles(source, out, _params(args), frames=frames, times=times,
                            resume=getattr(args, "resume", False), progress=bar,
-                           gas=getattr(args, "gas", None), cell_size=getattr(args, "cell_size", None))  # fmt: skip
+                           gas=getattr(args, "gas", None), cell_size=getattr(args, "cell_size", None),
+                           field_map=parse_map(getattr(args, "map", None)))  # fmt: skip
     finally:
         bar.close()
 
@@ -193,9 +197,11 @@ def cmd_bubbles(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .readers import describe, open_source
+    from .readers import describe, open_source, parse_map
 
-    src = open_source(args.source, gas=args.gas, cell_size=args.cell_size)
+    src = open_source(
+        args.source, gas=args.gas, cell_size=args.cell_size, field_map=parse_map(args.map)
+    )
     lines = describe(src)
     width = max(len(k) for k, _ in lines)
     print("\n".join(f"{k:>{width}}: {v}" for k, v in lines))

@@ -126,6 +126,7 @@ def add_bubbles(
     times: slice | None = None,
     gas: str | None = None,
     cell_size: float | None = None,
+    field_map: dict[str, str] | None = None,
 ) -> RunSummary:
     """Run the Eulerian bubble model on a stored grid sequence and write its outputs.
 
@@ -140,12 +141,13 @@ def add_bubbles(
         times: Keep the frames with ``times.start <= t < times.stop`` (s).
         gas: Gas phase name (OpenFOAM); default the lighter phase.
         cell_size: Resample onto a uniform grid of this cell size, m (see ``open_source``).
+        field_map: Field names for sources that cannot guess them (see ``open_source``).
 
     Returns:
         A ``RunSummary``.
     """
     params = params or EulerianParams()
-    cache = open_source(source, gas=gas, cell_size=cell_size)
+    cache = open_source(source, gas=gas, cell_size=cell_size, field_map=field_map)
     if cache.kind != "grid":
         raise FrameError(
             f"{source}: holds {cache.kind} frames; the Lagrangian model is not built yet"
@@ -170,6 +172,7 @@ def add_bubbles(
         "source_kind": type(cache).__name__,
         "gas": cache.phases.gas_name,
         "cell_size": grid.cell_size.tolist(),
+        "field_map": field_map,
         "frames": picked,
         "params": params.to_dict(),
         "velocity": "gas" if use_gas else "liquid",

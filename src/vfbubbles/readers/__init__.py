@@ -19,13 +19,40 @@ from ..frames import FrameError
 SOURCE_KINDS = ("vfbubbles cache", "OpenFOAM case")
 
 
-def open_source(path: str | os.PathLike, gas: str | None = None, cell_size: float | None = None):
+#: Names ``--map`` accepts: what the bubble model needs from a source.
+MAP_KEYS = ("alpha_g", "c_g", "u_liquid", "u_gas", "rho_gas", "rho_liquid", "solid")
+
+
+def parse_map(text: str | None) -> dict[str, str] | None:
+    """``"alpha_g=alpha.air,u_liquid=U.water"`` -> ``{"alpha_g": "alpha.air", ...}``, checked."""
+    if not text:
+        return None
+    out = {}
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not key or not value:
+            raise ValueError(f"--map {text!r}: expected NAME=FIELD pairs separated by commas")
+        if key not in MAP_KEYS:
+            raise ValueError(f"--map: unknown name {key!r}; expected one of {list(MAP_KEYS)}")
+        out[key] = value
+    return out
+
+
+def open_source(
+    path: str | os.PathLike,
+    gas: str | None = None,
+    cell_size: float | None = None,
+    field_map: dict[str, str] | None = None,
+):
     """Open a frame sequence for the bubble model.
 
     Args:
         path: A vfbubbles cache or an OpenFOAM case folder.
         gas: Name of the gas phase where the source has several candidates (OpenFOAM); default:
             the lighter phase.
+        field_map: For sources whose field names cannot be guessed (VTK, EnSight): which stored
+            field is each of ``MAP_KEYS``.
         cell_size: Resample onto a uniform grid of this cell size (m) even when the mesh is
             uniform; default: map a uniform mesh exactly, resample others at their smallest cell.
 
@@ -39,11 +66,15 @@ def open_source(path: str | os.PathLike, gas: str | None = None, cell_size: floa
     if not p.exists():
         raise FrameError(f"{p}: no such file or directory")
     if is_cache(p):
-        for name, value in (("--gas", gas), ("--cell-size", cell_size)):
+        for name, value in (("--gas", gas), ("--cell-size", cell_size), ("--map", field_map)):
             if value is not None:
                 raise FrameError(f"{p}: {name} applies to OpenFOAM cases, not to a vfbubbles cache")
         return FrameCache.open(p)
     if is_openfoam_case(p):
+        if field_map:
+            raise FrameError(
+                f"{p}: --map applies to VTK and EnSight sources; OpenFOAM fields are named by phase"
+            )
         return OpenFOAMCase(p, gas=gas, cell_size=cell_size)
     raise FrameError(
         f"{p}: not a frame sequence vfbubbles reads; expected one of: {', '.join(SOURCE_KINDS)}"
