@@ -214,3 +214,78 @@ def test_cli_on_an_openfoam_case_matches_the_api_and_info_describes_it(tmp_path,
         main(["bubbles", str(src), "--out", str(tmp_path / "bad"), "--times", "30:40", "-q"]) == 2
     )
     assert "select no frame" in capsys.readouterr().err
+
+
+def _vof_case(small_case: Path, rho_line: str) -> Path:
+    """An interFoam-style case on the 2D mesh: alpha.water and one mixture U."""
+    (small_case / "constant" / "phaseProperties").unlink()
+    (small_case / "constant" / "transportProperties").write_text(
+        "FoamFile { version 2.0; format ascii; class dictionary; object transportProperties; }\n"
+        "phases (water air);\n"
+        f"water {{ transportModel Newtonian; nu 1e-06; {rho_line.format(1000)} }}\n"
+        f"air {{ transportModel Newtonian; nu 1.48e-05; {rho_line.format(1)} }}\n"
+        "sigma 0.07;\n"
+    )
+    cd = small_case / "system" / "controlDict"
+    cd.write_text(cd.read_text().replace("twoPhaseEulerFoam", "interFoam"))
+    for d in ("0", "5", "10"):
+        t = small_case / d
+        (t / "U.water").rename(t / "U")
+        for name in ("alpha.air", "U.air", "T.air", "T.water", "p", "C"):
+            (t / name).unlink(missing_ok=True)
+        if not (t / "alpha.water").exists():
+            (t / "alpha.water").write_text((small_case / "5" / "alpha.water").read_text())
+    return small_case
+
+
+@needs_data
+@pytest.mark.parametrize("rho_line", ["rho {};", "rho [1 -3 0 0 0 0 0] {};"])
+def test_interfoam_case_gas_is_one_minus_alpha_and_one_velocity(small_case, rho_line):
+    case = OpenFOAMCase(_vof_case(small_case, rho_line))
+    assert case.phases.names == ("water", "air") and case.phases.gas_name == "air"
+    np.testing.assert_allclose(case.phases.rest_density, [1000.0, 1.0])
+    f = case.frame(1)
+    water = internal(small_case / "5" / "alpha.water")[case._perm]
+    np.testing.assert_allclose(f.cell_alpha_g.reshape(-1), 1 - water, atol=1e-15)
+    c_g = (1 - water) * 1.0 / ((1 - water) * 1.0 + water * 1000.0)
+    np.testing.assert_allclose(f.cell_c_g.reshape(-1), c_g, rtol=1e-12)
+    assert f.cell_u_gas is None
+    np.testing.assert_array_equal(
+        f.cell_u_liquid.reshape(-1, 3), internal(small_case / "5" / "U")[case._perm]
+    )
+    assert "one mixture velocity" in dict(case.describe())["solver"]
+
+
+@needs_data
+def test_multiphase_case_with_three_phases(small_case):
+    pp = small_case / "constant" / "phaseProperties"
+    pp.write_text(pp.read_text().replace("phases (air water);", "phases (air water oil);"))
+    th = small_case / "constant" / "thermophysicalProperties.water"
+    (small_case / "constant" / "thermophysicalProperties.oil").write_text(
+        th.read_text().replace("perfectFluid", "rhoConst").replace("rho0", "rho")
+        .replace("R               3000;", "").replace("1027", "850")
+    )  # fmt: skip
+    for d in ("5", "10"):
+        t = small_case / d
+        air = internal(t / "alpha.air")
+        for name, frac in (("alpha.water", 0.6), ("alpha.oil", 0.4)):
+            ff = FoamFile(t / "alpha.water")
+            text = (t / "alpha.water").read_text()
+            (t / name).write_text(text)
+            FoamFile(t / name)["internalField"] = (1 - air) * frac
+            del ff
+        (t / "U.oil").write_text((t / "U.water").read_text())
+    case = OpenFOAMCase(small_case)
+    assert case.phases.names == ("air", "water", "oil") and case.phases.gas_name == "air"
+    f = case.frame(1)
+    t = small_case / "5"
+    air = internal(t / "alpha.air")
+    p, temp = internal(t / "p"), internal(t / "T.air")
+    rho_a = p * 28.9 / (8314.47 * temp)
+    rho_w = 1027.0 + p / (3000.0 * internal(t / "T.water"))
+    c_g = air * rho_a / (air * rho_a + 0.6 * (1 - air) * rho_w + 0.4 * (1 - air) * 850.0)
+    np.testing.assert_allclose(f.cell_c_g.reshape(-1), c_g[case._perm], rtol=1e-9)
+    with pytest.raises(FrameError, match="only one can be derived"):
+        (t / "alpha.water").unlink()
+        (t / "alpha.oil").unlink()
+        case.frame(1)

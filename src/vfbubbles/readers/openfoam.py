@@ -216,6 +216,7 @@ class OpenFOAMCase:
         if self._vof:
             f = const / "transportProperties"
             entry = _read(f, phase)
+            entry = entry.as_dict() if hasattr(entry, "as_dict") else entry
             if not isinstance(entry, dict) or "rho" not in entry:
                 raise FrameError(f"{f}: phase {phase} has no 'rho'")
             return {"type": "rhoConst", "rho": float(_scalar(entry["rho"]))}
