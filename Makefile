@@ -4,9 +4,19 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 
-.PHONY: demo test bench lint clean
+# Debian packages VTK (pyvista) needs to load headless: GL/EGL through Mesa's software renderer.
+SYSPKGS := libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libxrender1
 
-$(STAMP): pyproject.toml
+.PHONY: demo test bench lint clean sysdeps
+
+sysdeps:
+	@if command -v dpkg >/dev/null && ! dpkg -s $(SYSPKGS) >/dev/null 2>&1; then \
+	  echo "installing system packages: $(SYSPKGS)"; \
+	  if [ "$$(id -u)" = 0 ]; then SUDO=; else SUDO=sudo; fi; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $(SYSPKGS) >/dev/null; \
+	fi
+
+$(STAMP): pyproject.toml | sysdeps
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
