@@ -101,3 +101,18 @@ def test_bad_particle_input_is_named(tmp_path):
     (tmp_path / "a.ply").write_bytes((tmp_path / "a.ply").read_bytes()[:300])
     with pytest.raises(FrameError, match=r"a\.ply: not a readable PLY file"):
         ParticleFiles(str(tmp_path / "*.ply"), DENS, smoothing_length=0.1).frame(0)
+
+
+def test_cli_info_reads_a_particle_pattern_and_bubbles_says_what_is_missing(tmp_path, capsys):
+    from vfbubbles.cli import main
+
+    for i in range(2):
+        write_ply(tmp_path / f"frame_{i:04d}.ply", particles(i), time=0.04 * i)
+    pattern = str(tmp_path / "frame_%04d.ply")
+    opts = ["--densities", "water=1000,air=1.2", "--smoothing-length", "0.02"]
+    assert main(["info", pattern, *opts]) == 0
+    text = capsys.readouterr().out
+    assert "2 files" in text and "50 in the first frame" in text and "gas: air" in text
+    assert main(["bubbles", pattern, "--out", str(tmp_path / "out"), "-q", *opts]) == 2
+    assert "Lagrangian model is not built yet" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -51,8 +51,16 @@ def _source_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--map", metavar="NAME=FIELD,...", help="field names the reader cannot guess (VTK, EnSight): "
                    "alpha_g, c_g, u_liquid, u_gas, rho_gas, rho_liquid, solid")  # fmt: skip
     g.add_argument(
-        "--gas", metavar="NAME", help="gas phase of an OpenFOAM case (default: the lighter phase)"
+        "--gas",
+        metavar="NAME",
+        help="gas phase (OpenFOAM, VTK, EnSight; default: the lighter phase)",
     )
+    g.add_argument("--densities", metavar="NAME=KG_M3,...", help="phase densities for data that does not carry "
+                   "them (VTK, EnSight, particle files), e.g. water=1000,air=1.2")  # fmt: skip
+    g.add_argument("--open", metavar="FACES", help="faces where bubbles leave the domain, for data without boundary "
+                   "types (VTK, EnSight), e.g. y-,y+ (default: all walls)")  # fmt: skip
+    g.add_argument("--smoothing-length", type=float, metavar="M", help="SPH kernel radius of particle files "
+                   "without an 'h' field, m")  # fmt: skip
     g.add_argument("--cell-size", type=float, metavar="M", help="resample onto a uniform grid of this cell size, m "
                    "(default: a uniform mesh is mapped exactly, others resampled at their smallest cell)")  # fmt: skip
 
@@ -100,7 +108,11 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", parents=[verbosity], help="what a source holds and what the bubble model will use",
                        description="Print the solver, phases and densities, mesh kind and size, fields, "
                        "times, and what the bubble model will use.")  # fmt: skip
-    i.add_argument("source", type=Path, help="a vfbubbles frame cache or an OpenFOAM case folder")
+    i.add_argument(
+        "source",
+        help="a vfbubbles cache, an OpenFOAM case, a VTK or EnSight file, or a "
+        "particle file pattern (frame_%%04d.ply, *.vtp)",
+    )
     _source_options(i)
 
     s = sub.add_parser("synthetic", parents=[verbosity], help="write the synthetic swirling bubbly flow as a frame cache",
@@ -167,7 +179,7 @@ class _Progress:
 
 def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None = None):
     from .pipeline import add_bubbles, parse_slice, parse_time_range
-    from .readers import parse_map
+    from .readers import parse_densities, parse_faces, parse_map
 
     # ``frames`` is the START:STOP text of 'bubbles'; 'demo' has an int --frames (a count) of its own
     frames = parse_slice(frames) if frames else None
@@ -178,7 +190,9 @@ def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None 
         return add_bubbles(source, out, _params(args), frames=frames, times=times,
                            resume=getattr(args, "resume", False), progress=bar,
                            gas=getattr(args, "gas", None), cell_size=getattr(args, "cell_size", None),
-                           field_map=parse_map(getattr(args, "map", None)))  # fmt: skip
+                           field_map=parse_map(getattr(args, "map", None)),
+                           densities=parse_densities(getattr(args, "densities", None)),
+                           open_faces=parse_faces(getattr(args, "open", None)))  # fmt: skip
     finally:
         bar.close()
 
@@ -197,11 +211,13 @@ def cmd_bubbles(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .readers import describe, open_source, parse_map
+    from .readers import describe, open_source, parse_densities, parse_faces, parse_map
 
     src = open_source(
-        args.source, gas=args.gas, cell_size=args.cell_size, field_map=parse_map(args.map)
-    )
+        args.source, gas=args.gas, cell_size=args.cell_size, field_map=parse_map(args.map),
+        densities=parse_densities(args.densities), open_faces=parse_faces(args.open),
+        smoothing_length=args.smoothing_length,
+    )  # fmt: skip
     lines = describe(src)
     width = max(len(k) for k, _ in lines)
     print("\n".join(f"{k:>{width}}: {v}" for k, v in lines))

@@ -127,11 +127,14 @@ def add_bubbles(
     gas: str | None = None,
     cell_size: float | None = None,
     field_map: dict[str, str] | None = None,
+    densities: dict[str, float] | None = None,
+    open_faces: list[str] | None = None,
 ) -> RunSummary:
     """Run the Eulerian bubble model on a stored grid sequence and write its outputs.
 
     Args:
-        source: A vfbubbles frame cache or an OpenFOAM case (see ``vfbubbles.readers``).
+        source: A vfbubbles frame cache, an OpenFOAM case, or a VTK or EnSight file (see
+            ``vfbubbles.readers``).
         out: Output folder (created).
         params: Model parameters; defaults when None.
         frames: Which of the available frames, as a Python slice over their positions.
@@ -142,12 +145,21 @@ def add_bubbles(
         gas: Gas phase name (OpenFOAM); default the lighter phase.
         cell_size: Resample onto a uniform grid of this cell size, m (see ``open_source``).
         field_map: Field names for sources that cannot guess them (see ``open_source``).
+        densities: Phase densities for sources without them, kg/m^3 (see ``open_source``).
+        open_faces: Open domain faces for sources without boundary types (see ``open_source``).
 
     Returns:
         A ``RunSummary``.
     """
     params = params or EulerianParams()
-    cache = open_source(source, gas=gas, cell_size=cell_size, field_map=field_map)
+    cache = open_source(
+        source,
+        gas=gas,
+        cell_size=cell_size,
+        field_map=field_map,
+        densities=densities,
+        open_faces=open_faces,
+    )
     if cache.kind != "grid":
         raise FrameError(
             f"{source}: holds {cache.kind} frames; the Lagrangian model is not built yet"
@@ -173,6 +185,8 @@ def add_bubbles(
         "gas": cache.phases.gas_name,
         "cell_size": grid.cell_size.tolist(),
         "field_map": field_map,
+        "densities": densities,
+        "open_faces": open_faces,
         "frames": picked,
         "params": params.to_dict(),
         "velocity": "gas" if use_gas else "liquid",

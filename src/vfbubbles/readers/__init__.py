@@ -7,6 +7,7 @@ Every source has the same face: ``kind`` (``"grid"``), ``grid``, ``phases``, ``i
 | --- | --- |
 | a vfbubbles frame cache (Zarr folder) | ``vfbubbles.cache.FrameCache`` |
 | an OpenFOAM case folder | ``vfbubbles.readers.openfoam.OpenFOAMCase`` (foamlib) |
+| a VTK or EnSight file: ``.pvd``, ``.vtu.series`` (any ``.series``), ``.vtu``, ``.vti``, ``.vtk``, ``.vtm``, ``.case``, ... | ``vfbubbles.readers.vtk.VTKSeries`` (pyvista) |
 """
 
 from __future__ import annotations
@@ -16,27 +17,68 @@ from pathlib import Path
 
 from ..frames import FrameError
 
-SOURCE_KINDS = ("vfbubbles cache", "OpenFOAM case")
+SOURCE_KINDS = (
+    "vfbubbles cache",
+    "OpenFOAM case",
+    "VTK or EnSight file (.pvd, .series, .vtu, .vti, .vtk, .vtm, .case)",
+)
 
 
-#: Names ``--map`` accepts: what the bubble model needs from a source.
+#: Names ``--map`` accepts for grid sources: what the bubble model needs from them.
 MAP_KEYS = ("alpha_g", "c_g", "u_liquid", "u_gas", "rho_gas", "rho_liquid", "solid")
+#: Names ``--map`` accepts for particle files (see ``readers.particles``).
+PARTICLE_MAP_KEYS = ("velocity", "velocity_gas", "alpha_g", "mass", "rest_density", "id", "h")
 
 
 def parse_map(text: str | None) -> dict[str, str] | None:
     """``"alpha_g=alpha.air,u_liquid=U.water"`` -> ``{"alpha_g": "alpha.air", ...}``, checked."""
     if not text:
         return None
-    out = {}
+    out: dict[str, str] = {}
     for item in text.split(","):
         key, sep, value = item.partition("=")
         key, value = key.strip(), value.strip()
         if not sep or not key or not value:
             raise ValueError(f"--map {text!r}: expected NAME=FIELD pairs separated by commas")
-        if key not in MAP_KEYS:
-            raise ValueError(f"--map: unknown name {key!r}; expected one of {list(MAP_KEYS)}")
+        if key not in MAP_KEYS and key not in PARTICLE_MAP_KEYS:
+            raise ValueError(
+                f"--map: unknown name {key!r}; expected one of {list(MAP_KEYS)} (grid data) "
+                f"or {list(PARTICLE_MAP_KEYS)} (particle files)"
+            )
         out[key] = value
     return out
+
+
+def parse_densities(text: str | None) -> dict[str, float] | None:
+    """``"water=1000,air=1.2"`` -> ``{"water": 1000.0, "air": 1.2}`` (kg/m^3, > 0)."""
+    if not text:
+        return None
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        try:
+            rho = float(value)
+        except ValueError:
+            rho = -1.0
+        if not sep or not name.strip() or not rho > 0:
+            raise ValueError(
+                f"--densities {text!r}: expected NAME=KG_PER_M3 pairs, e.g. water=1000,air=1.2"
+            )
+        out[name.strip()] = rho
+    return out
+
+
+def parse_faces(text: str | None) -> list[str] | None:
+    """``"y-,y+"`` -> ``["y-", "y+"]``, checked against the face names."""
+    if not text:
+        return None
+    from ..frames import FACES
+
+    faces = [f.strip() for f in text.split(",") if f.strip()]
+    bad = [f for f in faces if f not in FACES]
+    if bad:
+        raise ValueError(f"--open {text!r}: unknown faces {bad}; expected some of {list(FACES)}")
+    return faces
 
 
 def open_source(
@@ -44,38 +86,60 @@ def open_source(
     gas: str | None = None,
     cell_size: float | None = None,
     field_map: dict[str, str] | None = None,
+    densities: dict[str, float] | None = None,
+    open_faces: list[str] | None = None,
+    smoothing_length: float | None = None,
 ):
     """Open a frame sequence for the bubble model.
 
     Args:
-        path: A vfbubbles cache or an OpenFOAM case folder.
-        gas: Name of the gas phase where the source has several candidates (OpenFOAM); default:
-            the lighter phase.
+        path: A vfbubbles cache, an OpenFOAM case folder or a VTK or EnSight file.
+        gas: Name of the gas phase where the source has several candidates (OpenFOAM, VTK);
+            default: the lighter phase (VTK: a phase named like air or gas first).
         field_map: For sources whose field names cannot be guessed (VTK, EnSight): which stored
             field is each of ``MAP_KEYS``.
         cell_size: Resample onto a uniform grid of this cell size (m) even when the mesh is
             uniform; default: map a uniform mesh exactly, resample others at their smallest cell.
+        densities: Phase rest densities (name -> kg/m^3) for sources that do not carry them
+            (VTK, EnSight, particle files).
+        open_faces: Faces of the domain where bubbles leave (VTK and EnSight hold no boundary
+            types; OpenFOAM cases and our caches say it themselves).
+        smoothing_length: SPH kernel support radius (m) for particle files without an ``h`` field.
 
     Raises:
         FrameError: the path does not exist or is none of the kinds above.
     """
     from ..cache import FrameCache, is_cache
     from .openfoam import OpenFOAMCase, is_openfoam_case
+    from .particles import ParticleFiles, is_particle_pattern
 
+    if is_particle_pattern(str(path)) and not Path(path).exists():
+        return ParticleFiles(str(path), densities, gas=gas, field_map=field_map,
+                             smoothing_length=smoothing_length)  # fmt: skip
     p = Path(path)
     if not p.exists():
         raise FrameError(f"{p}: no such file or directory")
-    if is_cache(p):
-        for name, value in (("--gas", gas), ("--cell-size", cell_size), ("--map", field_map)):
+
+    def refuse(kind: str, **options) -> None:
+        for name, value in options.items():
             if value is not None:
-                raise FrameError(f"{p}: {name} applies to OpenFOAM cases, not to a vfbubbles cache")
+                raise FrameError(f"{p}: --{name.replace('_', '-')} does not apply to {kind}")
+
+    if is_cache(p):
+        refuse("a vfbubbles cache (it holds its own grid, phases and boundaries)", gas=gas,
+               cell_size=cell_size, map=field_map, densities=densities, open=open_faces)  # fmt: skip
         return FrameCache.open(p)
     if is_openfoam_case(p):
-        if field_map:
-            raise FrameError(
-                f"{p}: --map applies to VTK and EnSight sources; OpenFOAM fields are named by phase"
-            )
+        refuse("an OpenFOAM case (fields are named by phase; densities and patches come from the case)",
+               map=field_map, densities=densities, open=open_faces)  # fmt: skip
         return OpenFOAMCase(p, gas=gas, cell_size=cell_size)
+    from .vtk import is_vtk_source
+
+    if is_vtk_source(p):
+        from .vtk import VTKSeries
+
+        return VTKSeries(p, gas=gas, cell_size=cell_size, field_map=field_map, densities=densities,
+                         open_faces=open_faces)  # fmt: skip
     raise FrameError(
         f"{p}: not a frame sequence vfbubbles reads; expected one of: {', '.join(SOURCE_KINDS)}"
     )
