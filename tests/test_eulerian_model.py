@@ -161,10 +161,17 @@ def test_eq9_scales_volume_when_a_bubble_changes_cell():
     grid = uniform_grid((2, 1, 1))
     x = np.array([[0.15, 0.05, 0.05]])  # in cell 1
     vol = np.array([2e-4])
-    cell = np.zeros(1, np.int64)
+    cell = np.zeros(1, np.int32)
     status = np.zeros(1, np.int8)
-    k.locate_and_scale(x, np.array([0.2]), grid.origin, 1 / grid.cell_size, np.array(grid.shape),
-                       np.array([0.2, 0.3]), np.array([True, True]), vol, cell, status)  # fmt: skip
+    k.locate(1, x, grid.origin, 1 / grid.cell_size, np.array(grid.shape), cell)
+    perm, start = np.zeros(1, np.int32), np.zeros(3, np.int64)
+    k.bucket_by_cell(np.array([0, 1]), False, False, np.array([True, True]), cell, status,
+                     np.zeros((1, 2), np.int32), start, perm)  # fmt: skip
+    # plenty of gas and no spawning: Eq. 10 leaves the scaled volume as it is
+    k.correct_cells(perm, start, np.array([0.2, 0.3]), np.zeros(2, np.int8), np.ones(2),
+                    np.array([True, True]), np.inf, np.array([0, 2]), vol, np.array([0.2]),
+                    np.zeros(1, np.int8), status, np.zeros(1), np.zeros(1), np.zeros(2),
+                    np.zeros(2), np.zeros(2), np.zeros(1, np.int32), np.zeros((1, 3), np.int64))  # fmt: skip
     assert cell[0] == 1 and status[0] == 0
     assert vol[0] == pytest.approx(1.1 * 2e-4, rel=1e-14)
 

@@ -12,7 +12,8 @@ class Bubbles:
     """The live bubbles of a secondary simulation; the first ``n`` rows of each array are in use.
 
     Attributes:
-        n: Number of live bubbles.
+        n: Number of rows in use: the live bubbles (within a frame the Eulerian model also keeps
+            deleted ones among them, with a status other than 0, until their rows are reused).
         bubble_id: Unique id, never reused within a run, (capacity,) int64.
         bubble_x: Position, (capacity, 3) float64, m.
         bubble_v: Velocity the bubble moved with over its last step, (capacity, 3) float64, m/s.
@@ -21,8 +22,8 @@ class Bubbles:
         bubble_birth: Time the bubble was spawned, (capacity,) float64, s.
         bubble_alpha_prev: Gas fraction of the bubble's cell at its last correction (Eq. 9),
             (capacity,) float64.
-        bubble_cell: Cell index scratch used by the model, (capacity,) int64.
-        bubble_status: Status scratch used by the model, (capacity,) int8.
+        bubble_cell: Cell index scratch used by the model, (capacity,) int32.
+        bubble_status: Status scratch used by the model, (capacity,) int8: 0 for a live bubble.
         next_id: Id the next spawned bubble gets.
     """
 
@@ -50,7 +51,7 @@ class Bubbles:
             bubble_kind=np.zeros(capacity, np.int8),
             bubble_birth=np.zeros(capacity),
             bubble_alpha_prev=np.zeros(capacity),
-            bubble_cell=np.zeros(capacity, np.int64),
+            bubble_cell=np.zeros(capacity, np.int32),
             bubble_status=np.zeros(capacity, np.int8),
         )
 
@@ -82,17 +83,23 @@ class Bubbles:
             grown[: self.n] = old[: self.n]
             setattr(self, name, grown)
 
-    def view(self) -> dict[str, np.ndarray]:
-        """Copies of the live rows: id, x, v, volume, kind, birth (what writers need)."""
+    def view(self, copy: bool = True) -> dict[str, np.ndarray]:
+        """The live rows: id, x, v, volume, kind, birth (what writers need).
+
+        Args:
+            copy: Copies when True; else views into these arrays, which the model overwrites when
+                it steps on.
+        """
         n = self.n
-        return {
-            "id": self.bubble_id[:n].copy(),
-            "x": self.bubble_x[:n].copy(),
-            "v": self.bubble_v[:n].copy(),
-            "volume": self.bubble_volume[:n].copy(),
-            "kind": self.bubble_kind[:n].copy(),
-            "birth": self.bubble_birth[:n].copy(),
+        rows = {
+            "id": self.bubble_id[:n],
+            "x": self.bubble_x[:n],
+            "v": self.bubble_v[:n],
+            "volume": self.bubble_volume[:n],
+            "kind": self.bubble_kind[:n],
+            "birth": self.bubble_birth[:n],
         }
+        return {name: a.copy() for name, a in rows.items()} if copy else rows
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         """The live rows of every persistent array, for checkpoints."""

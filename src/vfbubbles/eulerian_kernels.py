@@ -7,283 +7,480 @@ linear index ``(ix * ny + iy) * nz + iz``. Each kernel has a plain-NumPy referen
 Bubble status codes (``vfbubbles.eulerian.Removal`` gives them names): 0 alive, 1 deleted because
 its volume reached zero, 2 deleted because its cell does not permit bubbles (``c_g >= theta2`` or
 solid), 3 left the domain through an open face.
+
+Data flow of one substep (``EulerianBubbleModel``): the bubbles stay where they are in the arrays
+during a frame; a deleted bubble leaves a hole (status other than 0) that every kernel skips, or
+its slot is taken by a new bubble.
+
+1. :func:`bucket_by_cell`: a stable counting sort of the live bubbles by the cell that
+   :func:`advect` (or :func:`spawn`, :func:`locate`) recorded, as a permutation ``perm`` and the
+   run ``cell_start[c] : cell_start[c + 1]`` of each cell;
+2. :func:`correct_cells`: Eq. 9, deletion and Eq. 10 for each cell from its run (sums in run
+   order, water filling), applied to the bubbles in place;
+3. :func:`spawn`: the new bubbles, in cell order, in the slots the correction freed (also in
+   cell order, so the arrays stay close to cell order), the rest appended;
+4. :func:`advect`, which also counts the bubbles per cell for the next :func:`bucket_by_cell`.
+
+Once per frame :func:`gather_sorted` drops the holes and orders the bubbles by cell, so that the
+per-cell gathers of the next frame walk memory nearly in order.
+
+A cell's run keeps the bubbles' order in the arrays, and every float sum runs either along one run
+or over fixed chunks of cells, so the results do not depend on the number of threads.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types, uint64
+from numba.extending import intrinsic
 
 ALIVE = 0
 DEL_VOLUME = 1
 DEL_REGION = 2
 DEL_OUTFLOW = 3
 
+SMALL = 0  # BubbleKind values (categories.py), repeated here for the kernels
+MEDIUM = 1
+LARGE = 2
+
+# Fixed chunks of cells: the Eq. 1 residual sums run over them (so they do not depend on the
+# number of threads); other loops split their work by them.
+CELL_CHUNKS = 16
+
 
 @njit(cache=True, inline="always")
-def _cell_of(px, py, pz, origin, inv_dx, shape):
-    """Linear index of the cell holding a point (clamped into the grid)."""
-    ix = int(np.floor((px - origin[0]) * inv_dx[0]))
-    iy = int(np.floor((py - origin[1]) * inv_dx[1]))
-    iz = int(np.floor((pz - origin[2]) * inv_dx[2]))
-    ix = min(max(ix, 0), shape[0] - 1)
-    iy = min(max(iy, 0), shape[1] - 1)
-    iz = min(max(iz, 0), shape[2] - 1)
-    return (ix * shape[1] + iy) * shape[2] + iz
+def _chunk(n, n_chunks, ch):
+    """Bounds ``[lo, hi)`` of chunk ``ch`` of ``n_chunks`` nearly equal parts of ``range(n)``."""
+    return (n * ch) // n_chunks, (n * (ch + 1)) // n_chunks
+
+
+@njit(cache=True, inline="always")
+def _cell_of(px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz):
+    """Linear index of the cell holding a point (clamped into the grid).
+
+    ``int`` truncates toward zero, which differs from ``floor`` only below 0, where the clamp
+    gives 0 either way.
+    """
+    ix = min(max(int((px - ox) * ax), 0), nx - 1)
+    iy = min(max(int((py - oy) * ay), 0), ny - 1)
+    iz = min(max(int((pz - oz) * az), 0), nz - 1)
+    return (ix * ny + iy) * nz + iz
 
 
 @njit(cache=True, parallel=True)
-def locate_and_scale(
-    bubble_x, bubble_alpha_prev, origin, inv_dx, shape, cell_alpha, cell_permitted,
-    bubble_volume, bubble_cell, bubble_status,
+def blend_fields(
+    s, a_alpha, b_alpha, a_c_g, b_c_g, a_solid, b_solid, a_u, b_u, theta1, theta2, cell_volume,
+    cell_alpha, cell_gas_volume, cell_kind, cell_permitted, cell_solid, cell_u,
 ):  # fmt: skip
-    """Find each bubble's cell and apply the Eq. 9 volume scaling.
+    """The cell fields at ``(1 - s) a + s b`` (linear in time) and what the model derives from them.
 
-    ``V'_b = (1 + alpha_g,t - alpha_g,t-1) V_b``, where ``alpha_g,t-1`` is the gas fraction of the
-    cell the bubble was in at the previous correction and ``alpha_g,t`` that of its cell now
-    (paper Eq. 9). A bubble in a cell that does not permit bubbles gets status 2; one whose
-    scaled volume is <= 0 gets status 1.
+    ``alpha_g``, ``c_g`` and the velocity are blended as ``(1 - s) a + s b`` (taken from ``a`` as
+    they are when ``s == 0``); a cell solid in either frame is solid (only ``a`` counts when
+    ``s == 0``). The category follows Sec. 3.1 (``categories.categorize``): large where
+    ``c_g >= theta2``, else small where ``alpha_g < theta1``, else medium; a cell permits bubbles
+    when it is not large and not solid.
 
     Args:
-        bubble_x: Positions, (n, 3) float64, m.
-        bubble_alpha_prev: Gas fraction of each bubble's cell at the previous correction, (n,).
-        origin, inv_dx, shape: Grid lower corner (3,) m, inverse cell size (3,) 1/m, cell counts (3,).
-        cell_alpha: Gas volume fraction per cell now, (n_cells,).
-        cell_permitted: Whether a cell may hold bubbles, (n_cells,) bool.
-        bubble_volume: Volumes, (n,) m^3, scaled in place.
-        bubble_cell: Output cell index per bubble, (n,) int64.
-        bubble_status: Output status per bubble, (n,) int8.
+        s: Blend weight of ``b`` in [0, 1].
+        a_alpha, b_alpha: Gas volume fraction of the two frames, (n_cells,) float64.
+        a_c_g, b_c_g: Gas mass fraction of the two frames, (n_cells,) float64.
+        a_solid, b_solid: Solid flags of the two frames, (n_cells,) bool.
+        a_u, b_u: Advecting velocity of the two frames, (n_cells, 3) float64, m/s.
+        theta1, theta2: Category thresholds (``EulerianParams``).
+        cell_volume: Volume of one cell, m^3.
+        cell_alpha: Output gas volume fraction, (n_cells,) float64.
+        cell_gas_volume: Output ``alpha_g V``, (n_cells,) float64, m^3.
+        cell_kind: Output category (``BubbleKind``), (n_cells,) int8.
+        cell_permitted: Output: may hold bubbles, (n_cells,) bool.
+        cell_solid: Output solid flag, (n_cells,) bool.
+        cell_u: Output velocity, (n_cells, 4) float64, m/s; the fourth column is 0 (padding, so
+            that :func:`advect` reads a cell's velocity as one aligned group of four).
     """
-    for b in prange(bubble_x.shape[0]):
-        c = _cell_of(bubble_x[b, 0], bubble_x[b, 1], bubble_x[b, 2], origin, inv_dx, shape)
-        bubble_cell[b] = c
-        v = (1.0 + cell_alpha[c] - bubble_alpha_prev[b]) * bubble_volume[b]
-        bubble_volume[b] = v
-        if not cell_permitted[c]:
-            bubble_status[b] = DEL_REGION
-        elif v <= 0.0:
-            bubble_status[b] = DEL_VOLUME
+    n_cells = a_alpha.shape[0]
+    blend = s != 0.0
+    r = 1.0 - s
+    for c in prange(n_cells):
+        if blend:
+            al = r * a_alpha[c] + s * b_alpha[c]
+            cg = r * a_c_g[c] + s * b_c_g[c]
+            sd = a_solid[c] or b_solid[c]
+            for a in range(3):
+                cell_u[c, a] = r * a_u[c, a] + s * b_u[c, a]
         else:
-            bubble_status[b] = ALIVE
+            al = a_alpha[c]
+            cg = a_c_g[c]
+            sd = a_solid[c]
+            for a in range(3):
+                cell_u[c, a] = a_u[c, a]
+        cell_u[c, 3] = 0.0
+        kind = SMALL if al < theta1 else MEDIUM
+        if cg >= theta2:
+            kind = LARGE
+        cell_alpha[c] = al
+        cell_gas_volume[c] = al * cell_volume
+        cell_kind[c] = kind
+        cell_solid[c] = sd
+        cell_permitted[c] = kind != LARGE and not sd
 
 
 @njit(cache=True)
-def cell_corrections(
-    bubble_volume, bubble_cell, bubble_status, cell_gas_volume, cell_permitted, min_volume,
-    cell_share, cell_spawn,
-):  # fmt: skip
-    """Per-cell Eq. 10 correction: how much each bubble of a cell gives up, and what to spawn.
+def locate(n, bubble_x, origin, inv_dx, shape, bubble_cell):
+    """Record the cell of each of the first ``n`` bubbles from its position."""
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    ax, ay, az = inv_dx[0], inv_dx[1], inv_dx[2]
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    for b in range(n):
+        bubble_cell[b] = _cell_of(
+            bubble_x[b, 0], bubble_x[b, 1], bubble_x[b, 2], ox, oy, oz, ax, ay, az, nx, ny, nz
+        )
 
-    ``dV = alpha_g V - sum_b V'_b``. Where ``dV < 0`` the excess ``E = -dV`` is shared equally by
-    the n bubbles of the cell; a bubble that cannot give its share is deleted and the rest of the
-    excess is shared by the others (water filling: the final share ``s`` solves
-    ``sum_b min(V_b, s) = E``; bubbles with ``V_b <= s`` are deleted). Where
-    ``dV >= min_volume`` and ``dV > 0`` one bubble of volume ``dV`` is to be spawned.
+
+@njit(cache=True, parallel=True)
+def bucket_by_cell(
+    part_bounds, counted, check_permitted, cell_permitted, bubble_cell, bubble_status, part_count,
+    cell_start, perm,
+):  # fmt: skip
+    """Stable counting sort of the live bubbles by cell.
+
+    Bubbles with a status other than 0 are left out; with ``check_permitted`` so is every bubble
+    whose cell does not permit bubbles, which gets status 2 (it popped). Within a cell the bubbles
+    keep their order in the arrays, whatever the parts the work is split into.
 
     Args:
-        bubble_volume: Volumes after Eq. 9, (n,) m^3.
-        bubble_cell: Cell of each bubble, (n,) int64.
-        bubble_status: Status per bubble, (n,) int8; only status 0 bubbles count.
-        cell_gas_volume: ``alpha_g V`` per cell, (n_cells,) m^3.
+        part_bounds: The bubbles ``part_bounds[p]:part_bounds[p + 1]`` form part ``p``,
+            (n_parts + 1,) int64, ascending, covering all bubbles.
+        counted: Whether ``part_count`` already holds the live bubbles per part and cell (as
+            :func:`advect` leaves it); else it is counted here.
+        check_permitted: Whether to delete bubbles where ``cell_permitted`` is False (only
+            without ``counted``).
         cell_permitted: Whether a cell may hold bubbles, (n_cells,) bool.
-        min_volume: Smallest volume spawned, m^3 (0 spawns every positive deficit).
-        cell_share: Output volume each surviving bubble of the cell gives up, (n_cells,) m^3.
-        cell_spawn: Output volume of the bubble to spawn per cell, 0 for none, (n_cells,) m^3.
+        bubble_cell: Cell of each bubble, (n,) int.
+        bubble_status: Status of each bubble, (n,) int8; set to 2 for those that popped.
+        part_count: Bubbles per part and cell, (>= n_parts, n_cells) int; overwritten.
+        cell_start: Output: the bubbles of cell ``c`` are ``perm[cell_start[c]:cell_start[c+1]]``,
+            (n_cells + 1,) int64.
+        perm: Output bubble indices ordered by cell, (>= n,) int.
+
+    Returns:
+        ``(n_live, n_popped)``.
     """
-    n_cells = cell_gas_volume.shape[0]
-    cell_sum = np.zeros(n_cells)
-    cell_count = np.zeros(n_cells, dtype=np.int64)
-    cell_min = np.full(n_cells, np.inf)
-    for b in range(bubble_volume.shape[0]):
-        if bubble_status[b] == ALIVE:
-            c = bubble_cell[b]
-            v = bubble_volume[b]
-            cell_sum[c] += v
-            cell_count[c] += 1
-            if v < cell_min[c]:
-                cell_min[c] = v
-    n_hard = 0
-    for c in range(n_cells):
-        cell_share[c] = 0.0
-        cell_spawn[c] = 0.0
-        if not cell_permitted[c]:
-            continue
-        dv = cell_gas_volume[c] - cell_sum[c]
-        if dv < 0.0:
-            share = -dv / cell_count[c]
-            cell_share[c] = share
-            if share >= cell_min[c]:
-                n_hard += 1  # some bubble would reach zero: water filling below
-        elif dv > 0.0 and dv >= min_volume:
-            cell_spawn[c] = dv
-    if n_hard == 0:
-        return
-    # Water filling where a bubble cannot give its equal share: bucket those cells' bubbles.
-    start = np.zeros(n_cells + 1, dtype=np.int64)
-    for c in range(n_cells):
-        hard = cell_permitted[c] and cell_share[c] > 0.0 and cell_share[c] >= cell_min[c]
-        start[c + 1] = start[c] + (cell_count[c] if hard else 0)
-    fill = start[:-1].copy()
-    idx = np.empty(start[n_cells], dtype=np.int64)
-    for b in range(bubble_volume.shape[0]):
-        if bubble_status[b] == ALIVE:
-            c = bubble_cell[b]
-            if start[c + 1] > start[c]:
-                idx[fill[c]] = b
-                fill[c] += 1
-    gone_flag = np.zeros(start[n_cells], dtype=np.bool_)
-    for c in range(n_cells):
-        lo = start[c]
-        hi = start[c + 1]
-        if hi == lo:
-            continue
-        # Fixed point of s = (E - sum_{V_b <= s} V_b) / #{V_b > s}. In exact arithmetic s only
-        # grows; the deleted set is kept monotone so rounding cannot make the iteration cycle.
-        excess = cell_sum[c] - cell_gas_volume[c]
-        gone = 0.0
-        left = hi - lo
-        share = excess / left
-        while True:
-            more = False
-            for q in range(lo, hi):
-                v = bubble_volume[idx[q]]
-                if not gone_flag[q] and v <= share:
-                    gone_flag[q] = True
-                    gone += v
-                    left -= 1
-                    more = True
-            if not more:
-                break
-            share = (excess - gone) / left if left > 0 else np.inf
-            if left == 0:
-                break
-        cell_share[c] = share
+    n_parts = part_bounds.shape[0] - 1
+    n_cells = part_count.shape[1]
+    popped = np.zeros(n_parts, np.int64)
+    if not counted:
+        for p in prange(n_parts):
+            pc = part_count[p]
+            pc[:] = 0
+            gone = 0
+            for b in range(part_bounds[p], part_bounds[p + 1]):
+                if bubble_status[b] == ALIVE:
+                    c = bubble_cell[b]
+                    if check_permitted and not cell_permitted[c]:
+                        bubble_status[b] = DEL_REGION
+                        gone += 1
+                    else:
+                        pc[c] += 1
+            popped[p] = gone
+    # Exclusive offsets, cell-major then part: two passes over chunks of cells.
+    n_chunks = CELL_CHUNKS
+    totals = np.zeros(n_chunks + 1, np.int64)
+    for ch in prange(n_chunks):
+        c_lo, c_hi = _chunk(n_cells, n_chunks, ch)
+        t = 0
+        for c in range(c_lo, c_hi):
+            for p in range(n_parts):
+                t += part_count[p, c]
+        totals[ch + 1] = t
+    for ch in range(n_chunks):
+        totals[ch + 1] += totals[ch]
+    for ch in prange(n_chunks):
+        c_lo, c_hi = _chunk(n_cells, n_chunks, ch)
+        pos = totals[ch]
+        for c in range(c_lo, c_hi):
+            cell_start[c] = pos
+            for p in range(n_parts):
+                m = part_count[p, c]
+                part_count[p, c] = pos
+                pos += m
+    cell_start[n_cells] = totals[n_chunks]
+    for p in prange(n_parts):
+        off = part_count[p]
+        for b in range(part_bounds[p], part_bounds[p + 1]):
+            if bubble_status[b] == ALIVE:
+                c = bubble_cell[b]
+                j = off[c]
+                perm[j] = b
+                off[c] = j + 1
+    return totals[n_chunks], popped.sum()
 
 
-@njit(cache=True)
-def apply_and_compact(
-    n, bubble_cell, cell_share, cell_alpha, cell_kind, cell_gas_volume, cell_permitted,
-    bubble_x, bubble_v, bubble_volume, bubble_alpha_prev, bubble_id, bubble_birth, bubble_kind,
-    bubble_status, removed,
+@njit(cache=True, inline="always")
+def _water_fill(values, lo, hi, excess, left):
+    """Final share of a hard cell: the fixed point ``s`` of ``sum_b min(V_b, s) = E``.
+
+    ``values[lo:hi]`` holds the cell's volumes (NaN where a bubble is already deleted) and is
+    overwritten: a
+    bubble that cannot give the share is deleted (its value becomes NaN, which compares false, so
+    the deleted set only grows and rounding cannot make the iteration cycle), and the others share
+    the rest: ``s = (E - sum_{V_b <= s} V_b) / #{V_b > s}``.
+    """
+    gone = 0.0
+    share = excess / left
+    while True:
+        more = False
+        for q in range(lo, hi):
+            v = values[q]
+            if v <= share:
+                values[q] = np.nan
+                gone += v
+                left -= 1
+                more = True
+        if not more:
+            break
+        share = (excess - gone) / left if left > 0 else np.inf
+        if left == 0:
+            break
+    return share
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def correct_cells(
+    perm, cell_start, cell_alpha, cell_kind, cell_gas_volume, cell_permitted, min_volume,
+    chunk_cells, bubble_volume, bubble_alpha_prev, bubble_kind, bubble_status, scaled, work,
+    cell_share, cell_spawn, cell_after, holes, chunk_out,
 ):  # fmt: skip
-    """Apply each cell's share to its bubbles, drop removed bubbles and record cell state.
+    """Eq. 9, deletion and Eq. 10 for every cell, from its run of bubbles, applied in place.
 
-    Surviving bubbles are moved to the front of the arrays in their original order. Each survivor
-    records its cell's gas fraction (for the next Eq. 9) and its cell's category as its kind.
+    For each bubble of a cell (in run order) ``V'_b = (1 + alpha_g,t - alpha_g,t-1) V_b``
+    (paper Eq. 9), with ``alpha_g,t-1`` the gas fraction the bubble's cell had at its previous
+    correction; in a cell that does not permit bubbles all are deleted (status 2), and one whose
+    scaled volume is <= 0 is deleted (status 1). Then ``dV = alpha_g V - sum_b V'_b`` (Eq. 10):
+    an excess ``E = -dV`` is shared equally by the cell's bubbles; where a bubble cannot give its
+    share it is deleted and the others share the rest (water filling, :func:`_water_fill`), so
+    the cell ends at exactly ``alpha_g V``. Each survivor gets ``V'_b - share`` as volume, the
+    cell's gas fraction as ``alpha_prev`` (for the next Eq. 9) and the cell's category as kind;
+    one left with ``<= 0`` is deleted (status 1). A deficit ``dV >= min_volume`` (and ``> 0``)
+    is to spawn one bubble of volume ``dV`` (:func:`spawn`).
 
     Args:
-        n: Number of bubbles in use at the front of the arrays.
-        bubble_cell: Cell per bubble, (>= n,) int64.
-        cell_share: Volume each bubble of a cell gives up, (n_cells,) m^3.
-        cell_alpha: Gas fraction per cell, (n_cells,).
+        perm, cell_start: The runs of :func:`bucket_by_cell`.
+        cell_alpha: Gas volume fraction per cell now, (n_cells,).
         cell_kind: Category per cell (0 small, 1 medium), (n_cells,) int8.
         cell_gas_volume: ``alpha_g V`` per cell, (n_cells,) m^3.
         cell_permitted: Whether a cell may hold bubbles, (n_cells,) bool.
-        bubble_*: Bubble state arrays (capacity >= n), compacted in place.
-        bubble_status: Status per bubble, (>= n,) int8; updated for bubbles that reach zero.
-        removed: Output counts per status code, (4,) int64, incremented.
-
-    Returns:
-        ``(n_alive, cell_bubble_volume)``: the bubble count after compaction and the bubble volume
-        per cell after the correction, (n_cells,) m^3.
+        min_volume: Smallest volume spawned, m^3 (0 spawns every positive deficit).
+        chunk_cells: Cell bounds of the work chunks, (n_chunks + 1,) int64, ascending.
+        bubble_volume, bubble_alpha_prev, bubble_kind, bubble_status: Bubble state, updated.
+        scaled, work: Work arrays, (>= n_live,) float64.
+        cell_share: Output volume each surviving bubble of the cell gave up, (n_cells,) m^3.
+        cell_spawn: Output volume of the bubble to spawn per cell, 0 for none, (n_cells,) m^3.
+        cell_after: Output bubble volume per cell after the correction (survivors in run order,
+            then the bubble to spawn), (n_cells,) m^3.
+        holes: Output: the deleted bubbles of chunk ``ch``, in run order, from position
+            ``cell_start[chunk_cells[ch]]`` on, (>= n_live,) int.
+        chunk_out: Output per chunk: bubbles to spawn, deleted with status 1, deleted with
+            status 2, (n_chunks, 3) int64.
     """
-    cell_after = np.zeros(cell_share.shape[0])
-    j = 0
-    for b in range(n):
-        st = bubble_status[b]
-        if st == ALIVE:
-            c = bubble_cell[b]
-            v = bubble_volume[b] - cell_share[c]
-            if v <= 0.0:
-                st = DEL_VOLUME
-                bubble_status[b] = st
+    n_chunks = chunk_cells.shape[0] - 1
+    for ch in prange(n_chunks):
+        n_spawn = 0
+        n_volume = 0
+        n_region = 0
+        h = cell_start[chunk_cells[ch]]
+        for c in range(chunk_cells[ch], chunk_cells[ch + 1]):
+            lo = cell_start[c]
+            hi = cell_start[c + 1]
+            spawn = 0.0
+            after = 0.0
+            share = 0.0
+            if not cell_permitted[c]:
+                for i in range(lo, hi):
+                    p = perm[i]
+                    bubble_status[p] = DEL_REGION
+                    holes[h] = p
+                    h += 1
+                n_region += hi - lo
             else:
-                cell_after[c] += v
-                if j != b:
-                    bubble_x[j, 0] = bubble_x[b, 0]
-                    bubble_x[j, 1] = bubble_x[b, 1]
-                    bubble_x[j, 2] = bubble_x[b, 2]
-                    bubble_v[j, 0] = bubble_v[b, 0]
-                    bubble_v[j, 1] = bubble_v[b, 1]
-                    bubble_v[j, 2] = bubble_v[b, 2]
-                    bubble_id[j] = bubble_id[b]
-                    bubble_birth[j] = bubble_birth[b]
-                    bubble_cell[j] = c
-                bubble_volume[j] = v
-                bubble_alpha_prev[j] = cell_alpha[c]
-                bubble_kind[j] = cell_kind[c]
-                j += 1
-                continue
-        removed[st] += 1
-    return j, cell_after
+                a = cell_alpha[c]
+                total = 0.0
+                count = 0
+                smallest = np.inf
+                for i in range(lo, hi):
+                    p = perm[i]
+                    v = (1.0 + a - bubble_alpha_prev[p]) * bubble_volume[p]
+                    scaled[i] = v
+                    if v > 0.0:
+                        total += v
+                        count += 1
+                        smallest = min(smallest, v)
+                gas = cell_gas_volume[c]
+                dv = gas - total
+                if dv < 0.0:
+                    share = -dv / count
+                    if share >= smallest:  # some bubble would reach zero: water filling
+                        for i in range(lo, hi):
+                            v = scaled[i]
+                            work[i] = v if v > 0.0 else np.nan
+                        share = _water_fill(work, lo, hi, total - gas, count)
+                elif dv > 0.0 and dv >= min_volume:
+                    spawn = dv
+                    n_spawn += 1
+                kind = cell_kind[c]
+                for i in range(lo, hi):
+                    v = scaled[i]
+                    p = perm[i]
+                    if v > 0.0:
+                        v -= share
+                        if v > 0.0:
+                            after += v
+                            bubble_volume[p] = v
+                            bubble_alpha_prev[p] = a
+                            bubble_kind[p] = kind
+                            continue
+                    bubble_status[p] = DEL_VOLUME
+                    holes[h] = p
+                    h += 1
+                    n_volume += 1
+                after += spawn
+            cell_share[c] = share
+            cell_spawn[c] = spawn
+            cell_after[c] = after
+        chunk_out[ch, 0] = n_spawn
+        chunk_out[ch, 1] = n_volume
+        chunk_out[ch, 2] = n_region
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def spawn(
-    n, cell_spawn, uniform, origin, dx, shape, cell_alpha, cell_kind, next_id, time,
-    bubble_x, bubble_v, bubble_volume, bubble_alpha_prev, bubble_id, bubble_birth, bubble_kind,
-    cell_after,
+    n, holes, chunk_cells, chunk_first, cell_spawn, uniform, origin, dx, inv_dx, shape,
+    cell_alpha, cell_kind, next_id, time, bubble_x, bubble_v, bubble_volume, bubble_alpha_prev,
+    bubble_id, bubble_birth, bubble_kind, bubble_cell, bubble_status,
 ):  # fmt: skip
-    """Append one bubble per cell with ``cell_spawn > 0``, at a uniformly random point of the cell.
+    """Add one bubble per cell with ``cell_spawn > 0``, at a uniformly random point of the cell.
+
+    The ``k``-th spawning cell in cell order takes row ``k`` of ``uniform`` and the slot
+    ``holes[k]`` (a bubble deleted by the correction, in the same cell order, so the arrays stay
+    nearly ordered by cell), or once the holes are used up slot ``n + k - len(holes)``.
 
     Args:
-        n: Number of bubbles in use; new bubbles go at ``n, n + 1, ...`` (capacity must suffice).
+        n: Number of slots in use (capacity must suffice for the bubbles beyond the holes).
+        holes: Free slots, (n_holes,) int.
+        chunk_cells: Cell bounds of the work chunks, (n_chunks + 1,) int64, ascending.
+        chunk_first: Number of spawning cells before each chunk, (n_chunks,) int64.
         cell_spawn: Volume to spawn per cell, 0 for none, (n_cells,) m^3.
         uniform: Uniform [0, 1) numbers, (n_spawn, 3), one row per spawned bubble in cell order.
-        origin, dx, shape: Grid lower corner (3,) m, cell size (3,) m, cell counts (3,).
+        origin, dx, inv_dx, shape: Grid lower corner (3,) m, cell size (3,) m, its inverse (3,)
+            1/m, cell counts (3,).
         cell_alpha, cell_kind: Gas fraction and category per cell.
         next_id: Id of the first new bubble; ids increase by one.
         time: Birth time of the new bubbles, s.
-        bubble_*: Bubble state arrays, appended to.
-        cell_after: Bubble volume per cell, (n_cells,) m^3, incremented by the spawned volume.
-
-    Returns:
-        The bubble count after spawning.
+        bubble_*: Bubble state arrays, written at the new bubbles' slots (velocity 0, status 0,
+            the cell of the point).
     """
-    k = 0
-    ny = shape[1]
-    nz = shape[2]
-    for c in range(cell_spawn.shape[0]):
-        v = cell_spawn[c]
-        if v > 0.0:
-            ix = c // (ny * nz)
-            iy = (c // nz) % ny
-            iz = c % nz
-            bubble_x[n, 0] = origin[0] + (ix + uniform[k, 0]) * dx[0]
-            bubble_x[n, 1] = origin[1] + (iy + uniform[k, 1]) * dx[1]
-            bubble_x[n, 2] = origin[2] + (iz + uniform[k, 2]) * dx[2]
-            bubble_v[n, 0] = 0.0
-            bubble_v[n, 1] = 0.0
-            bubble_v[n, 2] = 0.0
-            bubble_volume[n] = v
-            bubble_alpha_prev[n] = cell_alpha[c]
-            bubble_id[n] = next_id + k
-            bubble_birth[n] = time
-            bubble_kind[n] = cell_kind[c]
-            cell_after[c] += v
-            n += 1
-            k += 1
-    return n
+    n_chunks = chunk_cells.shape[0] - 1
+    n_holes = holes.shape[0]
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    ax, ay, az = inv_dx[0], inv_dx[1], inv_dx[2]
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    for ch in prange(n_chunks):
+        k = chunk_first[ch]
+        c_lo = chunk_cells[ch]
+        ix = c_lo // (ny * nz)  # cell coordinates, stepped along with c
+        iy = (c_lo // nz) % ny
+        iz = c_lo % nz
+        for c in range(c_lo, chunk_cells[ch + 1]):
+            v = cell_spawn[c]
+            if v > 0.0:
+                j = holes[k] if k < n_holes else n + k - n_holes
+                px = ox + (ix + uniform[k, 0]) * dx[0]
+                py = oy + (iy + uniform[k, 1]) * dx[1]
+                pz = oz + (iz + uniform[k, 2]) * dx[2]
+                bubble_x[j, 0] = px
+                bubble_x[j, 1] = py
+                bubble_x[j, 2] = pz
+                bubble_v[j, 0] = 0.0
+                bubble_v[j, 1] = 0.0
+                bubble_v[j, 2] = 0.0
+                bubble_volume[j] = v
+                bubble_alpha_prev[j] = cell_alpha[c]
+                bubble_id[j] = next_id + k
+                bubble_birth[j] = time
+                bubble_kind[j] = cell_kind[c]
+                bubble_cell[j] = _cell_of(px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz)
+                bubble_status[j] = ALIVE
+                k += 1
+            iz += 1
+            if iz == nz:
+                iz = 0
+                iy += 1
+                if iy == ny:
+                    iy = 0
+                    ix += 1
 
 
 @njit(cache=True, inline="always")
-def _axis_weights(p, origin, inv_dx, n):
-    """Lower index, upper index and weight of the upper one for cell-centred linear interpolation."""
-    f = (p - origin) * inv_dx - 0.5
-    i0 = int(np.floor(f))
-    if i0 < 0:
+def _axis(p, o, a, n, stride):
+    """Cell-centred linear interpolation along one axis at coordinate ``p``.
+
+    Returns the lower sample's offset (index times ``stride``), the step to the upper one
+    (``stride``, or 0 where the lower one is the last or ``p`` lies below the first centre:
+    constant extension) and the weight of the upper one.
+    """
+    f = (p - o) * a - 0.5
+    fl = np.floor(f)
+    if fl < 0.0:
         return 0, 0, 0.0
-    if i0 >= n - 1:
-        return n - 1, n - 1, 0.0
-    return i0, i0 + 1, f - i0
+    if fl >= n - 1:
+        return (n - 1) * stride, 0, 0.0
+    return int(fl) * stride, stride, f - fl
+
+
+@intrinsic
+def _weighted_sum8(typingctx, u, o0, o1, o2, o3, o4, o5, o6, o7, w0, w1, w2, w3, w4, w5, w6, w7):
+    """``sum_c w_c u[o_c : o_c + 4]`` over the eight corners in order, as one 4-lane vector.
+
+    The same multiplications and additions, in the same order, as the scalar expression
+    ``w0 * u[o0 + a] + w1 * u[o1 + a] + ... + w7 * u[o7 + a]`` for each component ``a``, so the
+    result is bit for bit that of the scalar code; the three velocity components (and the
+    padding) are just done side by side. ``u`` is a flat float64 array whose groups of four at
+    the offsets ``o_c`` (uint64) are one cell's velocity and padding. Returns components 0, 1, 2.
+    """
+    sig = types.UniTuple(types.float64, 3)(u, *([types.uint64] * 8), *([types.float64] * 8))
+
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        vec = ir.VectorType(ir.DoubleType(), 4)
+        lane = ir.IntType(32)
+        splat = ir.Constant(ir.VectorType(lane, 4), [0, 0, 0, 0])
+        acc = None
+        for c in range(8):
+            row = builder.bitcast(builder.gep(data, [args[1 + c]]), vec.as_pointer())
+            val = builder.load(row, align=8)
+            w = builder.insert_element(ir.Constant(vec, ir.Undefined), args[9 + c], lane(0))
+            w = builder.shuffle_vector(w, ir.Constant(vec, ir.Undefined), splat)
+            prod = builder.fmul(w, val)
+            acc = prod if acc is None else builder.fadd(acc, prod)
+        parts = [builder.extract_element(acc, lane(a)) for a in range(3)]
+        return context.make_tuple(builder, signature.return_type, parts)
+
+    return sig, codegen
 
 
 @njit(cache=True, inline="always")
-def _trilinear3(u, px, py, pz, origin, inv_dx, shape):
-    """Trilinear interpolation of a cell-centred 3-vector field, constant beyond the outer centres."""
-    i0, i1, tx = _axis_weights(px, origin[0], inv_dx[0], shape[0])
-    j0, j1, ty = _axis_weights(py, origin[1], inv_dx[1], shape[1])
-    k0, k1, tz = _axis_weights(pz, origin[2], inv_dx[2], shape[2])
+def _trilinear(u, px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz):
+    """Trilinear interpolation of a cell-centred 3-vector field, constant beyond the outer centres.
+
+    ``u`` is the field flattened from ``(n_cells, 4)`` (three components and padding). The result
+    is ``sum_corners w_corner u_corner`` with the weights products of the axis weights, summed
+    in corner order ``000, 001, ..., 111`` (:func:`_weighted_sum8`).
+    """
+    sz = 4
+    sy = nz * sz
+    sx = ny * sy
+    i0, di, tx = _axis(px, ox, ax, nx, sx)
+    j0, dj, ty = _axis(py, oy, ay, ny, sy)
+    k0, dk, tz = _axis(pz, oz, az, nz, sz)
     w000 = (1 - tx) * (1 - ty) * (1 - tz)
     w001 = (1 - tx) * (1 - ty) * tz
     w010 = (1 - tx) * ty * (1 - tz)
@@ -292,23 +489,18 @@ def _trilinear3(u, px, py, pz, origin, inv_dx, shape):
     w101 = tx * (1 - ty) * tz
     w110 = tx * ty * (1 - tz)
     w111 = tx * ty * tz
-    r0 = 0.0
-    r1 = 0.0
-    r2 = 0.0
-    for a in range(3):
-        v = (
-            w000 * u[i0, j0, k0, a] + w001 * u[i0, j0, k1, a]
-            + w010 * u[i0, j1, k0, a] + w011 * u[i0, j1, k1, a]
-            + w100 * u[i1, j0, k0, a] + w101 * u[i1, j0, k1, a]
-            + w110 * u[i1, j1, k0, a] + w111 * u[i1, j1, k1, a]
-        )  # fmt: skip
-        if a == 0:
-            r0 = v
-        elif a == 1:
-            r1 = v
-        else:
-            r2 = v
-    return r0, r1, r2
+    o000 = uint64(i0 + j0 + k0)  # unsigned offsets: no negative-index wraparound code
+    o001 = o000 + uint64(dk)
+    o010 = o000 + uint64(dj)
+    o011 = o010 + uint64(dk)
+    o100 = o000 + uint64(di)
+    o101 = o100 + uint64(dk)
+    o110 = o100 + uint64(dj)
+    o111 = o110 + uint64(dk)
+    return _weighted_sum8(
+        u, o000, o001, o010, o011, o100, o101, o110, o111,
+        w000, w001, w010, w011, w100, w101, w110, w111,
+    )  # fmt: skip
 
 
 @njit(cache=True)
@@ -317,124 +509,435 @@ def interpolate_velocity(points, cell_u, origin, inv_dx, shape, out):
 
     Args:
         points: (n, 3) float64, m.
-        cell_u: Velocity per cell centre, (nx, ny, nz, 3) float64, m/s.
+        cell_u: Velocity per cell, (n_cells, 4) float64 (three components and padding), m/s.
         origin, inv_dx, shape: Grid lower corner (3,) m, inverse cell size (3,) 1/m, counts (3,).
         out: Output velocities, (n, 3) float64, m/s.
     """
+    u = cell_u.reshape(-1)
     for b in range(points.shape[0]):
-        ux, uy, uz = _trilinear3(
-            cell_u, points[b, 0], points[b, 1], points[b, 2], origin, inv_dx, shape
-        )
+        ux, uy, uz = _trilinear(
+            u, points[b, 0], points[b, 1], points[b, 2], origin[0], origin[1], origin[2],
+            inv_dx[0], inv_dx[1], inv_dx[2], shape[0], shape[1], shape[2],
+        )  # fmt: skip
         out[b, 0] = ux
         out[b, 1] = uy
         out[b, 2] = uz
 
 
 @njit(cache=True, inline="always")
-def _bounded(q, a, origin, inv_dx, shape, open_faces):
-    """Clamp coordinate ``q`` on axis ``a`` into the domain; report whether it left an open face."""
-    lo = origin[a]
-    hi = origin[a] + shape[a] / inv_dx[a]
-    if q < lo:
-        return lo, open_faces[2 * a]
-    if q >= hi:
-        return hi - 1e-9 / inv_dx[a], open_faces[2 * a + 1]
-    return q, False
+def _upper_faces(ox, oy, oz, ax, ay, az, nx, ny, nz):
+    """Upper faces of the domain, and the last coordinates held inside at a wall there."""
+    hx = ox + nx / ax
+    hy = oy + ny / ay
+    hz = oz + nz / az
+    return hx, hy, hz, hx - 1e-9 / ax, hy - 1e-9 / ay, hz - 1e-9 / az
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, inline="always")
+def _advance(
+    u, px, py, pz, dt, ox, oy, oz, ax, ay, az, nx, ny, nz, hx, hy, hz, ex, ey, ez,
+    open_x0, open_x1, open_y0, open_y1, open_z0, open_z1,
+):  # fmt: skip
+    """One forward-Euler step from ``p`` with the interpolated velocity, held inside at walls.
+
+    Returns ``(qx, qy, qz, gone)``; ``gone`` where the step crossed an open face.
+    """
+    ux, uy, uz = _trilinear(u, px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz)
+    qx = px + dt * ux
+    qy = py + dt * uy
+    qz = pz + dt * uz
+    gone = False
+    if qx < ox:
+        qx = ox
+        gone = gone or open_x0
+    elif qx >= hx:
+        qx = ex
+        gone = gone or open_x1
+    if qy < oy:
+        qy = oy
+        gone = gone or open_y0
+    elif qy >= hy:
+        qy = ey
+        gone = gone or open_y1
+    if qz < oz:
+        qz = oz
+        gone = gone or open_z0
+    elif qz >= hz:
+        qz = ez
+        gone = gone or open_z1
+    return qx, qy, qz, gone
+
+
+# LLVM IR helpers for the vector kernels below (used at compile time only).
+_F64 = ir.DoubleType()
+_I64 = ir.IntType(64)
+_I32 = ir.IntType(32)
+_I8 = ir.IntType(8)
+_LANES = 8
+_VF64 = ir.VectorType(_F64, _LANES)
+_VI64 = ir.VectorType(_I64, _LANES)
+_VI1 = ir.VectorType(ir.IntType(1), _LANES)
+_VI8 = ir.VectorType(_I8, _LANES)
+_VI32 = ir.VectorType(_I32, _LANES)
+
+
+def _ir_splat(b, value, vty):
+    """All lanes equal to a scalar."""
+    v = b.insert_element(ir.Constant(vty, ir.Undefined), value, _I32(0))
+    zeros = ir.Constant(ir.VectorType(_I32, _LANES), [0] * _LANES)
+    return b.shuffle_vector(v, ir.Constant(vty, ir.Undefined), zeros)
+
+
+def _ir_function(b, name, ret, args):
+    return b.module.globals.get(name) or ir.Function(b.module, ir.FunctionType(ret, args), name)
+
+
+def _ir_pointers(b, base, index, elem, size):
+    """Lane pointers ``base + index * size`` (``index`` in elements)."""
+    addr = b.add(_ir_splat(b, b.ptrtoint(base, _I64), _VI64), b.mul(index, _vconst(_VI64, size)))
+    return b.inttoptr(addr, ir.VectorType(elem.as_pointer(), _LANES))
+
+
+def _vconst(vty, value):
+    return ir.Constant(vty, [value] * _LANES)
+
+
+def _ir_gather(b, base, index, elem, vty, size, tag, mask=None):
+    """``base[index]`` per lane (lanes off in ``mask`` read nothing and give 0)."""
+    ptrs = _ir_pointers(b, base, index, elem, size)
+    fn = _ir_function(b, f"llvm.masked.gather.{tag}.v8p0", vty, [ptrs.type, _I32, _VI1, vty])
+    mask = _vconst(_VI1, 1) if mask is None else mask
+    return b.call(fn, [ptrs, _I32(size), mask, ir.Constant(vty, None)])
+
+
+def _ir_scatter(b, value, base, index, elem, size, tag, mask):
+    """``base[index] = value`` for the lanes on in ``mask``."""
+    ptrs = _ir_pointers(b, base, index, elem, size)
+    fn = _ir_function(
+        b, f"llvm.masked.scatter.{tag}.v8p0", ir.VoidType(), [value.type, ptrs.type, _I32, _VI1]
+    )
+    b.call(fn, [value, ptrs, _I32(size), mask])
+
+
+def _ir_cell_of(b, pts, o, a, n):
+    """Vector :func:`_cell_of`: ``(ix * ny + iy) * nz + iz`` of truncated, clamped coordinates."""
+    ijk = []
+    for c in range(3):
+        i = b.fptosi(
+            b.fmul(b.fsub(pts[c], _ir_splat(b, o[c], _VF64)), _ir_splat(b, a[c], _VF64)), _VI64
+        )
+        i = b.select(b.icmp_signed("<", i, _vconst(_VI64, 0)), _vconst(_VI64, 0), i)
+        top = _ir_splat(b, b.sub(n[c], _I64(1)), _VI64)
+        ijk.append(b.select(b.icmp_signed(">", i, top), top, i))
+    row = b.add(b.mul(ijk[0], _ir_splat(b, n[1], _VI64)), ijk[1])
+    return b.add(b.mul(row, _ir_splat(b, n[2], _VI64)), ijk[2])
+
+
+@intrinsic
+def _advect8(typingctx, start, x, status, u, solid, v, cell, geometry, counts, dt, velocity):
+    """:func:`advect` of the eight bubbles ``start .. start + 7``, one per vector lane.
+
+    Each lane does the operations of the scalar code (:func:`_axis`, :func:`_trilinear`,
+    :func:`_advance`, :func:`_cell_of`) in the same order, so the results are bit for bit the
+    same; only the bubbles with status 0 are written. ``solid`` is the solid flags as uint8;
+    ``geometry`` holds ``ox, oy, oz, ax, ay, az, hx, hy, hz, ex, ey, ez`` (see :func:`advect`),
+    ``counts`` ``nx, ny, nz`` and the six open flags (0 or 1).
+
+    Returns:
+        A bit mask: bit ``i`` where bubble ``start + i`` moved (it has a new cell), bit ``8 + i``
+        where it left through an open face.
+    """
+    sig = types.int64(
+        types.int64, x, status, u, solid, v, cell, geometry, counts, types.float64, types.boolean
+    )
+
+    def codegen(context, b, signature, args):
+        def data(i):
+            return context.make_array(signature.args[i])(context, b, args[i]).data
+
+        first, xs, sts, us, sols, vs, cells = args[0], *(data(i) for i in range(1, 7))
+        geo = [b.load(b.gep(data(7), [_I64(i)])) for i in range(12)]
+        cnt = [b.load(b.gep(data(8), [_I64(i)])) for i in range(9)]
+        o, a, hi, held = geo[0:3], geo[3:6], geo[6:9], geo[9:12]
+        n, opened = cnt[0:3], cnt[3:9]
+        dt = _ir_splat(b, args[9], _VF64)
+        zero, one, half = _vconst(_VF64, 0.0), _vconst(_VF64, 1.0), _vconst(_VF64, 0.5)
+        izero = _vconst(_VI64, 0)
+        index = b.add(_ir_splat(b, first, _VI64), ir.Constant(_VI64, list(range(_LANES))))
+        row3 = b.mul(index, _vconst(_VI64, 3))
+        comp3 = [b.add(row3, _vconst(_VI64, c)) for c in range(3)]
+        state = b.load(b.bitcast(b.gep(sts, [first]), _VI8.as_pointer()), align=1)
+        alive = b.icmp_unsigned("==", state, _vconst(_VI8, 0))
+        p = [_ir_gather(b, xs, comp3[c], _F64, _VF64, 8, "v8f64") for c in range(3)]
+        # _axis and _trilinear
+        strides = [b.mul(b.mul(n[1], n[2]), _I64(4)), b.mul(n[2], _I64(4)), _I64(4)]
+        low, step, weight = [], [], []
+        for c in range(3):
+            f = b.fsub(
+                b.fmul(b.fsub(p[c], _ir_splat(b, o[c], _VF64)), _ir_splat(b, a[c], _VF64)), half
+            )
+            fl = b.call(_ir_function(b, "llvm.floor.v8f64", _VF64, [_VF64]), [f])
+            last = b.sub(n[c], _I64(1))
+            below = b.fcmp_ordered("<", fl, zero)
+            beyond = b.fcmp_ordered(">=", fl, _ir_splat(b, b.sitofp(last, _F64), _VF64))
+            stride = _ir_splat(b, strides[c], _VI64)
+            top = _ir_splat(b, b.mul(last, strides[c]), _VI64)
+            low.append(
+                b.select(below, izero, b.select(beyond, top, b.mul(b.fptosi(fl, _VI64), stride)))
+            )
+            flat = b.or_(below, beyond)
+            step.append(b.select(flat, izero, stride))
+            weight.append(b.select(flat, zero, b.fsub(f, fl)))
+        tx, ty, tz = weight
+        sx, sy, sz = b.fsub(one, tx), b.fsub(one, ty), b.fsub(one, tz)
+        w = [b.fmul(b.fmul(i, j), k) for i in (sx, tx) for j in (sy, ty) for k in (sz, tz)]
+        o000 = b.add(b.add(low[0], low[1]), low[2])
+        di, dj, dk = step
+        o100 = b.add(o000, di)
+        corners = [o000, b.add(o000, dk), b.add(o000, dj), b.add(b.add(o000, dj), dk),
+                   o100, b.add(o100, dk), b.add(o100, dj), b.add(b.add(o100, dj), dk)]  # fmt: skip
+        vel = []
+        for c in range(3):
+            acc = None
+            for q in range(8):
+                uq = _ir_gather(
+                    b, us, b.add(corners[q], _vconst(_VI64, c)), _F64, _VF64, 8, "v8f64"
+                )
+                term = b.fmul(w[q], uq)
+                acc = term if acc is None else b.fadd(acc, term)
+            vel.append(acc)
+        # _advance: the step, held at walls, departed through open faces
+        gone = _vconst(_VI1, 0)
+        qs = []
+        for c in range(3):
+            qc = b.fadd(p[c], b.fmul(dt, vel[c]))
+            lo_c = _ir_splat(b, o[c], _VF64)
+            below = b.fcmp_ordered("<", qc, lo_c)
+            above = b.fcmp_ordered(">=", qc, _ir_splat(b, hi[c], _VF64))
+            open_lo = _ir_splat(b, b.icmp_signed("!=", opened[2 * c], _I64(0)), _VI1)
+            open_hi = _ir_splat(b, b.icmp_signed("!=", opened[2 * c + 1], _I64(0)), _VI1)
+            qs.append(b.select(below, lo_c, b.select(above, _ir_splat(b, held[c], _VF64), qc)))
+            gone = b.or_(gone, b.select(below, open_lo, b.select(above, open_hi, _vconst(_VI1, 0))))
+        moved = b.and_(alive, b.not_(gone))
+        to = _ir_cell_of(b, qs, o, a, n)
+        hit = _ir_gather(b, sols, to, _I8, _VI8, 1, "v8i8", moved)
+        blocked = b.and_(b.icmp_unsigned("!=", hit, _vconst(_VI8, 0)), moved)
+        qs = [b.select(blocked, p[c], qs[c]) for c in range(3)]
+        to = b.select(blocked, _ir_cell_of(b, p, o, a, n), to)
+        with b.if_then(args[10]):
+            for c in range(3):
+                vc = b.fdiv(b.fsub(qs[c], p[c]), dt)
+                _ir_scatter(b, vc, vs, comp3[c], _F64, 8, "v8f64", moved)
+        for c in range(3):
+            _ir_scatter(b, qs[c], xs, comp3[c], _F64, 8, "v8f64", moved)
+        _ir_scatter(b, b.trunc(to, _VI32), cells, index, _I32, 4, "v8i32", moved)
+        left = b.and_(alive, gone)
+        _ir_scatter(b, _vconst(_VI8, DEL_OUTFLOW), sts, index, _I8, 1, "v8i8", left)
+        bits = ir.IntType(_LANES)
+        moved_bits = b.zext(b.bitcast(moved, bits), _I64)
+        left_bits = b.zext(b.bitcast(left, bits), _I64)
+        return b.or_(moved_bits, b.shl(left_bits, _I64(_LANES)))
+
+    return sig, codegen
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
 def advect(
-    n, cell_u, origin, inv_dx, shape, open_faces, cell_solid, dt, bubble_x, bubble_v, bubble_status,
+    part_bounds, cell_u, origin, inv_dx, shape, open_faces, cell_solid, dt, velocity, bubble_x,
+    bubble_v, bubble_cell, bubble_status, part_count,
 ):  # fmt: skip
     """Forward-Euler advection with the trilinearly interpolated cell-centred velocity.
 
     At a wall face the bubble is held inside the domain; at an open face it leaves (status 3).
-    A bubble whose step would end in a solid cell stays where it is. ``bubble_v`` is set to the
-    displacement over ``dt``, the velocity the bubble really moved with.
+    A bubble whose step would end in a solid cell stays where it is. Each bubble's cell is
+    recorded where it ends, and counted per part, for the next correction
+    (:func:`bucket_by_cell`). With ``velocity``, ``bubble_v`` is set to the displacement over
+    ``dt``, the velocity the bubble really moved with. Runs of eight bubbles go through
+    :func:`_advect8` (vector lanes, the same arithmetic), the rest one at a time.
 
     Args:
-        n: Number of bubbles in use.
-        cell_u: Velocity per cell centre, (nx, ny, nz, 3) float64, m/s.
+        part_bounds: The bubbles ``part_bounds[p]:part_bounds[p + 1]`` form part ``p``,
+            (n_parts + 1,) int64, ascending; only those with status 0 move.
+        cell_u: Velocity per cell, (n_cells, 4) float64 (three components and padding), m/s.
         origin, inv_dx, shape: Grid lower corner (3,) m, inverse cell size (3,) 1/m, counts (3,).
         open_faces: Open flag per face x-, x+, y-, y+, z-, z+, (6,) bool.
         cell_solid: Solid flag per cell, (n_cells,) bool.
         dt: Time step, s.
+        velocity: Whether to write ``bubble_v``.
         bubble_x: Positions (>= n, 3), m, advanced in place.
-        bubble_v: Output velocities (>= n, 3), m/s.
-        bubble_status: Output status (>= n,) int8: 0, or 3 for outflow.
+        bubble_v: Output velocities (>= n, 3), m/s (with ``velocity``).
+        bubble_cell: Output cell per bubble (>= n,) int.
+        bubble_status: Status (>= n,) int8: set to 3 for outflow.
+        part_count: Output bubbles per part and cell after the step, (>= n_parts, n_cells) int.
 
     Returns:
         Number of bubbles that left through open faces.
     """
-    outflow = 0
-    for b in prange(n):
-        px = bubble_x[b, 0]
-        py = bubble_x[b, 1]
-        pz = bubble_x[b, 2]
-        ux, uy, uz = _trilinear3(cell_u, px, py, pz, origin, inv_dx, shape)
-        qx, gx = _bounded(px + dt * ux, 0, origin, inv_dx, shape, open_faces)
-        qy, gy = _bounded(py + dt * uy, 1, origin, inv_dx, shape, open_faces)
-        qz, gz = _bounded(pz + dt * uz, 2, origin, inv_dx, shape, open_faces)
-        if gx or gy or gz:
-            bubble_status[b] = DEL_OUTFLOW
-            outflow += 1
-            continue
-        bubble_status[b] = ALIVE
-        if cell_solid[_cell_of(qx, qy, qz, origin, inv_dx, shape)]:
-            qx = px
-            qy = py
-            qz = pz
-        bubble_v[b, 0] = (qx - px) / dt
-        bubble_v[b, 1] = (qy - py) / dt
-        bubble_v[b, 2] = (qz - pz) / dt
-        bubble_x[b, 0] = qx
-        bubble_x[b, 1] = qy
-        bubble_x[b, 2] = qz
-    return outflow
+    n_parts = part_bounds.shape[0] - 1
+    u = cell_u.reshape(-1)
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    ax, ay, az = inv_dx[0], inv_dx[1], inv_dx[2]
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    hx, hy, hz, ex, ey, ez = _upper_faces(ox, oy, oz, ax, ay, az, nx, ny, nz)
+    open_x0, open_x1 = open_faces[0], open_faces[1]
+    open_y0, open_y1 = open_faces[2], open_faces[3]
+    open_z0, open_z1 = open_faces[4], open_faces[5]
+    geometry = np.array([ox, oy, oz, ax, ay, az, hx, hy, hz, ex, ey, ez])
+    counts = np.array([nx, ny, nz, open_x0, open_x1, open_y0, open_y1, open_z0, open_z1], np.int64)
+    solid = cell_solid.view(np.uint8)
+    outflow = np.zeros(n_parts, np.int64)
+    for part in prange(n_parts):
+        pc = part_count[part]
+        pc[:] = 0
+        gone_here = 0
+        lo = part_bounds[part]
+        hi = part_bounds[part + 1]
+        for block in range(lo, hi - 7, 8):  # eight bubbles at a time, then one at a time
+            bits = _advect8(
+                block, bubble_x, bubble_status, u, solid, bubble_v, bubble_cell, geometry, counts,
+                dt, velocity,
+            )  # fmt: skip
+            for i in range(8):
+                if (bits >> i) & 1:
+                    pc[bubble_cell[block + i]] += 1
+                gone_here += (bits >> (8 + i)) & 1
+        for b in range(hi - (hi - lo) % 8, hi):
+            if bubble_status[b] != ALIVE:
+                continue
+            px = bubble_x[b, 0]
+            py = bubble_x[b, 1]
+            pz = bubble_x[b, 2]
+            qx, qy, qz, gone = _advance(
+                u, px, py, pz, dt, ox, oy, oz, ax, ay, az, nx, ny, nz, hx, hy, hz, ex, ey, ez,
+                open_x0, open_x1, open_y0, open_y1, open_z0, open_z1,
+            )  # fmt: skip
+            if gone:
+                bubble_status[b] = DEL_OUTFLOW
+                gone_here += 1
+                continue
+            c = _cell_of(qx, qy, qz, ox, oy, oz, ax, ay, az, nx, ny, nz)
+            if cell_solid[c]:
+                qx = px
+                qy = py
+                qz = pz
+                c = _cell_of(px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz)
+            if velocity:
+                bubble_v[b, 0] = (qx - px) / dt
+                bubble_v[b, 1] = (qy - py) / dt
+                bubble_v[b, 2] = (qz - pz) / dt
+            bubble_x[b, 0] = qx
+            bubble_x[b, 1] = qy
+            bubble_x[b, 2] = qz
+            bubble_cell[b] = c
+            pc[c] += 1
+        outflow[part] = gone_here
+    return outflow.sum()
 
 
-@njit(cache=True)
-def mark_forbidden(n, bubble_x, origin, inv_dx, shape, cell_permitted, bubble_status):
-    """Give status 2 to bubbles in cells that do not permit bubbles. Returns how many."""
-    count = 0
-    for b in range(n):
-        if not cell_permitted[
-            _cell_of(bubble_x[b, 0], bubble_x[b, 1], bubble_x[b, 2], origin, inv_dx, shape)
-        ]:
-            bubble_status[b] = DEL_REGION
-            count += 1
-    return count
-
-
-@njit(cache=True)
-def compact(
-    n, bubble_status, bubble_x, bubble_v, bubble_volume, bubble_alpha_prev, bubble_id,
-    bubble_birth, bubble_kind,
+@njit(cache=True, parallel=True)
+def gather_sorted(
+    n_live, perm, cell_start,
+    bubble_x, bubble_v, bubble_volume, bubble_alpha_prev, bubble_id, bubble_birth, bubble_kind,
+    bubble_cell,
+    out_x, out_v, out_volume, out_alpha_prev, out_id, out_birth, out_kind, out_cell, out_status,
+    cell_volume,
 ):  # fmt: skip
-    """Drop bubbles whose status is not 0, keeping the order of the rest. Returns the new count."""
-    j = 0
-    for b in range(n):
-        if bubble_status[b] != ALIVE:
-            continue
-        if j != b:
-            for a in range(3):
-                bubble_x[j, a] = bubble_x[b, a]
-                bubble_v[j, a] = bubble_v[b, a]
-            bubble_volume[j] = bubble_volume[b]
-            bubble_alpha_prev[j] = bubble_alpha_prev[b]
-            bubble_id[j] = bubble_id[b]
-            bubble_birth[j] = bubble_birth[b]
-            bubble_kind[j] = bubble_kind[b]
-        j += 1
-    return j
+    """Copy the bubbles ``perm[:n_live]`` (the runs of :func:`bucket_by_cell`) in that order.
+
+    Also gives the bubble volume per cell, summed in run order, and the number of small and
+    medium bubbles.
+
+    Returns:
+        ``(n_small, n_medium)``.
+    """
+    n_cells = cell_start.shape[0] - 1
+    n_parts = CELL_CHUNKS
+    kinds = np.zeros((n_parts, 2), np.int64)
+    for p in prange(n_parts):
+        lo, hi = _chunk(n_live, n_parts, p)
+        small = 0
+        medium = 0
+        for j in range(lo, hi):
+            b = perm[j]
+            out_x[j, 0] = bubble_x[b, 0]
+            out_x[j, 1] = bubble_x[b, 1]
+            out_x[j, 2] = bubble_x[b, 2]
+            out_v[j, 0] = bubble_v[b, 0]
+            out_v[j, 1] = bubble_v[b, 1]
+            out_v[j, 2] = bubble_v[b, 2]
+            out_volume[j] = bubble_volume[b]
+            out_alpha_prev[j] = bubble_alpha_prev[b]
+            out_id[j] = bubble_id[b]
+            out_birth[j] = bubble_birth[b]
+            kind = bubble_kind[b]
+            out_kind[j] = kind
+            out_cell[j] = bubble_cell[b]
+            out_status[j] = ALIVE
+            if kind == SMALL:
+                small += 1
+            elif kind == MEDIUM:
+                medium += 1
+        kinds[p, 0] = small
+        kinds[p, 1] = medium
+    for c in prange(n_cells):
+        s = 0.0
+        for j in range(cell_start[c], cell_start[c + 1]):
+            s += out_volume[j]
+        cell_volume[c] = s
+    return kinds[:, 0].sum(), kinds[:, 1].sum()
+
+
+@njit(cache=True, inline="always")
+def _residual_sums(after, cell_gas_volume, cell_permitted, lo, hi):
+    """``(sum alpha_g V, sum |after - alpha_g V|)`` over the permitted cells in ``[lo, hi)``."""
+    gas = 0.0
+    diff = 0.0
+    for c in range(lo, hi):
+        if cell_permitted[c]:
+            g = cell_gas_volume[c]
+            gas += g
+            diff += abs(after[c] - g)
+    return gas, diff
+
+
+@njit(cache=True, parallel=True)
+def eq1_residual(cell_bubble_volume, cell_gas_volume, cell_permitted):
+    """Eq. 1 residual ``sum |sum_b V_b - alpha_g V| / sum alpha_g V`` over the permitted cells.
+
+    Summed over ``CELL_CHUNKS`` fixed chunks of cells, then over the chunks in order.
+
+    Returns:
+        ``(residual, gas_volume)``: the residual (0 where there is no gas) and
+        ``sum alpha_g V`` over the permitted cells, m^3.
+    """
+    n_cells = cell_gas_volume.shape[0]
+    n_chunks = CELL_CHUNKS
+    gas = np.zeros(n_chunks)
+    diff = np.zeros(n_chunks)
+    for ch in prange(n_chunks):
+        lo, hi = _chunk(n_cells, n_chunks, ch)
+        gas[ch], diff[ch] = _residual_sums(
+            cell_bubble_volume, cell_gas_volume, cell_permitted, lo, hi
+        )
+    g = 0.0
+    d = 0.0
+    for ch in range(n_chunks):
+        g += gas[ch]
+        d += diff[ch]
+    return (d / g if g > 0.0 else 0.0), g
 
 
 @njit(cache=True)
-def cell_bubble_volume(n, bubble_x, bubble_volume, origin, inv_dx, shape, n_cells):
-    """Sum of bubble volumes per cell for bubbles at their current positions, (n_cells,) m^3."""
+def cell_bubble_volume(n, bubble_x, bubble_volume, bubble_status, origin, inv_dx, shape, n_cells):
+    """Sum of bubble volumes per cell for the live bubbles at their positions, (n_cells,) m^3."""
     out = np.zeros(n_cells)
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    ax, ay, az = inv_dx[0], inv_dx[1], inv_dx[2]
+    nx, ny, nz = shape[0], shape[1], shape[2]
     for b in range(n):
-        out[_cell_of(bubble_x[b, 0], bubble_x[b, 1], bubble_x[b, 2], origin, inv_dx, shape)] += (
-            bubble_volume[b]
-        )
+        if bubble_status[b] == ALIVE:
+            c = _cell_of(
+                bubble_x[b, 0], bubble_x[b, 1], bubble_x[b, 2], ox, oy, oz, ax, ay, az, nx, ny, nz
+            )
+            out[c] += bubble_volume[b]
     return out
