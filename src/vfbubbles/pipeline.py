@@ -213,7 +213,8 @@ def add_bubbles(
             yield i, (first if i == picked[0] else cache.frame(i))
 
     written = []
-    for result in run_eulerian(grid, lazily(), params, model=model, previous=previous):
+    # copy=False: each frame is written before the next is asked for
+    for result in run_eulerian(grid, lazily(), params, model=model, previous=previous, copy=False):
         write_bubbles_ply(
             out / "bubbles" / frame_name(result.index, "ply"), result.bubbles, result.time
         )
