@@ -103,16 +103,45 @@ def test_bad_particle_input_is_named(tmp_path):
         ParticleFiles(str(tmp_path / "*.ply"), DENS, smoothing_length=0.1).frame(0)
 
 
-def test_cli_info_reads_a_particle_pattern_and_bubbles_says_what_is_missing(tmp_path, capsys):
-    from vfbubbles.cli import main
+def test_cli_runs_the_lagrangian_model_on_particle_files_like_the_api(tmp_path, capsys):
+    import json
 
-    for i in range(2):
-        write_ply(tmp_path / f"frame_{i:04d}.ply", particles(i), time=0.04 * i)
+    from vfbubbles.cli import main
+    from vfbubbles.pipeline import add_bubbles
+    from vfbubbles.writers import read_bubbles_ply
+
+    rng = np.random.default_rng(5)
+    g = np.stack(np.meshgrid(*[np.arange(8) * 0.01] * 3, indexing="ij"), -1).reshape(-1, 3)
+    ids = np.arange(g.shape[0])
+    for i in range(4):
+        p = {
+            "x": g + 0.001 * i,
+            "v": np.tile([0.025, 0.0, 0.0], (g.shape[0], 1)),
+            "alpha_g": np.where(g[:, 2] > 0.05, 0.5, 0.1) + 0.01 * rng.uniform(size=g.shape[0]),
+            "mass": np.full(g.shape[0], 1e-3),
+            "id": ids,
+        }
+        write_ply(tmp_path / f"frame_{i:04d}.ply", p, time=0.04 * i)
     pattern = str(tmp_path / "frame_%04d.ply")
     opts = ["--densities", "water=1000,air=1.2", "--smoothing-length", "0.02"]
     assert main(["info", pattern, *opts]) == 0
     text = capsys.readouterr().out
-    assert "2 files" in text and "50 in the first frame" in text and "gas: air" in text
-    assert main(["bubbles", pattern, "--out", str(tmp_path / "out"), "-q", *opts]) == 2
-    assert "Lagrangian model is not built yet" in capsys.readouterr().err
-    assert not (tmp_path / "out").exists()
+    assert "4 files" in text and "512 in the first frame" in text and "gas: air" in text
+    out = tmp_path / "cli"
+    assert main(["bubbles", pattern, "--out", str(out), "-q", "--eps", "0.4", *opts]) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["model"] == "lagrangian" and run["params"]["eps"] == 0.4
+    add_bubbles(pattern, tmp_path / "api", {"eps": 0.4}, densities={"water": 1000.0, "air": 1.2},
+                smoothing_length=0.02)  # fmt: skip
+    for i in range(4):
+        name = f"bubbles/frame_{i:06d}.ply"
+        assert (out / name).read_bytes() == (tmp_path / "api" / name).read_bytes()
+    cols, _ = read_bubbles_ply(out / "bubbles" / "frame_000003.ply")
+    medium = cols["kind"] == 1
+    assert medium.sum() == 128 and (~medium).sum() > 0  # one medium bubble per particle above
+    assert (out / "stats.csv").read_bytes() == (tmp_path / "api" / "stats.csv").read_bytes()
+    # grid-only options are refused for particle data, with a clear message
+    assert (
+        main(["bubbles", pattern, "--out", str(tmp_path / "bad"), "-q", "--eps", "2", *opts]) == 2
+    )
+    assert "eps" in capsys.readouterr().err

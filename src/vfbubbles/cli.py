@@ -14,7 +14,9 @@ log = logging.getLogger("vfbubbles")
 
 
 def _bubble_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("bubble model (defaults: see 'vfbubbles.EulerianParams')")
+    g = p.add_argument_group(
+        "bubble model (grid data: vfbubbles.EulerianParams; particle data: vfbubbles.lagrangian.LagrangianParams)"
+    )
     g.add_argument(
         "--theta1",
         type=float,
@@ -27,10 +29,25 @@ def _bubble_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--velocity",
-        choices=["auto", "liquid", "gas"],
-        help="velocity that moves the bubbles; auto: gas when the data has it (default auto)",
+        choices=["auto", "liquid", "gas", "nearest", "sph"],
+        help="velocity that moves the bubbles; auto: gas when the data has it (default auto); particle "
+        "data also: nearest (= liquid, the nearest particle's), sph (SPH-interpolated)",
     )
-    g.add_argument("--substeps", type=int, help="secondary steps per stored frame (default 5)")
+    g.add_argument(
+        "--substeps",
+        type=int,
+        help="secondary steps per stored frame (default 5 grid, 8 particles)",
+    )
+    g.add_argument(
+        "--eps", type=float, help="particle data: control factor of Eq. 7 in [0, 1) (default 0.5)"
+    )
+    g.add_argument(
+        "--kernel",
+        choices=["cubic", "wendland2"],
+        help="particle data: SPH kernel of Eq. 5 (default cubic)",
+    )
+    g.add_argument("--spawn-jitter", type=float, metavar="FRACTION",
+                   help="particle data: spawn within this fraction of h of the particle (default 0, the paper)")  # fmt: skip
     g.add_argument(
         "--min-volume",
         type=float,
@@ -138,16 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
     return top
 
 
-def _params(args):
-    from .config import load_params, params_from_dict
-
-    overrides = {
-        "theta1": args.theta1, "theta2": args.theta2, "velocity": args.velocity,
-        "substeps": args.substeps, "min_volume": args.min_volume, "seed": args.seed,
-    }  # fmt: skip
-    if args.config is not None:
-        return load_params(args.config, overrides)
-    return params_from_dict({}, "options", overrides)
+def _overrides(args) -> dict:
+    """The bubble-model options given on the command line (None where not given)."""
+    names = ("theta1", "theta2", "velocity", "substeps", "min_volume", "seed", "eps", "kernel",
+             "spawn_jitter")  # fmt: skip
+    return {n: getattr(args, n, None) for n in names}
 
 
 class _Progress:
@@ -187,7 +199,8 @@ def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None 
     times = parse_time_range(times) if times else None
     bar = _Progress(not quiet, "bubbles")
     try:
-        return add_bubbles(source, out, _params(args), frames=frames, times=times,
+        return add_bubbles(source, out, _overrides(args), frames=frames, times=times, config=args.config,
+                           smoothing_length=getattr(args, "smoothing_length", None),
                            resume=getattr(args, "resume", False), progress=bar,
                            gas=getattr(args, "gas", None), cell_size=getattr(args, "cell_size", None),
                            field_map=parse_map(getattr(args, "map", None)),

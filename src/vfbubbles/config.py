@@ -22,15 +22,26 @@ from pathlib import Path
 from .eulerian import EulerianParams
 
 _TYPES = {"theta1": float, "theta2": float, "velocity": str, "substeps": int, "min_volume": float,
-          "seed": int}  # fmt: skip
+          "seed": int, "eps": float, "kernel": str, "spawn_jitter": float}  # fmt: skip
+
+
+def _model_class(model: str):
+    if model == "lagrangian":
+        from .lagrangian import LagrangianParams
+
+        return LagrangianParams
+    return EulerianParams
 
 
 class ConfigError(ValueError):
     """A wrong config file: the message names the file, the key and what was expected."""
 
 
-def load_params(path: str | os.PathLike, overrides: dict | None = None) -> EulerianParams:
+def load_params(path: str | os.PathLike, overrides: dict | None = None, model: str = "eulerian"):
     """Parameters from a TOML file, then ``overrides`` (e.g. command-line options) on top.
+
+    ``model`` is ``"eulerian"`` (``EulerianParams``, grid data) or ``"lagrangian"``
+    (``LagrangianParams``, particle data).
 
     Raises:
         ConfigError: unreadable file, unknown key, wrong type or value.
@@ -53,14 +64,18 @@ def load_params(path: str | os.PathLike, overrides: dict | None = None) -> Euler
         data = data["bubbles"]
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: bubbles = {data!r}; expected a [bubbles] table")
-    return params_from_dict(data, str(path), overrides)
+    return params_from_dict(data, str(path), overrides, model)
 
 
 def params_from_dict(
-    data: dict, where: str = "config", overrides: dict | None = None
-) -> EulerianParams:
-    """Validated ``EulerianParams`` from a plain dict (keys as the dataclass fields)."""
-    known = {f.name for f in dataclasses.fields(EulerianParams)}
+    data: dict, where: str = "config", overrides: dict | None = None, model: str = "eulerian"
+):
+    """Validated ``EulerianParams`` or ``LagrangianParams`` from a plain dict (keys as the fields).
+
+    For the Lagrangian model, ``velocity = "liquid"`` means the nearest particle's velocity.
+    """
+    cls = _model_class(model)
+    known = {f.name for f in dataclasses.fields(cls)}
     values = {}
     for key, value in data.items():
         if key not in known:
@@ -72,10 +87,17 @@ def params_from_dict(
                 f"{where}: {key} = {value!r} is a {type(value).__name__}, expected {want.__name__}"
             )
         values[key] = value
-    values.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    for k, v in (overrides or {}).items():
+        if v is None:
+            continue
+        if k not in known:
+            raise ConfigError(f"{where}: option {k} does not apply to the {model} bubble model")
+        values[k] = v
+    if model == "lagrangian" and values.get("velocity") == "liquid":
+        values["velocity"] = "nearest"
     if values.get("seed", 0) < 0:  # numpy's own message would not name the seed
         raise ConfigError(f"{where}: seed = {values['seed']}: expected an integer >= 0")
     try:
-        return EulerianParams(**values)
+        return cls(**values)
     except ValueError as e:
         raise ConfigError(f"{where}: {e}") from None

@@ -116,10 +116,83 @@ def parse_slice(text: str) -> slice:
         ) from None
 
 
+class _EulerianRun:
+    """The grid model behind one run: results, checkpoint state (Sec. 4.2)."""
+
+    name = "eulerian"
+
+    def __init__(self, cache, params: EulerianParams, first, where: str) -> None:
+        self.params = params
+        self.grid = cache.grid
+        self.use_gas = resolve_velocity(params, first, where)
+        self.min_volume = params.resolved_min_volume(cache.grid)
+        self.model = EulerianBubbleModel(cache.grid, params)
+
+    def results(self, frames, previous):
+        # copy=False: each frame is written before the next is asked for
+        return run_eulerian(
+            self.grid, frames, self.params, model=self.model, previous=previous, copy=False
+        )
+
+    def state(self) -> tuple[dict, dict]:
+        m = self.model
+        return m.bubbles.state_arrays(), {"next_id": m.bubbles.next_id, "rng": m.rng.bit_generator.state}
+
+    def restore(self, arrays: dict, meta: dict) -> None:
+        self.model.bubbles = Bubbles.from_state_arrays(arrays, meta["next_id"])
+        self.model.rng.bit_generator.state = meta["rng"]
+
+
+class _LagrangianRun:
+    """The particle model behind one run (Sec. 4.1)."""
+
+    name = "lagrangian"
+
+    def __init__(self, cache, params, first, where: str) -> None:
+        from .lagrangian import LagrangianBubbleModel
+        from .lagrangian import resolve_velocity as resolve
+
+        self.params = params
+        self.phases = cache.phases
+        self.use_gas = resolve(params, first, where)
+        self.min_volume = params.resolved_min_volume(first)
+        self.model = LagrangianBubbleModel(cache.phases, params)
+
+    def results(self, frames, previous):
+        from .lagrangian import run_lagrangian
+
+        return run_lagrangian(frames, self.phases, self.params, model=self.model, previous=previous)
+
+    def state(self) -> tuple[dict, dict]:
+        return self.model.state()
+
+    def restore(self, arrays: dict, meta: dict) -> None:
+        self.model.restore(arrays, meta)
+
+
+def resolve_params(kind: str, params=None, config: str | os.PathLike | None = None):
+    """The parameters of the model for a source ``kind`` (``"grid"`` or ``"particles"``).
+
+    ``params`` may be a parameter object (checked against the kind), or a dict of overrides
+    (command-line options, None values ignored) applied on top of ``config`` (a TOML file).
+    """
+    from .config import load_params, params_from_dict
+
+    model = "lagrangian" if kind == "particles" else "eulerian"
+    if params is None or isinstance(params, dict):
+        if config is not None:
+            return load_params(config, params, model)
+        return params_from_dict({}, "options", params, model)
+    want = "LagrangianParams" if model == "lagrangian" else "EulerianParams"
+    if type(params).__name__ != want:
+        raise ValueError(f"{kind} data runs the {model} model: expected {want}, got {type(params).__name__}")
+    return params
+
+
 def add_bubbles(
     source: str | os.PathLike,
     out: str | os.PathLike,
-    params: EulerianParams | None = None,
+    params=None,
     frames: slice | None = None,
     resume: bool = False,
     progress: Callable[[int, int, dict], None] | None = None,
@@ -129,42 +202,41 @@ def add_bubbles(
     field_map: dict[str, str] | None = None,
     densities: dict[str, float] | None = None,
     open_faces: list[str] | None = None,
+    smoothing_length: float | None = None,
+    config: str | os.PathLike | None = None,
 ) -> RunSummary:
-    """Run the Eulerian bubble model on a stored grid sequence and write its outputs.
+    """Add bubbles to a stored simulation and write its outputs.
+
+    Grid data runs the Eulerian model (paper Sec. 4.2), particle data the Lagrangian one
+    (Sec. 4.1); both write the same files.
 
     Args:
-        source: A vfbubbles frame cache, an OpenFOAM case, or a VTK or EnSight file (see
-            ``vfbubbles.readers``).
+        source: A vfbubbles frame cache, an OpenFOAM case, a VTK or EnSight file, or a particle
+            file pattern (see ``vfbubbles.readers``).
         out: Output folder (created).
-        params: Model parameters; defaults when None.
+        params: ``EulerianParams`` / ``LagrangianParams``, or a dict of overrides on top of
+            ``config``; defaults when None.
         frames: Which of the available frames, as a Python slice over their positions.
         resume: Continue after the last finished frame of an earlier run into ``out`` with the
             same source, parameters and frames; start afresh when there is none.
         progress: Called after each frame with ``(done, total, stats_row)``.
         times: Keep the frames with ``times.start <= t < times.stop`` (s).
-        gas: Gas phase name (OpenFOAM); default the lighter phase.
+        gas: Gas phase name; default the lighter phase.
         cell_size: Resample onto a uniform grid of this cell size, m (see ``open_source``).
         field_map: Field names for sources that cannot guess them (see ``open_source``).
         densities: Phase densities for sources without them, kg/m^3 (see ``open_source``).
         open_faces: Open domain faces for sources without boundary types (see ``open_source``).
+        smoothing_length: SPH kernel radius of particle files without an ``h`` field, m.
+        config: A TOML parameter file (see ``vfbubbles.config``).
 
     Returns:
         A ``RunSummary``.
     """
-    params = params or EulerianParams()
     cache = open_source(
-        source,
-        gas=gas,
-        cell_size=cell_size,
-        field_map=field_map,
-        densities=densities,
-        open_faces=open_faces,
-    )
-    if cache.kind != "grid":
-        raise FrameError(
-            f"{source}: holds {cache.kind} frames; the Lagrangian model is not built yet"
-        )
-    grid = cache.grid
+        source, gas=gas, cell_size=cell_size, field_map=field_map, densities=densities,
+        open_faces=open_faces, smoothing_length=smoothing_length,
+    )  # fmt: skip
+    params = resolve_params(cache.kind, params, config)
     picked = select_frames(cache.indices, cache.times, frames, times)
     if not picked:
         what = " and ".join(
@@ -176,29 +248,29 @@ def add_bubbles(
         )
     out = Path(out)
     first = cache.frame(picked[0])
-    use_gas = resolve_velocity(params, first, f"{source} frame {picked[0]}")
+    runner_cls = _LagrangianRun if cache.kind == "particles" else _EulerianRun
+    runner = runner_cls(cache, params, first, f"{source} frame {picked[0]}")
     run = {
         "vfbubbles": __version__,
-        "model": "eulerian",
+        "model": runner.name,
         "source": str(Path(source).resolve()),
         "source_kind": type(cache).__name__,
         "gas": cache.phases.gas_name,
-        "cell_size": grid.cell_size.tolist(),
+        "cell_size": None if cache.grid is None else cache.grid.cell_size.tolist(),
         "field_map": field_map,
         "densities": densities,
         "open_faces": open_faces,
         "frames": picked,
         "params": params.to_dict(),
-        "velocity": "gas" if use_gas else "liquid",
-        "min_volume_m3": params.resolved_min_volume(grid),
+        "velocity": "gas" if runner.use_gas else "liquid",
+        "min_volume_m3": runner.min_volume,
     }
-    model = EulerianBubbleModel(grid, params)
     stats = StatsCsv(out / "stats.csv", STATS_COLUMNS)
     todo = picked
     previous = None
     ckpt = out / ".state" / "checkpoint.npz"
     if resume and ckpt.exists():
-        done, rows = _load_checkpoint(ckpt, run, model)
+        done, rows = _load_checkpoint(ckpt, run, runner)
         stats.rows = rows
         todo = picked[picked.index(done) + 1 :]
         previous = (done, cache.frame(done))
@@ -213,13 +285,12 @@ def add_bubbles(
             yield i, (first if i == picked[0] else cache.frame(i))
 
     written = []
-    # copy=False: each frame is written before the next is asked for
-    for result in run_eulerian(grid, lazily(), params, model=model, previous=previous, copy=False):
+    for result in runner.results(lazily(), previous):
         write_bubbles_ply(
             out / "bubbles" / frame_name(result.index, "ply"), result.bubbles, result.time
         )
         stats.append(result.stats)
-        _save_checkpoint(ckpt, run, model, result.index, stats.rows)
+        _save_checkpoint(ckpt, run, runner, result.index, stats.rows)
         written.append(result.index)
         if progress:
             progress(len(stats.rows), len(picked), result.stats)
@@ -235,34 +306,27 @@ def _remove_stale(out: Path, picked: list[int]) -> None:
     (out / ".state" / "checkpoint.npz").unlink(missing_ok=True)
 
 
-def _save_checkpoint(path: Path, run: dict, model: EulerianBubbleModel, index: int, rows) -> None:
-    arrays = model.bubbles.state_arrays()
-    meta = {
-        "run": run,
-        "frame": index,
-        "next_id": model.bubbles.next_id,
-        "rng": model.rng.bit_generator.state,
-        "rows": rows,
-    }
+def _save_checkpoint(path: Path, run: dict, runner, index: int, rows) -> None:
+    arrays, state = runner.state()
+    meta = {"run": run, "frame": index, "state": state, "rows": rows}
     buf = io.BytesIO()
     np.savez(buf, meta=np.array(json.dumps(meta)), **arrays)
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _load_checkpoint(path: Path, run: dict, model: EulerianBubbleModel) -> tuple[int, list[dict]]:
+def _load_checkpoint(path: Path, run: dict, runner) -> tuple[int, list[dict]]:
     try:
         with np.load(path) as z:
             meta = json.loads(str(z["meta"]))
             arrays = {name: z[name] for name in z.files if name != "meta"}
-    except (OSError, ValueError, KeyError) as e:
-        raise FrameError(
-            f"{path}: unreadable checkpoint ({e}); delete it to start afresh"
-        ) from None
-    if meta["run"] != json.loads(json.dumps(run)):
+        same = meta["run"] == json.loads(json.dumps(run))
+        frame, state, rows = int(meta["frame"]), meta["state"], meta["rows"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise FrameError(f"{path}: unreadable checkpoint ({e}); delete it to start afresh") from None
+    if not same:
         raise FrameError(
             f"{path}: the earlier run used other source, frames or parameters; "
             "use a new output folder or run without --resume"
         )
-    model.bubbles = Bubbles.from_state_arrays(arrays, meta["next_id"])
-    model.rng.bit_generator.state = meta["rng"]
-    return int(meta["frame"]), meta["rows"]
+    runner.restore(arrays, state)
+    return frame, rows

@@ -270,5 +270,8 @@ class ParticleFiles:
                 f"{first.n_particles} in the first frame, smoothing length {first.smoothing_length:g} m",
             ),
             ("fields", " ".join(sorted(cols))),
-            ("bubble model", "Lagrangian (paper Sec. 4.1): not built yet in this version"),
+            (
+                "bubble model",
+                "Lagrangian (paper Sec. 4.1): small bubbles simulated, medium bubbles on particles",
+            ),
         ]
