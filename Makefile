@@ -31,6 +31,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/eulerian_secondary.py
+	$(PY) benchmarks/lagrangian_secondary.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

@@ -9,6 +9,7 @@ __version__ = "0.1.0"
 from .categories import BubbleKind, categorize
 from .eulerian import EulerianBubbleModel, EulerianParams, VelocitySource, run_eulerian
 from .frames import Boundary, FrameError, GridFrame, ParticleFrame, UniformGrid
+from .lagrangian import LagrangianBubbleModel, LagrangianParams, run_lagrangian
 from .phases import Phases, mass_fractions, volume_fractions
 
 __all__ = [
@@ -18,6 +19,8 @@ __all__ = [
     "EulerianParams",
     "FrameError",
     "GridFrame",
+    "LagrangianBubbleModel",
+    "LagrangianParams",
     "ParticleFrame",
     "Phases",
     "UniformGrid",
@@ -26,5 +29,6 @@ __all__ = [
     "categorize",
     "mass_fractions",
     "run_eulerian",
+    "run_lagrangian",
     "volume_fractions",
 ]
