@@ -120,6 +120,7 @@ def test_locate_and_bucket_match_reference(seed):
     for p in range(parts):
         sel = slice(bounds[p], bounds[p + 1])
         counts[p] = np.bincount(cell[sel][status[sel] == 0], minlength=n_cells)
+    given = counts.copy()  # bucket_by_cell overwrites them
     perm, start, *_ = bucket(cell, status.copy(), n_cells, bounds=bounds, counts=counts)
     np.testing.assert_array_equal(perm, want_perm)
     np.testing.assert_array_equal(start, want_start)
@@ -130,6 +131,15 @@ def test_locate_and_bucket_match_reference(seed):
     np.testing.assert_array_equal(perm, want_perm)
     np.testing.assert_array_equal(start, want_start)
     assert popped == want_popped.sum()
+    np.testing.assert_array_equal(got_status, np.where(want_popped, 2, status))
+    # the same with the counts given (the end of a frame, after advect)
+    got_status = status.copy()
+    perm, start, n_live, popped = bucket(
+        cell, got_status, n_cells, permitted, bounds=bounds, counts=given
+    )
+    np.testing.assert_array_equal(perm, want_perm)
+    np.testing.assert_array_equal(start, want_start)
+    assert n_live == want_perm.size and popped == want_popped.sum()
     np.testing.assert_array_equal(got_status, np.where(want_popped, 2, status))
 
 
@@ -353,6 +363,7 @@ def test_gather_sorted_matches_reference(seed):
     for key, a in src.items():
         np.testing.assert_array_equal(dst[key][:n_live], a[want_perm])
     assert np.all(dst_status[:n_live] == 0)
+    np.testing.assert_array_equal(perm, np.arange(n_live))  # the runs of the sorted arrays
     np.testing.assert_allclose(
         cell_volume, np.bincount(cell[want_perm], volume[want_perm], minlength=n_cells),
         rtol=1e-12, atol=1e-18,

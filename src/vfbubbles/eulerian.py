@@ -256,6 +256,7 @@ class EulerianBubbleModel:
         self._holes = np.zeros(1024, np.int32)
         self._scaled = np.zeros(1024)
         self._work = np.zeros(1024)
+        self._uniform = np.zeros((1024, 3))
         self._share = np.zeros(n_cells)
         self._spawn = np.zeros(n_cells)
         self._chunk_out = np.zeros((self._n_chunks, 3), np.int64)
@@ -304,7 +305,7 @@ class EulerianBubbleModel:
             self._counted = None
         self._perm = _grown(self._perm, b.n)
         check = permitted is not None
-        counted = not check and self._counted is not None
+        counted = self._counted is not None
         bounds = self._counted if counted else self._parts(b.n)
         n_live, popped = k.bucket_by_cell(
             bounds, counted, check, permitted if check else self._all_permitted, b.bubble_cell,
@@ -350,7 +351,9 @@ class EulerianBubbleModel:
         )
         n_new = max(0, n_spawn - holes.shape[0])
         b.reserve(n + n_new)
-        uniform = self.rng.random((n_spawn, 3))
+        self._uniform = _grown(self._uniform, n_spawn)
+        uniform = self._uniform[:n_spawn]
+        self.rng.random(out=uniform)  # the same numbers as rng.random((n_spawn, 3))
         k.spawn(
             n, holes, chunk_cells, first, self._spawn, uniform, self._origin, self._dx,
             self._inv_dx, self._shape, f.cell_alpha, f.cell_kind, b.next_id, f.time, b.bubble_x,
@@ -414,7 +417,6 @@ class EulerianBubbleModel:
             s.bubble_x, s.bubble_v, s.bubble_volume, s.bubble_alpha_prev, s.bubble_id,
             s.bubble_birth, s.bubble_kind, s.bubble_cell, s.bubble_status, self._cell_volume,
         )  # fmt: skip
-        self._perm[:n_live] = np.arange(n_live)  # the runs of the sorted arrays
         s.n = n_live
         s.next_id = b.next_id
         self._bubbles, self._spare = s, b

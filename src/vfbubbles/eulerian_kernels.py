@@ -152,8 +152,7 @@ def bucket_by_cell(
             (n_parts + 1,) int64, ascending, covering all bubbles.
         counted: Whether ``part_count`` already holds the live bubbles per part and cell (as
             :func:`advect` leaves it); else it is counted here.
-        check_permitted: Whether to delete bubbles where ``cell_permitted`` is False (only
-            without ``counted``).
+        check_permitted: Whether to delete bubbles where ``cell_permitted`` is False.
         cell_permitted: Whether a cell may hold bubbles, (n_cells,) bool.
         bubble_cell: Cell of each bubble, (n,) int.
         bubble_status: Status of each bubble, (n,) int8; set to 2 for those that popped.
@@ -182,16 +181,27 @@ def bucket_by_cell(
                     else:
                         pc[c] += 1
             popped[p] = gone
+    # With counts from advect and check_permitted, the bubbles of cells that permit none are
+    # counted but get no room: the scatter below deletes them instead (the same outcome).
+    late_check = counted and check_permitted
     # Exclusive offsets, cell-major then part: two passes over chunks of cells.
     n_chunks = CELL_CHUNKS
     totals = np.zeros(n_chunks + 1, np.int64)
+    dropped = np.zeros(n_chunks, np.int64)
     for ch in prange(n_chunks):
         c_lo, c_hi = _chunk(n_cells, n_chunks, ch)
         t = 0
+        d = 0
         for c in range(c_lo, c_hi):
+            m = 0
             for p in range(n_parts):
-                t += part_count[p, c]
+                m += part_count[p, c]
+            if late_check and not cell_permitted[c]:
+                d += m
+            else:
+                t += m
         totals[ch + 1] = t
+        dropped[ch] = d
     for ch in range(n_chunks):
         totals[ch + 1] += totals[ch]
     for ch in prange(n_chunks):
@@ -199,20 +209,25 @@ def bucket_by_cell(
         pos = totals[ch]
         for c in range(c_lo, c_hi):
             cell_start[c] = pos
+            room = not (late_check and not cell_permitted[c])
             for p in range(n_parts):
                 m = part_count[p, c]
                 part_count[p, c] = pos
-                pos += m
+                if room:
+                    pos += m
     cell_start[n_cells] = totals[n_chunks]
     for p in prange(n_parts):
         off = part_count[p]
         for b in range(part_bounds[p], part_bounds[p + 1]):
             if bubble_status[b] == ALIVE:
                 c = bubble_cell[b]
+                if late_check and not cell_permitted[c]:
+                    bubble_status[b] = DEL_REGION
+                    continue
                 j = off[c]
                 perm[j] = b
                 off[c] = j + 1
-    return totals[n_chunks], popped.sum()
+    return totals[n_chunks], popped.sum() + dropped.sum()
 
 
 @njit(cache=True, inline="always")
@@ -610,13 +625,33 @@ def _ir_gather(b, base, index, elem, vty, size, tag, mask=None):
     return b.call(fn, [ptrs, _I32(size), mask, ir.Constant(vty, None)])
 
 
-def _ir_scatter(b, value, base, index, elem, size, tag, mask):
-    """``base[index] = value`` for the lanes on in ``mask``."""
-    ptrs = _ir_pointers(b, base, index, elem, size)
-    fn = _ir_function(
-        b, f"llvm.masked.scatter.{tag}.v8p0", ir.VoidType(), [value.type, ptrs.type, _I32, _VI1]
-    )
-    b.call(fn, [value, ptrs, _I32(size), mask])
+_V24 = ir.VectorType(_F64, 3 * _LANES)
+
+
+def _ir_rows3_pointer(b, base, first):
+    """Pointer to rows ``first .. first + 7`` of a C-ordered ``(n, 3)`` float64 array."""
+    return b.bitcast(b.gep(base, [b.mul(first, _I64(3))]), _V24.as_pointer())
+
+
+def _ir_load_rows3(b, base, first):
+    """Columns 0, 1, 2 of eight consecutive rows of ``(n, 3)`` float64: one contiguous load."""
+    rows = b.load(_ir_rows3_pointer(b, base, first), align=8)
+    return [
+        b.shuffle_vector(
+            rows, ir.Constant(_V24, ir.Undefined), ir.Constant(_VI32, [3 * i + c for i in range(8)])
+        )
+        for c in range(3)
+    ]
+
+
+def _ir_store_rows3(b, cols, base, first):
+    """Store three columns as eight consecutive rows of ``(n, 3)`` float64 (one contiguous store)."""
+    v16 = ir.VectorType(_I32, 2 * _LANES)
+    xy = b.shuffle_vector(cols[0], cols[1], ir.Constant(v16, list(range(16))))
+    zz = b.shuffle_vector(cols[2], cols[2], ir.Constant(v16, list(range(16))))
+    order = [c * _LANES + i if c < 2 else 16 + i for i in range(_LANES) for c in range(3)]
+    rows = b.shuffle_vector(xy, zz, ir.Constant(ir.VectorType(_I32, 3 * _LANES), order))
+    b.store(rows, _ir_rows3_pointer(b, base, first), align=8)
 
 
 def _ir_cell_of(b, pts, o, a, n):
@@ -639,7 +674,8 @@ def _advect8(typingctx, start, x, status, u, solid, v, cell, geometry, counts, d
 
     Each lane does the operations of the scalar code (:func:`_axis`, :func:`_trilinear`,
     :func:`_advance`, :func:`_cell_of`) in the same order, so the results are bit for bit the
-    same; only the bubbles with status 0 are written. ``solid`` is the solid flags as uint8;
+    same; only the bubbles with status 0 change (the eight rows are loaded and stored
+    contiguously, the others get their own values back). ``solid`` is the solid flags as uint8;
     ``geometry`` holds ``ox, oy, oz, ax, ay, az, hx, hy, hz, ex, ey, ez`` (see :func:`advect`),
     ``counts`` ``nx, ny, nz`` and the six open flags (0 or 1).
 
@@ -663,12 +699,9 @@ def _advect8(typingctx, start, x, status, u, solid, v, cell, geometry, counts, d
         dt = _ir_splat(b, args[9], _VF64)
         zero, one, half = _vconst(_VF64, 0.0), _vconst(_VF64, 1.0), _vconst(_VF64, 0.5)
         izero = _vconst(_VI64, 0)
-        index = b.add(_ir_splat(b, first, _VI64), ir.Constant(_VI64, list(range(_LANES))))
-        row3 = b.mul(index, _vconst(_VI64, 3))
-        comp3 = [b.add(row3, _vconst(_VI64, c)) for c in range(3)]
         state = b.load(b.bitcast(b.gep(sts, [first]), _VI8.as_pointer()), align=1)
         alive = b.icmp_unsigned("==", state, _vconst(_VI8, 0))
-        p = [_ir_gather(b, xs, comp3[c], _F64, _VF64, 8, "v8f64") for c in range(3)]
+        p = _ir_load_rows3(b, xs, first)
         # _axis and _trilinear
         strides = [b.mul(b.mul(n[1], n[2]), _I64(4)), b.mul(n[2], _I64(4)), _I64(4)]
         low, step, weight = [], [], []
@@ -724,21 +757,33 @@ def _advect8(typingctx, start, x, status, u, solid, v, cell, geometry, counts, d
         blocked = b.and_(b.icmp_unsigned("!=", hit, _vconst(_VI8, 0)), moved)
         qs = [b.select(blocked, p[c], qs[c]) for c in range(3)]
         to = b.select(blocked, _ir_cell_of(b, p, o, a, n), to)
+        # Contiguous stores of the eight rows: lanes that did not move get their old values back
+        # (each part's bubbles belong to one thread), so only the moved lanes change.
         with b.if_then(args[10]):
-            for c in range(3):
-                vc = b.fdiv(b.fsub(qs[c], p[c]), dt)
-                _ir_scatter(b, vc, vs, comp3[c], _F64, 8, "v8f64", moved)
-        for c in range(3):
-            _ir_scatter(b, qs[c], xs, comp3[c], _F64, 8, "v8f64", moved)
-        _ir_scatter(b, b.trunc(to, _VI32), cells, index, _I32, 4, "v8i32", moved)
+            old = _ir_load_rows3(b, vs, first)
+            vc = [b.select(moved, b.fdiv(b.fsub(qs[c], p[c]), dt), old[c]) for c in range(3)]
+            _ir_store_rows3(b, vc, vs, first)
+        _ir_store_rows3(b, [b.select(moved, qs[c], p[c]) for c in range(3)], xs, first)
+        cell_ptr = b.bitcast(b.gep(cells, [first]), _VI32.as_pointer())
+        old_cell = b.load(cell_ptr, align=4)
+        b.store(b.select(moved, b.trunc(to, _VI32), old_cell), cell_ptr, align=4)
         left = b.and_(alive, gone)
-        _ir_scatter(b, _vconst(_VI8, DEL_OUTFLOW), sts, index, _I8, 1, "v8i8", left)
+        state_ptr = b.bitcast(b.gep(sts, [first]), _VI8.as_pointer())
+        b.store(b.select(left, _vconst(_VI8, DEL_OUTFLOW), state), state_ptr, align=1)
         bits = ir.IntType(_LANES)
         moved_bits = b.zext(b.bitcast(moved, bits), _I64)
         left_bits = b.zext(b.bitcast(left, bits), _I64)
         return b.or_(moved_bits, b.shl(left_bits, _I64(_LANES)))
 
     return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _popcount8(m):
+    """Number of bits set among the low eight of ``m``."""
+    m = (m & 0x55) + ((m >> 1) & 0x55)
+    m = (m & 0x33) + ((m >> 2) & 0x33)
+    return (m & 0x0F) + ((m >> 4) & 0x0F)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -792,15 +837,26 @@ def advect(
         gone_here = 0
         lo = part_bounds[part]
         hi = part_bounds[part + 1]
+        # Each block's bubbles are counted after the next block is advected: the cells written by
+        # the vector store are read back once the store has long completed.
+        last = -1
+        last_bits = 0
         for block in range(lo, hi - 7, 8):  # eight bubbles at a time, then one at a time
             bits = _advect8(
                 block, bubble_x, bubble_status, u, solid, bubble_v, bubble_cell, geometry, counts,
                 dt, velocity,
             )  # fmt: skip
+            if last >= 0:
+                for i in range(8):
+                    if (last_bits >> i) & 1:
+                        pc[bubble_cell[last + i]] += 1
+            gone_here += _popcount8(bits >> 8)
+            last = block
+            last_bits = bits
+        if last >= 0:
             for i in range(8):
-                if (bits >> i) & 1:
-                    pc[bubble_cell[block + i]] += 1
-                gone_here += (bits >> (8 + i)) & 1
+                if (last_bits >> i) & 1:
+                    pc[bubble_cell[last + i]] += 1
         for b in range(hi - (hi - lo) % 8, hi):
             if bubble_status[b] != ALIVE:
                 continue
@@ -845,7 +901,7 @@ def gather_sorted(
     """Copy the bubbles ``perm[:n_live]`` (the runs of :func:`bucket_by_cell`) in that order.
 
     Also gives the bubble volume per cell, summed in run order, and the number of small and
-    medium bubbles.
+    medium bubbles, and leaves ``perm[:n_live]`` as ``0, 1, ...``: the runs of the sorted arrays.
 
     Returns:
         ``(n_small, n_medium)``.
@@ -857,22 +913,32 @@ def gather_sorted(
         lo, hi = _chunk(n_live, n_parts, p)
         small = 0
         medium = 0
+        # One pass per few arrays: fewer memory streams at a time for the hardware prefetchers.
         for j in range(lo, hi):
             b = perm[j]
             out_x[j, 0] = bubble_x[b, 0]
             out_x[j, 1] = bubble_x[b, 1]
             out_x[j, 2] = bubble_x[b, 2]
+        for j in range(lo, hi):
+            b = perm[j]
             out_v[j, 0] = bubble_v[b, 0]
             out_v[j, 1] = bubble_v[b, 1]
             out_v[j, 2] = bubble_v[b, 2]
+        for j in range(lo, hi):
+            b = perm[j]
             out_volume[j] = bubble_volume[b]
             out_alpha_prev[j] = bubble_alpha_prev[b]
+        for j in range(lo, hi):
+            b = perm[j]
             out_id[j] = bubble_id[b]
             out_birth[j] = bubble_birth[b]
+        for j in range(lo, hi):
+            b = perm[j]
             kind = bubble_kind[b]
             out_kind[j] = kind
             out_cell[j] = bubble_cell[b]
             out_status[j] = ALIVE
+            perm[j] = j  # the runs of the sorted arrays (perm[j] is read only here)
             if kind == SMALL:
                 small += 1
             elif kind == MEDIUM:

@@ -136,7 +136,10 @@ class _EulerianRun:
 
     def state(self) -> tuple[dict, dict]:
         m = self.model
-        return m.bubbles.state_arrays(), {"next_id": m.bubbles.next_id, "rng": m.rng.bit_generator.state}
+        return m.bubbles.state_arrays(), {
+            "next_id": m.bubbles.next_id,
+            "rng": m.rng.bit_generator.state,
+        }
 
     def restore(self, arrays: dict, meta: dict) -> None:
         self.model.bubbles = Bubbles.from_state_arrays(arrays, meta["next_id"])
@@ -185,7 +188,9 @@ def resolve_params(kind: str, params=None, config: str | os.PathLike | None = No
         return params_from_dict({}, "options", params, model)
     want = "LagrangianParams" if model == "lagrangian" else "EulerianParams"
     if type(params).__name__ != want:
-        raise ValueError(f"{kind} data runs the {model} model: expected {want}, got {type(params).__name__}")
+        raise ValueError(
+            f"{kind} data runs the {model} model: expected {want}, got {type(params).__name__}"
+        )
     return params
 
 
@@ -322,7 +327,9 @@ def _load_checkpoint(path: Path, run: dict, runner) -> tuple[int, list[dict]]:
         same = meta["run"] == json.loads(json.dumps(run))
         frame, state, rows = int(meta["frame"]), meta["state"], meta["rows"]
     except (OSError, ValueError, KeyError, TypeError) as e:
-        raise FrameError(f"{path}: unreadable checkpoint ({e}); delete it to start afresh") from None
+        raise FrameError(
+            f"{path}: unreadable checkpoint ({e}); delete it to start afresh"
+        ) from None
     if not same:
         raise FrameError(
             f"{path}: the earlier run used other source, frames or parameters; "
