@@ -7,8 +7,32 @@ from dataclasses import dataclass
 import numpy as np
 
 
+class GrowableRows:
+    """Struct-of-arrays with spare rows: the first ``n`` rows of every array named in ``_ARRAYS``
+    are in use; ``reserve`` grows them all geometrically, as a vector does."""
+
+    n: int
+    _ARRAYS: tuple[str, ...] = ()
+
+    @property
+    def capacity(self) -> int:
+        """Rows allocated."""
+        return int(getattr(self, self._ARRAYS[0]).shape[0])
+
+    def reserve(self, capacity: int) -> None:
+        """Grow the arrays (geometrically) so that at least ``capacity`` rows exist."""
+        if capacity <= self.capacity:
+            return
+        new = max(capacity, int(self.capacity * 1.5) + 1)
+        for name in self._ARRAYS:
+            old = getattr(self, name)
+            grown = np.zeros((new, *old.shape[1:]), dtype=old.dtype)
+            grown[: self.n] = old[: self.n]
+            setattr(self, name, grown)
+
+
 @dataclass
-class Bubbles:
+class Bubbles(GrowableRows):
     """The live bubbles of a secondary simulation; the first ``n`` rows of each array are in use.
 
     Attributes:
@@ -66,22 +90,6 @@ class Bubbles:
         "bubble_cell",
         "bubble_status",
     )
-
-    @property
-    def capacity(self) -> int:
-        """Rows allocated."""
-        return int(self.bubble_id.shape[0])
-
-    def reserve(self, capacity: int) -> None:
-        """Grow the arrays (geometrically) so that at least ``capacity`` rows exist."""
-        if capacity <= self.capacity:
-            return
-        new = max(capacity, int(self.capacity * 1.5) + 1)
-        for name in self._ARRAYS:
-            old = getattr(self, name)
-            grown = np.zeros((new, *old.shape[1:]), dtype=old.dtype)
-            grown[: self.n] = old[: self.n]
-            setattr(self, name, grown)
 
     def view(self, copy: bool = True) -> dict[str, np.ndarray]:
         """The live rows: id, x, v, volume, kind, birth (what writers need).

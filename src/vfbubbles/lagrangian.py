@@ -69,6 +69,7 @@ import numpy as np
 
 from . import lagrangian_kernels as k
 from . import sph
+from .bubbles import GrowableRows
 from .categories import BubbleKind
 from .eulerian import STATS_COLUMNS, FrameResult, StepCounts
 from .frames import FrameError, ParticleFrame
@@ -182,7 +183,7 @@ class LagrangianParams:
 
 
 @dataclass
-class SmallBubbles:
+class SmallBubbles(GrowableRows):
     """The live small bubbles; the first ``n`` rows of each array are in use.
 
     Attributes:
@@ -216,22 +217,6 @@ class SmallBubbles:
             bubble_volume=np.zeros(capacity),
             bubble_birth=np.zeros(capacity),
         )
-
-    @property
-    def capacity(self) -> int:
-        """Rows allocated."""
-        return int(self.bubble_id.shape[0])
-
-    def reserve(self, capacity: int) -> None:
-        """Grow the arrays (geometrically) so that at least ``capacity`` rows exist."""
-        if capacity <= self.capacity:
-            return
-        new = max(capacity, int(self.capacity * 1.5) + 1)
-        for name in self._ARRAYS:
-            old = getattr(self, name)
-            grown = np.zeros((new, *old.shape[1:]), dtype=old.dtype)
-            grown[: self.n] = old[: self.n]
-            setattr(self, name, grown)
 
     def view(self) -> dict[str, np.ndarray]:
         """Copies of the live rows: ``id, x, v, volume, kind, birth`` (kind 0, small)."""
