@@ -258,3 +258,27 @@ def test_render_preview(run: Path) -> None:
     assert out["frames"] == [run / "frames" / frame_name(i, "png") for i in range(3)]
     assert out["video"] == run / "video.mp4" and out["video"].is_file()
     assert out["stats_plot"] == run / "stats.png" and out["stats_plot"].is_file()
+
+
+def test_up_axis_follows_the_longest_side_or_the_option(tmp_path):
+    from vfbubbles.preview import render_frame, view_axes
+
+    assert view_axes(None, np.zeros(3), np.array([0.2, 0.2, 1.0])) == (0, 1, 2)
+    assert view_axes(None, np.zeros(3), np.array([0.15, 1.0, 0.1])) == (0, 2, 1)  # OpenFOAM column
+    assert view_axes("x", np.zeros(3), np.ones(3)) == (1, 2, 0)
+    with pytest.raises(ValueError, match="up"):
+        view_axes("w", np.zeros(3), np.ones(3))
+    # a y-up column: with the default the side view is tall and narrow (y vertical)
+    rng = np.random.default_rng(0)
+    n = 400
+    x = np.column_stack([rng.uniform(0, 0.15, n), rng.uniform(0, 1.0, n), rng.uniform(0, 0.1, n)])
+    ply = tmp_path / "frame_000000.ply"
+    write_bubbles_ply(ply, {"id": np.arange(n), "x": x, "v": np.zeros((n, 3)),
+                            "volume": np.full(n, 1e-8), "kind": np.zeros(n, np.int8),
+                            "birth": np.zeros(n)}, 0.0)  # fmt: skip
+    grid = UniformGrid(np.zeros(3), [0.006, 1 / 75, 0.1], (25, 75, 1))
+    png = render_frame(ply, tmp_path / "a.png", grid)
+    img = iio.imread(png)
+    assert img.std() > 5
+    png_z = render_frame(ply, tmp_path / "b.png", grid, up="z")
+    assert not np.array_equal(iio.imread(png_z), img)

@@ -152,6 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "OUT/video.mp4 and OUT/stats.png.")  # fmt: skip
     r.add_argument("out", type=Path, help="a folder written by 'vfbubbles bubbles'")
     r.add_argument("--fps", type=float, default=25.0, help="video frames per second (default 25)")
+    r.add_argument(
+        "--up",
+        choices=["x", "y", "z"],
+        help="vertical axis of the side view (default: the domain's longest side)",
+    )
     return top
 
 
@@ -256,7 +261,9 @@ def cmd_synthetic(args) -> int:
 def cmd_render(args) -> int:
     from .preview import render_preview
 
-    paths = render_preview(args.out, _grid_of_run(args.out), fps=args.fps, progress=not args.quiet)
+    paths = render_preview(
+        args.out, _grid_of_run(args.out), fps=args.fps, progress=not args.quiet, up=args.up
+    )
     log.info("wrote %d pictures to %s/frames/, %s and %s", len(paths["frames"]), args.out,
              paths["video"], paths["stats_plot"])  # fmt: skip
     return 0

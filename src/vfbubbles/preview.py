@@ -2,8 +2,9 @@
 
 The pictures are drawn with matplotlib's Agg canvas (a ``Figure`` with a ``FigureCanvasAgg``;
 pyplot and its global state are never used), so no display and no 3D renderer are needed. Each
-picture has two orthographic panels: a side view (x horizontal, z up, looking along +y) and a top
-view (x, y, looking down -z). Bubbles are filled circles of their true radius in data units,
+picture has two orthographic panels: a side view (horizontal axis and the up axis) and a top view
+(looking down the up axis). The up axis is ``up`` or, by default, the domain's longest side: z for
+our scenes, y for the OpenFOAM tutorials (see ``view_axes``). Bubbles are filled circles of their true radius in data units,
 drawn far to near with some transparency, small and medium bubbles in different colours.
 
 Layout of a run folder (``out_dir``)::
@@ -78,10 +79,31 @@ class _Solid:
 class _Scene:
     """What is the same for every frame of a run: domain box and solid cells per panel."""
 
-    lo: np.ndarray  # (3,) lower corner of the drawn box, m
-    hi: np.ndarray  # (3,) upper corner, m
-    side: _Solid | None  # side view: looking along +y, depth = y
-    top: _Solid | None  # top view: looking down -z, depth = -z
+    lo: np.ndarray  # (3,) lower corner of the drawn box, m, in view axes (horizontal, depth, up)
+    hi: np.ndarray  # (3,) upper corner, m, in view axes
+    side: _Solid | None  # side view: looking along +depth
+    top: _Solid | None  # top view: looking down -up
+    axes: tuple[int, int, int] = (0, 1, 2)  # world axis of (horizontal, depth, up)
+
+
+AXIS_NAMES = ("x", "y", "z")
+
+
+def view_axes(up: str | None, lo: np.ndarray, hi: np.ndarray) -> tuple[int, int, int]:
+    """World axes (horizontal, depth, up) of the two views.
+
+    ``up`` names the vertical axis (``"x"``, ``"y"`` or ``"z"``); None picks the longest side of
+    the domain (columns and tanks are taller than wide: OpenFOAM tutorials have y up, our scenes
+    z up). The horizontal axis is the first of the other two, the depth the second.
+    """
+    if up is None:
+        u = int(np.argmax(np.asarray(hi) - np.asarray(lo)))
+    elif up in AXIS_NAMES:
+        u = AXIS_NAMES.index(up)
+    else:
+        raise ValueError(f"up = {up!r}: expected one of {list(AXIS_NAMES)} or None")
+    h, d = (a for a in range(3) if a != u)
+    return h, d, u
 
 
 # --------------------------------------------------------------------------------------------------
@@ -99,6 +121,7 @@ def render_frames(
     max_bubbles: int | None = MAX_BUBBLES,
     min_radius_px: float = MIN_RADIUS_PX,
     workers: int = 1,
+    up: str | None = None,
 ) -> list[Path]:
     """Render ``out_dir/bubbles/frame_*.ply`` to ``out_dir/frames/frame_NNNNNN.png``.
 
@@ -116,6 +139,8 @@ def render_frames(
             drawn and the title says "showing 1 in k". None draws all.
         min_radius_px: Smallest drawn radius, pixels (0 draws every bubble at its true size).
         workers: Number of processes rendering frames in parallel.
+        up: Vertical axis of the side view, ``"x"``, ``"y"`` or ``"z"``; None: the domain's
+            longest side (see :func:`view_axes`).
 
     Returns:
         The PNG path of every selected frame (rendered now or already up to date), in order.
@@ -136,7 +161,7 @@ def render_frames(
     ]
     if not todo:
         return pngs
-    scene = _scene(grid, solid, [ply for _, ply in plys])
+    scene = _scene(grid, solid, [ply for _, ply in plys], up)
     jobs = [(ply, png, scene, dpi, max_bubbles, min_radius_px) for ply, png in todo]
     bar = None
     if progress:
@@ -169,6 +194,7 @@ def render_frame(
     solid: np.ndarray | None = None,
     max_bubbles: int | None = MAX_BUBBLES,
     min_radius_px: float = MIN_RADIUS_PX,
+    up: str | None = None,
 ) -> Path:
     """Render one bubble PLY file to a PNG (atomically), whatever the PNG's age.
 
@@ -180,12 +206,13 @@ def render_frame(
         solid: Solid cells, bool ``grid.shape``; needs ``grid``.
         max_bubbles: Most bubbles drawn per panel (see :func:`render_frames`).
         min_radius_px: Smallest drawn radius, pixels.
+        up: Vertical axis of the side view (see :func:`view_axes`).
 
     Returns:
         ``png_path``.
     """
     png_path = Path(png_path)
-    scene = _scene(grid, solid, [Path(ply_path)])
+    scene = _scene(grid, solid, [Path(ply_path)], up)
     _render_job((Path(ply_path), png_path, scene, dpi, max_bubbles, min_radius_px))
     return png_path
 
@@ -210,12 +237,18 @@ def _up_to_date(png: Path, ply: Path) -> bool:
         return False
 
 
-def _scene(grid: UniformGrid | None, solid: np.ndarray | None, plys: list[Path]) -> _Scene:
-    """Domain box (from ``grid`` or the bubbles of ``plys``) and the projected solid cells."""
+def _scene(
+    grid: UniformGrid | None, solid: np.ndarray | None, plys: list[Path], up: str | None = None
+) -> _Scene:
+    """Domain box (from ``grid`` or the bubbles of ``plys``) and the projected solid cells, in
+    view axes (horizontal, depth, up)."""
     if grid is not None:
         lo, hi = grid.origin.copy(), grid.upper
     else:
         lo, hi = _bubble_extent(plys)
+    axes = view_axes(up, lo, hi)
+    perm = list(axes)
+    lo, hi = lo[perm], hi[perm]
     side = top = None
     if solid is not None:
         if grid is None:
@@ -224,7 +257,8 @@ def _scene(grid: UniformGrid | None, solid: np.ndarray | None, plys: list[Path])
         if solid.shape != grid.shape:
             raise ValueError(f"solid has shape {solid.shape}, expected the grid's {grid.shape}")
         if solid.any():
-            o, h, nz = grid.origin, grid.cell_size, grid.shape[2]
+            solid = np.transpose(solid, perm)
+            o, h, nz = grid.origin[perm], grid.cell_size[perm], solid.shape[2]
             # side view: the nearest solid face is the low-y face of the first solid cell in y
             side = _Solid(
                 solid.any(axis=1), o[1] + np.argmax(solid, axis=1) * h[1], o[[0, 2]], h[[0, 2]]
@@ -232,7 +266,7 @@ def _scene(grid: UniformGrid | None, solid: np.ndarray | None, plys: list[Path])
             # top view: the nearest is the high-z face of the last solid cell in z; depth is -z
             last = nz - 1 - np.argmax(solid[:, :, ::-1], axis=2)
             top = _Solid(solid.any(axis=2), -(o[2] + (last + 1) * h[2]), o[[0, 1]], h[[0, 1]])
-    return _Scene(lo, hi, side, top)
+    return _Scene(lo, hi, side, top, axes)
 
 
 def _bubble_extent(plys: list[Path]) -> tuple[np.ndarray, np.ndarray]:
@@ -284,7 +318,8 @@ def _frame_png(
     if max_bubbles is not None and n > max_bubbles:
         step = math.ceil(n / max_bubbles)
         sel = np.argsort(cols["id"], kind="stable")[::step]
-    pos = np.column_stack([cols["x"][sel], cols["y"][sel], cols["z"][sel]]).astype(np.float64)
+    names = [AXIS_NAMES[a] for a in scene.axes]  # horizontal, depth, up
+    pos = np.column_stack([cols[a][sel] for a in names]).astype(np.float64)
     radius = cols["radius"][sel].astype(np.float64)
     k = kind[sel]
     table = np.array(
@@ -310,17 +345,18 @@ def _frame_png(
         top=0.87,
         wspace=0.18,
     )
-    # side view: looking along +y, the far bubbles have the largest y (depth y); top view:
-    # looking down -z, the far bubbles have the smallest z (depth -z).
+    # side view: looking along +depth, the far bubbles have the largest depth; top view:
+    # looking down -up, the far bubbles have the smallest height.
+    hn, dn, un = names
     views = (
-        (gs[0], [0, 2], pos[:, 1], scene.side, "side view (x, z)", "z [m]"),
-        (gs[1], [0, 1], -pos[:, 2], scene.top, "top view (x, y)", "y [m]"),
+        (gs[0], [0, 2], pos[:, 1], scene.side, f"side view ({hn}, {un})", f"{un} [m]"),
+        (gs[1], [0, 1], -pos[:, 2], scene.top, f"top view ({hn}, {dn})", f"{dn} [m]"),
     )
     for cell, axes, depth, solid, name, ylabel in views:
         ax = fig.add_subplot(cell)
         _panel(ax, pos[:, axes], depth, radius, rgba, lo[axes], hi[axes], solid, min_radius_px)
         ax.set_title(name, fontsize=10)
-        ax.set_xlabel("x [m]")
+        ax.set_xlabel(f"{hn} [m]")
         ax.set_ylabel(ylabel)
 
     head = "frame" if index is None else f"frame {index}"
@@ -639,6 +675,7 @@ def render_preview(
     fps: float = 25.0,
     solid: np.ndarray | None = None,
     progress: bool = True,
+    up: str | None = None,
 ) -> dict[str, Path | list[Path]]:
     """Frames, video and statistics plot of a run folder.
 
@@ -648,11 +685,12 @@ def render_preview(
         fps: Frames per second of the video.
         solid: Solid cells, bool ``grid.shape``.
         progress: Show a progress bar while rendering frames.
+        up: Vertical axis of the side view (see :func:`view_axes`); None: the longest side.
 
     Returns:
         ``{"frames": [png paths], "video": mp4 path, "stats_plot": png path}``.
     """
-    frames = render_frames(out_dir, grid, solid=solid, progress=progress)
+    frames = render_frames(out_dir, grid, solid=solid, progress=progress, up=up)
     return {
         "frames": frames,
         "video": write_video(out_dir, fps=fps),
