@@ -1,0 +1,243 @@
+"""Foam membranes: meshing bubbles in contact with the power (weighted Voronoi) diagram.
+
+Sec. 3.1 of the project's foam issue (after Busaryev et al. 2012, "Animating bubble interactions
+in a liquid foam"): bubbles that touch are separated by flat membranes lying on their radical
+planes. Bubble ``a`` with centre ``c_a`` and radius ``r_a`` owns its power cell, the points ``x``
+whose power distance ``|x - c_a|^2 - r_a^2`` is no larger than to any other bubble. Its mesh is its
+sphere intersected with its power cell; two touching bubbles ``a``, ``b`` meet on the radical plane
+``|x - c_a|^2 - r_a^2 = |x - c_b|^2 - r_b^2``. Bubbles are not moved and their volumes are not
+changed (the clipped bubble loses volume; nothing restores it).
+
+Method (simple rather than fast):
+
+1. touching pairs, ``|c_a - c_b| < r_a + r_b``, are found with ``scipy.spatial.cKDTree``;
+2. each bubble starts as an icosphere (an icosahedron subdivided ``subdivisions`` times, vertices
+   on the sphere) of its radius at its centre;
+3. the closed mesh is clipped by each neighbour's radical plane in turn, keeping the half-space
+   ``f(x) = |x-c_a|^2 - r_a^2 - (|x-c_b|^2 - r_b^2) <= 0``: triangles are clipped as polygons
+   (Sutherland-Hodgman, crossing edges split at one shared vertex per edge, projected onto the
+   plane; vertices within a small tolerance of the plane count as on it and are kept), and the
+   hole is closed by a planar cap, a fan from the centroid of the cut loop to each boundary edge.
+   Later planes clip earlier caps like any other triangle, so membranes of stacked foam (a cap
+   cut by a third bubble's plane) come out right;
+4. unused vertices are dropped after each clip.
+
+Sphere, half-spaces and so each piece are convex, so each cut is one convex loop and every piece
+is a closed, consistently oriented (outward) triangle mesh.
+
+Limits:
+
+- the membrane of ``a`` and ``b`` is two caps, one in each bubble's piece: coincident (both on the
+  radical plane), with their own vertices and triangulations, not shared vertices;
+- the sphere is the icosphere's polyhedron, so curved parts are resolved only to the
+  icosphere's faceting and a plane that cuts the sphere only within a facet's sag is missed;
+- a bubble whose power cell misses its own icosphere (e.g. a small bubble deep inside a big one)
+  gives no faces; bubbles with the same centre and radius are not separated (both stay whole);
+- the cost is ``O(neighbours * faces)`` per bubble in pure NumPy/Python loops.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["clip_mesh_by_plane", "foam_mesh", "icosphere", "touching_pairs"]
+
+
+def icosphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """A unit icosphere: an icosahedron subdivided ``subdivisions`` times.
+
+    Args:
+        subdivisions: Number of 1-to-4 midpoint subdivisions (0 gives the icosahedron).
+
+    Returns:
+        ``(vertices (10 * 4**s + 2, 3) float64, faces (20 * 4**s, 3) int64)``, vertices on the
+        unit sphere, faces oriented outward.
+    """
+    if subdivisions < 0:
+        raise ValueError("subdivisions must be >= 0")
+    t = (1.0 + 5.0**0.5) / 2.0
+    verts = [
+        [-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0],
+        [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
+        [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1],
+    ]  # fmt: skip
+    faces = [
+        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
+        [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+        [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+    ]  # fmt: skip
+    vlist = [np.array(v, dtype=np.float64) / np.linalg.norm(v) for v in verts]
+    for _ in range(subdivisions):
+        cache: dict[tuple[int, int], int] = {}
+
+        def mid(i: int, j: int, cache: dict[tuple[int, int], int] = cache) -> int:
+            key = (min(i, j), max(i, j))
+            if key not in cache:
+                m = vlist[i] + vlist[j]
+                vlist.append(m / np.linalg.norm(m))
+                cache[key] = len(vlist) - 1
+            return cache[key]
+
+        new_faces = []
+        for a, b, c in faces:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            new_faces += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
+        faces = new_faces
+    return np.array(vlist, dtype=np.float64), np.array(faces, dtype=np.int64)
+
+
+def touching_pairs(centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Pairs of bubbles in contact, ``|c_a - c_b| < r_a + r_b``.
+
+    Args:
+        centres: Bubble centres, ``(n, 3)`` metres.
+        radii: Bubble radii, ``(n,)`` metres.
+
+    Returns:
+        ``(p, 2)`` int64 index pairs ``a < b``, sorted.
+    """
+    n = len(radii)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    tree = cKDTree(centres)
+    pairs = tree.query_pairs(2.0 * float(radii.max()), output_type="ndarray").astype(np.int64)
+    if len(pairs) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    d = np.linalg.norm(centres[pairs[:, 0]] - centres[pairs[:, 1]], axis=1)
+    pairs = pairs[d < radii[pairs[:, 0]] + radii[pairs[:, 1]]]
+    pairs = np.sort(pairs, axis=1)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
+def clip_mesh_by_plane(
+    vertices: np.ndarray, faces: np.ndarray, normal: np.ndarray, offset: float, tol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Clip a closed convex triangle mesh to ``normal . x + offset <= 0`` and cap the cut.
+
+    Args:
+        vertices: ``(m, 3)`` float64 vertices.
+        faces: ``(k, 3)`` int64 faces, outward oriented, closed.
+        normal: Plane normal (any length; zero means a constant ``offset``).
+        offset: Plane offset.
+        tol: Vertices with ``|normal . x + offset| <= tol`` count as on the plane (kept).
+
+    Returns:
+        ``(vertices, faces)`` of the clipped closed mesh (unused vertices removed; empty when
+        everything lies outside).
+    """
+    s = vertices @ normal + offset
+    s = np.where(np.abs(s) <= tol, 0.0, s)
+    if np.all(s <= 0.0):
+        return vertices, faces
+    nn = float(normal @ normal)
+    verts = [v for v in vertices]
+    edge_vertex: dict[tuple[int, int], int] = {}
+
+    def split(i: int, j: int) -> int:
+        key = (min(i, j), max(i, j))
+        if key not in edge_vertex:
+            t = s[i] / (s[i] - s[j])
+            x = vertices[i] + t * (vertices[j] - vertices[i])
+            x = x - ((x @ normal + offset) / nn) * normal  # onto the plane
+            verts.append(x)
+            edge_vertex[key] = len(verts) - 1
+        return edge_vertex[key]
+
+    out: list[list[int]] = []
+    for tri in faces:
+        if s[tri[0]] <= 0 and s[tri[1]] <= 0 and s[tri[2]] <= 0:
+            out.append([int(tri[0]), int(tri[1]), int(tri[2])])
+            continue
+        poly: list[int] = []
+        for k in range(3):
+            i, j = int(tri[k]), int(tri[(k + 1) % 3])
+            if s[i] <= 0:
+                poly.append(i)
+            if (s[i] < 0 < s[j]) or (s[j] < 0 < s[i]):
+                poly.append(split(i, j))
+        if len(poly) >= 3:
+            out.extend([poly[0], poly[q], poly[q + 1]] for q in range(1, len(poly) - 1))
+    if not out:
+        return np.zeros((0, 3), dtype=np.float64), np.zeros((0, 3), dtype=np.int64)
+    # boundary half-edges (those whose twin is missing) lie on the plane: cap them
+    half = set()
+    for a, b, c in out:
+        half.update(((a, b), (b, c), (c, a)))
+    boundary = [(u, v) for (u, v) in half if (v, u) not in half]
+    if boundary:
+        loop = sorted({u for u, _ in boundary})
+        centroid = np.mean([verts[u] for u in loop], axis=0)
+        centroid = centroid - ((centroid @ normal + offset) / nn) * normal
+        verts.append(centroid)
+        ic = len(verts) - 1
+        out.extend([v, u, ic] for (u, v) in sorted(boundary))
+    f = np.array(out, dtype=np.int64)
+    used = np.unique(f)
+    remap = np.full(len(verts), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return np.asarray(verts, dtype=np.float64)[used], remap[f]
+
+
+def foam_mesh(
+    centres: np.ndarray,
+    radii: np.ndarray,
+    ids: np.ndarray,
+    subdivisions: int = 2,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mesh a foam: each bubble's icosphere clipped to its power cell, membranes as flat caps.
+
+    Args:
+        centres: Bubble centres, ``(n, 3)`` metres.
+        radii: Bubble radii, ``(n,)`` metres, positive.
+        ids: Bubble ids, ``(n,)`` int64.
+        subdivisions: Icosphere subdivisions per bubble.
+
+    Returns:
+        ``(vertices (m, 3) float64, faces (k, 3) int64, face_bubble_id (k,) int64)``: all pieces
+        concatenated in input order, each a closed outward-oriented mesh with its own vertices;
+        ``face_bubble_id`` is the id of the bubble owning each face.
+    """
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    n = len(centres)
+    if len(radii) != n or len(ids) != n:
+        raise ValueError("centres, radii and ids must have the same length")
+    if n and np.any(radii <= 0):
+        raise ValueError("radii must be positive")
+    unit_v, unit_f = icosphere(subdivisions)
+    pairs = touching_pairs(centres, radii)
+    neighbours: list[list[int]] = [[] for _ in range(n)]
+    for a, b in pairs:
+        neighbours[a].append(int(b))
+        neighbours[b].append(int(a))
+    all_v, all_f, all_id = [], [], []
+    base = 0
+    for a in range(n):
+        ca, ra = centres[a], radii[a]
+        v, f = ca + ra * unit_v, unit_f.copy()
+        scale = float(ra * ra + ca @ ca)
+        for b in neighbours[a]:
+            cb, rb = centres[b], radii[b]
+            # f(x) = 2 x.(c_b - c_a) + |c_a|^2 - r_a^2 - |c_b|^2 + r_b^2
+            normal = 2.0 * (cb - ca)
+            offset = float(ca @ ca - ra * ra - cb @ cb + rb * rb)
+            tol = 1e-12 * max(scale, float(rb * rb + cb @ cb))
+            v, f = clip_mesh_by_plane(v, f, normal, offset, tol)
+            if len(f) == 0:
+                break
+        if len(f) == 0:
+            continue
+        all_v.append(v)
+        all_f.append(f + base)
+        all_id.append(np.full(len(f), ids[a], dtype=np.int64))
+        base += len(v)
+    if not all_f:
+        return (
+            np.zeros((0, 3), dtype=np.float64),
+            np.zeros((0, 3), dtype=np.int64),
+            np.zeros(0, dtype=np.int64),
+        )
+    return np.concatenate(all_v), np.concatenate(all_f), np.concatenate(all_id)

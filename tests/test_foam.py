@@ -1,0 +1,194 @@
+"""Foam membranes (power-diagram clipping of icospheres): radical-plane caps, power cells,
+closed manifold pieces, untouched isolated bubbles, ids per face."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from vfbubbles.foam import foam_mesh, icosphere, touching_pairs
+
+
+def power(x: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
+    """Power distance of points ``x`` to the sphere ``(c, r)``."""
+    return np.sum((x - c) ** 2, axis=-1) - r * r
+
+
+def pieces(vertices, faces, fid):
+    """Per bubble id: (its vertices, its faces reindexed to them)."""
+    out = {}
+    for i in np.unique(fid):
+        f = faces[fid == i]
+        used = np.unique(f)
+        remap = np.full(len(vertices), -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        out[int(i)] = (vertices[used], remap[f])
+    return out
+
+
+def assert_closed_manifold(f: np.ndarray) -> None:
+    """Every undirected edge in exactly two faces, every directed edge once (oriented)."""
+    und = Counter()
+    dirs = Counter()
+    for a, b, c in f:
+        for u, v in ((a, b), (b, c), (c, a)):
+            und[(min(u, v), max(u, v))] += 1
+            dirs[(u, v)] += 1
+    assert set(und.values()) == {2}
+    assert set(dirs.values()) == {1}
+
+
+def assert_in_power_cells(vertices, fid, faces, centres, radii, ids):
+    for k, i in enumerate(ids):
+        vi = vertices[np.unique(faces[fid == i])]
+        own = power(vi, centres[k], radii[k])
+        for j in range(len(ids)):
+            if j != k:
+                assert np.all(own <= power(vi, centres[j], radii[j]) + 1e-9)
+
+
+def volume(v: np.ndarray, f: np.ndarray) -> float:
+    return float(np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum() / 6)
+
+
+def test_icosphere_counts_and_closed():
+    for s in range(3):
+        v, f = icosphere(s)
+        assert len(v) == 10 * 4**s + 2 and len(f) == 20 * 4**s
+        np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-14)
+        assert_closed_manifold(f)
+        assert volume(v, f) > 0
+
+
+def test_two_overlapping_spheres_caps_on_radical_plane_and_power_cells():
+    centres = np.array([[0.0, 0.0, 0.0], [1.5e-3, 0.2e-3, -0.1e-3]])
+    radii = np.array([1.0e-3, 0.8e-3])
+    ids = np.array([7, 3], dtype=np.int64)
+    v, f, fid = foam_mesh(centres, radii, ids, subdivisions=3)
+    assert set(np.unique(fid)) == {3, 7}
+    ps = pieces(v, f, fid)
+    for k, i in enumerate(ids):
+        vi, fi = ps[int(i)]
+        assert_closed_manifold(fi)
+        assert volume(vi, fi) > 0
+        # vertices off the sphere are cap vertices: on the radical plane
+        off = np.abs(np.linalg.norm(vi - centres[k], axis=1) - radii[k]) > 1e-12
+        assert off.sum() > 3
+        g = power(vi[off], centres[0], radii[0]) - power(vi[off], centres[1], radii[1])
+        assert np.all(np.abs(g) <= 1e-9)
+    assert_in_power_cells(v, fid, f, centres, radii, ids)
+
+
+def test_non_touching_bubbles_stay_whole_icospheres():
+    centres = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    radii = np.array([1.0, 1.5])
+    ids = np.array([0, 1], dtype=np.int64)
+    v, f, fid = foam_mesh(centres, radii, ids, subdivisions=2)
+    assert len(touching_pairs(centres, radii)) == 0
+    assert len(v) == 2 * 162 and len(f) == 2 * 320
+    ps = pieces(v, f, fid)
+    for k in range(2):
+        vi, fi = ps[k]
+        assert len(vi) == 162 and len(fi) == 320
+        np.testing.assert_allclose(np.linalg.norm(vi - centres[k], axis=1), radii[k], rtol=1e-14)
+        assert_closed_manifold(fi)
+
+
+def test_face_bubble_id_names_each_faces_bubble():
+    centres = np.array([[0.0, 0.0, 0.0], [1.2, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    radii = np.array([1.0, 1.0, 0.5])
+    ids = np.array([11, 22, 33], dtype=np.int64)
+    v, f, fid = foam_mesh(centres, radii, ids)
+    assert fid.dtype == np.int64 and f.dtype == np.int64 and v.dtype == np.float64
+    assert len(fid) == len(f)
+    for k, i in enumerate(ids):
+        vi = v[np.unique(f[fid == i])]
+        # every vertex is within its own bubble's sphere and near its centre
+        assert np.all(np.linalg.norm(vi - centres[k], axis=1) <= radii[k] * (1 + 1e-12))
+    # pieces do not share vertices
+    owners = [set(np.unique(f[fid == i]).tolist()) for i in ids]
+    assert not (owners[0] & owners[1]) and not (owners[1] & owners[2])
+
+
+def test_equal_spheres_membrane_is_mid_plane():
+    centres = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    radii = np.array([0.8, 0.8])
+    ids = np.array([0, 1], dtype=np.int64)
+    v, f, fid = foam_mesh(centres, radii, ids, subdivisions=3)
+    ps = pieces(v, f, fid)
+    for k in range(2):
+        vi, fi = ps[k]
+        assert_closed_manifold(fi)
+        off = np.abs(np.linalg.norm(vi - centres[k], axis=1) - radii[k]) > 1e-12
+        np.testing.assert_allclose(vi[off, 0], 0.5, atol=1e-12)
+        side = vi[:, 0] - 0.5
+        assert np.all(side <= 1e-12) if k == 0 else np.all(side >= -1e-12)
+    # the two pieces mirror each other: same volume
+    assert volume(*ps[0]) == pytest.approx(volume(*ps[1]), rel=1e-9)
+
+
+def test_three_stacked_bubbles_cap_clipped_by_third_plane():
+    centres = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.8, 0.0]])
+    radii = np.array([0.8, 0.8, 0.8])
+    ids = np.array([0, 1, 2], dtype=np.int64)
+    v, f, fid = foam_mesh(centres, radii, ids, subdivisions=3)
+    assert_in_power_cells(v, fid, f, centres, radii, ids)
+    for _, (vi, fi) in pieces(v, f, fid).items():
+        assert_closed_manifold(fi)
+        assert volume(vi, fi) > 0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_random_cluster_power_cells_and_closed(seed):
+    rng = np.random.default_rng(seed)
+    n = 20
+    centres = rng.uniform(0.0, 4e-3, size=(n, 3))
+    radii = rng.uniform(0.6e-3, 1.2e-3, size=n)
+    ids = rng.permutation(1000)[:n].astype(np.int64)
+    assert len(touching_pairs(centres, radii)) > n  # overlapping cluster
+    v, f, fid = foam_mesh(centres, radii, ids, subdivisions=2)
+    assert_in_power_cells(v, fid, f, centres, radii, ids)
+    for _, (vi, fi) in pieces(v, f, fid).items():
+        assert_closed_manifold(fi)
+        assert volume(vi, fi) > 0
+
+
+def test_touching_pairs_matches_brute_force():
+    rng = np.random.default_rng(3)
+    c = rng.uniform(0, 5, size=(30, 3))
+    r = rng.uniform(0.3, 1.0, size=30)
+    d = np.linalg.norm(c[:, None] - c[None], axis=-1)
+    brute = [(a, b) for a in range(30) for b in range(a + 1, 30) if d[a, b] < r[a] + r[b]]
+    assert [tuple(p) for p in touching_pairs(c, r)] == brute
+
+
+def test_empty_and_single():
+    v, f, fid = foam_mesh(np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64))
+    assert v.shape == (0, 3) and f.shape == (0, 3) and fid.shape == (0,)
+    v, f, fid = foam_mesh(np.zeros((1, 3)), np.ones(1), np.array([5]), subdivisions=1)
+    assert len(v) == 42 and len(f) == 80 and set(fid) == {5}
+
+
+def test_small_bubble_inside_big_one_has_no_faces():
+    centres = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    _v, f, fid = foam_mesh(centres, np.array([1.0, 0.2]), np.array([4, 9]))
+    assert set(fid) == {4}
+    assert_closed_manifold(f)
+    with pytest.raises(ValueError):
+        foam_mesh(centres, np.array([1.0, -0.2]), np.array([4, 9]))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_dense_clusters_all_subdivisions(seed):
+    rng = np.random.default_rng(100 + seed)
+    n = 25
+    centres = rng.uniform(0.0, 3e-3, size=(n, 3))
+    radii = rng.uniform(0.3e-3, 1.5e-3, size=n)
+    ids = np.arange(n, dtype=np.int64)
+    v, f, fid = foam_mesh(centres, radii, ids, subdivisions=seed % 4)
+    assert_in_power_cells(v, fid, f, centres, radii, ids)
+    for _, (vi, fi) in pieces(v, f, fid).items():
+        assert_closed_manifold(fi)
+        assert volume(vi, fi) > 0
