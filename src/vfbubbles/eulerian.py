@@ -90,16 +90,7 @@ class EulerianParams:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "velocity", _enum(VelocitySource, self.velocity, "velocity"))
-        if not 0.0 < self.theta1 <= 1.0:
-            raise ValueError(f"theta1 = {self.theta1}: expected a gas volume fraction in (0, 1]")
-        if not 0.0 < self.theta2 <= 1.0:
-            raise ValueError(f"theta2 = {self.theta2}: expected a gas mass fraction in (0, 1]")
-        if int(self.substeps) != self.substeps or self.substeps < 1:
-            raise ValueError(f"substeps = {self.substeps}: expected an integer >= 1")
-        if self.min_volume is not None and not (
-            self.min_volume >= 0 and math.isfinite(self.min_volume)
-        ):
-            raise ValueError(f"min_volume = {self.min_volume}: expected a volume >= 0 m^3")
+        check_model_params(self.theta1, self.theta2, self.substeps, self.min_volume)
 
     def resolved_min_volume(self, grid: UniformGrid) -> float:
         """``min_volume`` in m^3, with the default applied for ``grid``."""
@@ -110,6 +101,20 @@ class EulerianParams:
         d = asdict(self)
         d["velocity"] = str(self.velocity)
         return d
+
+
+def check_model_params(
+    theta1: float, theta2: float, substeps: int, min_volume: float | None
+) -> None:
+    """The checks both bubble models' parameters share (raises ``ValueError`` naming the field)."""
+    if not 0.0 < theta1 <= 1.0:
+        raise ValueError(f"theta1 = {theta1}: expected a gas volume fraction in (0, 1]")
+    if not 0.0 < theta2 <= 1.0:
+        raise ValueError(f"theta2 = {theta2}: expected a gas mass fraction in (0, 1]")
+    if int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"substeps = {substeps}: expected an integer >= 1")
+    if min_volume is not None and not (min_volume >= 0 and math.isfinite(min_volume)):
+        raise ValueError(f"min_volume = {min_volume}: expected a volume >= 0 m^3")
 
 
 def _enum(cls, value, name: str):

@@ -71,7 +71,7 @@ from . import lagrangian_kernels as k
 from . import sph
 from .bubbles import GrowableRows
 from .categories import BubbleKind
-from .eulerian import STATS_COLUMNS, FrameResult, StepCounts
+from .eulerian import STATS_COLUMNS, FrameResult, StepCounts, check_model_params
 from .frames import FrameError, ParticleFrame
 from .phases import Phases
 
@@ -151,18 +151,9 @@ class LagrangianParams:
                 f"velocity = {self.velocity!r}: expected one of "
                 f"{[v.value for v in LagrangianVelocity]}"
             ) from None
-        if not 0.0 < self.theta1 <= 1.0:
-            raise ValueError(f"theta1 = {self.theta1}: expected a gas volume fraction in (0, 1]")
-        if not 0.0 < self.theta2 <= 1.0:
-            raise ValueError(f"theta2 = {self.theta2}: expected a gas mass fraction in (0, 1]")
+        check_model_params(self.theta1, self.theta2, self.substeps, self.min_volume)
         if not 0.0 <= self.eps < 1.0:
             raise ValueError(f"eps = {self.eps}: expected a control factor in [0, 1)")
-        if int(self.substeps) != self.substeps or self.substeps < 1:
-            raise ValueError(f"substeps = {self.substeps}: expected an integer >= 1")
-        if self.min_volume is not None and not (
-            self.min_volume >= 0 and math.isfinite(self.min_volume)
-        ):
-            raise ValueError(f"min_volume = {self.min_volume}: expected a volume >= 0 m^3")
         sph.kernel_code(self.kernel)
         if not (0.0 <= self.spawn_jitter and math.isfinite(self.spawn_jitter)):
             raise ValueError(f"spawn_jitter = {self.spawn_jitter}: expected a fraction of h >= 0")
@@ -622,11 +613,7 @@ class LagrangianBubbleModel:
         """
         p = self.params
         b = self.small
-        nb = b.n
-        skin = seg.buckets(s)
-        self._bubble_scratch(nb)
-        status = self._status
-        status[:nb] = k.ALIVE
+        nb, skin, status = self._begin_scan(seg, s)
         carry, self._carry = self._carry, None
         reused = carry is not None and carry[0] is seg.a and carry[1] is b and carry[2] == nb
         if not (reused and s == 0.0 and seg.identity):
@@ -706,6 +693,15 @@ class LagrangianBubbleModel:
             on_step(view, res)
         return res
 
+    def _begin_scan(self, seg: _Segment, s: float) -> tuple[int, float, np.ndarray]:
+        """Buckets at ``s``, scratch for the live bubbles, all marked alive: ``(n, skin, status)``."""
+        nb = self.small.n
+        skin = seg.buckets(s)
+        self._bubble_scratch(nb)
+        status = self._status
+        status[:nb] = k.ALIVE
+        return nb, skin, status
+
     def settle(self, seg: _Segment, s: float, counts: StepCounts) -> tuple[float, float]:
         """Step 1's region test at ``s`` (the written frame) and the Eq. 1 residual there.
 
@@ -714,11 +710,7 @@ class LagrangianBubbleModel:
         """
         p = self.params
         b = self.small
-        nb = b.n
-        skin = seg.buckets(s)
-        self._bubble_scratch(nb)
-        status = self._status
-        status[:nb] = k.ALIVE
+        nb, skin, status = self._begin_scan(seg, s)
         self._scan(seg, s, 0, nb, skin)
         cnt, a, mark = self._cnt, self._a, self._mark
         gone = int(k.region_check(nb, self._near, status, s, seg.alpha_a, seg.alpha_b, seg.cga,

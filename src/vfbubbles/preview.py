@@ -369,40 +369,11 @@ def _frame_png(
     fig.suptitle(title, fontsize=12)
 
     handles = [
-        Line2D(
-            [],
-            [],
-            linestyle="none",
-            marker="o",
-            markersize=10,
-            markeredgecolor="none",
-            markerfacecolor=(*KIND_COLOURS[BubbleKind.SMALL], BUBBLE_ALPHA),
-            label=f"small ({n_small:,})",
-        ),
-        Line2D(
-            [],
-            [],
-            linestyle="none",
-            marker="o",
-            markersize=10,
-            markeredgecolor="none",
-            markerfacecolor=(*KIND_COLOURS[BubbleKind.MEDIUM], BUBBLE_ALPHA),
-            label=f"medium ({n_medium:,})",
-        ),
+        _legend_dot(KIND_COLOURS[BubbleKind.SMALL], f"small ({n_small:,})"),
+        _legend_dot(KIND_COLOURS[BubbleKind.MEDIUM], f"medium ({n_medium:,})"),
     ]
     if n_other:
-        handles.append(
-            Line2D(
-                [],
-                [],
-                linestyle="none",
-                marker="o",
-                markersize=10,
-                markeredgecolor="none",
-                markerfacecolor=(*OTHER_COLOUR, BUBBLE_ALPHA),
-                label=f"other ({n_other:,})",
-            )
-        )
+        handles.append(_legend_dot(OTHER_COLOUR, f"other ({n_other:,})"))
     if scene.side is not None:
         handles.append(Patch(facecolor=(*SOLID_COLOUR, SOLID_ALPHA), label="solid"))
     fig.legend(handles=handles, loc="center left", bbox_to_anchor=(0.81, 0.5), frameon=False)
@@ -410,6 +381,12 @@ def _frame_png(
     buf = io.BytesIO()
     fig.savefig(buf, format="png", facecolor="white", pil_kwargs={"compress_level": 3})
     return buf.getvalue()
+
+
+def _legend_dot(colour, label: str) -> Line2D:
+    """A legend entry: a dot in a bubble colour."""
+    return Line2D([], [], linestyle="none", marker="o", markersize=10, markeredgecolor="none",
+                  markerfacecolor=(*colour, BUBBLE_ALPHA), label=label)  # fmt: skip
 
 
 def _panel(
