@@ -143,9 +143,25 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", parents=[verbosity], help="the default scene end to end: flow, bubbles, pictures, video",
                        description="Write the synthetic flow, add bubbles, draw every frame and the statistics, "
                        "and encode a video, all under OUT/synthetic/.")  # fmt: skip
+    d.add_argument("scene", nargs="?", help="scene to run (default: soap, else pipe)")
     d.add_argument("--out", type=Path, default=Path("out"), help="output root (default out/)")
-    d.add_argument("--frames", type=int, default=50, help="number of frames (default 50)")
+    d.add_argument("--frames", type=int, help="number of frames (default: the scene's preview)")
+    d.add_argument("--resume", action="store_true", help="continue an interrupted demo")
     _bubble_options(d)
+
+    sim = sub.add_parser("simulate", parents=[verbosity], help="run a built-in scene: primary simulation, bubbles, meshes, USD, pictures",
+                         description="Simulate a scene with the built-in primary solver (grid or SPH), then add bubbles "
+                         "and write surfaces, foam, scene.usdc, frames and a video into OUT.")  # fmt: skip
+    sim.add_argument(
+        "scene", help="a shipped scene name ('vfbubbles scenes' lists them) or a .toml file"
+    )
+    sim.add_argument("--out", type=Path, required=True, help="output folder")
+    _scene_options(sim)
+
+    sc = sub.add_parser("scenes", parents=[verbosity], help="list the shipped scenes",
+                        description="The shipped scenes: name, solver, frames and what each shows.")  # fmt: skip
+    sc.add_argument("--quality", choices=["preview", "full"], default="preview",
+                    help="show frame counts at this quality (default preview)")  # fmt: skip
 
     r = sub.add_parser("render", parents=[verbosity], help="draw the frames of a bubbles output, its video and stats plot",
                        description="Preview pictures (matplotlib, headless): OUT/frames/frame_NNNNNN.png, "
@@ -158,6 +174,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="vertical axis of the side view (default: the domain's longest side)",
     )
     return top
+
+
+def _scene_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quality", choices=["preview", "full"], default="preview",
+                   help="preview: small and quick (default); full: the paper's resolution")  # fmt: skip
+    p.add_argument("--frames", type=int, help="number of frames (default: the scene's)")
+    p.add_argument("--no-bubbles", action="store_true",
+                   help="only the primary simulation (OUT/flow.zarr)")  # fmt: skip
+    p.add_argument("--no-pictures", action="store_true", help="no frames, video or stats plot")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run into OUT")
 
 
 def _overrides(args) -> dict:
@@ -282,7 +308,105 @@ def _grid_of_run(out: Path):
     return FrameCache.open(source).grid if is_cache(source) else None
 
 
+_STAGE_LABEL = {"simulate": ("primary simulation", "frame"), "bubbles": ("bubbles", "frame"),
+                "surfaces": ("surfaces", "frame"), "foam": ("foam", "frame"),
+                "usd": ("USD stage", "frame"), "render": ("pictures", "frame")}  # fmt: skip
+
+
+def _stage_bars(quiet: bool):
+    """A progress-bar factory for ``run_scene``: one tqdm bar per stage."""
+
+    def factory(stage: str):
+        if quiet:
+            return None
+        desc, unit = _STAGE_LABEL.get(stage, (stage, "frame"))
+        return _Progress(True, desc, unit)
+
+    return factory
+
+
+def _scene_summary(s, t0: float) -> list[str]:
+    """The closing lines of a scene run: what was written where."""
+    lines = [f"{s.scene.name} ({s.scene.quality}) finished in {time.perf_counter() - t0:.0f} s: "
+             + ", ".join(f"{k} {v:.0f} s" for k, v in s.seconds.items())]  # fmt: skip
+    if s.stats:
+        last = s.stats[-1]
+        lines.append(
+            f"  {len(s.stats)} frames; last frame {last['n_small']} small and {last['n_medium']} "
+            f"medium bubbles; max eq1_residual {max(r['eq1_residual'] for r in s.stats):.1e}"
+        )
+    labels = {"flow": "flow (frame cache)", "bubbles": "bubbles (PLY)", "stats": "statistics",
+              "surfaces": "liquid surface (PLY)", "foam": "foam membranes (PLY)",
+              "usd": "USD stage", "frames": "pictures", "video": "video",
+              "stats_plot": "statistics plot"}  # fmt: skip
+    for key, label in labels.items():
+        if key in s.written:
+            path = s.written[key]
+            lines.append(f"  {label:<22}{path}{'/' if Path(path).is_dir() else ''}")
+    return lines
+
+
+def cmd_simulate(args) -> int:
+    from .scene import load_scene
+    from .scene_run import run_scene
+
+    t0 = time.perf_counter()
+    scene = load_scene(args.scene, args.quality)
+    s = run_scene(scene, args.out, frames=args.frames, bubbles=not args.no_bubbles,
+                  pictures=not args.no_pictures, resume=args.resume,
+                  progress=_stage_bars(args.quiet))  # fmt: skip
+    if not args.quiet:
+        print("\n".join(_scene_summary(s, t0)))
+    return 0
+
+
+def cmd_scenes(args) -> int:
+    from .scene import SceneError, list_scenes, load_scene
+
+    rows = []
+    for name in list_scenes():
+        try:
+            sc = load_scene(name, args.quality)
+            rows.append((name, sc.solver.value, f"{sc.frames} frames", sc.description))
+        except SceneError as e:
+            rows.append((name, "-", "unavailable", str(e).split(": ", 1)[-1]))
+    width = max((len(r[0]) for r in rows), default=4)
+    for name, solver, frames, desc in rows:
+        print(f"{name:<{width}}  {solver:<4}  {frames:<11}  {desc}")
+    return 0
+
+
+def default_scene() -> str | None:
+    """The demo's scene: ``soap`` when the SPH solver is there, else ``pipe``, else None."""
+    from .scene import SceneError, list_scenes, load_scene
+
+    for name in ("soap", "pipe"):
+        if name in list_scenes():
+            try:
+                load_scene(name)
+            except SceneError:
+                continue
+            return name
+    return None
+
+
 def cmd_demo(args) -> int:
+    scene = args.scene or default_scene()
+    if scene is not None:
+        from .scene import load_scene
+        from .scene_run import run_scene
+
+        t0 = time.perf_counter()
+        sc = load_scene(scene, "preview")
+        s = run_scene(sc, args.out / sc.name, frames=args.frames, resume=args.resume,
+                      progress=_stage_bars(args.quiet))  # fmt: skip
+        if not args.quiet:
+            print("\n".join(_scene_summary(s, t0)))
+        return 0
+    return _synthetic_demo(args)
+
+
+def _synthetic_demo(args) -> int:
     from .preview import render_preview
     from .synthetic import write_swirl_cache
 
@@ -292,7 +416,7 @@ def cmd_demo(args) -> int:
     quiet = args.quiet
     bar = _Progress(not quiet, "synthetic flow")
     try:
-        write_swirl_cache(source, args.frames, progress=bar)
+        write_swirl_cache(source, args.frames or 50, progress=bar)
     finally:
         bar.close()
     s = _run_bubbles(source, root, args, quiet)
@@ -323,6 +447,8 @@ COMMANDS = {
     "synthetic": cmd_synthetic,
     "demo": cmd_demo,
     "render": cmd_render,
+    "simulate": cmd_simulate,
+    "scenes": cmd_scenes,
 }
 
 

@@ -152,3 +152,80 @@ def _fmt(value) -> str:
     if isinstance(value, float | np.floating):
         return repr(float(value))
     return str(value)
+
+
+def mesh_ply_bytes(
+    v: np.ndarray,
+    f: np.ndarray,
+    comment: str = "vfbubbles mesh",
+    face_fields: dict[str, np.ndarray] | None = None,
+) -> bytes:
+    """Binary little-endian PLY of a triangle mesh, with optional per-face integer fields.
+
+    Args:
+        v: Vertices, shape (m, 3), m (stored as float32 ``x y z``).
+        f: Triangles as vertex indices, shape (k, 3) (stored as an int32 ``vertex_indices`` list).
+        comment: First header comment, saying what the mesh is.
+        face_fields: Per-face integer properties by name, each shape (k,), values in
+            [0, 2^32) (stored as PLY ``uint``, as bubble ids are; e.g. ``bubble_id`` of a foam
+            mesh).
+
+    Returns:
+        The PLY file's bytes.
+    """
+    v = np.asarray(v, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
+    if f.size and (f.min() < 0 or f.max() >= v.shape[0]):
+        raise ValueError(f"face indices must be in [0, {v.shape[0]}), got {f.min()}..{f.max()}")
+    fields = dict(face_fields or {})
+    for name, a in fields.items():
+        if np.shape(a) != (f.shape[0],):
+            raise ValueError(f"face field {name} has shape {np.shape(a)}, expected ({len(f)},)")
+        if len(a) and (np.min(a) < 0 or np.max(a) > np.iinfo(np.uint32).max):
+            raise OverflowError(f"face field {name} has values outside the PLY 'uint' range")
+    vertex = np.empty(v.shape[0], dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    for a, name in enumerate("xyz"):
+        vertex[name] = v[:, a]
+    face = np.empty(
+        f.shape[0], dtype=[("vertex_indices", "<i4", (3,))] + [(n, "<u4") for n in fields]
+    )
+    face["vertex_indices"] = f
+    for name, a in fields.items():
+        face[name] = a
+    buf = io.BytesIO()
+    PlyData(
+        [PlyElement.describe(vertex, "vertex"), PlyElement.describe(face, "face")],
+        text=False,
+        byte_order="<",
+        comments=[comment, "units x:m y:m z:m"],
+    ).write(buf)
+    return buf.getvalue()
+
+
+def write_mesh_ply(
+    path: str | os.PathLike,
+    v: np.ndarray,
+    f: np.ndarray,
+    comment: str = "vfbubbles mesh",
+    face_fields: dict[str, np.ndarray] | None = None,
+) -> None:
+    """Write a triangle mesh as binary PLY, atomically (see :func:`mesh_ply_bytes`)."""
+    atomic_write_bytes(path, mesh_ply_bytes(v, f, comment, face_fields))
+
+
+def read_mesh_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Read a triangle mesh PLY written by :func:`write_mesh_ply`.
+
+    Returns:
+        ``(vertices (m, 3) float64, faces (k, 3) int64, face fields by name)``.
+    """
+    ply = PlyData.read(str(path))
+    vd = ply["vertex"].data
+    v = np.stack([vd["x"], vd["y"], vd["z"]], axis=1).astype(np.float64)
+    fd = ply["face"].data
+    if len(fd):
+        f = np.stack(fd["vertex_indices"]).astype(np.int64).reshape(-1, 3)
+    else:
+        f = np.zeros((0, 3), dtype=np.int64)
+    fields = {n: np.asarray(fd[n]) for n in fd.dtype.names if n != "vertex_indices"}
+    return v, f, fields

@@ -1,0 +1,68 @@
+"""Per-frame meshes beside the bubbles: PLY round trips, surfaces per frame, foam per frame."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vfbubbles.cache import FrameCache
+from vfbubbles.outputs import write_surfaces
+from vfbubbles.surfaces import is_closed_manifold, liquid_surface, mesh_volume
+from vfbubbles.synthetic import write_swirl_cache
+from vfbubbles.writers import frame_name, read_mesh_ply, write_mesh_ply
+
+
+def test_mesh_ply_round_trip_with_face_fields(tmp_path):
+    rng = np.random.default_rng(1)
+    v = rng.normal(size=(10, 3))
+    f = rng.integers(0, 10, size=(7, 3))
+    ids = rng.integers(0, 2**32, size=7)
+    path = tmp_path / "m.ply"
+    write_mesh_ply(path, v, f, "test mesh", {"bubble_id": ids})
+    v2, f2, fields = read_mesh_ply(path)
+    np.testing.assert_allclose(v2, v.astype(np.float32))
+    np.testing.assert_array_equal(f2, f)
+    np.testing.assert_array_equal(fields["bubble_id"], ids)
+    assert not list(tmp_path.glob("*.tmp*"))
+
+
+def test_mesh_ply_empty_and_bad_fields(tmp_path):
+    path = tmp_path / "e.ply"
+    write_mesh_ply(path, np.zeros((0, 3)), np.zeros((0, 3), dtype=int))
+    v, f, fields = read_mesh_ply(path)
+    assert v.shape == (0, 3) and f.shape == (0, 3) and fields == {}
+    with pytest.raises(ValueError, match="bubble_id"):
+        write_mesh_ply(path, np.zeros((3, 3)), [[0, 1, 2]], face_fields={"bubble_id": [1, 2]})
+    with pytest.raises(ValueError, match="face indices"):
+        write_mesh_ply(path, np.zeros((3, 3)), [[0, 1, 3]])
+
+
+@pytest.fixture(scope="module")
+def swirl(tmp_path_factory):
+    path = tmp_path_factory.mktemp("flow") / "flow.zarr"
+    write_swirl_cache(path, n_frames=3)
+    return FrameCache.open(path)
+
+
+def test_surfaces_per_frame_are_the_frames_closed_liquid_surface(swirl, tmp_path):
+    paths = write_surfaces(tmp_path, swirl, [0, 1, 2], threshold=0.5)
+    assert [p.name for p in paths] == [frame_name(i, "ply") for i in (0, 1, 2)]
+    for i, p in enumerate(paths):
+        v, f, _ = read_mesh_ply(p)
+        frame = swirl.frame(i)
+        v_ref, f_ref = liquid_surface(swirl.grid, frame.cell_alpha_g, 0.5, frame.cell_solid)
+        np.testing.assert_allclose(v, v_ref, atol=1e-6)
+        np.testing.assert_array_equal(f, f_ref)
+        assert len(f) > 0 and is_closed_manifold(f)
+        # the liquid fills ~90% of the column below the gas layer, less the obstacle
+        lo, hi = swirl.grid.origin, swirl.grid.upper
+        assert 0.5 * np.prod(hi - lo) < mesh_volume(v, f) < np.prod(hi - lo)
+
+
+def test_surfaces_resume_keeps_files_and_fresh_run_drops_stale(swirl, tmp_path):
+    paths = write_surfaces(tmp_path, swirl, [0, 1])
+    stamp = [p.stat().st_mtime_ns for p in paths]
+    write_surfaces(tmp_path, swirl, [0, 1], resume=True)
+    assert [p.stat().st_mtime_ns for p in paths] == stamp
+    write_surfaces(tmp_path, swirl, [1])
+    assert not paths[0].exists() and paths[1].exists()
