@@ -14,7 +14,7 @@ from vfbubbles import __version__, usd
 from vfbubbles.categories import BubbleKind
 from vfbubbles.foam import icosphere
 from vfbubbles.surfaces import write_mesh_ply
-from vfbubbles.usd import read_mesh_ply, read_usd_bubbles, read_usd_mesh, write_usd
+from vfbubbles.usd import read_usd_bubbles, read_usd_mesh, write_usd
 from vfbubbles.writers import StatsCsv, frame_name, read_bubbles_ply, write_bubbles_ply
 
 FPS = 25.0
@@ -312,22 +312,6 @@ def test_rewrite_replaces_and_failure_keeps_earlier_stage(tmp_path):
         "stats.csv",
         "surfaces",
     ]
-
-
-def test_read_mesh_ply_polygons(tmp_path):
-    """Non-triangle faces read too (the general path)."""
-    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0]], np.float32)
-    vertex = np.array([tuple(p) for p in v], dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
-    face = np.empty(2, dtype=[("vertex_indices", object)])
-    face["vertex_indices"] = [np.array([0, 1, 2, 3], np.int32), np.array([1, 4, 2], np.int32)]
-    PlyData(
-        [PlyElement.describe(vertex, "vertex"), PlyElement.describe(face, "face")], text=False
-    ).write(str(tmp_path / "q.ply"))
-    points, counts, idx, props = read_mesh_ply(tmp_path / "q.ply")
-    np.testing.assert_array_equal(points, v)
-    np.testing.assert_array_equal(counts, [4, 3])
-    np.testing.assert_array_equal(idx, [0, 1, 2, 3, 1, 4, 2])
-    assert props == {}
 
 
 def test_output_folder_created(tmp_path):

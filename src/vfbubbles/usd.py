@@ -42,15 +42,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from plyfile import PlyData
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
 
 from . import __version__
 from .categories import BubbleKind
 from .foam import icosphere
-from .writers import read_bubbles_ply
+from .writers import read_bubbles_ply, read_mesh_ply
 
-__all__ = ["read_mesh_ply", "read_usd_bubbles", "read_usd_mesh", "vertex_normals", "write_usd"]
+__all__ = ["read_usd_bubbles", "read_usd_mesh", "vertex_normals", "write_usd"]
 
 #: Display colour (linear RGB) of each bubble kind's prototype.
 KIND_COLORS = {
@@ -125,43 +124,6 @@ def _frame_rate(indices: np.ndarray, times: np.ndarray) -> float | None:
     fps = float(np.median(di[good] / dt[good]))
     # times written as decimals (1/30 s steps) give 29.999999999999996: snap what is that close
     return float(round(fps)) if abs(fps - round(fps)) < 1e-6 * fps else fps
-
-
-def read_mesh_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
-    """Read a polygon mesh PLY file (as written by ``vfbubbles.surfaces.write_mesh_ply``).
-
-    Args:
-        path: The PLY file (``vertex`` x y z, ``face`` ``vertex_indices`` list, optional face
-            scalar properties such as the foam's ``bubble_id``).
-
-    Returns:
-        ``(points (m, 3) float32 m, face_counts (k,) int32, face_indices (sum counts,) int32,
-        face_props)``, ``face_props`` mapping each other scalar face property to its (k,) array.
-    """
-    try:  # fast path: triangles, read as a fixed-length list straight from the file
-        ply = PlyData.read(str(path), known_list_len={"face": {"vertex_indices": 3}})
-        faces = ply["face"].data if "face" in ply else None
-        f = (
-            np.empty((0, 3), np.int32)
-            if faces is None
-            else np.asarray(faces["vertex_indices"], np.int32).reshape(-1, 3)
-        )
-        counts = np.full(f.shape[0], 3, np.int32)
-        indices = f.reshape(-1)
-    except Exception:  # any other polygon sizes
-        ply = PlyData.read(str(path))
-        faces = ply["face"].data if "face" in ply else None
-        lists = [] if faces is None else [np.asarray(x, np.int32) for x in faces["vertex_indices"]]
-        counts = np.array([len(x) for x in lists], np.int32)
-        indices = np.concatenate(lists).astype(np.int32) if lists else np.empty(0, np.int32)
-    v = ply["vertex"].data
-    points = np.stack([np.asarray(v[a], np.float32) for a in "xyz"], axis=1).reshape(-1, 3)
-    props = {}
-    if faces is not None:
-        for name in faces.dtype.names:
-            if name != "vertex_indices" and faces.dtype[name].shape == ():
-                props[name] = np.asarray(faces[name])
-    return points, counts, indices, props
 
 
 def _extent(lo: np.ndarray, hi: np.ndarray) -> Vt.Vec3fArray:
@@ -418,7 +380,8 @@ def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, pro
             if mesh is None:
                 continue
             if i in files:
-                pts, counts, idx, props = read_mesh_ply(files[i])
+                pts, tris, props = read_mesh_ply(files[i])
+                counts, idx = np.full(len(tris), 3, np.int32), tris.reshape(-1)
             else:
                 pts, counts, idx, props = np.empty((0, 3)), np.empty(0), np.empty(0), {}
             _set_mesh(mesh, pts, counts, idx, t)

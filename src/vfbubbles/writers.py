@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from plyfile import PlyData, PlyElement
+from plyfile import PlyData, PlyElement, PlyElementParseError
 
 from .categories import BubbleKind
 
@@ -214,18 +214,28 @@ def write_mesh_ply(
 
 
 def read_mesh_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """Read a triangle mesh PLY written by :func:`write_mesh_ply`.
+    """Read a triangle mesh PLY (as :func:`write_mesh_ply` writes it).
 
     Returns:
-        ``(vertices (m, 3) float64, faces (k, 3) int64, face fields by name)``.
+        ``(vertices (m, 3) float64 m, faces (k, 3) int64, face fields by name)``, the fields
+        being the scalar per-face properties (e.g. the foam's ``bubble_id``).
+
+    Raises:
+        ValueError: a face that is not a triangle.
     """
-    ply = PlyData.read(str(path))
+    try:  # triangles read as a fixed-length list straight from the file
+        ply = PlyData.read(str(path), known_list_len={"face": {"vertex_indices": 3}})
+    except PlyElementParseError:
+        raise ValueError(f"{path}: faces must be triangles") from None
     vd = ply["vertex"].data
-    v = np.stack([vd["x"], vd["y"], vd["z"]], axis=1).astype(np.float64)
+    v = np.stack([vd["x"], vd["y"], vd["z"]], axis=1).astype(np.float64).reshape(-1, 3)
+    if "face" not in ply:
+        return v, np.zeros((0, 3), dtype=np.int64), {}
     fd = ply["face"].data
-    if len(fd):
-        f = np.stack(fd["vertex_indices"]).astype(np.int64).reshape(-1, 3)
-    else:
-        f = np.zeros((0, 3), dtype=np.int64)
-    fields = {n: np.asarray(fd[n]) for n in fd.dtype.names if n != "vertex_indices"}
+    f = np.asarray(fd["vertex_indices"], dtype=np.int64).reshape(-1, 3)
+    fields = {
+        n: np.asarray(fd[n])
+        for n in fd.dtype.names
+        if n != "vertex_indices" and fd.dtype[n].shape == ()
+    }
     return v, f, fields
