@@ -123,7 +123,11 @@ def _child(scene_file: str, seconds: float, out_dir: str) -> None:
     calls: list[float] = []  # wall time of each step callback
     sim_times: list[float] = []
 
+    cpu: list[float] = []  # process CPU seconds (all threads) at the first callback
+
     def on_step() -> None:
+        if not calls:
+            cpu.append(time.process_time())
         calls.append(time.perf_counter())
         sim_times.append(sph.TimeManager.getCurrent().getTime())
 
@@ -137,6 +141,7 @@ def _child(scene_file: str, seconds: float, out_dir: str) -> None:
     )
     base.runSimulation()
     t_end = time.perf_counter()
+    cpu_end = time.process_time()
     tm = sph.TimeManager.getCurrent()
     t_sim_end = tm.getTime()
     base.cleanup()
@@ -153,6 +158,7 @@ def _child(scene_file: str, seconds: float, out_dir: str) -> None:
         "sim_seconds_total": float(t_sim_end),
         "sim_seconds_timed": float(span),
         "wall_seconds_timed": float(wall),
+        "cpu_seconds_timed": float(cpu_end - cpu[0]) if cpu else float("nan"),
         "setup_seconds": float(t_ready - t_setup),
         "first_step_seconds": float(calls[0] - t_ready),
         "last_dt": float(tm.getTimeStepSize()),
