@@ -121,6 +121,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _source_options(b)
     _bubble_options(b)
+    o = b.add_argument_group("outputs beside the bubbles")
+    o.add_argument(
+        "--no-surfaces", action="store_true", help="no OUT/surfaces/ liquid-surface meshes"
+    )
+    o.add_argument(
+        "--surface-threshold",
+        type=float,
+        default=0.5,
+        metavar="ALPHA",
+        help="gas fraction (grid) or colour-field level (particles) of the surface (default 0.5)",
+    )
+    o.add_argument("--no-foam", action="store_true", help="no OUT/foam/ membrane meshes")
+    o.add_argument("--no-usd", action="store_true", help="no OUT/scene.usdc")
+    o.add_argument("--up", choices=["x", "y", "z"], default="z",
+                   help="vertical axis written into the USD stage (default z)")  # fmt: skip
 
     i = sub.add_parser("info", parents=[verbosity], help="what a source holds and what the bubble model will use",
                        description="Print the solver, phases and densities, mesh kind and size, fields, "
@@ -242,6 +257,10 @@ def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None 
 
 
 def cmd_bubbles(args) -> int:
+    from .readers import open_source, parse_densities, parse_faces, parse_map
+    from .scene import Outputs
+    from .scene_run import timed_outputs
+
     t0 = time.perf_counter()
     s = _run_bubbles(args.source, args.out, args, args.quiet, args.frames)
     last = s.stats[-1]
@@ -251,6 +270,22 @@ def cmd_bubbles(args) -> int:
         len(s.frames), time.perf_counter() - t0, s.velocity, last["n_small"], last["n_medium"],
         last["eq1_residual"], s.out, s.out,
     )  # fmt: skip
+    outputs = Outputs(surfaces=not args.no_surfaces, surface_threshold=args.surface_threshold,
+                      foam=not args.no_foam, usd=not args.no_usd)  # fmt: skip
+    if not 0.0 < outputs.surface_threshold < 1.0:
+        raise ValueError(f"--surface-threshold {outputs.surface_threshold}: expected (0, 1)")
+    if outputs.surfaces or outputs.foam or outputs.usd:
+        cache = open_source(
+            args.source, gas=args.gas, cell_size=args.cell_size, field_map=parse_map(args.map),
+            densities=parse_densities(args.densities), open_faces=parse_faces(args.open),
+            smoothing_length=args.smoothing_length,
+        )  # fmt: skip
+        import json
+
+        theta2 = json.loads((s.out / "run.json").read_text())["params"]["theta2"]
+        written = timed_outputs(s.out, cache, outputs, theta2, None, args.up, args.resume,
+                                _stage_bars(args.quiet))  # fmt: skip
+        log.info("wrote %s", ", ".join(f"{p}" for p in written.values()))
     return 0
 
 

@@ -11,7 +11,7 @@ A scene file has these tables (the shipped ones are in ``vfbubbles/scenes/``)::
 
     [solver]                  # the solver's parameters (its params_from_dict)
     [bubbles]                 # bubble-model parameters (EulerianParams / LagrangianParams fields)
-    [outputs]                 # surface_threshold (gas fraction, 0.5), foam (true)
+    [outputs]                 # surfaces, foam, usd (true), surface_threshold (gas fraction, 0.5)
     [render]                  # camera: position, focal_point, view_up (m), zoom, up ("x"|"y"|"z")
     [preview]                 # the same tables again: values that replace the above at --quality preview
 
@@ -59,7 +59,7 @@ _SOLVERS = {SolverKind.GRID: ("vfbubbles.gridsolver", "eulerian"),
 _TABLES = ("scene", "solver", "bubbles", "outputs", "render", "preview")
 _SCENE_KEYS = {"description": str, "solver": str, "fps": float, "frames": int,
                "steps_per_frame": int}  # fmt: skip
-_OUTPUT_KEYS = {"surface_threshold": float, "foam": bool}
+_OUTPUT_KEYS = {"surfaces": bool, "surface_threshold": float, "foam": bool, "usd": bool}
 
 
 @dataclass(frozen=True)
@@ -67,13 +67,17 @@ class Outputs:
     """What is written beside the bubbles.
 
     Attributes:
+        surfaces: Whether the liquid surface of each frame is written (``OUT/surfaces/``).
         surface_threshold: Gas volume fraction on the liquid surface (grid data) or colour-field
             level (particle data), in (0, 1).
-        foam: Whether bubbles in contact are meshed as foam (``OUT/foam/``).
+        foam: Whether bubbles in contact near the surface are meshed as foam (``OUT/foam/``).
+        usd: Whether the USD stage of the run is written (``OUT/scene.usdc``).
     """
 
+    surfaces: bool = True
     surface_threshold: float = 0.5
     foam: bool = True
+    usd: bool = True
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .scene import Scene, SolverKind
+from .scene import Outputs, Scene, SolverKind
 
 log = logging.getLogger("vfbubbles")
 
@@ -49,6 +49,18 @@ class SceneRunSummary:
     seconds: dict[str, float] = field(default_factory=dict)
     primary: dict = field(default_factory=dict)
     stats: list[dict] = field(default_factory=list)
+
+
+def _stage(name: str, progress, seconds: dict[str, float], fn):
+    """Run ``fn(bar)`` with the stage's progress callback, timing it into ``seconds[name]``."""
+    bar = progress(name) if progress else None
+    t0 = time.perf_counter()
+    try:
+        return fn(bar)
+    finally:
+        seconds[name] = time.perf_counter() - t0
+        if bar is not None and hasattr(bar, "close"):
+            bar.close()
 
 
 def simulate_primary(
@@ -98,68 +110,82 @@ def run_scene(
         A ``SceneRunSummary``.
     """
     from .cache import FrameCache
+    from .pipeline import add_bubbles
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary = SceneRunSummary(out, scene)
-
-    def stage(name: str):
-        return progress(name) if progress else None
-
-    def timed(name: str, fn):
-        t0 = time.perf_counter()
-        result = fn()
-        summary.seconds[name] = time.perf_counter() - t0
-        bar = bars.get(name)
-        if bar is not None and hasattr(bar, "close"):
-            bar.close()
-        return result
-
-    bars: dict[str, object] = {}
     flow = out / "flow.zarr"
-    bars["simulate"] = stage("simulate")
-    summary.primary = timed("simulate", lambda: simulate_primary(scene, flow, frames, resume,
-                                                                 bars["simulate"]))  # fmt: skip
+    summary.primary = _stage("simulate", progress, summary.seconds,
+                             lambda bar: simulate_primary(scene, flow, frames, resume, bar))  # fmt: skip
     summary.written["flow"] = flow
     if not bubbles:
         return summary
-
-    from .pipeline import add_bubbles
-
-    bars["bubbles"] = stage("bubbles")
-    bar = bars["bubbles"]
-    run = timed("bubbles", lambda: add_bubbles(
-        flow, out, scene.bubble_params, resume=resume,
-        progress=(lambda d, t, row=None: bar(d, t)) if bar else None))  # fmt: skip
+    run = _stage("bubbles", progress, summary.seconds, lambda bar: add_bubbles(
+        flow, out, scene.bubble_params, resume=resume, progress=bar))  # fmt: skip
     summary.stats = run.stats
     summary.written["bubbles"] = out / "bubbles"
     summary.written["stats"] = out / "stats.csv"
     cache = FrameCache.open(flow)
-    indices = [int(i) for i in cache.indices]
-
-    from .outputs import write_foam, write_surfaces
-
-    bars["surfaces"] = stage("surfaces")
-    theta2 = scene.bubble_params.theta2
-    timed("surfaces", lambda: write_surfaces(out, cache, indices, scene.outputs.surface_threshold,
-                                             theta2, resume, bars["surfaces"]))  # fmt: skip
-    summary.written["surfaces"] = out / "surfaces"
-    if scene.outputs.foam:
-        bars["foam"] = stage("foam")
-        timed("foam", lambda: write_foam(out, indices, resume=resume, progress=bars["foam"]))
-        summary.written["foam"] = out / "foam"
-
-    from .usd import write_usd
-
-    bars["usd"] = stage("usd")
-    summary.written["usd"] = timed("usd", lambda: write_usd(
-        out, fps=scene.fps, up_axis=up_axis(scene).upper(), progress=bars["usd"]))  # fmt: skip
+    written = timed_outputs(out, cache, scene.outputs, scene.bubble_params.theta2, scene.fps,
+                            up_axis(scene), resume, progress, summary.seconds)  # fmt: skip
+    summary.written.update(written)
     if not pictures:
         return summary
-    bars["render"] = stage("render")
-    written = timed("render", lambda: render_outputs(out, scene, cache, bars["render"]))
+    written = _stage("render", progress, summary.seconds,
+                     lambda bar: render_outputs(out, scene, cache, bar))  # fmt: skip
     summary.written.update(written)
     return summary
+
+
+def timed_outputs(
+    out: Path,
+    cache,
+    outputs: Outputs,
+    theta2: float,
+    fps: float | None,
+    up: str = "z",
+    resume: bool = False,
+    progress: Callable[[str], Progress | None] | None = None,
+    seconds: dict[str, float] | None = None,
+) -> dict[str, Path]:
+    """Surfaces, foam and the USD stage of a run folder whose bubbles are written.
+
+    Args:
+        out: The run folder (``bubbles/`` written).
+        cache: The frame source the bubbles were made from.
+        outputs: What to write.
+        theta2: The bubble model's ``theta2`` (gas samples of particle data).
+        fps: Frames per second of the USD stage; None to take it from the frame times.
+        up: Vertical axis, ``"x"``, ``"y"`` or ``"z"``.
+        resume: Keep files of an earlier run.
+        progress: Called with a stage name; returns its ``(done, total)`` callback or None.
+        seconds: Filled with wall seconds per stage.
+
+    Returns:
+        Output name -> path for what was written.
+    """
+    from .outputs import write_foam, write_surfaces
+    from .usd import write_usd
+
+    seconds = {} if seconds is None else seconds
+    indices = sorted(int(p.stem.split("_")[1]) for p in (Path(out) / "bubbles").glob("frame_*.ply"))
+
+    def run(name, fn):
+        return _stage(name, progress, seconds, fn)
+
+    written = {}
+    if outputs.surfaces:
+        run("surfaces", lambda bar: write_surfaces(out, cache, indices, outputs.surface_threshold,
+                                                   theta2, resume, bar))  # fmt: skip
+        written["surfaces"] = out / "surfaces"
+    if outputs.foam:
+        run("foam", lambda bar: write_foam(out, indices, resume=resume, progress=bar))
+        written["foam"] = out / "foam"
+    if outputs.usd:
+        written["usd"] = run("usd", lambda bar: write_usd(out, fps=fps, up_axis=up.upper(),
+                                                          progress=bar))  # fmt: skip
+    return written
 
 
 def render_outputs(out: Path, scene: Scene | None, cache, progress: Progress | None = None) -> dict:
