@@ -1,5 +1,6 @@
 """Foam membranes (power-diagram clipping of icospheres): radical-plane caps, power cells,
-closed manifold pieces, untouched isolated bubbles, ids per face."""
+closed manifold pieces, untouched isolated bubbles, ids per face; the Numba kernels against the
+pure-Python clip (``reference_foam.py``); the foam selection against brute force."""
 
 from __future__ import annotations
 
@@ -8,7 +9,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from vfbubbles.foam import foam_mesh, icosphere, touching_pairs
+import reference_foam as ref
+from vfbubbles import foam_kernels
+from vfbubbles.foam import foam_mesh, foam_selection, icosphere, neighbour_lists, touching_pairs
 
 
 def power(x: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
@@ -192,3 +195,130 @@ def test_dense_clusters_all_subdivisions(seed):
     for _, (vi, fi) in pieces(v, f, fid).items():
         assert_closed_manifold(fi)
         assert volume(vi, fi) > 0
+
+
+# --- the Numba kernels against the pure-Python clip (tests/reference_foam.py) -----------------
+
+
+def assert_same_as_reference(centres, radii, subdivisions):
+    """Same pieces as the pure-Python clip: counts, faces (exactly) and vertices (to 1e-12)."""
+    n = len(radii)
+    ids = np.arange(100, 100 + n, dtype=np.int64)
+    v, f, fid = foam_mesh(centres, radii, ids, subdivisions=subdivisions)
+    rv, rf, rfid = ref.reference_foam_mesh(centres, radii, ids, subdivisions=subdivisions)
+    assert v.shape == rv.shape and f.shape == rf.shape
+    np.testing.assert_array_equal(fid, rfid)
+    np.testing.assert_array_equal(f, rf)
+    scale = float(np.abs(centres).max() + radii.max())
+    np.testing.assert_allclose(v, rv, rtol=0, atol=1e-12 * scale)
+    # per piece: same vertex and face counts
+    for k, (pv, pf) in enumerate(ref.reference_pieces(centres, radii, subdivisions)):
+        assert np.count_nonzero(fid == ids[k]) == len(pf)
+        assert len(np.unique(f[fid == ids[k]])) == len(pv)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_kernels_match_reference_on_random_clusters(seed):
+    rng = np.random.default_rng(200 + seed)
+    n = 40
+    centres = rng.uniform(0.0, 4e-3, size=(n, 3))
+    radii = rng.uniform(0.3e-3, 1.4e-3, size=n)
+    assert_same_as_reference(centres, radii, subdivisions=seed % 4)
+
+
+def test_kernels_match_reference_benchmark_like_foam():
+    rng = np.random.default_rng(0)
+    n = 300
+    centres = rng.uniform(0, 0.1 * (n / 2000) ** (1 / 3), (n, 3))
+    radii = rng.uniform(0.002, 0.004, n)
+    assert_same_as_reference(centres, radii, subdivisions=2)
+
+
+def test_kernels_match_reference_with_vertices_on_planes():
+    # rb^2 = ra^2 + d^2 puts the radical plane through a's centre: icosphere vertices with
+    # x == 0 lie on it (the tolerance rule); equal spheres at +-t/|(t, 0, 1)| put a's
+    # icosahedron vertices (t, 0, +-1)/|.| onto the mid plane
+    t = (1.0 + 5.0**0.5) / 2.0
+    d = t / np.hypot(t, 1.0)
+    cases = [
+        (np.array([[0.0, 0.0, 0.0], [0.7, 0.0, 0.0]]), np.array([1.0, np.hypot(1.0, 0.7)])),
+        (np.array([[-d, 0.0, 0.0], [d, 0.0, 0.0]]), np.array([1.0, 1.0])),
+        (
+            np.array([[0.0, 0.0, 0.0], [0.7, 0.0, 0.0], [0.0, 0.0, 0.9]]),
+            np.array([1.0, np.hypot(1.0, 0.7), np.hypot(1.0, 0.9)]),
+        ),
+    ]
+    for centres, radii in cases:
+        for s in range(4):
+            assert_same_as_reference(centres, radii, s)
+            v, f, fid = foam_mesh(centres, radii, np.arange(len(radii)), subdivisions=s)
+            for _, (vi, fi) in pieces(v, f, fid).items():
+                assert_closed_manifold(fi)
+                assert volume(vi, fi) > 0
+    # a lattice foam: many planes through vertices and edges at once
+    g = np.arange(4) * 1.6
+    centres = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    assert_same_as_reference(centres, np.ones(len(centres)), subdivisions=2)
+
+
+def test_many_threads_chunks_same_as_one():
+    rng = np.random.default_rng(5)
+    n = 3000
+    centres = rng.uniform(0, 0.1 * (n / 2000) ** (1 / 3), (n, 3))
+    radii = rng.uniform(0.002, 0.004, n)
+    ids = rng.permutation(n).astype(np.int64)
+    v, f, fid = foam_mesh(centres, radii, ids)
+    ptr, nbr = neighbour_lists(touching_pairs(centres, radii), n)
+    uv, uf = icosphere(2)
+    # one chunk; then tiny workspaces and outputs, grown again and again on the way
+    for caps in ((400, 800, 10**6, 10**6), (8, 8, 1, 1), (170, 330, 100, 100)):
+        v1, f1, fid1 = foam_kernels.mesh_chunk(0, n, centres, radii, ids, ptr, nbr, uv, uf, *caps)
+        np.testing.assert_array_equal(v, v1)
+        np.testing.assert_array_equal(f, f1)
+        np.testing.assert_array_equal(fid, fid1)
+    assert_closed_manifold(f[np.isin(fid, ids[:30])])
+
+
+def test_neighbour_lists_ascending_csr():
+    pairs = np.array([[0, 3], [1, 2], [0, 1], [2, 3]])
+    ptr, nbr = neighbour_lists(pairs, 5)
+    assert ptr.tolist() == [0, 2, 4, 6, 8, 8]
+    assert nbr.tolist() == [1, 3, 0, 2, 1, 3, 0, 2]
+
+
+# --- foam_selection -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_foam_selection_matches_brute_force(seed):
+    rng = np.random.default_rng(300 + seed)
+    n = 60
+    centres = rng.uniform(0.0, 1.0, size=(n, 3))
+    radii = rng.uniform(0.02, 0.12, size=n)
+    surface = rng.uniform(0.0, 1.0, size=(40, 3))
+    surface[:, 2] = 0.8
+    brute = ref.reference_selection(centres, radii)
+    got = foam_selection(centres, radii)
+    assert got.dtype == np.bool_ and got.shape == (n,)
+    np.testing.assert_array_equal(got, brute)
+    assert 0 < brute.sum() < n
+    for depth in (0.05, 0.2, 0.5):
+        brute = ref.reference_selection(centres, radii, surface, depth)
+        np.testing.assert_array_equal(foam_selection(centres, radii, surface, depth), brute)
+    # depth exactly the distance to the nearest vertex counts as within
+    a = int(np.flatnonzero(ref.reference_selection(centres, radii))[0])
+    dmin = float(np.min(np.linalg.norm(surface - centres[a], axis=1)))
+    assert foam_selection(centres, radii, surface, dmin)[a]
+    assert not foam_selection(centres, radii, surface, np.nextafter(dmin, 0))[a]
+
+
+def test_foam_selection_edge_cases():
+    centres = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    radii = np.array([0.6, 0.6, 1.0])
+    assert foam_selection(centres, radii).tolist() == [True, True, False]
+    assert foam_selection(centres, radii, np.zeros((0, 3)), 1.0).tolist() == [False] * 3
+    assert foam_selection(centres[:0], radii[:0]).shape == (0,)
+    with pytest.raises(ValueError):
+        foam_selection(centres, radii, np.zeros((1, 3)), None)
+    with pytest.raises(ValueError):
+        foam_selection(centres, radii, None, 1.0)

@@ -8,12 +8,14 @@ sphere intersected with its power cell; two touching bubbles ``a``, ``b`` meet o
 ``|x - c_a|^2 - r_a^2 = |x - c_b|^2 - r_b^2``. Bubbles are not moved and their volumes are not
 changed (the clipped bubble loses volume; nothing restores it).
 
-Method (simple rather than fast):
+Method:
 
-1. touching pairs, ``|c_a - c_b| < r_a + r_b``, are found with ``scipy.spatial.cKDTree``;
+1. touching pairs, ``|c_a - c_b| < r_a + r_b``, are found with ``scipy.spatial.cKDTree`` and
+   turned into per-bubble neighbour lists (CSR arrays, ascending);
 2. each bubble starts as an icosphere (an icosahedron subdivided ``subdivisions`` times, vertices
-   on the sphere) of its radius at its centre;
-3. the closed mesh is clipped by each neighbour's radical plane in turn, keeping the half-space
+   on the sphere, one cached unit template) of its radius at its centre;
+3. the closed mesh is clipped by each neighbour's radical plane in turn (ascending neighbour
+   index), keeping the half-space
    ``f(x) = |x-c_a|^2 - r_a^2 - (|x-c_b|^2 - r_b^2) <= 0``: triangles are clipped as polygons
    (Sutherland-Hodgman, crossing edges split at one shared vertex per edge, projected onto the
    plane; vertices within a small tolerance of the plane count as on it and are kept), and the
@@ -22,8 +24,15 @@ Method (simple rather than fast):
    cut by a third bubble's plane) come out right;
 4. unused vertices are dropped after each clip.
 
-Sphere, half-spaces and so each piece are convex, so each cut is one convex loop and every piece
-is a closed, consistently oriented (outward) triangle mesh.
+The clipping runs in Numba kernels (``vfbubbles.foam_kernels``) on ranges of consecutive bubbles of
+about equal work (bubbles plus neighbours), ``4 * numba.get_num_threads()`` ranges on a thread pool
+(the kernels release the GIL); the ranges' pieces are then copied into the result in input order.
+:func:`clip_mesh_by_plane` is the same clip in plain NumPy/Python, kept as the readable reference;
+the kernels follow it step by step, so both give the same pieces (same faces, vertices to rounding:
+``tests/test_foam.py`` compares them).
+
+:func:`foam_selection` picks the bubbles to mesh: those touching another bubble and, given the
+liquid surface, lying within a depth of it.
 
 Limits:
 
@@ -33,15 +42,26 @@ Limits:
   icosphere's faceting and a plane that cuts the sphere only within a facet's sag is missed;
 - a bubble whose power cell misses its own icosphere (e.g. a small bubble deep inside a big one)
   gives no faces; bubbles with the same centre and radius are not separated (both stay whole);
-- the cost is ``O(neighbours * faces)`` per bubble in pure NumPy/Python loops.
+- the cost is ``O(neighbours * faces)`` per bubble: about 35-60 ms per 1,000 bubbles of a random
+  foam at 2 subdivisions (about 1.8 neighbours each) on two cores (``benchmarks/foam_mesh.py``);
+  the first call compiles the kernels (cached on disk);
+- the kernels find the cut's boundary among the half-edges between vertices on the plane, which
+  holds for the closed inputs every clip makes (the reference looks at all half-edges).
 """
 
 from __future__ import annotations
 
+import itertools
+from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
+
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["clip_mesh_by_plane", "foam_mesh", "icosphere", "touching_pairs"]
+from . import foam_kernels as _k
+
+__all__ = ["clip_mesh_by_plane", "foam_mesh", "foam_selection", "icosphere", "touching_pairs"]
 
 
 def icosphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
@@ -180,6 +200,35 @@ def clip_mesh_by_plane(
     return np.asarray(verts, dtype=np.float64)[used], remap[f]
 
 
+@lru_cache(maxsize=8)
+def _unit_icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`icosphere`, computed once per ``subdivisions`` (read-only arrays)."""
+    v, f = icosphere(subdivisions)
+    v.flags.writeable = False
+    f.flags.writeable = False
+    return v, f
+
+
+def neighbour_lists(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-bubble neighbour lists of symmetric pairs, as CSR arrays.
+
+    Args:
+        pairs: ``(p, 2)`` int64 index pairs (each unordered pair once).
+        n: Number of bubbles.
+
+    Returns:
+        ``(ptr (n + 1,) int64, nbr (2 p,) int64)``: the neighbours of ``a`` are
+        ``nbr[ptr[a]:ptr[a + 1]]``, ascending.
+    """
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    src = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    order = np.lexsort((dst, src))
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=ptr[1:])
+    return ptr, np.ascontiguousarray(dst[order])
+
+
 def foam_mesh(
     centres: np.ndarray,
     radii: np.ndarray,
@@ -199,45 +248,109 @@ def foam_mesh(
         concatenated in input order, each a closed outward-oriented mesh with its own vertices;
         ``face_bubble_id`` is the id of the bubble owning each face.
     """
-    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
-    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
-    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    centres = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 3)
+    radii = np.ascontiguousarray(radii, dtype=np.float64).reshape(-1)
+    ids = np.ascontiguousarray(ids, dtype=np.int64).reshape(-1)
     n = len(centres)
     if len(radii) != n or len(ids) != n:
         raise ValueError("centres, radii and ids must have the same length")
     if n and np.any(radii <= 0):
         raise ValueError("radii must be positive")
-    unit_v, unit_f = icosphere(subdivisions)
-    pairs = touching_pairs(centres, radii)
-    neighbours: list[list[int]] = [[] for _ in range(n)]
-    for a, b in pairs:
-        neighbours[a].append(int(b))
-        neighbours[b].append(int(a))
-    all_v, all_f, all_id = [], [], []
-    base = 0
-    for a in range(n):
-        ca, ra = centres[a], radii[a]
-        v, f = ca + ra * unit_v, unit_f.copy()
-        scale = float(ra * ra + ca @ ca)
-        for b in neighbours[a]:
-            cb, rb = centres[b], radii[b]
-            # f(x) = 2 x.(c_b - c_a) + |c_a|^2 - r_a^2 - |c_b|^2 + r_b^2
-            normal = 2.0 * (cb - ca)
-            offset = float(ca @ ca - ra * ra - cb @ cb + rb * rb)
-            tol = 1e-12 * max(scale, float(rb * rb + cb @ cb))
-            v, f = clip_mesh_by_plane(v, f, normal, offset, tol)
-            if len(f) == 0:
-                break
-        if len(f) == 0:
-            continue
-        all_v.append(v)
-        all_f.append(f + base)
-        all_id.append(np.full(len(f), ids[a], dtype=np.int64))
-        base += len(v)
-    if not all_f:
+    unit_v, unit_f = _unit_icosphere(int(subdivisions))
+    if n == 0:
         return (
             np.zeros((0, 3), dtype=np.float64),
             np.zeros((0, 3), dtype=np.int64),
             np.zeros(0, dtype=np.int64),
         )
-    return np.concatenate(all_v), np.concatenate(all_f), np.concatenate(all_id)
+    ptr, nbr = neighbour_lists(touching_pairs(centres, radii), n)
+    threads = max(1, numba.get_num_threads())
+    bounds = _chunks(ptr, 4 * threads if n >= 64 * threads else 1)
+    args = (centres, radii, ids, ptr, nbr, unit_v, unit_f)
+    mv, mf = len(unit_v), len(unit_f)
+
+    def chunk(lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        # workspace: twice the icosphere; output: 5/4 of an icosphere per bubble (both grow)
+        caps = (2 * mv + 64, 2 * mf + 128, (hi - lo) * (mv + mv // 4), (hi - lo) * (mf + mf // 4))
+        return _k.mesh_chunk(lo, hi, *args, *caps)
+
+    if len(bounds) == 1:
+        return chunk(0, n)
+    with ThreadPoolExecutor(min(threads, len(bounds))) as pool:
+        parts = list(pool.map(lambda lh: chunk(*lh), bounds))
+        voff = np.cumsum([0] + [len(p[0]) for p in parts])
+        foff = np.cumsum([0] + [len(p[1]) for p in parts])
+        vertices = np.empty((int(voff[-1]), 3), dtype=np.float64)
+        faces = np.empty((int(foff[-1]), 3), dtype=np.int64)
+        face_id = np.empty(int(foff[-1]), dtype=np.int64)
+        jobs = [
+            pool.submit(_k.place, *p, int(vo), int(fo), vertices, faces, face_id)
+            for p, vo, fo in zip(parts, voff[:-1], foff[:-1], strict=True)
+        ]
+        for job in jobs:
+            job.result()
+    return vertices, faces, face_id
+
+
+def _chunks(ptr: np.ndarray, k: int) -> list[tuple[int, int]]:
+    """About ``k`` ranges of consecutive bubbles of about equal work (one plus the neighbours).
+
+    Args:
+        ptr: ``(n + 1,)`` int64 CSR offsets of the neighbour lists.
+        k: Wanted number of ranges.
+
+    Returns:
+        ``(lo, hi)`` ranges covering ``0:n`` in order, none empty.
+    """
+    n = len(ptr) - 1
+    work = np.arange(n + 1) + ptr  # cumulative: bubbles + neighbours before each
+    cuts = np.searchsorted(work, np.linspace(0, work[-1], k + 1)[1:-1])
+    cuts = np.unique(np.concatenate([[0], np.clip(cuts, 0, n), [n]]))
+    return [(int(lo), int(hi)) for lo, hi in itertools.pairwise(cuts)]
+
+
+def foam_selection(
+    centres: np.ndarray,
+    radii: np.ndarray,
+    surface_vertices: np.ndarray | None = None,
+    depth: float | None = None,
+) -> np.ndarray:
+    """The bubbles of the foam: in contact with another bubble and near the liquid surface.
+
+    Args:
+        centres: Bubble centres, ``(n, 3)`` metres.
+        radii: Bubble radii, ``(n,)`` metres.
+        surface_vertices: Vertices of the liquid surface mesh, ``(m, 3)`` metres, or None.
+        depth: Foam layer depth, metres, or None; with ``surface_vertices``, only bubbles whose
+            centre lies within ``depth`` (``<=``) of the nearest surface vertex are kept.
+
+    Returns:
+        ``(n,)`` bool mask: the bubble touches at least one other (``|c_a - c_b| < r_a + r_b``)
+        and, when ``surface_vertices`` and ``depth`` are given, is within ``depth`` of the
+        surface (no bubble when the surface has no vertices).
+
+    Raises:
+        ValueError: Only one of ``surface_vertices`` and ``depth`` is given, or a negative depth.
+    """
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    n = len(centres)
+    if len(radii) != n:
+        raise ValueError("centres and radii must have the same length")
+    if (surface_vertices is None) != (depth is None):
+        raise ValueError("give both surface_vertices and depth, or neither")
+    pick = np.zeros(n, dtype=bool)
+    pairs = touching_pairs(centres, radii)
+    pick[pairs.reshape(-1)] = True
+    if surface_vertices is None or depth is None or not pick.any():
+        return pick
+    depth = float(depth)
+    if depth < 0:
+        raise ValueError("depth must be >= 0")
+    sv = np.asarray(surface_vertices, dtype=np.float64).reshape(-1, 3)
+    if len(sv) == 0:
+        return np.zeros(n, dtype=bool)
+    idx = np.flatnonzero(pick)
+    d, _ = cKDTree(sv).query(centres[idx], distance_upper_bound=np.nextafter(depth, np.inf))
+    pick[idx[~(d <= depth)]] = False
+    return pick

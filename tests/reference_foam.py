@@ -1,0 +1,84 @@
+"""Plain-NumPy/Python references for the foam kernels (written for clarity, not speed).
+
+:func:`reference_foam_mesh` is ``foam_mesh`` as it was before the Numba kernels: each bubble's
+icosphere clipped by each neighbour's radical plane with ``foam.clip_mesh_by_plane``, in the same
+order (neighbours ascending). :func:`reference_pieces` gives the pieces one by one.
+:func:`reference_selection` is ``foam_selection`` by brute force.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vfbubbles.foam import clip_mesh_by_plane, icosphere, touching_pairs
+
+
+def reference_pieces(
+    centres: np.ndarray, radii: np.ndarray, subdivisions: int = 2
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each bubble's piece ``(vertices (m, 3), faces (k, 3) local)``, empty when clipped away."""
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    n = len(centres)
+    unit_v, unit_f = icosphere(subdivisions)
+    neighbours: list[list[int]] = [[] for _ in range(n)]
+    for a, b in touching_pairs(centres, radii):
+        neighbours[a].append(int(b))
+        neighbours[b].append(int(a))
+    out = []
+    for a in range(n):
+        ca, ra = centres[a], radii[a]
+        v, f = ca + ra * unit_v, unit_f.copy()
+        scale = float(ra * ra + ca @ ca)
+        for b in neighbours[a]:
+            cb, rb = centres[b], radii[b]
+            normal = 2.0 * (cb - ca)
+            offset = float(ca @ ca - ra * ra - cb @ cb + rb * rb)
+            tol = 1e-12 * max(scale, float(rb * rb + cb @ cb))
+            v, f = clip_mesh_by_plane(v, f, normal, offset, tol)
+            if len(f) == 0:
+                break
+        if len(f) == 0:
+            v, f = np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+        out.append((v, f))
+    return out
+
+
+def reference_foam_mesh(
+    centres: np.ndarray, radii: np.ndarray, ids: np.ndarray, subdivisions: int = 2
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``foam_mesh`` of the pure-Python clip: all pieces concatenated in input order."""
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    all_v, all_f, all_id = [np.zeros((0, 3))], [np.zeros((0, 3), dtype=np.int64)], [ids[:0]]
+    base = 0
+    for a, (v, f) in enumerate(reference_pieces(centres, radii, subdivisions)):
+        if len(f) == 0:
+            continue
+        all_v.append(v)
+        all_f.append(f + base)
+        all_id.append(np.full(len(f), ids[a], dtype=np.int64))
+        base += len(v)
+    return np.concatenate(all_v), np.concatenate(all_f), np.concatenate(all_id)
+
+
+def reference_selection(
+    centres: np.ndarray,
+    radii: np.ndarray,
+    surface_vertices: np.ndarray | None = None,
+    depth: float | None = None,
+) -> np.ndarray:
+    """``foam_selection`` by brute force over all pairs and all surface vertices."""
+    c = np.asarray(centres, dtype=np.float64)
+    r = np.asarray(radii, dtype=np.float64)
+    n = len(c)
+    pick = np.zeros(n, dtype=bool)
+    for a in range(n):
+        for b in range(n):
+            if a != b and np.linalg.norm(c[a] - c[b]) < r[a] + r[b]:
+                pick[a] = True
+    if surface_vertices is not None and depth is not None:
+        sv = np.asarray(surface_vertices, dtype=np.float64).reshape(-1, 3)
+        for a in range(n):
+            near = len(sv) > 0 and np.min(np.linalg.norm(sv - c[a], axis=1)) <= depth
+            pick[a] = pick[a] and near
+    return pick
