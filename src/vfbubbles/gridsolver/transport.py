@@ -1,0 +1,61 @@
+"""Conservative, bounded transport of the gas fraction by the mixture flux and the slip.
+
+``d a / dt + div(a j + a (1 - a) s) = 0``, finite volumes on the cells: the mixture part is
+upwind, the drift part takes gas from the cell the slip comes from and liquid from the one it goes
+to (``s a_up (1 - a_down)``), so no cell gives gas it lacks or takes gas it has no liquid to
+exchange for. With a solenoidal j and ``dt sum_faces (|j| + |s|) / h <= 1`` the result stays in
+[0, 1]; sums of gas volume change only by the boundary fluxes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import kernels as k
+from .domain import Domain
+
+
+def transport_gas_fraction(
+    cell_alpha: np.ndarray,
+    face_j: list[np.ndarray],
+    face_slip: list[np.ndarray],
+    domain: Domain,
+    dt: float,
+) -> tuple[np.ndarray, float, float, float]:
+    """One step of gas transport.
+
+    Args:
+        cell_alpha: Gas volume fraction, (nx, ny, nz) float64.
+        face_j: Mixture volumetric velocity per axis (face arrays), m/s.
+        face_slip: Slip velocity per axis, m/s.
+        domain: Geometry and boundary values.
+        dt: Time step, s.
+
+    Returns:
+        (new gas fraction, gas volume in, gas volume out, clipped volume), volumes in m^3.
+    """
+    out = np.empty_like(cell_alpha)
+    vin, vout, clipped = k.transport_gas(
+        cell_alpha,
+        *face_j,
+        *face_slip,
+        *domain.face_kind,
+        *domain.face_gas,
+        *domain.face_back,
+        domain.cell_solid,
+        domain.h,
+        float(dt),
+        out,
+    )
+    return out, float(vin), float(vout), float(clipped)
+
+
+def stable_dt(
+    face_j: list[np.ndarray], face_slip: list[np.ndarray], domain: Domain, cfl: float
+) -> float:
+    """Largest step (s) with Courant number ``cfl`` for the gas transport (inf when still)."""
+    rate = 0.0
+    for a in range(3):
+        speed = np.abs(face_j[a]) + np.abs(face_slip[a]) + np.abs(domain.face_gas[a])
+        rate += float(speed.max()) / float(domain.h[a])
+    return float("inf") if rate == 0.0 else cfl / rate
