@@ -78,13 +78,46 @@ def liquid_surface(
     if not np.any(liquid > level):
         return empty
     padded = np.pad(liquid, 1, mode="constant", constant_values=0.0)  # a layer of gas outside
+    # Padded index p is grid cell p - 1, whose centre is origin + (p - 1 + 0.5) * cell_size.
+    return contour_outward(padded, level, grid.origin, grid.cell_size, index_offset=-0.5)
+
+
+def contour_outward(
+    field: np.ndarray,
+    level: float,
+    origin: np.ndarray,
+    cell_size: np.ndarray | float,
+    index_offset: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes (scikit-image) of a field that is high inside the liquid, normals outward.
+
+    The caller pads ``field`` so that its border samples are on the low (gas) side of ``level``;
+    the mesh is then closed. Sample ``p`` (index triple) lies at
+    ``origin + (p + index_offset) * cell_size``.
+
+    Args:
+        field: Samples, shape (nx, ny, nz), float32 or float64, high inside the liquid.
+        level: Iso value, within the range of ``field``.
+        origin: Reference position, (3,) m: sample (0, 0, 0) lies at
+            ``origin + index_offset * cell_size``.
+        cell_size: Sample spacing, scalar or (3,), m.
+        index_offset: Added to the sample indices before scaling (e.g. -0.5 for cell centres of a
+            grid padded by one layer).
+
+    Returns:
+        ``(vertices, faces)``: (m, 3) float64 m and (k, 3) int64, wound counter-clockwise seen
+        from the low side, so the right-hand normal points from the liquid into the gas; both empty
+        when nothing crosses ``level``.
+    """
+    empty = (np.zeros((0, 3), dtype=np.float64), np.zeros((0, 3), dtype=np.int64))
+    if not (np.max(field) > level > np.min(field)):
+        return empty
     verts, faces, _, _ = marching_cubes(
-        padded, level=level, spacing=(1.0, 1.0, 1.0), gradient_direction="descent"
+        field, level=level, spacing=(1.0, 1.0, 1.0), gradient_direction="descent"
     )
     if faces.shape[0] == 0:
         return empty
-    # Padded index p is grid cell p - 1, whose centre is origin + (p - 1 + 0.5) * cell_size.
-    vertices = grid.origin + (verts.astype(np.float64) - 0.5) * grid.cell_size
+    vertices = origin + (verts.astype(np.float64) + index_offset) * cell_size
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     # skimage's winding with "descent" on a field that is high inside gives normals pointing into
     # the high side; reverse it so normals point from the liquid (high) into the gas (low).
