@@ -64,6 +64,15 @@ def test_sphere_closed_oriented_volume(jitter):
     assert np.all(np.abs(rad - r_eff) < 0.75 * S)  # measured: up to 0.48 S (0.56 S at jitter 0.3)
 
 
+def test_plain_yu_turk_smoothing_shrinks():
+    """Without the inflation pass, Eq. (6) alone loses over a fifth of the ball's volume (the
+    reason for the pass, see vfbubbles.surfaces_sph); measured -25 %."""
+    x = _lattice_ball(10 * S, 0.1)
+    v, f = particle_surface(x, _volumes(x), S, AnisotropicParams(inflation=0.0, iso=0.5))
+    assert is_closed_manifold(f)
+    assert mesh_volume(v, f) / (x.shape[0] * S**3) - 1 < -0.2
+
+
 def test_isotropic_switch():
     """The classic isotropic colour field (at iso 0.5) is closed and keeps the volume, too."""
     x = _lattice_ball(10 * S, 0.3)
@@ -267,3 +276,24 @@ def test_isolated_particles_are_small_closed_droplets():
     # coarsely (measured 0.61 S^3).
     for i in range(3):
         assert 0.4 * S**3 < mesh_volume(v, f[labels == i]) < 1.1 * S**3
+
+
+def test_min_cavity_fills_small_voids_only():
+    """Unrelaxed random particles hold small voids; ``min_cavity`` fills them, keeps a bubble."""
+    rng = np.random.default_rng(0)
+    u = rng.uniform(-1, 1, (12000, 3))
+    x = u[np.linalg.norm(u, axis=1) < 1][:4189] * 10 * S
+    v, f = particle_surface(x, _volumes(x), S)
+    n, labels = face_components(f)
+    vols = np.array([mesh_volume(v, f[labels == i]) for i in range(n)])
+    assert np.sum(vols < 0) > 5  # voids of a few particle volumes
+    assert np.all(vols[vols < 0] > -20 * S**3)  # measured: 36 voids, the largest 12.8 S^3
+    v2, f2 = particle_surface(x, _volumes(x), S, AnisotropicParams(min_cavity=20))
+    assert is_closed_manifold(f2) and face_components(f2)[0] == 1
+    assert f2.max() == v2.shape[0] - 1
+    assert mesh_volume(v2, f2) == pytest.approx(vols[vols > 0].sum(), rel=1e-9)
+    # A resolved bubble (a gas ball of radius 5 S, ~520 S^3) stays a cavity.
+    xb = _lattice_box(20, 0.1)
+    gas = np.linalg.norm(xb - 10 * S, axis=1) < 5 * S
+    _, f3 = particle_surface(xb, _volumes(xb), S, AnisotropicParams(min_cavity=20), gas_mask=gas)
+    assert face_components(f3)[0] == 2 and is_closed_manifold(f3)

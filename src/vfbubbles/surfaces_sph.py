@@ -29,7 +29,7 @@ Departures from YT13, each needed for a closed surface that keeps the liquid vol
   eigenvalues in every direction) shrink in all directions and leave spurious voids.
 - Shrinkage: the weighted mean of a particle on a flat free surface lies about ``0.32 r`` inside
   the liquid (the centroid of a half ball under ``w``), so Eq. (6) alone moves the surface inwards
-  by ``~0.3 lambda r``, about 1.2 spacings with the defaults (-28 % of the volume of a sphere of
+  by ``~0.3 lambda r``, about 1.2 spacings with the defaults (-24 % of the volume of a sphere of
   radius 10 spacings). A Taubin inflation pass (G. Taubin, SIGGRAPH 1995) moves the boundary
   layer back out while keeping most of the damping of particle-scale noise:
   ``xbar_i = xs_i + mu (xs_i - xs_i^w)`` with ``mu = inflation`` and ``xs_i^w`` the weighted mean of
@@ -41,7 +41,12 @@ Departures from YT13, each needed for a closed surface that keeps the liquid vol
 With the defaults, jittered lattices (jitter up to +-0.35 spacing) filling spheres of radius 10
 and 16 spacings reconstruct within 1 % of the lattice volume (radius 6: within 4 %), and flat
 faces of a box lie about 0.1 spacing inside the lattice boundary with an RMS roughness half that
-of the isotropic field.
+of the isotropic field. Unrelaxed random particle positions leave small voids (a few particle
+volumes) that ``min_cavity`` fills.
+
+Cost: two neighbour passes over ``r = 4`` spacings (about 270 neighbours each), one splat of
+about 500 nodes per particle, marching cubes. 100k particles: about 1.3 s of CPU time (2.3 s wall
+on 2 shared, oversubscribed cores); the isotropic field alone 0.3 s.
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .sph import CellGrid, counting_sort
-from .surfaces import contour_outward
+from .surfaces import contour_outward, face_components
 from .surfaces_sph_kernels import (
     anisotropy_matrices,
     first_planes,
@@ -76,7 +81,8 @@ class AnisotropicParams:
         k_r: Largest ratio of the largest to the other covariance eigenvalues [k_r], >= 1.
         k_s: Cube root of the kernel volume of non-isolated particles relative to the isotropic
             kernel of radius ``h`` [k_s; YT13's 1400 is in scene units, see the module docstring].
-        k_n: Isotropic stretch of the kernel of isolated particles (``S~ = k_n I``) [k_n].
+        k_n: Isotropic stretch of the kernel of isolated particles (``S~ = k_n I``: support
+            radius ``k_n h``) [k_n].
         n_eps: A particle with at most this many neighbours within ``r`` is isolated [N_eps].
         smoothing: Laplacian smoothing weight of the kernel centres, in [0, 1] [lambda].
         inflation: Weight ``mu`` of the inflation pass that undoes the shrinkage of the smoothing,
@@ -84,8 +90,13 @@ class AnisotropicParams:
         cell_factor: Colour-grid node spacing in particle spacings.
         iso: Colour-field value on the surface (the field is about 1 inside the liquid), in
             (0, 1).
+        min_cavity: Cavities (inner components of negative signed volume) smaller than this many
+            ``spacing^3`` are filled (their faces dropped), 0 keeps all. Irregular particle sets
+            (e.g. unrelaxed random positions) hold small voids of a few particle volumes that are
+            no resolved bubbles.
         isotropic: Skip steps 1-3: every particle gets ``G = I / h`` at its own position (the
-            classic isotropic colour field, for comparison).
+            classic isotropic colour field, for comparison; use it with ``iso = 0.5``, the level
+            that keeps its volume).
     """
 
     kernel_radius: float = 2.0
@@ -97,6 +108,7 @@ class AnisotropicParams:
     inflation: float = 0.85
     cell_factor: float = 0.5
     iso: float = 0.4
+    min_cavity: float = 0.0
     isotropic: bool = False
 
     def validate(self) -> None:
@@ -115,6 +127,8 @@ class AnisotropicParams:
             raise ValueError(f"cell_factor = {self.cell_factor}: expected > 0")
         if not 0.0 < self.iso < 1.0:
             raise ValueError(f"iso = {self.iso}: expected in (0, 1)")
+        if not (self.min_cavity >= 0 and math.isfinite(self.min_cavity)):
+            raise ValueError(f"min_cavity = {self.min_cavity}: expected >= 0")
         if self.n_eps < 0:
             raise ValueError(f"n_eps = {self.n_eps}: expected >= 0")
 
@@ -306,4 +320,34 @@ def particle_surface(
     if float(np.prod(shape.astype(np.float64))) > MAX_NODES:
         raise ValueError(f"particle_surface: colour grid of {tuple(shape)} nodes is too large")
     phi = colour_field(k, vol, lo, cs, tuple(shape))
-    return contour_outward(phi, p.iso, lo, cs)
+    v, f = contour_outward(phi, p.iso, lo, cs)
+    if p.min_cavity > 0.0 and f.shape[0]:
+        v, f = fill_small_cavities(v, f, p.min_cavity * float(spacing) ** 3)
+    return v, f
+
+
+def fill_small_cavities(
+    v: np.ndarray, f: np.ndarray, min_volume: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Drop the components of a closed mesh whose signed volume is in ``(-min_volume, 0]``.
+
+    Args:
+        v: Vertices, (m, 3), m.
+        f: Triangles, (k, 3), of a closed, consistently oriented mesh (normals outward).
+        min_volume: Smallest cavity volume kept, m^3.
+
+    Returns:
+        ``(vertices, faces)`` without the small cavities (unused vertices removed, faces
+        re-indexed); still closed.
+    """
+    n, labels = face_components(f)
+    a, b, c = (np.asarray(v, dtype=np.float64)[f[:, k]] for k in range(3))
+    o = a[0]
+    tet = np.einsum("ij,ij->i", a - o, np.cross(b - o, c - o)) / 6.0
+    vols = np.bincount(labels, weights=tet, minlength=n)
+    drop = (vols <= 0.0) & (vols > -float(min_volume))
+    if not np.any(drop):
+        return v, f
+    f = f[~drop[labels]]
+    used, inverse = np.unique(f, return_inverse=True)
+    return np.ascontiguousarray(v[used]), inverse.reshape(f.shape).astype(np.int64)
