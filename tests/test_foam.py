@@ -11,7 +11,14 @@ import pytest
 
 import reference_foam as ref
 from vfbubbles import foam_kernels
-from vfbubbles.foam import foam_mesh, foam_selection, icosphere, neighbour_lists, touching_pairs
+from vfbubbles.foam import (
+    _mesh_range,
+    foam_mesh,
+    foam_selection,
+    icosphere,
+    neighbour_lists,
+    touching_pairs,
+)
 
 
 def power(x: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
@@ -261,6 +268,10 @@ def test_kernels_match_reference_with_vertices_on_planes():
     assert_same_as_reference(centres, np.ones(len(centres)), subdivisions=2)
 
 
+def alloc(cap_v, cap_f):
+    return np.empty((cap_v, 3)), np.empty((cap_f, 3), np.int64), np.empty(cap_f, np.int64)
+
+
 def test_many_threads_chunks_same_as_one():
     rng = np.random.default_rng(5)
     n = 3000
@@ -270,12 +281,18 @@ def test_many_threads_chunks_same_as_one():
     v, f, fid = foam_mesh(centres, radii, ids)
     ptr, nbr = neighbour_lists(touching_pairs(centres, radii), n)
     uv, uf = icosphere(2)
-    # one chunk; then tiny workspaces and outputs, grown again and again on the way
-    for caps in ((400, 800, 10**6, 10**6), (8, 8, 1, 1), (170, 330, 100, 100)):
-        v1, f1, fid1 = foam_kernels.mesh_chunk(0, n, centres, radii, ids, ptr, nbr, uv, uf, *caps)
+    args = (centres, radii, ids, ptr, nbr, uv, uf)
+    # one chunk, large; then tiny workspaces and outputs, grown again and again on the way
+    big = foam_kernels.mesh_chunk(0, n, *args, 400, 800, *alloc(10**6, 2 * 10**6), 0, 0)
+    assert big[0] == n
+    for room in (0, 1, 100):
+        v1, f1, fid1 = _mesh_range(0, n, args, room)
         np.testing.assert_array_equal(v, v1)
         np.testing.assert_array_equal(f, f1)
         np.testing.assert_array_equal(fid, fid1)
+    a, tv, tf = foam_kernels.mesh_chunk(0, n, *args, 8, 8, *alloc(1000, 1000), 0, 0)
+    assert 0 < a < n and tv <= 1000 and tf <= 1000
+    assert np.count_nonzero(np.isin(fid, ids[:a])) == tf
     assert_closed_manifold(f[np.isin(fid, ids[:30])])
 
 

@@ -42,7 +42,7 @@ Limits:
   icosphere's faceting and a plane that cuts the sphere only within a facet's sag is missed;
 - a bubble whose power cell misses its own icosphere (e.g. a small bubble deep inside a big one)
   gives no faces; bubbles with the same centre and radius are not separated (both stay whole);
-- the cost is ``O(neighbours * faces)`` per bubble: about 35-60 ms per 1,000 bubbles of a random
+- the cost is ``O(neighbours * faces)`` per bubble: about 20-30 ms per 1,000 bubbles of a random
   foam at 2 subdivisions (about 1.8 neighbours each) on two cores (``benchmarks/foam_mesh.py``);
   the first call compiles the kernels (cached on disk);
 - the kernels find the cut's boundary among the half-edges between vertices on the plane, which
@@ -267,12 +267,9 @@ def foam_mesh(
     threads = max(1, numba.get_num_threads())
     bounds = _chunks(ptr, 4 * threads if n >= 64 * threads else 1)
     args = (centres, radii, ids, ptr, nbr, unit_v, unit_f)
-    mv, mf = len(unit_v), len(unit_f)
 
     def chunk(lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        # workspace: twice the icosphere; output: 5/4 of an icosphere per bubble (both grow)
-        caps = (2 * mv + 64, 2 * mf + 128, (hi - lo) * (mv + mv // 4), (hi - lo) * (mf + mf // 4))
-        return _k.mesh_chunk(lo, hi, *args, *caps)
+        return _mesh_range(lo, hi, args, 5 * (hi - lo) // 4)
 
     if len(bounds) == 1:
         return chunk(0, n)
@@ -290,6 +287,38 @@ def foam_mesh(
         for job in jobs:
             job.result()
     return vertices, faces, face_id
+
+
+def _mesh_range(
+    lo: int, hi: int, args: tuple, room: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pieces of bubbles ``lo:hi`` (``foam_kernels.mesh_chunk``), output grown as needed.
+
+    Args:
+        lo: First bubble.
+        hi: One past the last bubble.
+        args: ``(centres, radii, ids, ptr, nbr, unit_v, unit_f)`` of the kernel.
+        room: Initial output room, in icospheres.
+
+    Returns:
+        ``(vertices, faces, face_id)`` of the range, faces indexing its vertices.
+    """
+    unit_v, unit_f = args[5], args[6]
+    mv, mf = len(unit_v), len(unit_f)
+    out_v = np.empty((room * mv + 64, 3), dtype=np.float64)
+    out_f = np.empty((room * mf + 128, 3), dtype=np.int64)
+    out_id = np.empty(len(out_f), dtype=np.int64)
+    a, tv, tf = lo, 0, 0
+    while True:
+        a, tv, tf = _k.mesh_chunk(
+            a, hi, *args, 2 * mv + 64, 2 * mf + 128, out_v, out_f, out_id, tv, tf
+        )
+        if a >= hi:
+            return out_v[:tv], out_f[:tf], out_id[:tf]
+        grow = max(2, (hi - lo) // max(1, a - lo))  # by the rate so far, at least twice
+        out_v = np.concatenate([out_v[:tv], np.empty((grow * len(out_v), 3))])
+        out_f = np.concatenate([out_f[:tf], np.empty((grow * len(out_f), 3), dtype=np.int64)])
+        out_id = np.concatenate([out_id[:tf], np.empty(len(out_f) - tf, dtype=np.int64)])
 
 
 def _chunks(ptr: np.ndarray, k: int) -> list[tuple[int, int]]:

@@ -15,7 +15,7 @@ clip ``X (cv, 3)`` and scratch. One clip (:func:`clip`) by the plane ``n . x + o
    end), at ``t = s_i / (s_i - s_j)`` from the end ``i`` met first, and projected onto the plane;
 3. the boundary half-edges (whose reverse is in no face) join only vertices on the plane (split
    vertices and vertices with ``s == 0``; every other half-edge of a closed input keeps its
-   reverse): the half-edges between such vertices are sorted as codes ``u * M + v`` and kept
+   reverse): the half-edges between such vertices are sorted as codes ``(u << 32) | v`` and kept
    where the reverse code is missing; the cap is a fan from the centroid of their start vertices
    (projected onto the plane), one face ``(v, u, centroid)`` per boundary half-edge ``(u, v)`` in
    sorted order;
@@ -25,9 +25,10 @@ clip ``X (cv, 3)`` and scratch. One clip (:func:`clip`) by the plane ``n . x + o
    at the end.
 
 A clip reports ``FULL`` when the workspace is too small; the caller then doubles it and does the
-bubble again. :func:`mesh_chunk` meshes a range of bubbles into its own growing output (it releases
-the GIL: ``foam.foam_mesh`` runs chunks on a thread pool) and :func:`place` copies each chunk's
-pieces into the whole foam.
+bubble again. :func:`mesh_chunk` meshes a range of bubbles into output arrays it is given (NumPy
+allocates them: large ones get transparent huge pages, fewer page faults) and stops when they are
+full; it releases the GIL (``foam.foam_mesh`` runs ranges on a thread pool). :func:`place` copies
+each range's pieces into the whole foam.
 """
 
 from __future__ import annotations
@@ -39,6 +40,8 @@ OK = 0
 FULL = 1  # the workspace is too small
 SAME = 2  # a clip cut nothing
 CUT = 3  # a clip cut: the result is in the second face array
+SHIFT = 32  # half-edge (u, v) as the code (u << SHIFT) | v: sorted as (u, v)
+LOW = (1 << SHIFT) - 1
 
 
 @njit(cache=True)
@@ -66,12 +69,6 @@ def workspace(cv: int, cf: int):
         np.empty(2 * cv, dtype=np.int64),
         np.empty(8, dtype=np.int64),
     )
-
-
-@njit(cache=True, inline="always")
-def _on_plane(u, base, anyzero, s):
-    """Whether vertex ``u`` (index of the clip's output numbering) lies on the plane."""
-    return u >= base or (anyzero and s[u] == 0.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -136,7 +133,6 @@ def clip(V, m, F, nf, nx, ny, nz, offset, tol, X, T, s, head, nxt, oth, codes, r
             if s[i] < 0.0:
                 remap[i] = q
                 q += 1
-    big = base + cv + 1  # code of the half-edge (u, v): u * big + v
     half = codes.shape[0] // 2
     nn = nx * nx + ny * ny + nz * nz
     for i in range(m):
@@ -155,13 +151,13 @@ def clip(V, m, F, nf, nx, ny, nz, offset, tol, X, T, s, head, nxt, oth, codes, r
             if anyzero:
                 z0, z1, z2 = s[a0] == 0.0, s[a1] == 0.0, s[a2] == 0.0
                 if z0 and z1:
-                    codes[nc] = u0 * big + u1
+                    codes[nc] = (u0 << SHIFT) | u1
                     nc += 1
                 if z1 and z2:
-                    codes[nc] = u1 * big + u2
+                    codes[nc] = (u1 << SHIFT) | u2
                     nc += 1
                 if z2 and z0:
-                    codes[nc] = u2 * big + u0
+                    codes[nc] = (u2 << SHIFT) | u0
                     nc += 1
             continue
         npoly = 0
@@ -201,17 +197,18 @@ def clip(V, m, F, nf, nx, ny, nz, offset, tol, X, T, s, head, nxt, oth, codes, r
             p0, p1, p2 = poly[0], poly[q], poly[q + 1]
             T[nt, 0], T[nt, 1], T[nt, 2] = p0, p1, p2
             nt += 1
-            z0 = _on_plane(p0, base, anyzero, s)
-            z1 = _on_plane(p1, base, anyzero, s)
-            z2 = _on_plane(p2, base, anyzero, s)
+            # on the plane: splits (and the cap centre, not yet made), vertices with s == 0
+            z0 = p0 >= base or (anyzero and s[p0] == 0.0)
+            z1 = p1 >= base or (anyzero and s[p1] == 0.0)
+            z2 = p2 >= base or (anyzero and s[p2] == 0.0)
             if z0 and z1:
-                codes[nc] = p0 * big + p1
+                codes[nc] = (p0 << SHIFT) | p1
                 nc += 1
             if z1 and z2:
-                codes[nc] = p1 * big + p2
+                codes[nc] = (p1 << SHIFT) | p2
                 nc += 1
             if z2 and z0:
-                codes[nc] = p2 * big + p0
+                codes[nc] = (p2 << SHIFT) | p0
                 nc += 1
     if nt == 0:
         return 0, 0, CUT
@@ -232,12 +229,12 @@ def clip(V, m, F, nf, nx, ny, nz, offset, tol, X, T, s, head, nxt, oth, codes, r
                 srt[nu] = srt[k]
                 nu += 1
         for k in range(nu):
-            u = srt[k] // big
-            v = srt[k] - u * big
-            rev = v * big + u
+            u = srt[k] >> SHIFT
+            v = srt[k] & LOW
+            rev = (v << SHIFT) | u
             lo, hi = 0, nu
             while lo < hi:
-                mid = (lo + hi) // 2
+                mid = (lo + hi) >> 1
                 if srt[mid] < rev:
                     lo = mid + 1
                 else:
@@ -255,7 +252,7 @@ def clip(V, m, F, nf, nx, ny, nz, offset, tol, X, T, s, head, nxt, oth, codes, r
         cnt = 0
         last = -1
         for k in range(nb):
-            u = codes[k] // big
+            u = codes[k] >> SHIFT
             if u != last:
                 last = u
                 cnt += 1
@@ -279,8 +276,8 @@ def clip(V, m, F, nf, nx, ny, nz, offset, tol, X, T, s, head, nxt, oth, codes, r
         for k in range(nb):
             if nt >= cf:
                 return m, nf, FULL
-            u = codes[k] // big
-            v = codes[k] - u * big
+            u = codes[k] >> SHIFT
+            v = codes[k] & LOW
             T[nt, 0], T[nt, 1], T[nt, 2] = v, u, ic
             nt += 1
     if not anyzero:
@@ -376,8 +373,10 @@ def bubble(a, centres, radii, ptr, nbr, unit_v, unit_f, ws):
 
 
 @njit(cache=True, nogil=True)
-def mesh_chunk(lo, hi, centres, radii, ids, ptr, nbr, unit_v, unit_f, cv, cf, cap_v, cap_f):
-    """Mesh bubbles ``lo:hi`` one after the other, their pieces concatenated.
+def mesh_chunk(
+    lo, hi, centres, radii, ids, ptr, nbr, unit_v, unit_f, cv, cf, out_v, out_f, out_id, tv, tf
+):
+    """Mesh bubbles ``lo:hi`` one after the other, appending their pieces to the output arrays.
 
     Args:
         lo: First bubble.
@@ -391,21 +390,20 @@ def mesh_chunk(lo, hi, centres, radii, ids, ptr, nbr, unit_v, unit_f, cv, cf, ca
         unit_f: ``(mf, 3)`` int64 unit icosphere faces.
         cv: Initial vertex capacity of the workspace (doubled whenever too small).
         cf: Initial face capacity of the workspace (doubled whenever too small).
-        cap_v: Initial vertex capacity of the output (grown when too small).
-        cap_f: Initial face capacity of the output (grown when too small).
+        out_v: ``(cap_v, 3)`` float64 output vertices; ``out_v[:tv]`` are already taken.
+        out_f: ``(cap_f, 3)`` int64 output faces (indexing ``out_v``); ``out_f[:tf]`` are taken.
+        out_id: ``(cap_f,)`` int64 output owner id per face.
+        tv: Vertices already in ``out_v``.
+        tf: Faces already in ``out_f``.
 
     Returns:
-        ``(vertices (k_v, 3) float64, faces (k_f, 3) int64, face_id (k_f,) int64)``: the
-        non-empty pieces in bubble order, faces indexing this chunk's vertices.
+        ``(a, tv, tf)``: bubbles ``lo:a`` are done (their non-empty pieces, in order, fill
+        ``out_v[:tv]``, ``out_f[:tf]``, ``out_id[:tf]``); ``a < hi`` when the output is full (give
+        larger arrays holding the same first rows and go on from ``a``).
     """
-    cap_v = max(cap_v, 1)
-    cap_f = max(cap_f, 1)
-    out_v = np.empty((cap_v, 3), dtype=np.float64)
-    out_f = np.empty((cap_f, 3), dtype=np.int64)
-    out_id = np.empty(cap_f, dtype=np.int64)
+    cap_v = out_v.shape[0]
+    cap_f = out_f.shape[0]
     ws = workspace(cv, cf)
-    tv = 0
-    tf = 0
     a = lo
     while a < hi:
         m, k, status, F = bubble(a, centres, radii, ptr, nbr, unit_v, unit_f, ws)
@@ -414,19 +412,8 @@ def mesh_chunk(lo, hi, centres, radii, ids, ptr, nbr, unit_v, unit_f, cv, cf, ca
             cf *= 2
             ws = workspace(cv, cf)
             continue
-        if tv + m > cap_v:
-            cap_v = 2 * (tv + m)
-            grown = np.empty((cap_v, 3), dtype=np.float64)
-            grown[:tv] = out_v[:tv]
-            out_v = grown
-        if tf + k > cap_f:
-            cap_f = 2 * (tf + k)
-            grown_f = np.empty((cap_f, 3), dtype=np.int64)
-            grown_f[:tf] = out_f[:tf]
-            out_f = grown_f
-            grown_id = np.empty(cap_f, dtype=np.int64)
-            grown_id[:tf] = out_id[:tf]
-            out_id = grown_id
+        if tv + m > cap_v or tf + k > cap_f:
+            return a, tv, tf
         V = ws[0]
         for i in range(m):
             out_v[tv + i, 0] = V[i, 0]
@@ -440,7 +427,7 @@ def mesh_chunk(lo, hi, centres, radii, ids, ptr, nbr, unit_v, unit_f, cv, cf, ca
         tv += m
         tf += k
         a += 1
-    return out_v[:tv], out_f[:tf], out_id[:tf]
+    return a, tv, tf
 
 
 @njit(cache=True, nogil=True)
