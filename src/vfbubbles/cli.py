@@ -128,9 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument(
         "--surface-threshold",
         type=float,
-        default=0.5,
-        metavar="ALPHA",
-        help="gas fraction (grid) or colour-field level (particles) of the surface (default 0.5)",
+        metavar="LEVEL",
+        help="gas fraction (grid data, default 0.5) or colour-field level (particle data, "
+        "default 0.4) on the liquid surface",
     )
     o.add_argument("--no-foam", action="store_true", help="no OUT/foam/ membrane meshes")
     o.add_argument("--no-usd", action="store_true", help="no OUT/scene.usdc")
@@ -272,7 +272,7 @@ def cmd_bubbles(args) -> int:
     )  # fmt: skip
     outputs = Outputs(surfaces=not args.no_surfaces, surface_threshold=args.surface_threshold,
                       foam=not args.no_foam, usd=not args.no_usd)  # fmt: skip
-    if not 0.0 < outputs.surface_threshold < 1.0:
+    if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:
         raise ValueError(f"--surface-threshold {outputs.surface_threshold}: expected (0, 1)")
     if outputs.surfaces or outputs.foam or outputs.usd:
         cache = open_source(

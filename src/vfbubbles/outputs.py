@@ -14,6 +14,7 @@ Every file is written atomically; with ``resume=True`` frames whose file exists 
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -30,20 +31,22 @@ FOAM = "foam"
 
 
 def frame_surface(
-    cache, frame: GridFrame | ParticleFrame, threshold: float, theta2: float
+    cache, frame: GridFrame | ParticleFrame, threshold: float | None, theta2: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """The liquid surface of one frame, as ``(vertices (m, 3) m, faces (k, 3))``.
 
     Args:
         cache: The frame source (its ``grid`` and ``phases`` are used).
         frame: The frame.
-        threshold: Gas fraction (grid) or colour-field level (particles) on the surface, in (0, 1).
+        threshold: Gas fraction (grid, default 0.5) or colour-field level (particles, default
+            ``AnisotropicParams.iso``) on the surface, in (0, 1); None for the default.
         theta2: Gas mass fraction at and above which a particle is a gas sample (particles only).
     """
     if isinstance(frame, GridFrame):
         from .surfaces import liquid_surface
 
-        return liquid_surface(cache.grid, frame.cell_alpha_g, threshold, frame.cell_solid)
+        level = 0.5 if threshold is None else threshold
+        return liquid_surface(cache.grid, frame.cell_alpha_g, level, frame.cell_solid)
     from .surfaces_sph import AnisotropicParams, particle_surface
 
     phases = cache.phases
@@ -51,7 +54,10 @@ def frame_surface(
     c_g = alpha[:, phases.gas] * phases.gas_density / np.asarray(frame.particle_rest_density)
     volume = frame.particle_volume()
     spacing = float(np.cbrt(np.median(volume)))
-    params = AnisotropicParams(iso=threshold)
+    # voids of a few particle volumes are sampling noise of the particles, not gas
+    params = AnisotropicParams(min_cavity=2.0)
+    if threshold is not None:
+        params = dataclasses.replace(params, iso=threshold)
     return particle_surface(frame.particle_x, volume, spacing, params, gas_mask=c_g >= theta2)
 
 
@@ -59,7 +65,7 @@ def write_surfaces(
     out: str | Path,
     cache,
     indices: Sequence[int],
-    threshold: float = 0.5,
+    threshold: float | None = None,
     theta2: float = 0.1,
     resume: bool = False,
     progress: Callable[[int, int], None] | None = None,

@@ -11,7 +11,7 @@ A scene file has these tables (the shipped ones are in ``vfbubbles/scenes/``)::
 
     [solver]                  # the solver's parameters (its params_from_dict)
     [bubbles]                 # bubble-model parameters (EulerianParams / LagrangianParams fields)
-    [outputs]                 # surfaces, foam, usd (true), surface_threshold (gas fraction, 0.5)
+    [outputs]                 # surfaces, foam, usd (true), surface_threshold
     [render]                  # camera: position, focal_point, view_up (m), zoom, up ("x"|"y"|"z")
     [preview]                 # the same tables again: values that replace the above at --quality preview
 
@@ -68,14 +68,15 @@ class Outputs:
 
     Attributes:
         surfaces: Whether the liquid surface of each frame is written (``OUT/surfaces/``).
-        surface_threshold: Gas volume fraction on the liquid surface (grid data) or colour-field
-            level (particle data), in (0, 1).
+        surface_threshold: Gas volume fraction on the liquid surface (grid data, default 0.5) or
+            colour-field level (particle data, default ``surfaces_sph.AnisotropicParams.iso``),
+            in (0, 1); None for the default.
         foam: Whether bubbles in contact near the surface are meshed as foam (``OUT/foam/``).
         usd: Whether the USD stage of the run is written (``OUT/scene.usdc``).
     """
 
     surfaces: bool = True
-    surface_threshold: float = 0.5
+    surface_threshold: float | None = None
     foam: bool = True
     usd: bool = True
 
@@ -249,7 +250,7 @@ def load_scene(name_or_path: str | os.PathLike, quality: str | Quality = Quality
         raise SceneError(str(e)) from None
     out = _typed(f"{where}: outputs", _table(where, data, "outputs"), _OUTPUT_KEYS)
     outputs = Outputs(**out)
-    if not 0.0 < outputs.surface_threshold < 1.0:
+    if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:
         raise SceneError(
             f"{where}: outputs.surface_threshold = {outputs.surface_threshold}; expected (0, 1)"
         )
