@@ -86,7 +86,7 @@ def main() -> None:
     scene = tomllib.loads(resources.files("vfbubbles.scenes").joinpath("column.toml").read_text())
     params = params_from_dict(scene["solver"], "column.toml [solver]")
     fps = 2.0  # OpenFOAM's writeInterval 0.5 s
-    n_frames = int(round(T_END * fps)) + 1
+    n_frames = round(T_END * fps) + 1
     with tempfile.TemporaryDirectory() as tmp:
         out = args.keep or Path(tmp) / "column.zarr"
         t0 = time.perf_counter()

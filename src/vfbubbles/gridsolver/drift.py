@@ -16,7 +16,10 @@ from .params import FluidParams
 
 
 def slip_velocity(
-    face_force: list[np.ndarray], face_kind: list[np.ndarray], fluids: FluidParams
+    face_force: list[np.ndarray],
+    face_kind: list[np.ndarray],
+    fluids: FluidParams,
+    face_slip_prev: list[np.ndarray] | None = None,
 ) -> list[np.ndarray]:
     """Slip velocity on every face (per axis, m/s along +axis; 0 on fixed faces).
 
@@ -24,10 +27,11 @@ def slip_velocity(
         face_force: Net force per unit gas volume per axis, N/m^3.
         face_kind: Face kinds per axis, int8.
         fluids: Densities, viscosity and bubble diameter.
+        face_slip_prev: The previous slip (start of the Newton iterations), or None.
     """
     out = []
-    for f, kind in zip(face_force, face_kind, strict=True):
-        s = np.empty_like(f)
+    for a, (f, kind) in enumerate(zip(face_force, face_kind, strict=True)):
+        s = np.zeros_like(f) if face_slip_prev is None else face_slip_prev[a].copy()
         k.slip_schiller_naumann(
             f, kind, fluids.bubble_diameter, fluids.liquid_density, fluids.liquid_viscosity, s
         )

@@ -225,7 +225,7 @@ def _sample(arr, axis, x0, x1, x2, h):
                 s = 0.0
             elif s > n - 1:
                 s = n - 1.0
-            i0 = int(math.floor(s))
+            i0 = int(s)  # s >= 0 here: truncation is the floor
             if i0 > n - 2:
                 i0 = n - 2
             t = s - i0
@@ -404,7 +404,8 @@ def slip_schiller_naumann(face_force, face_kind, diameter, rho_liquid, mu_liquid
 
     Solves ``(3/4) Cd(Re) rho_l |s| s / d = f`` for s along f, with ``Re = rho_l |s| d / mu_l``
     and ``Cd = 24/Re (1 + 0.15 Re^0.687)`` for Re <= 1000, 0.44 above (continuous at 1000 to
-    within 0.1%), solved by ``drag_balance_speed``.
+    within 0.1%), by Newton's method on the speed started from the face's previous slip (a warm
+    start: two or three iterations per step).
 
     Args:
         face_force: Driving force per unit gas volume along +axis, N/m^3.
@@ -412,7 +413,7 @@ def slip_schiller_naumann(face_force, face_kind, diameter, rho_liquid, mu_liquid
         diameter: Bubble diameter, m.
         rho_liquid: kg/m^3.
         mu_liquid: Pa s (> 0 for the Stokes regime; 0 means the 0.44 regime everywhere).
-        face_slip: Output slip velocity along +axis, m/s.
+        face_slip: In: the previous slip (start value), out: the slip along +axis, m/s.
     """
     s0, s1, s2 = face_force.shape
     for i in range(s0):
@@ -422,8 +423,9 @@ def slip_schiller_naumann(face_force, face_kind, diameter, rho_liquid, mu_liquid
                 if face_kind[i, j, k] == FACE_FIXED or f == 0.0:
                     face_slip[i, j, k] = 0.0
                     continue
-                af = abs(f)
-                s = drag_balance_speed(af, diameter, rho_liquid, mu_liquid)
+                s = drag_balance_speed_from(
+                    abs(f), abs(face_slip[i, j, k]), diameter, rho_liquid, mu_liquid
+                )
                 face_slip[i, j, k] = s if f > 0.0 else -s
 
 
@@ -442,30 +444,42 @@ def drag_per_volume(speed, diameter, rho_liquid, mu_liquid):
 
 @njit(cache=True)
 def drag_balance_speed(force, diameter, rho_liquid, mu_liquid):
-    """The slip speed (m/s) whose drag per unit gas volume equals ``force`` (N/m^3, >= 0).
+    """The slip speed (m/s) whose drag per unit gas volume equals ``force`` (N/m^3, >= 0)."""
+    return drag_balance_speed_from(force, 0.0, diameter, rho_liquid, mu_liquid)
 
-    Newton's method on ``log D(s) = log f`` in ``log s``: the log-log slope of the drag is
-    between 1 (Stokes) and 2 (Newton regime) and smooth, so a few iterations from the Newton-
-    regime speed reach rounding level (12 at most; the 0.1% step of Cd at Re = 1000 is met by
-    taking the last iterate).
+
+@njit(cache=True)
+def drag_balance_speed_from(force, start, diameter, rho_liquid, mu_liquid):
+    """``drag_balance_speed`` by Newton's method on the speed from ``start`` (m/s; <= 0: none).
+
+    The drag ``D(s)`` is increasing and convex (its log-log slope is between 1, Stokes, and 2,
+    Newton regime), so Newton's iterates never leave s > 0 and, after the first, decrease to the
+    root; without a start value the Newton-regime speed starts it. Stops at a relative change of
+    1e-13 or after 30 iterations (the 0.1% step of Cd at Re = 1000 is met by the last iterate).
     """
     if force <= 0.0:
         return 0.0
-    x = 0.5 * math.log(force * diameter / (0.75 * 0.44 * rho_liquid))
-    target = math.log(force)
-    for _ in range(12):
-        s = math.exp(x)
+    s = start
+    if s <= 0.0:
+        s = math.sqrt(force * diameter / (0.75 * 0.44 * rho_liquid))
+    for _ in range(30):
         slope = 2.0
+        cd = 0.44
         if mu_liquid > 0.0:
             re = rho_liquid * s * diameter / mu_liquid
             if re <= 1000.0:
                 q = 0.15 * re**0.687
+                cd = 24.0 / re * (1.0 + q)
                 slope = 1.0 + 0.687 * q / (1.0 + q)
-        step = (math.log(drag_per_volume(s, diameter, rho_liquid, mu_liquid)) - target) / slope
-        x -= step
-        if abs(step) < 1e-13:
-            break
-    return math.exp(x)
+        d = 0.75 * cd * rho_liquid * s * s / diameter
+        step = (d - force) * s / (d * slope)
+        s_new = s - step
+        if s_new <= 0.0:
+            s_new = 0.5 * s
+        if abs(s_new - s) <= 1e-13 * s_new:
+            return s_new
+        s = s_new
+    return s
 
 
 @njit(cache=True)
@@ -550,3 +564,30 @@ def cell_centre_velocities(
                         sc = 0.5 * (face_s2[i, j, k] + face_s2[i, j, k + 1])
                     u_liq[i, j, k, d] = jc - a * sc
                     u_gas[i, j, k, d] = jc + (1.0 - a) * sc
+
+
+@njit(cache=True)
+def dot(a, b):
+    """Serial dot product of two (n,) float64 vectors (fixed order: deterministic)."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(cache=True)
+def axpy_pair(x, p, r, q, alpha):
+    """``x += alpha p`` and ``r -= alpha q`` in place (CG update); returns ``|r|^2``."""
+    s = 0.0
+    for i in range(x.shape[0]):
+        x[i] += alpha * p[i]
+        r[i] -= alpha * q[i]
+        s += r[i] * r[i]
+    return s
+
+
+@njit(cache=True)
+def xpby(z, beta, p):
+    """``p = z + beta p`` in place."""
+    for i in range(p.shape[0]):
+        p[i] = z[i] + beta * p[i]

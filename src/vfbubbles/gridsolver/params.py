@@ -337,15 +337,17 @@ def _names(cls) -> tuple[str, ...]:
     return tuple(f.name for f in fields(cls))
 
 
-def _box(r: _Reader, required: bool, domain: DomainParams | None) -> Box | None:
+def _box(r: _Reader, required: bool, flat: bool = False) -> Box | None:
+    """The table's ``lower``/``upper`` box; ``flat`` allows zero thickness (face regions)."""
     if not (r.has("lower") or r.has("upper")):
         if required:
             r.fail("lower", None, "lower = [x, y, z] and upper = [x, y, z] (m)")
         return None
     lower = r.vector("lower", None)
     upper = r.vector("upper", None)
-    if any(u <= lo for lo, u in zip(lower, upper, strict=True)):
-        r.fail("upper", list(upper), f"each component > lower {list(lower)}")
+    if any((u < lo) if flat else (u <= lo) for lo, u in zip(lower, upper, strict=True)):
+        rel = ">=" if flat else ">"
+        r.fail("upper", list(upper), f"each component {rel} lower {list(lower)}")
     return Box(lower, upper)
 
 
@@ -388,7 +390,7 @@ def _inlet(r: _Reader) -> InletParams:
         r.fail("face", None, f"one of {list(FACES)} (required)")
     out = InletParams(
         face=face,
-        region=_box(r, False, None),
+        region=_box(r, False, flat=True),
         liquid_velocity=r.number("liquid_velocity", 0.0),
         gas_velocity=r.number("gas_velocity", 0.0),
         gas_fraction=r.number("gas_fraction", 0.0, 0.0, 1.0),
@@ -403,7 +405,7 @@ def _outlet(r: _Reader) -> OutletParams:
         r.fail("face", None, f"one of {list(FACES)} (required)")
     out = OutletParams(
         face=face,
-        region=_box(r, False, None),
+        region=_box(r, False, flat=True),
         backflow_gas_fraction=r.number("backflow_gas_fraction", None, 0.0, 1.0),
     )
     r.done(("face", "lower", "upper", "backflow_gas_fraction"))
@@ -413,7 +415,7 @@ def _outlet(r: _Reader) -> OutletParams:
 def _initial(r: _Reader) -> InitialParams:
     regions = []
     for t in r.tables("gas_regions"):
-        box = _box(t, True, None)
+        box = _box(t, True)
         regions.append(GasRegion(box, t.number("gas_fraction", None, 0.0, 1.0, required=True)))
         t.done(("lower", "upper", "gas_fraction"))
     out = InitialParams(
@@ -459,7 +461,7 @@ def params_from_dict(d: dict, where: str) -> GridSolverParams:
     fluids = _fluids(r.table("fluids"))
     obstacles = []
     for t in r.tables("obstacles"):
-        obstacles.append(_box(t, True, domain))
+        obstacles.append(_box(t, True))
         t.done(("lower", "upper"))
     inlets = tuple(_inlet(t) for t in r.tables("inlets"))
     outlets = tuple(_outlet(t) for t in r.tables("outlets"))

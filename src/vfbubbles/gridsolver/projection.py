@@ -155,7 +155,7 @@ class PressureSolver:
         if not self.has_open:
             b = b - b.mean()
         x0 = cell_p0.reshape(-1)[self.fluid_flat].copy()
-        bnorm = float(np.linalg.norm(b))
+        bnorm = float(np.sqrt(k.dot(b, b)))
         rebuilt = False
         if bnorm == 0.0:
             x = np.zeros(self.n)
@@ -167,23 +167,55 @@ class PressureSolver:
         for attempt in range(2):
             if self._ml is None:
                 self._ml = _pyamg().ruge_stuben_solver(A, max_coarse=50)
-                self._M = self._ml.aspreconditioner(cycle="V")
                 rebuilt = True
-            count = [0]
-
-            def cb(_xk, count=count):
-                count[0] += 1
-
-            x, info = spla.cg(
-                A, b, x0=x0, rtol=self.rtol, atol=0.0, maxiter=self.maxiter, M=self._M, callback=cb
-            )
-            if (info == 0 and count[0] <= REBUILD_ITERATIONS) or rebuilt or attempt == 1:
+            x, iters, rel = self._pcg(A, b, x0, bnorm)
+            if (rel <= self.rtol and iters <= REBUILD_ITERATIONS) or rebuilt or attempt == 1:
                 break
             self._ml = None  # a stale hierarchy: rebuild on the current matrix and solve again
-        if count[0] > REBUILD_ITERATIONS:
+        if iters > REBUILD_ITERATIONS:
             self._ml = None
-        res = float(np.linalg.norm(b - A @ x)) / bnorm
-        return self._cells(x), SolveInfo(count[0], res, rebuilt)
+        res = float(np.sqrt(k.dot(b - A @ x, b - A @ x))) / bnorm
+        return self._cells(x), SolveInfo(iters, res, rebuilt)
+
+    def _vcycle(self, level: int, b: np.ndarray) -> np.ndarray:
+        """One V-cycle of the hierarchy on ``A_level x = b`` from x = 0 (the preconditioner)."""
+        lv = self._ml.levels
+        A = lv[level].A
+        if level == len(lv) - 1:
+            return np.asarray(self._ml.coarse_solver(A, b)).reshape(-1)
+        x = np.zeros_like(b)
+        lv[level].presmoother(A, x, b)
+        r = b - A @ x
+        x += lv[level].P @ self._vcycle(level + 1, lv[level].R @ r)
+        lv[level].postsmoother(A, x, b)
+        return x
+
+    def _pcg(
+        self, A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, bnorm: float
+    ) -> tuple[np.ndarray, int, float]:
+        """Preconditioned conjugate gradients (serial dot products: no BLAS threads)."""
+        x = x0.copy()
+        r = b - A @ x
+        rr = k.dot(r, r)
+        tol2 = (self.rtol * bnorm) ** 2
+        if rr <= tol2:
+            return x, 0, float(np.sqrt(rr)) / bnorm
+        z = self._vcycle(0, r)
+        p = z.copy()
+        rz = k.dot(r, z)
+        it = 0
+        while it < self.maxiter:
+            it += 1
+            q = A @ p
+            alpha = rz / k.dot(p, q)
+            rr = k.axpy_pair(x, p, r, q, alpha)
+            if rr <= tol2:
+                break
+            z = self._vcycle(0, r)
+            rz_new = k.dot(r, z)
+            k.xpby(z, rz_new / rz, p)
+            rz = rz_new
+        return x, it, float(np.sqrt(rr)) / bnorm
 
     def _cells(self, x: np.ndarray) -> np.ndarray:
         p = np.zeros(self.domain.cell_solid.size)

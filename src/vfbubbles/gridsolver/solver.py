@@ -203,7 +203,8 @@ class GridSolver:
             )  # fmt: skip
             forces.append(f)
         self.cell_p = p
-        self.face_slip = slip_velocity(forces, d.face_kind, self.params.fluids)
+        prev = getattr(self, "face_slip", None)
+        self.face_slip = slip_velocity(forces, d.face_kind, self.params.fluids, prev)
         k.divergence(*target, d.cell_solid, d.h, div)
         return info.iterations, float(np.abs(div).max()) * dt
 
