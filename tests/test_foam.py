@@ -188,6 +188,8 @@ def test_small_bubble_inside_big_one_has_no_faces():
     assert_closed_manifold(f)
     with pytest.raises(ValueError):
         foam_mesh(centres, np.array([1.0, -0.2]), np.array([4, 9]))
+    with pytest.raises(ValueError):
+        foam_mesh(np.array([[0.0, 0.0, np.nan], [0.1, 0.0, 0.0]]), np.ones(2), np.array([4, 9]))
 
 
 @pytest.mark.parametrize("seed", range(8))

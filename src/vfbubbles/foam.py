@@ -247,6 +247,9 @@ def foam_mesh(
         ``(vertices (m, 3) float64, faces (k, 3) int64, face_bubble_id (k,) int64)``: all pieces
         concatenated in input order, each a closed outward-oriented mesh with its own vertices;
         ``face_bubble_id`` is the id of the bubble owning each face.
+
+    Raises:
+        ValueError: Lengths differ, a radius is not positive, or a value is not finite.
     """
     centres = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 3)
     radii = np.ascontiguousarray(radii, dtype=np.float64).reshape(-1)
@@ -256,6 +259,8 @@ def foam_mesh(
         raise ValueError("centres, radii and ids must have the same length")
     if n and np.any(radii <= 0):
         raise ValueError("radii must be positive")
+    if not (np.all(np.isfinite(centres)) and np.all(np.isfinite(radii))):
+        raise ValueError("centres and radii must be finite")
     unit_v, unit_f = _unit_icosphere(int(subdivisions))
     if n == 0:
         return (
@@ -265,7 +270,7 @@ def foam_mesh(
         )
     ptr, nbr = neighbour_lists(touching_pairs(centres, radii), n)
     threads = max(1, numba.get_num_threads())
-    bounds = _chunks(ptr, 4 * threads if n >= 64 * threads else 1)
+    bounds = _chunks(ptr, 4 * threads if threads > 1 and n >= 64 * threads else 1)
     args = (centres, radii, ids, ptr, nbr, unit_v, unit_f)
 
     def chunk(lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -314,7 +319,11 @@ def _mesh_range(
             a, hi, *args, 2 * mv + 64, 2 * mf + 128, out_v, out_f, out_id, tv, tf
         )
         if a >= hi:
-            return out_v[:tv], out_f[:tf], out_id[:tf]
+            # shrink in place (no other reference to these arrays exists)
+            out_v.resize((tv, 3), refcheck=False)
+            out_f.resize((tf, 3), refcheck=False)
+            out_id.resize(tf, refcheck=False)
+            return out_v, out_f, out_id
         grow = max(2, (hi - lo) // max(1, a - lo))  # by the rate so far, at least twice
         out_v = np.concatenate([out_v[:tv], np.empty((grow * len(out_v), 3))])
         out_f = np.concatenate([out_f[:tf], np.empty((grow * len(out_f), 3), dtype=np.int64)])
