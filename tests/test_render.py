@@ -284,7 +284,7 @@ def test_foam_replaces_the_spheres_of_its_bubbles(tmp_path: Path) -> None:
     from vfbubbles.foam import foam_mesh
 
     b = bubbles(
-        [[0.1, 0.1, 0.2], [0.108, 0.1, 0.2], [0.05, 0.05, 0.25]], 5e-3, [1, 1, 0], ids=[7, 8, 9]
+        [[0.1, 0.1, 0.2], [0.108, 0.1, 0.2], [0.05, 0.05, 0.25]], 5e-3, [1, 2, 0], ids=[9, 7, 8]
     )
     v, f, owner = foam_mesh(b["x"][:2], np.full(2, 5e-3), b["id"][:2], 1)
     out = tmp_path / "run"
@@ -299,12 +299,17 @@ def test_foam_replaces_the_spheres_of_its_bubbles(tmp_path: Path) -> None:
     )
     with render.FrameRenderer(GRID.origin, GRID.upper, size=SIZE) as r:
         img = render._draw_index(r, out, 0)
-        assert r._bubbles.n_points == 1  # only bubble 9 is a sphere
+        assert r._bubbles.n_points == 1  # only bubble 8 is a sphere
         assert r._foam_actor.visibility and r._foam.n_cells == len(f)
         # the membranes have the colour of their bubbles' kind
         rgb = np.asarray(r._foam.cell_data["rgb"])
-        assert np.all(rgb == np.rint(255 * np.asarray(render.KIND_COLOURS[1])))
+        assert set(owner.tolist()) == {7, 9}
+        for bubble_id, k in ((9, BubbleKind.MEDIUM), (7, BubbleKind.LARGE)):
+            assert np.all(
+                rgb[owner == bubble_id] == np.rint(255 * np.asarray(render.KIND_COLOURS[k]))
+            )
     assert chroma_count(img, render.KIND_COLOURS[BubbleKind.MEDIUM]) > 20
+    assert chroma_count(img, render.KIND_COLOURS[BubbleKind.LARGE]) > 20
 
 
 # --------------------------------------------------------------------------------------------------

@@ -3,32 +3,38 @@
 Each picture shows, in one perspective view of the domain:
 
 - the bubbles of ``OUT/bubbles/frame_NNNNNN.ply`` as shaded spheres of their true radius, coloured
-  by kind (small blue, medium orange as in the matplotlib preview, large green);
+  by kind (``KIND_COLOURS``: small yellow, medium orange, large magenta; the preview's blue for
+  small bubbles would vanish in the blue liquid);
 - the liquid surface ``OUT/surfaces/frame_NNNNNN.ply`` (when there is one), translucent blue with
-  specular highlights, so the bubbles inside the liquid show through it;
+  specular highlights and more opaque where it is seen edge-on, so that the bubbles inside the
+  liquid show through it and its shape still reads;
 - the foam ``OUT/foam/frame_NNNNNN.ply`` (when there is one): the clipped bubble membranes are
   drawn, opaque and coloured by their bubble's kind, **instead of** the spheres of the bubbles they
   belong to (face field ``bubble_id``); the other bubbles stay spheres;
 - obstacles (solid cells, or any mesh) as an opaque grey surface, and the domain box outline;
-- a caption (frame, time) and a legend with the number of bubbles of each kind.
+- a caption (frame, time, number of bubbles) and a legend with the number of bubbles of each kind.
 
 Spheres are drawn as sphere impostors: one camera-facing square per bubble (VTK's
-``vtkPointGaussianMapper``, ``style="points_gaussian"``), its size the bubble's radius, with a
-fragment shader that cuts the disc and shades it as a sphere (diffuse plus a highlight). Measured
-on the 2-core build machine (Mesa llvmpipe, 1280 x 720, 100k bubbles): 0.24 s per frame for the
-impostors against 1.7 s for glyphs of a 6 x 5 sphere and 7 s for a 10 x 8 one, which is why
-impostors are used. Their depth is that of the bubble centre (two overlapping bubbles cut each
-other along a flat disc, invisible at these sizes). Radii are drawn at least ``MIN_RADIUS_PX``
-pixels (at the focal distance) so that sub-pixel bubbles stay visible.
+``vtkPointGaussianMapper``, ``style="points_gaussian"``) whose half-size is the bubble's radius,
+with a fragment shader that cuts the disc and shades it as a sphere (diffuse plus a highlight).
+Measured on the 2-core build machine (Mesa llvmpipe, 1280 x 720, 100k bubbles, the same view):
+0.24 s per frame for the impostors against 1.7 s for glyphs of a 6 x 5 sphere and 7 s for a
+10 x 8 one, which is why impostors are used. Their depth is that of the bubble centre (two
+overlapping bubbles cut each other along a flat disc, invisible at these sizes). Radii are drawn at
+least ``MIN_RADIUS_PX`` pixels (at the focal distance) so that sub-pixel bubbles stay visible.
+Multisampling is off (``MULTI_SAMPLES``): pyvista's default of 8 samples costs 2.5 times the time
+on software GL. A whole frame (read, draw, PNG) takes about 0.45 s for 100k bubbles and 0.7 s for
+190k at 1280 x 720 on that machine (shared, load ~5), plus about 1 s once per call to start.
 
 The liquid surface is drawn without depth peeling (which can hang or crawl on software GL): the
 surface is one colour, and "over" blending of equal colours and opacity does not depend on the
-order, so the unsorted translucent triangles still read as one smooth translucent skin.
+order, so the unsorted translucent triangles still read as one smooth translucent skin. The
+obstacles are pushed back in depth (polygon offset) where the surface lies on their faces.
 
 One off-screen ``pyvista.Plotter`` draws all the frames of a call (:class:`FrameRenderer`); the
 per-frame data replaces the data of the same actors. Outputs: ``OUT/frames/frame_NNNNNN.png``
-(written atomically; a PNG newer than all of its inputs is kept unless ``force``), and the video
-with :func:`vfbubbles.preview.write_video`.
+(written atomically; a PNG at least as new as all of its inputs is kept unless ``force``); the
+video is :func:`vfbubbles.preview.write_video` of those frames.
 
 Headless use needs an EGL-capable VTK (the PyPI wheels are) and an EGL driver (Mesa:
 ``libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1``). ``VTK_DEFAULT_OPENGL_WINDOW`` is set to
@@ -58,6 +64,9 @@ from .writers import atomic_write_bytes, frame_name, read_bubbles_ply
 if TYPE_CHECKING:
     import pyvista as pv
 
+# headless: pick VTK's EGL window before pyvista / VTK create any render window
+os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
 log = logging.getLogger("vfbubbles")
 
 #: Colour (RGB, 0..1) of each bubble kind. Medium is the preview's orange; small is yellow here,
@@ -80,6 +89,8 @@ BACKGROUND = ((0.97, 0.97, 0.98), (0.80, 0.85, 0.90))
 TEXT_COLOUR = (0.1, 0.1, 0.1)
 #: Default picture size, pixels (width, height).
 SIZE = (1280, 720)
+#: Multisampling (anti-aliasing) samples per pixel; 0: none (8 costs 2.5x the time on llvmpipe).
+MULTI_SAMPLES = 0
 #: Vertical view angle of the camera, degrees (VTK's default).
 VIEW_ANGLE = 30.0
 #: Smallest drawn bubble radius, pixels at the focal distance.
@@ -441,7 +452,6 @@ class FrameRenderer:
         size: tuple[int, int] = SIZE,
         obstacles: Any = None,
     ) -> None:
-        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
         import pyvista as pv
 
         self._pv = pv
@@ -452,7 +462,9 @@ class FrameRenderer:
         self.lo = np.asarray(lo, dtype=np.float64)
         self.hi = np.asarray(hi, dtype=np.float64)
         self.camera = fit_camera(self.lo, self.hi, camera, up, w / h)
+        # no multisampling: pyvista's default (8 samples) makes software GL 2.5x slower
         p = pv.Plotter(off_screen=True, window_size=[w, h])
+        p.ren_win.SetMultiSamples(MULTI_SAMPLES)  # before the first render creates the buffers
         self.plotter = p
         p.set_background(BACKGROUND[0], top=BACKGROUND[1])
         p.disable_depth_peeling()
@@ -468,7 +480,7 @@ class FrameRenderer:
         mesh = self._obstacle_mesh(obstacles)
         self.has_obstacles = mesh is not None and mesh.n_points > 0
         if self.has_obstacles:
-            p.add_mesh(
+            actor = p.add_mesh(
                 mesh,
                 color=OBSTACLE_COLOUR,
                 smooth_shading=False,
@@ -476,6 +488,10 @@ class FrameRenderer:
                 diffuse=0.75,
                 specular=0.1,
             )
+            # the liquid surface lies on the faces of solid cells it wets: push the obstacle back
+            # in depth so that the two do not fight (the surface is drawn over it)
+            actor.mapper.SetResolveCoincidentTopologyToPolygonOffset()
+            actor.mapper.SetRelativeCoincidentTopologyPolygonOffsetParameters(2.0, 8.0)
 
         # bubbles: impostor spheres (placeholder data, replaced per frame)
         self._bubbles = pv.PolyData(np.zeros((1, 3), dtype=np.float32))
@@ -603,17 +619,16 @@ class FrameRenderer:
         keep = np.ones(kind.size, dtype=bool)
         if foam is not None and len(foam[1]):
             fv, ff, owner = foam
+            owner = np.asarray(owner, dtype=np.int64)
             ids = np.asarray(bubbles["id"], dtype=np.int64)
-            order = np.argsort(ids, kind="stable")
-            at = np.searchsorted(ids[order], owner)
-            at = np.clip(at, 0, max(ids.size - 1, 0))
-            found = ids.size > 0 and (ids[order][at] == owner)
-            found = np.asarray(found, dtype=bool) & (ids.size > 0)
-            face_rgb = np.tile(
-                np.rint(255 * np.asarray(OTHER_COLOUR)).astype(np.uint8), (ff.shape[0], 1)
-            )
+            # each face takes the colour of its bubble's kind (grey for an id not in the frame)
+            face_rgb = np.empty((ff.shape[0], 3), dtype=np.uint8)
+            face_rgb[:] = np.rint(255 * np.asarray(OTHER_COLOUR))
             if ids.size:
-                face_rgb[found] = rgb[order][at[found]]
+                order = np.argsort(ids, kind="stable")
+                at = np.minimum(np.searchsorted(ids[order], owner), ids.size - 1)
+                found = ids[order][at] == owner
+                face_rgb[found] = rgb[order[at[found]]]
             keep = ~np.isin(ids, owner)
             mesh = _polydata(fv, ff)
             mesh.cell_data["rgb"] = face_rgb
