@@ -66,3 +66,31 @@ def test_surfaces_resume_keeps_files_and_fresh_run_drops_stale(swirl, tmp_path):
     assert [p.stat().st_mtime_ns for p in paths] == stamp
     write_surfaces(tmp_path, swirl, [1])
     assert not paths[0].exists() and paths[1].exists()
+
+
+def test_particle_surfaces_have_the_gas_pocket_as_a_cavity(tmp_path):
+    from vfbubbles.cache import CacheWriter
+    from vfbubbles.frames import ParticleFrame
+    from vfbubbles.phases import Phases
+    from vfbubbles.surfaces import face_components
+
+    phases = Phases.two_phase("water", "air", 1000.0, 1.2)
+    dx = 0.01
+    g = (np.arange(16) + 0.5) * dx
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    alpha_g = np.where(np.linalg.norm(x - 0.08, axis=1) < 0.035, 1.0, 0.02)
+    alpha = np.stack([1 - alpha_g, alpha_g], axis=1)
+    rho0 = alpha @ phases.rest_density
+    n = len(x)
+    frame = ParticleFrame(0.0, np.arange(n), x, np.zeros((n, 3)), alpha, rho0 * dx**3, rho0, 2 * dx)
+    with CacheWriter(tmp_path / "p.zarr", kind="particles", phases=phases) as w:
+        w.write(0, frame)
+    cache = FrameCache.open(tmp_path / "p.zarr")
+    (path,) = write_surfaces(tmp_path / "out", cache, [0], theta2=0.1)
+    v, f, _ = read_mesh_ply(path)
+    assert is_closed_manifold(f)
+    n_comp, label = face_components(f)
+    volumes = sorted(mesh_volume(v, f[label == c]) for c in range(n_comp))
+    assert n_comp == 2 and volumes[0] < 0 < volumes[1]  # the pocket is an inner, inverted shell
+    pocket = (alpha_g == 1.0).sum() * dx**3
+    assert abs(-volumes[0] - pocket) < 0.3 * pocket
