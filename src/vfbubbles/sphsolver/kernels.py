@@ -1,0 +1,486 @@
+"""Numba kernels of the mixture-model SPH solver, on plain arrays (inputs before outputs).
+
+Notation: fluid particles i, j with the common volume ``V0`` (m^3), boundary particles b with
+volumes ``psi_b`` (Akinci et al. 2012, ``psi_b = 1 / sum_b' W_bb'``), kernel ``W`` of support ``h``
+(``vfbubbles.sph``), ``grad_i W_ij = grad W(x_i - x_j)``. Neighbour lists are CSR arrays
+(``offsets``, ``nbr``) from :func:`build_neighbours`, holding every particle within ``h + skin``
+(self included); kernels test ``r < h`` themselves.
+
+Number-density formulation (Solenthaler and Pajarola 2008): the relative number density
+``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (1 at rest) replaces the mass density, so particles of
+very different rest densities ``rho0_i`` see the same kernel sums; the density is
+``rho_i = rho0_i n_i``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ..sph import kernel_dw, kernel_w, radius_count, radius_fill
+
+
+@njit(cache=True, parallel=True)
+def build_neighbours(queries, r, origin, cs, dims, cell_start, order, pts):
+    """CSR lists of the points (of a sorted ``vfbubbles.sph`` grid) within ``r`` of each query.
+
+    Returns:
+        ``(offsets, nbr)``: (nq + 1,) int64 and (total,) int64 point indices.
+    """
+    nq = queries.shape[0]
+    counts = np.empty(nq, np.int64)
+    radius_count(queries, r, origin, cs, dims, cell_start, order, pts, counts)
+    offsets = np.zeros(nq + 1, np.int64)
+    for i in range(nq):
+        offsets[i + 1] = offsets[i] + counts[i]
+    nbr = np.empty(offsets[nq], np.int64)
+    radius_fill(queries, r, origin, cs, dims, cell_start, order, pts, offsets, nbr)
+    return offsets, nbr
+
+
+@njit(cache=True, parallel=True)
+def boundary_volumes(kind, h, boundary_x, offsets, nbr, out):
+    """Akinci et al. (2012) Eq. 4: ``psi_b = 1 / sum_b' W(x_b - x_b', h)``, m^3."""
+    for b in prange(boundary_x.shape[0]):
+        s = 0.0
+        for k in range(offsets[b], offsets[b + 1]):
+            c = nbr[k]
+            dx = boundary_x[b, 0] - boundary_x[c, 0]
+            dy = boundary_x[b, 1] - boundary_x[c, 1]
+            dz = boundary_x[b, 2] - boundary_x[c, 2]
+            s += kernel_w(kind, math.sqrt(dx * dx + dy * dy + dz * dz), h)
+        out[b] = 1.0 / s
+
+
+@njit(cache=True, parallel=True)
+def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets, bnbr,
+                     boundary_volume, particle_stiffness, gamma, particle_rest_density,
+                     particle_n, particle_p, particle_normal, particle_c2,
+                     particle_inertia):  # fmt: skip
+    """Number density, Tait pressure, surface normal, inertial density and sound speed.
+
+    ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (Solenthaler and Pajarola 2008, with Akinci
+    boundary volumes); Tait equation of state ``p_i = B_i / gamma (n_i^gamma - 1)``, clamped at 0
+    (no tension at the free surface); outward normal ``s_i = -V0 sum_j grad_i W_ij`` (fluid only);
+    inertial density, the kernel-smoothed mixture rest density
+    ``rhobar_i = (V0 sum_j rho0_j W_ij + rho0_i sum_b psi_b W_ib) / n_i`` (the mixture at the
+    kernel's resolution: a gas-rich particle among liquid carries the inertia of the liquid it
+    displaces, as an added mass); sound speed ``c_i^2 = B_i n_i^(gamma - 1) / rhobar_i``.
+
+    Args:
+        particle_stiffness: ``B_i``, (n,) Pa.
+        particle_rest_density: ``rho0_i``, (n,) kg/m^3.
+        particle_n: Output, (n,) 1.  particle_p: Output, (n,) Pa.
+        particle_normal: Output, (n, 3) 1/m.  particle_c2: Output, (n,) m^2/s^2.
+    """
+    for i in prange(particle_x.shape[0]):
+        xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
+        s = 0.0
+        sr = 0.0
+        g0 = 0.0
+        g1 = 0.0
+        g2 = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = nbr[k]
+            dx = xi0 - particle_x[j, 0]
+            dy = xi1 - particle_x[j, 1]
+            dz = xi2 - particle_x[j, 2]
+            r = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if r < h:
+                w = kernel_w(kind, r, h)
+                s += w
+                sr += w * particle_rest_density[j]
+                if r > 0.0:
+                    f = kernel_dw(kind, r, h) / r
+                    g0 += f * dx
+                    g1 += f * dy
+                    g2 += f * dz
+        sb = 0.0
+        for k in range(boffsets[i], boffsets[i + 1]):
+            b = bnbr[k]
+            dx = xi0 - boundary_x[b, 0]
+            dy = xi1 - boundary_x[b, 1]
+            dz = xi2 - boundary_x[b, 2]
+            r = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if r < h:
+                sb += boundary_volume[b] * kernel_w(kind, r, h)
+        n = v0 * s + sb
+        particle_n[i] = n
+        rbar = (v0 * sr + particle_rest_density[i] * sb) / n
+        particle_inertia[i] = rbar
+        bi = particle_stiffness[i]
+        p = bi / gamma * (n**gamma - 1.0)
+        particle_p[i] = max(p, 0.0)
+        particle_normal[i, 0] = -v0 * g0
+        particle_normal[i, 1] = -v0 * g1
+        particle_normal[i, 2] = -v0 * g2
+        particle_c2[i] = bi * max(n, 1.0) ** (gamma - 1.0) / rbar
+
+
+@njit(cache=True, parallel=True)
+def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_n, particle_p,
+                  particle_rest_density, particle_inertia, offsets, nbr, boundary_x, boffsets,
+                  bnbr, boundary_volume, particle_a):  # fmt: skip
+    """Pressure, viscosity and gravity accelerations, m/s^2.
+
+    Forces on the particle's mass ``V0 rho0_i`` (weight ``V0 rho0_i g``) accelerate its inertial
+    mass ``V0 rhobar_i`` (:func:`density_pressure`); for one phase ``rhobar = rho0``.
+
+    Pressure (Solenthaler and Pajarola 2008, Eq. 8, in relative number densities; Akinci et al.
+    2012, Eq. 10, for the boundary):
+    ``a_i^p = -(1 / rhobar_i) [V0 sum_j (p_i / n_i^2 + p_j / n_j^2) grad_i W_ij
+    + sum_b psi_b p_i / n_i^2 grad_i W_ib]``, pairwise antisymmetric in the forces
+    ``m_i a_i = V0 rho0_i a_i``, so momentum is conserved between fluid particles.
+
+    Viscosity (Monaghan 2005 / the "standard" viscosity of SPlisHSPlasH, kinematic ``nu``):
+    ``a_i^v = 2 (d + 2) nu sum_j (V0 / n_j) (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) grad_i W_ij``.
+    """
+    eps = 0.01 * h * h
+    for i in prange(particle_x.shape[0]):
+        xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
+        vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
+        ni = particle_n[i]
+        pi_ = particle_p[i] / (ni * ni)
+        ap0 = 0.0
+        ap1 = 0.0
+        ap2 = 0.0
+        av0 = 0.0
+        av1 = 0.0
+        av2 = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = nbr[k]
+            dx = xi0 - particle_x[j, 0]
+            dy = xi1 - particle_x[j, 1]
+            dz = xi2 - particle_x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 >= h * h or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            f = kernel_dw(kind, r, h) / r
+            nj = particle_n[j]
+            pf = pi_ + particle_p[j] / (nj * nj)
+            ap0 += pf * f * dx
+            ap1 += pf * f * dy
+            ap2 += pf * f * dz
+            vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
+            vd += (vi2 - particle_v[j, 2]) * dz
+            vf = vd / (nj * (r2 + eps)) * f
+            av0 += vf * dx
+            av1 += vf * dy
+            av2 += vf * dz
+        ab0 = 0.0
+        ab1 = 0.0
+        ab2 = 0.0
+        for k in range(boffsets[i], boffsets[i + 1]):
+            b = bnbr[k]
+            dx = xi0 - boundary_x[b, 0]
+            dy = xi1 - boundary_x[b, 1]
+            dz = xi2 - boundary_x[b, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 >= h * h or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            f = boundary_volume[b] * kernel_dw(kind, r, h) / r
+            ab0 += f * dx
+            ab1 += f * dy
+            ab2 += f * dz
+        inv_rho = 1.0 / particle_inertia[i]
+        gw = particle_rest_density[i] * inv_rho
+        cv = 10.0 * nu * v0
+        particle_a[i, 0] = gw * gravity[0] - inv_rho * (v0 * ap0 + pi_ * ab0) + cv * av0
+        particle_a[i, 1] = gw * gravity[1] - inv_rho * (v0 * ap1 + pi_ * ab1) + cv * av1
+        particle_a[i, 2] = gw * gravity[2] - inv_rho * (v0 * ap2 + pi_ * ab2) + cv * av2
+
+
+@njit(cache=True)
+def integrate(dt, lo, hi, particle_a, particle_v, particle_x):
+    """Symplectic Euler ``v += dt a``, ``x += dt v``; positions clamped into the box ``[lo, hi]``
+    (a velocity component pointing out of a face the particle touches is removed)."""
+    for i in range(particle_x.shape[0]):
+        for c in range(3):
+            v = particle_v[i, c] + dt * particle_a[i, c]
+            x = particle_x[i, c] + dt * v
+            if x < lo[c]:
+                x = lo[c]
+                v = max(v, 0.0)
+            elif x > hi[c]:
+                x = hi[c]
+                v = min(v, 0.0)
+            particle_v[i, c] = v
+            particle_x[i, c] = x
+
+
+@njit(cache=True)
+def max_displacement2(particle_x, particle_x_ref):
+    """Largest squared distance of a particle from its position at the last list rebuild, m^2."""
+    m = 0.0
+    for i in range(particle_x.shape[0]):
+        d = 0.0
+        for c in range(3):
+            e = particle_x[i, c] - particle_x_ref[i, c]
+            d += e * e
+        m = max(m, d)
+    return m
+
+
+# ----------------------------------------------------------------------------------------------
+# Mixture model
+
+
+@njit(cache=True)
+def mixture_rest_density(particle_alpha, phase_density, particle_rest_density):
+    """``rho0_i = sum_k alpha_ki rho_k`` (Ren et al. 2014, Eq. 3), kg/m^3."""
+    n, nk = particle_alpha.shape
+    for i in range(n):
+        s = 0.0
+        for k in range(nk):
+            s += particle_alpha[i, k] * phase_density[k]
+        particle_rest_density[i] = s
+
+
+@njit(cache=True, parallel=True)
+def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density, particle_x,
+                     particle_alpha, particle_rest_density, particle_n, particle_p, particle_a,
+                     offsets, nbr, particle_drift):  # fmt: skip
+    """Drift velocity of each phase relative to the particle (volume-averaged) velocity, m/s.
+
+    Ren et al. (2014), Eq. 7, slip and pressure terms (diffusion is a separate flux, see
+    :func:`fraction_fluxes`):
+    ``u_k = tau (rho_k - sum_k' c_k' rho_k') (g - a_i) - tau_p p_i (grad alpha_k
+    - sum_k' c_k' grad alpha_k')``, with mass fractions ``c_k = alpha_k rho_k / rho0_i`` and the
+    fraction gradient ``grad alpha_k = sum_j (V0 / n_j) (alpha_kj - alpha_ki) grad_i W_ij``. (With
+    phase pressures ``p_k = alpha_k p``, the ``alpha_k grad p`` part of Ren's pressure term is the
+    mixture's pressure gradient ``rho0 (g - a)`` already in the slip term; ``p grad alpha_k``
+    remains.) Each ``|u_k|`` is capped at ``max_speed``; then the volume average is removed,
+    ``u'_k = u_k - sum_k' alpha_k' u_k'``, so the phase volume fluxes of a particle sum to zero and
+    fractions keep summing to one at fixed particle volume.
+
+    Args:
+        particle_a: Acceleration ``Du/Dt`` of the last step, (n, 3) m/s^2.
+        particle_drift: Output, (n, K, 3) m/s.
+    """
+    nk = particle_alpha.shape[1]
+    for i in prange(particle_x.shape[0]):
+        rho_m = particle_rest_density[i]
+        rho_c = 0.0
+        for k in range(nk):
+            rho_c += particle_alpha[i, k] * phase_density[k] * phase_density[k]
+        rho_c /= rho_m
+        ga0 = gravity[0] - particle_a[i, 0]
+        ga1 = gravity[1] - particle_a[i, 1]
+        ga2 = gravity[2] - particle_a[i, 2]
+        grad = np.zeros((nk, 3))
+        if tau_p > 0.0 and particle_p[i] > 0.0:
+            xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
+            for kk in range(offsets[i], offsets[i + 1]):
+                j = nbr[kk]
+                dx = xi0 - particle_x[j, 0]
+                dy = xi1 - particle_x[j, 1]
+                dz = xi2 - particle_x[j, 2]
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 >= h * h or r2 == 0.0:
+                    continue
+                r = math.sqrt(r2)
+                f = v0 / particle_n[j] * kernel_dw(kind, r, h) / r
+                for k in range(nk):
+                    da = particle_alpha[j, k] - particle_alpha[i, k]
+                    grad[k, 0] += da * f * dx
+                    grad[k, 1] += da * f * dy
+                    grad[k, 2] += da * f * dz
+            cg0 = 0.0
+            cg1 = 0.0
+            cg2 = 0.0
+            for k in range(nk):
+                ck = particle_alpha[i, k] * phase_density[k] / rho_m
+                cg0 += ck * grad[k, 0]
+                cg1 += ck * grad[k, 1]
+                cg2 += ck * grad[k, 2]
+            for k in range(nk):
+                grad[k, 0] -= cg0
+                grad[k, 1] -= cg1
+                grad[k, 2] -= cg2
+        pp = tau_p * particle_p[i]
+        m0 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        for k in range(nk):
+            s = tau * (phase_density[k] - rho_c)
+            u0 = s * ga0 - pp * grad[k, 0]
+            u1 = s * ga1 - pp * grad[k, 1]
+            u2 = s * ga2 - pp * grad[k, 2]
+            sp = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+            if sp > max_speed:
+                f = max_speed / sp
+                u0 *= f
+                u1 *= f
+                u2 *= f
+            particle_drift[i, k, 0] = u0
+            particle_drift[i, k, 1] = u1
+            particle_drift[i, k, 2] = u2
+            a = particle_alpha[i, k]
+            m0 += a * u0
+            m1 += a * u1
+            m2 += a * u2
+        for k in range(nk):
+            particle_drift[i, k, 0] -= m0
+            particle_drift[i, k, 1] -= m1
+            particle_drift[i, k, 2] -= m2
+
+
+@njit(cache=True, inline="always")
+def _pair_flux(kind, h, eps, v0, dt, diff, particle_x, particle_alpha, particle_drift, i, j, k):
+    """Volume of phase k moving from particle i to j in ``dt`` (before limiting), m^3.
+
+    Drift: ``dt V0^2 (alpha_ki u_ki + alpha_kj u_kj) . grad_i W_ij`` (the SPH divergence of the
+    phase flux ``alpha_k u_k``, Ren et al. 2014, Eq. 9, in conservative pair form); diffusion
+    (Brookshaw Laplacian): ``dt D V0^2 2 (alpha_ki - alpha_kj) |W'(r)| r / (r^2 + 0.01 h^2)``.
+    Both are antisymmetric in i, j, so every phase's volume is conserved exactly.
+    """
+    dx = particle_x[i, 0] - particle_x[j, 0]
+    dy = particle_x[i, 1] - particle_x[j, 1]
+    dz = particle_x[i, 2] - particle_x[j, 2]
+    r2 = dx * dx + dy * dy + dz * dz
+    if r2 >= h * h or r2 == 0.0:
+        return 0.0
+    r = math.sqrt(r2)
+    dw = kernel_dw(kind, r, h)
+    f = dw / r
+    ai = particle_alpha[i, k]
+    aj = particle_alpha[j, k]
+    j0 = ai * particle_drift[i, k, 0] + aj * particle_drift[j, k, 0]
+    j1 = ai * particle_drift[i, k, 1] + aj * particle_drift[j, k, 1]
+    j2 = ai * particle_drift[i, k, 2] + aj * particle_drift[j, k, 2]
+    adv = (j0 * dx + j1 * dy + j2 * dz) * f
+    dif = diff * 2.0 * (ai - aj) * (-dw) * r / (r2 + eps)
+    return dt * v0 * v0 * (adv + dif)
+
+
+@njit(cache=True, parallel=True)
+def fraction_outflow(kind, h, v0, dt, diff, particle_x, particle_alpha, particle_drift, offsets,
+                     nbr, particle_limit):  # fmt: skip
+    """Flux limiter: ``lambda_i = min(1, min_k V0 alpha_ki / O_ik)`` with ``O_ik`` the summed
+    outgoing raw fluxes of phase k; scaling a pair's fluxes by ``min(lambda_i, lambda_j)`` keeps
+    every fraction >= 0 (and the phase fluxes of a pair summing to zero)."""
+    nk = particle_alpha.shape[1]
+    eps = 0.01 * h * h
+    for i in prange(particle_x.shape[0]):
+        lam = 1.0
+        for k in range(nk):
+            out = 0.0
+            for kk in range(offsets[i], offsets[i + 1]):
+                j = nbr[kk]
+                if j == i:
+                    continue
+                fl = _pair_flux(kind, h, eps, v0, dt, diff, particle_x, particle_alpha,
+                                particle_drift, i, j, k)  # fmt: skip
+                if fl > 0.0:
+                    out += fl
+            if out > 0.0:
+                lam = min(lam, v0 * particle_alpha[i, k] / out)
+        particle_limit[i] = lam
+
+
+@njit(cache=True, parallel=True)
+def fraction_update(kind, h, v0, dt, diff, particle_x, particle_alpha, particle_drift, offsets,
+                    nbr, particle_limit, particle_alpha_new):  # fmt: skip
+    """``alpha_ki' = alpha_ki - (1 / V0) sum_j min(lambda_i, lambda_j) F_ij,k`` (limited pair
+    fluxes of :func:`_pair_flux`); round-off below 0 is clipped and rows renormalised."""
+    nk = particle_alpha.shape[1]
+    eps = 0.01 * h * h
+    for i in prange(particle_x.shape[0]):
+        tot = 0.0
+        for k in range(nk):
+            d = 0.0
+            for kk in range(offsets[i], offsets[i + 1]):
+                j = nbr[kk]
+                if j == i:
+                    continue
+                lam = min(particle_limit[i], particle_limit[j])
+                d += lam * _pair_flux(kind, h, eps, v0, dt, diff, particle_x, particle_alpha,
+                                      particle_drift, i, j, k)  # fmt: skip
+            a = max(particle_alpha[i, k] - d / v0, 0.0)
+            particle_alpha_new[i, k] = a
+            tot += a
+        for k in range(nk):
+            particle_alpha_new[i, k] /= tot
+
+
+@njit(cache=True, parallel=True)
+def react(dt, ia, ib, ig, ip, rate, gas_share, particle_alpha, particle_gas_made):
+    """``a + b -> gas (+ product)``: ``r = min(rate alpha_a alpha_b dt, alpha_a, alpha_b)`` of
+    each of a and b is consumed; ``2 r gas_share`` becomes gas, the rest product (``ip`` = -1: no
+    product, ``gas_share`` = 1). ``particle_gas_made[i]``: gas fraction made, (n,) 1."""
+    for i in prange(particle_alpha.shape[0]):
+        a = particle_alpha[i, ia]
+        b = particle_alpha[i, ib]
+        r = min(rate * a * b * dt, a, b)
+        if r <= 0.0:
+            particle_gas_made[i] = 0.0
+            continue
+        particle_alpha[i, ia] = a - r
+        particle_alpha[i, ib] = b - r
+        g = 2.0 * r * gas_share
+        particle_alpha[i, ig] += g
+        if ip >= 0:
+            particle_alpha[i, ip] += 2.0 * r - g
+        particle_gas_made[i] = g
+
+
+@njit(cache=True)
+def escape(ig, up, alpha_min, surface_n, particle_alpha, particle_n, particle_normal, offsets,
+           nbr, particle_escaped):  # fmt: skip
+    """Mark free-surface particles whose gas escapes; swap their liquid into gassy neighbours.
+
+    A particle i escapes when ``n_i < surface_n``, its outward normal points up
+    (``s_i . up > 0``) and ``alpha_gi >= alpha_min``. Its liquid volume ``V0 (1 - alpha_gi)`` is
+    first exchanged with gas of its neighbours (in neighbour order, each giving at most its gas),
+    phase by phase in the proportions of i's liquid, so liquid volumes are unchanged; the particle
+    then holds only gas and is removed. Without enough gas around it stays. Serial: neighbours
+    are changed.
+
+    Returns:
+        Number of escaping particles (marked 1 in ``particle_escaped``, (n,) uint8).
+    """
+    nk = particle_alpha.shape[1]
+    count = 0
+    for i in range(particle_alpha.shape[0]):
+        particle_escaped[i] = 0
+    for i in range(particle_alpha.shape[0]):
+        ag = particle_alpha[i, ig]
+        if ag < alpha_min or particle_n[i] >= surface_n:
+            continue
+        nrm = particle_normal[i, 0] * up[0] + particle_normal[i, 1] * up[1]
+        nrm += particle_normal[i, 2] * up[2]
+        if nrm <= 0.0:
+            continue
+        need = 1.0 - ag
+        avail = 0.0
+        for kk in range(offsets[i], offsets[i + 1]):
+            j = nbr[kk]
+            if j != i and particle_escaped[j] == 0:
+                avail += particle_alpha[j, ig]
+        if avail < need:
+            continue
+        rest = need
+        for kk in range(offsets[i], offsets[i + 1]):
+            if rest <= 0.0:
+                break
+            j = nbr[kk]
+            if j == i or particle_escaped[j] != 0:
+                continue
+            s = min(particle_alpha[j, ig], rest)
+            if s <= 0.0:
+                continue
+            for k in range(nk):
+                if k != ig:
+                    particle_alpha[j, k] += s * particle_alpha[i, k] / need
+            particle_alpha[j, ig] -= s
+            rest -= s
+        for k in range(nk):
+            particle_alpha[i, k] = 0.0
+        particle_alpha[i, ig] = 1.0
+        particle_escaped[i] = 1
+        count += 1
+    return count

@@ -1,0 +1,432 @@
+"""Typed parameters of the built-in mixture-model SPH solver, and their validation from a dict.
+
+Every field is in absolute SI units (stated in each class's ``Attributes``). ``params_from_dict``
+builds an :class:`SphParams` from a plain dict (a TOML table) and raises ``ValueError`` naming the
+source, the dotted key, the value given and what was expected for any unknown key, wrong type or
+out-of-range value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+Vec3 = tuple[float, float, float]
+
+#: Wall names of the domain box: the side of the box each one closes.
+WALLS = ("x-", "x+", "y-", "y+", "z-", "z+")
+KERNEL_NAMES = ("cubic", "wendland2")
+
+
+def _positive(v: float) -> str | None:
+    return None if v > 0 and math.isfinite(v) else "a finite number > 0"
+
+
+def _nonneg(v: float) -> str | None:
+    return None if v >= 0 and math.isfinite(v) else "a finite number >= 0"
+
+
+def _fraction(v: float) -> str | None:
+    return None if 0.0 <= v <= 1.0 else "a number in [0, 1]"
+
+
+def _open_fraction(v: float) -> str | None:
+    return None if 0.0 < v <= 1.0 else "a number in (0, 1]"
+
+
+def _finite(v: Any) -> str | None:
+    vals = v if isinstance(v, tuple) else (v,)
+    return None if all(math.isfinite(x) for x in vals) else "finite numbers"
+
+
+def _check(fn) -> dict:
+    return {"check": fn}
+
+
+@dataclass(frozen=True)
+class PhaseParams:
+    """The phases.
+
+    Attributes:
+        names: Phase names, unique, e.g. ``("soap", "air")``; 2 or more.
+        rest_density: Rest density of each phase, kg/m^3, > 0, one per name.
+        gas: Name of the gas phase (one of ``names``).
+    """
+
+    names: tuple[str, ...] = ("water", "air")
+    rest_density: tuple[float, ...] = (1000.0, 1.2)
+    gas: str = "air"
+
+
+@dataclass(frozen=True)
+class DomainParams:
+    """The domain box: fluid particles never leave it; the listed sides are solid walls.
+
+    Attributes:
+        lo: Lower corner, (3,) m.
+        hi: Upper corner, (3,) m, each coordinate > ``lo``'s.
+        walls: Sides closed by boundary particles, from ``"x-", "x+", "y-", "y+", "z-", "z+"``.
+            An open side still clamps particles into the box.
+    """
+
+    lo: Vec3 = field(default=(0.0, 0.0, 0.0), metadata=_check(_finite))
+    hi: Vec3 = field(default=(1.0, 1.0, 1.0), metadata=_check(_finite))
+    walls: tuple[str, ...] = WALLS
+
+
+@dataclass(frozen=True)
+class FluidBlock:
+    """A box filled with fluid particles on a cubic lattice of spacing ``2 particle_radius``.
+
+    Attributes:
+        lo: Lower corner, (3,) m.
+        hi: Upper corner, (3,) m.
+        alpha: Volume fraction of each phase (one per phase name, in [0, 1], summing to 1).
+    """
+
+    lo: Vec3 = field(default=(0.0, 0.0, 0.0), metadata=_check(_finite))
+    hi: Vec3 = field(default=(1.0, 1.0, 1.0), metadata=_check(_finite))
+    alpha: tuple[float, ...] = (1.0, 0.0)
+
+
+@dataclass(frozen=True)
+class SolidBox:
+    """A solid box obstacle (sampled with boundary particles near its surface).
+
+    Attributes:
+        lo: Lower corner, (3,) m.
+        hi: Upper corner, (3,) m.
+    """
+
+    lo: Vec3 = field(default=(0.0, 0.0, 0.0), metadata=_check(_finite))
+    hi: Vec3 = field(default=(1.0, 1.0, 1.0), metadata=_check(_finite))
+
+
+@dataclass(frozen=True)
+class Nozzle:
+    """A gas nozzle: emits pure-gas particles at a given volume rate.
+
+    Attributes:
+        position: Centre of the nozzle opening, (3,) m.
+        direction: Emission direction (normalised on use), (3,) 1.
+        radius: Radius of the opening (particles are emitted on this disk), m, > 0.
+        gas_rate: Gas volume flow, m^3/s, >= 0.
+        speed: Speed of emitted particles along ``direction``, m/s, >= 0.
+        start: Time the nozzle opens, s.
+        stop: Time the nozzle closes, s (default 1e9 s: never).
+    """
+
+    position: Vec3 = field(default=(0.0, 0.0, 0.0), metadata=_check(_finite))
+    direction: Vec3 = field(default=(0.0, 0.0, 1.0), metadata=_check(_finite))
+    radius: float = field(default=0.01, metadata=_check(_positive))
+    gas_rate: float = field(default=1e-5, metadata=_check(_nonneg))
+    speed: float = field(default=0.1, metadata=_check(_nonneg))
+    start: float = field(default=0.0, metadata=_check(_nonneg))
+    stop: float = field(default=1e9, metadata=_check(_nonneg))
+
+
+@dataclass(frozen=True)
+class Reaction:
+    """``a + b -> gas (+ product)`` where phases a and b share a particle.
+
+    Per step the consumed volume fraction of each of a and b is
+    ``r = min(rate alpha_a alpha_b dt, alpha_a, alpha_b)``; ``2 r gas_share`` becomes gas and
+    ``2 r (1 - gas_share)`` becomes ``product`` (volume-preserving, so fractions keep summing to 1).
+
+    Attributes:
+        a: Name of the first reacting liquid.
+        b: Name of the second reacting liquid.
+        rate: Rate constant, 1/s, >= 0.
+        product: Name of the product liquid, or ``""`` for none (then ``gas_share`` must be 1).
+        gas_share: Share of the consumed volume that becomes gas, in [0, 1].
+    """
+
+    a: str = ""
+    b: str = ""
+    rate: float = field(default=1.0, metadata=_check(_nonneg))
+    product: str = ""
+    gas_share: float = field(default=1.0, metadata=_check(_fraction))
+
+
+@dataclass(frozen=True)
+class DriftParams:
+    """Drift (slip) of the phases relative to the mixture (Ren et al. 2014, Eq. 7 family).
+
+    Attributes:
+        tau: Slip relaxation coefficient of the body-force term ``tau (rho_k - rho_c) (g - a)``,
+            m^3 s/kg, >= 0 (terminal drift speed of gas in water ~ ``tau * 1000 * 9.81`` m/s).
+        tau_pressure: Coefficient of the pressure term ``-tau_p p grad alpha_k``, m^3 s/kg, >= 0.
+        diffusion: Diffusion coefficient of the fractions, m^2/s, >= 0.
+        max_speed: Cap on each phase's drift speed, m/s, > 0.
+    """
+
+    tau: float = field(default=2e-5, metadata=_check(_nonneg))
+    tau_pressure: float = field(default=0.0, metadata=_check(_nonneg))
+    diffusion: float = field(default=1e-4, metadata=_check(_nonneg))
+    max_speed: float = field(default=1.0, metadata=_check(_positive))
+
+
+@dataclass(frozen=True)
+class EscapeParams:
+    """Gas escaping at the free surface.
+
+    A fluid particle escapes (is removed, its volume counted as escaped gas) when it is at the
+    free surface (kernel-sum number density below ``surface_density`` of the rest value, and its
+    colour gradient pointing against gravity) and its gas fraction is at least ``alpha``; its
+    liquid is first swapped with gas of its neighbours so that no liquid is lost.
+
+    Attributes:
+        enabled: Whether gas escapes.
+        alpha: Gas volume fraction from which a surface particle escapes, in (0, 1].
+        surface_density: Relative number density below which a particle is at the surface, (0, 1].
+    """
+
+    enabled: bool = True
+    alpha: float = field(default=0.9, metadata=_check(_open_fraction))
+    surface_density: float = field(default=0.8, metadata=_check(_open_fraction))
+
+
+@dataclass(frozen=True)
+class SphParams:
+    """Everything the mixture-model SPH solver needs (SI units).
+
+    Attributes:
+        phases: The phases.
+        particle_radius: Particle radius r, m; lattice spacing is ``2 r`` and every fluid particle
+            has the volume ``(2 r)^3`` m^3.
+        support_factor: Kernel support radius ``h = support_factor * r`` (4 = two spacings), 1.
+        kernel: ``"cubic"`` or ``"wendland2"``.
+        domain: The domain box.
+        fluid_blocks: Initial fluid, boxes with fractions.
+        solids: Solid box obstacles.
+        nozzles: Gas nozzles.
+        reactions: Reactions.
+        viscosity: Kinematic viscosity of the (artificial + physical) viscosity term, m^2/s.
+        drift: Drift parameters.
+        escape: Escape rule.
+        gravity: Gravitational acceleration, (3,) m/s^2.
+        sound_speed: Numerical sound speed of the densest phase, m/s (~10 x the largest speed).
+        gas_stiffness: Volumetric stiffness of the gas relative to the liquids, in (0, 1] (1: gas
+            as incompressible as the liquid; smaller: a compressible gas and larger time steps).
+        cfl: Courant factor of the adaptive step, (0, 1].
+        max_dt: Largest time step, s.
+        min_dt: Smallest time step (a floor against stalls), s.
+        seed: Seed of the solver's one random generator (nozzle emission positions).
+    """
+
+    phases: PhaseParams = PhaseParams()
+    particle_radius: float = field(default=0.0125, metadata=_check(_positive))
+    support_factor: float = field(
+        default=4.0, metadata=_check(lambda v: None if 2.5 <= v <= 8 else "a number in [2.5, 8]")
+    )
+    kernel: str = field(
+        default="cubic",
+        metadata=_check(lambda v: None if v in KERNEL_NAMES else f"one of {list(KERNEL_NAMES)}"),
+    )
+    domain: DomainParams = DomainParams()
+    fluid_blocks: tuple[FluidBlock, ...] = ()
+    solids: tuple[SolidBox, ...] = ()
+    nozzles: tuple[Nozzle, ...] = ()
+    reactions: tuple[Reaction, ...] = ()
+    viscosity: float = field(default=0.01, metadata=_check(_nonneg))
+    drift: DriftParams = DriftParams()
+    escape: EscapeParams = EscapeParams()
+    gravity: Vec3 = field(default=(0.0, 0.0, -9.81), metadata=_check(_finite))
+    sound_speed: float = field(default=40.0, metadata=_check(_positive))
+    gas_stiffness: float = field(default=1.0, metadata=_check(_open_fraction))
+    cfl: float = field(default=0.4, metadata=_check(_open_fraction))
+    max_dt: float = field(default=0.005, metadata=_check(_positive))
+    min_dt: float = field(default=1e-7, metadata=_check(_positive))
+    seed: int = 0
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def spacing(self) -> float:
+        """Lattice spacing ``2 r``, m."""
+        return 2.0 * self.particle_radius
+
+    @property
+    def support(self) -> float:
+        """Kernel support radius h, m."""
+        return self.support_factor * self.particle_radius
+
+    @property
+    def particle_volume(self) -> float:
+        """Volume of every fluid particle, m^3."""
+        return self.spacing**3
+
+    @property
+    def gas_index(self) -> int:
+        """Index of the gas phase."""
+        return self.phases.names.index(self.phases.gas)
+
+    def phase_index(self, name: str) -> int:
+        """Index of phase ``name``."""
+        return self.phases.names.index(name)
+
+    def to_dict(self) -> dict:
+        """Plain (JSON-able) form; ``params_from_dict(p.to_dict(), ...) == p``."""
+        return _to_plain(self)
+
+    def digest(self) -> str:
+        """SHA-256 of the canonical JSON form (identifies a run for resuming)."""
+        text = json.dumps(self.to_dict(), sort_keys=True, allow_nan=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _to_plain(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple):
+        return [_to_plain(v) for v in obj]
+    return obj
+
+
+# ----------------------------------------------------------------------------------------------
+# Construction from a dict
+
+
+def _fail(where: str, key: str, given: Any, expected: str) -> ValueError:
+    return ValueError(f"{where}: {key} = {given!r}: expected {expected}")
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _convert(where: str, key: str, tp: Any, value: Any) -> Any:
+    """``value`` converted to type ``tp`` (a dataclass, tuple form, float, int, bool or str)."""
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise _fail(where, key, value, f"a table of {tp.__name__} fields")
+        return _build(where, key, tp, value)
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list | tuple):
+            raise _fail(where, key, value, "a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(where, f"{key}[{i}]", args[0], v) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise _fail(where, key, value, f"a list of {len(args)} numbers")
+        return tuple(
+            _convert(where, f"{key}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value))
+        )
+    if tp is float:
+        if not _is_number(value):
+            raise _fail(where, key, value, "a number")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _fail(where, key, value, "an integer")
+        return int(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _fail(where, key, value, "true or false")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise _fail(where, key, value, "a string")
+        return value
+    raise TypeError(f"unsupported parameter type {tp!r}")  # pragma: no cover
+
+
+def _build(where: str, prefix: str, cls: type, d: dict) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - set(fields))
+    if unknown:
+        key = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        raise ValueError(
+            f"{where}: unknown key {key!r} (given {d[unknown[0]]!r}); expected one of "
+            f"{sorted(fields)}"
+        )
+    kwargs = {}
+    for name, value in d.items():
+        key = f"{prefix}.{name}" if prefix else name
+        v = _convert(where, key, hints[name], value)
+        check = fields[name].metadata.get("check")
+        if check is not None:
+            err = check(v)
+            if err is not None:
+                raise _fail(where, key, value, err)
+        kwargs[name] = v
+    return cls(**kwargs)
+
+
+def params_from_dict(d: dict, where: str) -> SphParams:
+    """An :class:`SphParams` from a plain dict (the ``[solver]`` table of a scene).
+
+    Args:
+        d: Keys as the fields of :class:`SphParams` (nested tables for nested parameters, lists
+            of tables for ``fluid_blocks``, ``solids``, ``nozzles``, ``reactions``).
+        where: Names the source in error messages (e.g. ``"soap.toml [solver]"``).
+
+    Raises:
+        ValueError: naming ``where``, the dotted key, the value given and what was expected.
+    """
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: expected a table of solver parameters, got {d!r}")
+    p = _build(where, "", SphParams, d)
+    validate(p, where)
+    return p
+
+
+def validate(p: SphParams, where: str = "SphParams") -> None:
+    """Cross-field checks (phases, boxes, fractions, reaction phases); raise ``ValueError``."""
+    ph = p.phases
+    k = len(ph.names)
+    if k < 2 or len(set(ph.names)) != k:
+        raise _fail(where, "phases.names", list(ph.names), "two or more unique names")
+    if len(ph.rest_density) != k or any(not (r > 0 and math.isfinite(r)) for r in ph.rest_density):
+        raise _fail(where, "phases.rest_density", list(ph.rest_density),
+                    f"{k} finite densities > 0 kg/m^3, one per phase")  # fmt: skip
+    if ph.gas not in ph.names:
+        raise _fail(where, "phases.gas", ph.gas, f"one of {list(ph.names)}")
+    dom = p.domain
+    if any(h <= lo for lo, h in zip(dom.lo, dom.hi)):
+        raise _fail(where, "domain.hi", list(dom.hi), f"each coordinate > domain.lo {list(dom.lo)}")
+    for w in dom.walls:
+        if w not in WALLS:
+            raise _fail(where, "domain.walls", list(dom.walls), f"names from {list(WALLS)}")
+    for i, b in enumerate(p.fluid_blocks):
+        key = f"fluid_blocks[{i}]"
+        if any(h <= lo for lo, h in zip(b.lo, b.hi)):
+            raise _fail(where, f"{key}.hi", list(b.hi), f"each coordinate > lo {list(b.lo)}")
+        if (
+            len(b.alpha) != k
+            or any(not 0 <= a <= 1 for a in b.alpha)
+            or abs(sum(b.alpha) - 1) > 1e-9
+        ):
+            raise _fail(where, f"{key}.alpha", list(b.alpha),
+                        f"{k} fractions in [0, 1] summing to 1 (phases {list(ph.names)})")  # fmt: skip
+    for i, s in enumerate(p.solids):
+        if any(h <= lo for lo, h in zip(s.lo, s.hi)):
+            raise _fail(where, f"solids[{i}].hi", list(s.hi), f"each coordinate > lo {list(s.lo)}")
+    for i, n in enumerate(p.nozzles):
+        if math.sqrt(sum(c * c for c in n.direction)) == 0:
+            raise _fail(where, f"nozzles[{i}].direction", list(n.direction), "a non-zero vector")
+        if n.stop < n.start:
+            raise _fail(where, f"nozzles[{i}].stop", n.stop, f">= start ({n.start} s)")
+    for i, r in enumerate(p.reactions):
+        key = f"reactions[{i}]"
+        liquids = [x for x in ph.names if x != ph.gas]
+        for name in ("a", "b"):
+            val = getattr(r, name)
+            if val not in liquids:
+                raise _fail(where, f"{key}.{name}", val, f"a liquid phase, one of {liquids}")
+        if r.a == r.b:
+            raise _fail(where, f"{key}.b", r.b, f"a phase other than a ({r.a!r})")
+        if r.product == "":
+            if r.gas_share != 1.0:
+                raise _fail(where, f"{key}.gas_share", r.gas_share, "1 when there is no product")
+        elif r.product not in liquids or r.product in (r.a, r.b):
+            raise _fail(where, f"{key}.product", r.product,
+                        f"a liquid phase other than a and b, one of {liquids}, or \"\"")  # fmt: skip
+    if p.min_dt > p.max_dt:
+        raise _fail(where, "min_dt", p.min_dt, f"<= max_dt ({p.max_dt} s)")

@@ -1,0 +1,144 @@
+"""Run the SPH solver and write its frames to a particle cache, with resume."""
+
+from __future__ import annotations
+
+import os
+import time as _time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from ..cache import CacheWriter
+from ..frames import ParticleFrame, UniformGrid
+from ..phases import Phases
+from .params import SphParams
+from .solver import SphSolver
+
+#: Name of the solver checkpoint inside the cache directory.
+CHECKPOINT = "sphsolver_state.npz"
+
+
+def phases_of(params: SphParams) -> Phases:
+    """The cache's ``Phases`` for ``params``."""
+    ph = params.phases
+    return Phases(ph.names, np.asarray(ph.rest_density, dtype=np.float64), params.gas_index)
+
+
+def domain_grid(params: SphParams) -> UniformGrid:
+    """A ``UniformGrid`` of the domain box with cells of about the kernel support."""
+    lo = np.asarray(params.domain.lo, dtype=np.float64)
+    ext = np.asarray(params.domain.hi, dtype=np.float64) - lo
+    shape = tuple(int(v) for v in np.maximum(np.round(ext / params.support), 1))
+    return UniformGrid(lo, ext / np.asarray(shape), shape)
+
+
+def _save_checkpoint(path: Path, solver: SphSolver, index: int, digest: str) -> None:
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        np.savez(f, **solver.state(), frame_index=np.array(index), digest=np.array(digest))
+    os.replace(tmp, path)
+
+
+def _load_checkpoint(path: Path, digest: str) -> dict | None:
+    try:
+        with np.load(path) as z:
+            st = {k: z[k] for k in z.files}
+    except (OSError, ValueError):
+        return None
+    if str(st.get("digest")) != digest:
+        return None
+    return st
+
+
+def simulate_sph(
+    params: SphParams,
+    out: str | os.PathLike,
+    n_frames: int,
+    fps: float,
+    progress: Callable[[int, int], None] | None = None,
+    resume: bool = False,
+    on_step: Callable[[ParticleFrame], None] | None = None,
+) -> dict:
+    """Simulate and write frames ``0 .. n_frames - 1`` (frame i at ``t = i / fps``) to ``out``.
+
+    Frame 0 is the initial state. After each frame the solver state is checkpointed atomically
+    (``out/sphsolver_state.npz``, temp file then ``os.replace``); with ``resume`` and identical
+    params the run continues after the last checkpointed frame, giving the same frames as an
+    uninterrupted run. Without ``resume`` an existing cache at ``out`` is replaced.
+
+    Args:
+        params: Solver parameters.
+        out: Cache directory.
+        n_frames: Number of frames (>= 1).
+        fps: Frames per second, 1/s.
+        progress: Optional ``progress(frames_done, n_frames)``.
+        resume: Continue an interrupted run.
+        on_step: Optional ``on_step(frame)`` after every solver step (coupled mode).
+
+    Returns:
+        Summary: ``frames``, ``steps``, ``sim_time_s``, ``wall_s``, ``n_particles``,
+        ``gas_injected_m3`` (nozzles), ``gas_produced_m3`` (reactions), ``gas_escaped_m3``,
+        ``gas_in_particles_m3``, ``gas_balance_rel_error`` and ``resumed_from``.
+    """
+    if n_frames < 1:
+        raise ValueError(f"n_frames = {n_frames}: expected >= 1")
+    if not fps > 0:
+        raise ValueError(f"fps = {fps}: expected > 0")
+    out = Path(out)
+    digest = params.digest()
+    attrs = {
+        "solver": "vfbubbles.sphsolver",
+        "params": params.to_dict(),
+        "params_digest": digest,
+        "fps": float(fps),
+    }
+    ckpt = out / CHECKPOINT
+    solver = SphSolver(params)
+    start = 0
+    resumed_from = None
+    state = _load_checkpoint(ckpt, digest) if resume else None
+    writer = CacheWriter(out, kind="particles", phases=phases_of(params), grid=domain_grid(params),
+                         attrs=attrs, overwrite=state is None)  # fmt: skip
+    t0 = _time.perf_counter()
+    steps0 = 0
+    try:
+        if state is not None:
+            solver.load_state(state)
+            start = int(state["frame_index"]) + 1
+            resumed_from = start - 1
+            steps0 = solver.n_steps
+        else:
+            writer.write(0, solver.frame())
+            _save_checkpoint(ckpt, solver, 0, digest)
+            start = 1
+        if progress is not None:
+            progress(start, n_frames)
+        for i in range(start, n_frames):
+            solver.invalidate_neighbours()  # frame boundaries rebuild lists, as a resumed run
+            solver.advance(i / fps, on_step=on_step)
+            writer.write(i, solver.frame())
+            _save_checkpoint(ckpt, solver, i, digest)
+            if progress is not None:
+                progress(i + 1, n_frames)
+    finally:
+        writer.close()
+    wall = _time.perf_counter() - t0
+    source = solver.gas_injected_m3 + solver.gas_produced_m3 + solver.gas_initial_m3
+    held = solver.gas_volume_m3()
+    err = abs(source - held - solver.gas_escaped_m3) / max(source, 1e-300) if source > 0 else 0.0
+    return {
+        "frames": n_frames,
+        "steps": solver.n_steps,
+        "steps_this_run": solver.n_steps - steps0,
+        "sim_time_s": solver.time,
+        "wall_s": wall,
+        "n_particles": solver.n_particles,
+        "gas_initial_m3": solver.gas_initial_m3,
+        "gas_injected_m3": solver.gas_injected_m3,
+        "gas_produced_m3": solver.gas_produced_m3,
+        "gas_escaped_m3": solver.gas_escaped_m3,
+        "gas_in_particles_m3": held,
+        "gas_balance_rel_error": err,
+        "resumed_from": resumed_from,
+    }

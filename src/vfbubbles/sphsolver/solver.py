@@ -1,0 +1,446 @@
+"""The mixture-model SPH solver: state (struct of arrays) and the time step.
+
+One step (weakly compressible SPH, symplectic Euler, adaptive time step):
+
+1. neighbour lists (cell grid of ``vfbubbles.sph``; radius ``h + skin``, rebuilt when a particle
+   has moved half the skin, particles then re-ordered by cell for memory locality);
+2. number density, Tait pressure, surface normal (``kernels.density_pressure``);
+3. the time step ``dt = min(max_dt, cfl 2r / (c_max + v_max), 0.25 sqrt(2r / a_max),
+   0.125 (h/2)^2 / nu, 0.1 (h/2)^2 / D)`` (``c_max`` the largest sound speed present: the gas
+   phase is ``sqrt(gas_stiffness rho_liquid / rho_gas)`` times faster than the liquid);
+4. pressure, viscosity and gravity accelerations;
+5. mixture model (when more than one phase is present): drift velocities and the limited,
+   conservative fraction fluxes (``kernels.drift_velocities``, ``fraction_*``); reactions;
+   masses and rest densities follow the fractions;
+6. integration;
+7. escape of gas at the free surface; gas emission from nozzles.
+
+Every fluid particle has the same volume ``V0 = (2r)^3``; its mass is ``V0 rho0_i`` with
+``rho0_i = sum_k alpha_ki rho_k``. Phase volumes ``V0 sum_i alpha_ki`` change only by sources
+(nozzles, reactions) and escape, all counted.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import sph
+from ..frames import ParticleFrame
+from . import kernels as K
+from .boundary import boundary_particles, inside_solids
+from .params import SphParams, validate
+
+#: Tait exponent of the equation of state.
+GAMMA = 7.0
+#: Verlet skin of the neighbour lists as a fraction of the support radius h.
+SKIN = 0.15
+#: Random candidate points per emitted particle, and the smallest gap to other particles at which
+#: a nozzle emits (a fraction of the spacing 2r; the pressure then makes room).
+EMIT_CANDIDATES = 16
+EMIT_MIN_GAP = 0.5
+
+
+class SphSolver:
+    """Mixture-model multi-fluid SPH (see the module docstring).
+
+    Args:
+        params: The parameters.
+
+    Attributes:
+        params: The parameters.
+        time: Simulated time, s.
+        n_steps: Steps taken.
+        gas_injected_m3: Gas volume emitted by nozzles, m^3.
+        gas_produced_m3: Gas volume made by reactions, m^3.
+        gas_escaped_m3: Gas volume escaped at the free surface, m^3.
+        gas_initial_m3: Gas volume in the initial fluid blocks, m^3.
+        particle_id: (n,) int64.  particle_x: (n, 3) m.  particle_v: (n, 3) m/s.
+        particle_alpha: (n, K) 1.  particle_rest_density: (n,) kg/m^3.  particle_a: (n, 3) m/s^2.
+        particle_drift: (n, K, 3) m/s, drift of each phase relative to ``particle_v``.
+        particle_n: (n,) relative number density.  particle_p: (n,) Pa.
+        boundary_x: (m, 3) m.  boundary_volume: (m,) m^3.
+    """
+
+    def __init__(self, params: SphParams) -> None:
+        validate(params)
+        self.params = params
+        p = params
+        self.kind = sph.kernel_code(p.kernel)
+        self.h = p.support
+        self.v0 = p.particle_volume
+        self.phase_density = np.asarray(p.phases.rest_density, dtype=np.float64)
+        self.ig = p.gas_index
+        liquids = [k for k in range(len(p.phases.names)) if k != self.ig]
+        self.rho_ref = float(self.phase_density[liquids].max())
+        self.gravity = np.asarray(p.gravity, dtype=np.float64)
+        gn = float(np.linalg.norm(self.gravity))
+        self.up = -self.gravity / gn if gn > 0 else np.array([0.0, 0.0, 1.0])
+        self.box_lo = np.asarray(p.domain.lo, dtype=np.float64)
+        self.box_hi = np.asarray(p.domain.hi, dtype=np.float64)
+        self.rng = np.random.default_rng(p.seed)
+        self.time = 0.0
+        self.n_steps = 0
+        self.gas_injected_m3 = 0.0
+        self.gas_produced_m3 = 0.0
+        self.gas_escaped_m3 = 0.0
+        self.nozzle_owed = np.zeros(len(p.nozzles))
+        self._init_boundary()
+        self._init_fluid()
+        self.gas_initial_m3 = self.gas_volume_m3()
+        self._dt_last = p.max_dt
+
+    # -- setup ---------------------------------------------------------------------------------
+
+    def _init_boundary(self) -> None:
+        p = self.params
+        self.boundary_x = boundary_particles(p)
+        self.boundary_volume = np.empty(self.boundary_x.shape[0])
+        if self.boundary_x.shape[0]:
+            self.boundary_grid = sph.CellGrid.build(self.boundary_x, self.h * (1 + SKIN))
+            off, nbr = self._query(self.boundary_grid, self.boundary_x, self.h)
+            K.boundary_volumes(self.kind, self.h, self.boundary_x, off, nbr, self.boundary_volume)
+        else:
+            self.boundary_grid = None
+
+    def _init_fluid(self) -> None:
+        p = self.params
+        s = p.spacing
+        xs, alphas = [], []
+        for block in p.fluid_blocks:
+            lo = np.asarray(block.lo, dtype=np.float64)
+            hi = np.asarray(block.hi, dtype=np.float64)
+            n = np.maximum(np.floor((hi - lo) / s + 1e-9).astype(np.int64), 0)
+            axes = [lo[c] + (np.arange(n[c]) + 0.5) * s for c in range(3)]
+            g = np.stack([a.reshape(-1) for a in np.meshgrid(*axes, indexing="ij")], axis=1)
+            xs.append(g)
+            alphas.append(np.tile(np.asarray(block.alpha, dtype=np.float64), (g.shape[0], 1)))
+        nk = len(p.phases.names)
+        x = np.concatenate(xs) if xs else np.zeros((0, 3))
+        alpha = np.concatenate(alphas) if alphas else np.zeros((0, nk))
+        keep = ~inside_solids(p, x)
+        keep &= np.all((x >= self.box_lo) & (x <= self.box_hi), axis=1)
+        if x.shape[0]:  # where blocks overlap, the later block's particle wins
+            key = np.round(x / (0.5 * s)).astype(np.int64)
+            _, last_rev = np.unique(key[::-1], axis=0, return_index=True)
+            last = np.zeros(x.shape[0], dtype=bool)
+            last[x.shape[0] - 1 - last_rev] = True
+            keep &= last
+        self.particle_x = np.ascontiguousarray(x[keep])
+        self.particle_alpha = np.ascontiguousarray(alpha[keep])
+        n = self.particle_x.shape[0]
+        self.particle_id = np.arange(n, dtype=np.int64)
+        self._next_id = n
+        self.particle_v = np.zeros((n, 3))
+        self.particle_a = np.zeros((n, 3))
+        self._alloc_scratch()
+        self._update_rest_density()
+        self._lists_valid = False
+
+    def _alloc_scratch(self) -> None:
+        n = self.particle_x.shape[0]
+        nk = len(self.params.phases.names)
+        self.particle_rest_density = np.empty(n)
+        self.particle_stiffness = np.empty(n)
+        self.particle_n = np.ones(n)
+        self.particle_p = np.zeros(n)
+        self.particle_normal = np.zeros((n, 3))
+        self.particle_c2 = np.zeros(n)
+        self.particle_inertia = np.empty(n)
+        self.particle_drift = np.zeros((n, nk, 3))
+        self.particle_limit = np.ones(n)
+        self.particle_alpha_new = np.empty((n, nk))
+        self.particle_scratch = np.zeros(n)
+        self.particle_flag = np.zeros(n, dtype=np.uint8)
+
+    def _update_rest_density(self) -> None:
+        K.mixture_rest_density(self.particle_alpha, self.phase_density, self.particle_rest_density)
+        b = self.params.sound_speed**2 * self.rho_ref
+        ag = self.particle_alpha[:, self.ig]
+        self.particle_stiffness[:] = b * (1.0 - ag * (1.0 - self.params.gas_stiffness))
+
+    # -- neighbours ----------------------------------------------------------------------------
+
+    @staticmethod
+    def _query(grid: sph.CellGrid, q: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+        return K.build_neighbours(q, float(r), grid.origin, grid.cell_size, grid.dims,
+                                  grid.cell_start, grid.order, grid.points)  # fmt: skip
+
+    def _permute(self, order: np.ndarray) -> None:
+        for name in ("particle_x", "particle_v", "particle_a", "particle_alpha", "particle_id",
+                     "particle_drift"):  # fmt: skip
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+        self._alloc_scratch()
+        self._update_rest_density()
+
+    def _ensure_neighbours(self) -> None:
+        n = self.particle_x.shape[0]
+        if self._lists_valid:
+            d2 = K.max_displacement2(self.particle_x, self.particle_x_ref)
+            if 4.0 * d2 < (SKIN * self.h) ** 2:
+                return
+        r = self.h * (1.0 + SKIN)
+        if n:
+            grid = sph.CellGrid.build(self.particle_x, r)
+            self._permute(grid.order)  # cell order: neighbours near in memory
+            grid.order = np.arange(n, dtype=np.int64)
+            self.offsets, self.nbr = self._query(grid, self.particle_x, r)
+        else:
+            self.offsets, self.nbr = np.zeros(1, np.int64), np.zeros(0, np.int64)
+        if self.boundary_grid is not None and n:
+            self.boffsets, self.bnbr = self._query(self.boundary_grid, self.particle_x, r)
+        else:
+            self.boffsets, self.bnbr = np.zeros(n + 1, np.int64), np.zeros(0, np.int64)
+        self.particle_x_ref = self.particle_x.copy()
+        self._lists_valid = True
+
+    # -- the step ------------------------------------------------------------------------------
+
+    @property
+    def n_particles(self) -> int:
+        """Number of fluid particles."""
+        return int(self.particle_x.shape[0])
+
+    def gas_volume_m3(self) -> float:
+        """Gas volume held by the particles, ``V0 sum_i alpha_gi``, m^3."""
+        return float(self.v0 * self.particle_alpha[:, self.ig].sum())
+
+    def phase_volumes_m3(self) -> np.ndarray:
+        """Volume of each phase held by the particles, (K,) m^3."""
+        return self.v0 * self.particle_alpha.sum(axis=0)
+
+    def _mixed(self) -> bool:
+        """Whether more than one phase is present (else the mixture terms vanish)."""
+        if self.n_particles == 0:
+            return False
+        present = self.particle_alpha.max(axis=0) > 0
+        return int(present.sum()) > 1
+
+    def _time_step(self) -> float:
+        p = self.params
+        s = p.spacing
+        dt = p.max_dt
+        if self.n_particles:
+            c = math.sqrt(float(self.particle_c2.max()))
+            v = math.sqrt(float(np.einsum("ij,ij->i", self.particle_v, self.particle_v).max()))
+            a = math.sqrt(float(np.einsum("ij,ij->i", self.particle_a, self.particle_a).max()))
+            dt = min(dt, p.cfl * s / (c + v))
+            if a > 0:
+                dt = min(dt, 0.25 * math.sqrt(s / a))
+        hh = 0.5 * self.h
+        if p.viscosity > 0:
+            dt = min(dt, 0.125 * hh * hh / p.viscosity)
+        if p.drift.diffusion > 0:
+            dt = min(dt, 0.1 * hh * hh / p.drift.diffusion)
+        return max(dt, p.min_dt)
+
+    def step(self, dt_cap: float | None = None) -> float:
+        """One adaptive time step, at most ``dt_cap`` s when given; returns dt, s."""
+        p = self.params
+        self._ensure_neighbours()
+        h, v0 = self.h, self.v0
+        if self.n_particles:
+            K.density_pressure(self.kind, h, v0, self.particle_x, self.offsets, self.nbr,
+                               self.boundary_x, self.boffsets, self.bnbr, self.boundary_volume,
+                               self.particle_stiffness, GAMMA, self.particle_rest_density,
+                               self.particle_n, self.particle_p, self.particle_normal,
+                               self.particle_c2, self.particle_inertia)  # fmt: skip
+        dt = self._time_step()
+        if dt_cap is not None:
+            dt = min(dt, dt_cap)
+        if self.n_particles:
+            K.accelerations(self.kind, h, v0, p.viscosity, self.gravity, self.particle_x,
+                            self.particle_v, self.particle_n, self.particle_p,
+                            self.particle_rest_density, self.particle_inertia, self.offsets,
+                            self.nbr, self.boundary_x,
+                            self.boffsets, self.bnbr, self.boundary_volume,
+                            self.particle_a)  # fmt: skip
+            if self._mixed():
+                self._mixture(dt)
+            self._react(dt)
+            self._update_rest_density()
+            K.integrate(dt, self.box_lo, self.box_hi, self.particle_a, self.particle_v,
+                        self.particle_x)  # fmt: skip
+            if p.escape.enabled:
+                self._escape()
+        self._emit(dt)
+        self.time += dt
+        self.n_steps += 1
+        self._dt_last = dt
+        return dt
+
+    def _mixture(self, dt: float) -> None:
+        d = self.params.drift
+        K.drift_velocities(self.kind, self.h, self.v0, d.tau, d.tau_pressure, d.max_speed,
+                           self.gravity, self.phase_density, self.particle_x, self.particle_alpha,
+                           self.particle_rest_density, self.particle_n, self.particle_p,
+                           self.particle_a, self.offsets, self.nbr,
+                           self.particle_drift)  # fmt: skip
+        K.fraction_outflow(self.kind, self.h, self.v0, dt, d.diffusion, self.particle_x,
+                           self.particle_alpha, self.particle_drift, self.offsets, self.nbr,
+                           self.particle_limit)  # fmt: skip
+        K.fraction_update(self.kind, self.h, self.v0, dt, d.diffusion, self.particle_x,
+                          self.particle_alpha, self.particle_drift, self.offsets, self.nbr,
+                          self.particle_limit, self.particle_alpha_new)  # fmt: skip
+        self.particle_alpha, self.particle_alpha_new = self.particle_alpha_new, self.particle_alpha
+
+    def _react(self, dt: float) -> None:
+        p = self.params
+        for r in p.reactions:
+            ip = p.phase_index(r.product) if r.product else -1
+            K.react(dt, p.phase_index(r.a), p.phase_index(r.b), self.ig, ip, r.rate, r.gas_share,
+                    self.particle_alpha, self.particle_scratch)  # fmt: skip
+            self.gas_produced_m3 += self.v0 * float(self.particle_scratch.sum())
+
+    def _escape(self) -> None:
+        e = self.params.escape
+        count = K.escape(self.ig, self.up, e.alpha, e.surface_density, self.particle_alpha,
+                         self.particle_n, self.particle_normal, self.offsets, self.nbr,
+                         self.particle_flag)  # fmt: skip
+        if count:
+            self.gas_escaped_m3 += self.v0 * count
+            self._keep(self.particle_flag == 0)
+
+    def _keep(self, mask: np.ndarray) -> None:
+        for name in ("particle_x", "particle_v", "particle_a", "particle_alpha", "particle_id",
+                     "particle_drift"):  # fmt: skip
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[mask]))
+        self._alloc_scratch()
+        self._update_rest_density()
+        self._lists_valid = False
+
+    def _emit(self, dt: float) -> None:
+        p = self.params
+        s = p.spacing
+        new_x, new_v = [], []
+        for k, nz in enumerate(p.nozzles):
+            t0, t1 = max(self.time, nz.start), min(self.time + dt, nz.stop)
+            if t1 > t0:
+                self.nozzle_owed[k] += nz.gas_rate * (t1 - t0)
+            if self.nozzle_owed[k] < self.v0:
+                continue
+            d = np.asarray(nz.direction, dtype=np.float64)
+            d /= np.linalg.norm(d)
+            e1 = np.cross(d, [1.0, 0.0, 0.0])
+            if np.linalg.norm(e1) < 0.1:
+                e1 = np.cross(d, [0.0, 1.0, 0.0])
+            e1 /= np.linalg.norm(e1)
+            e2 = np.cross(d, e1)
+            c = np.asarray(nz.position, dtype=np.float64) + 0.5 * s * d
+            reach = nz.radius + s
+            near = np.all(np.abs(self.particle_x - c) < reach, axis=1)
+            others = self.particle_x[near]
+            placed: list[np.ndarray] = []
+            while self.nozzle_owed[k] >= self.v0 and len(placed) < 64:
+                # the best of a few random points of the opening: the one farthest from others
+                rr = nz.radius * np.sqrt(self.rng.random(EMIT_CANDIDATES))
+                th = 2.0 * math.pi * self.rng.random(EMIT_CANDIDATES)
+                cand = c + rr[:, None] * (np.cos(th)[:, None] * e1 + np.sin(th)[:, None] * e2)
+                cand = np.clip(cand, self.box_lo, self.box_hi)
+                pts = np.concatenate([others, np.asarray(placed).reshape(-1, 3)])
+                if pts.shape[0]:
+                    d2 = ((cand[:, None, :] - pts[None, :, :]) ** 2).sum(-1).min(axis=1)
+                    best = int(np.argmax(d2))
+                    if d2[best] < (EMIT_MIN_GAP * s) ** 2:
+                        break  # no room this step; the owed volume waits
+                else:
+                    best = 0
+                placed.append(cand[best])
+                new_x.append(cand[best])
+                new_v.append(nz.speed * d)
+                self.nozzle_owed[k] -= self.v0
+                self.gas_injected_m3 += self.v0
+        if new_x:
+            m = len(new_x)
+            nk = len(p.phases.names)
+            alpha = np.zeros((m, nk))
+            alpha[:, self.ig] = 1.0
+            self.particle_x = np.ascontiguousarray(np.concatenate([self.particle_x, new_x]))
+            self.particle_v = np.ascontiguousarray(np.concatenate([self.particle_v, new_v]))
+            self.particle_a = np.concatenate([self.particle_a, np.zeros((m, 3))])
+            self.particle_alpha = np.ascontiguousarray(np.concatenate([self.particle_alpha, alpha]))
+            ids = np.arange(self._next_id, self._next_id + m, dtype=np.int64)
+            self._next_id += m
+            self.particle_id = np.concatenate([self.particle_id, ids])
+            self.particle_drift = np.concatenate([self.particle_drift, np.zeros((m, nk, 3))])
+            self._alloc_scratch()
+            self._update_rest_density()
+            self._lists_valid = False
+
+    def advance(self, t_end: float, on_step=None) -> int:
+        """Step until ``time >= t_end`` (the last step is shortened to land on it).
+
+        Args:
+            t_end: Target time, s.
+            on_step: Optional ``on_step(frame: ParticleFrame)`` called after every step.
+
+        Returns:
+            Number of steps taken.
+        """
+        taken = 0
+        while self.time < t_end - 1e-12:
+            self.step(dt_cap=t_end - self.time)
+            taken += 1
+            if on_step is not None:
+                on_step(self.frame())
+        return taken
+
+    def invalidate_neighbours(self) -> None:
+        """Force a neighbour-list rebuild (and cell re-ordering) at the next step."""
+        self._lists_valid = False
+
+    # -- output --------------------------------------------------------------------------------
+
+    def frame(self) -> ParticleFrame:
+        """The current state as a ``ParticleFrame`` (fluid particles only, in id order)."""
+        order = np.argsort(self.particle_id, kind="stable")
+        ig = self.ig
+        v = self.particle_v[order]
+        return ParticleFrame(
+            time=float(self.time),
+            particle_id=self.particle_id[order].copy(),
+            particle_x=self.particle_x[order].copy(),
+            particle_v=v.copy(),
+            particle_alpha=self.particle_alpha[order].copy(),
+            particle_mass=self.v0 * self.particle_rest_density[order],
+            particle_rest_density=self.particle_rest_density[order].copy(),
+            smoothing_length=float(self.h),
+            particle_v_gas=v + self.particle_drift[order, ig, :],
+        )
+
+    # -- checkpoint ----------------------------------------------------------------------------
+
+    def state(self) -> dict:
+        """Everything needed to continue the run bit for bit, as arrays."""
+        return {
+            "particle_id": self.particle_id,
+            "particle_x": self.particle_x,
+            "particle_v": self.particle_v,
+            "particle_a": self.particle_a,
+            "particle_alpha": self.particle_alpha,
+            "particle_drift": self.particle_drift,
+            "scalars": np.array([self.time, self.gas_injected_m3, self.gas_produced_m3,
+                                 self.gas_escaped_m3, self.gas_initial_m3, self._dt_last]),
+            "counters": np.array([self.n_steps, self._next_id], dtype=np.int64),
+            "nozzle_owed": self.nozzle_owed,
+            "rng_state": np.frombuffer(
+                repr(self.rng.bit_generator.state).encode(), dtype=np.uint8
+            ),
+        }  # fmt: skip
+
+    def load_state(self, st: dict) -> None:
+        """Restore :meth:`state` (same params)."""
+        import ast
+
+        for name in ("particle_id", "particle_x", "particle_v", "particle_a", "particle_alpha",
+                     "particle_drift"):  # fmt: skip
+            setattr(self, name, np.ascontiguousarray(st[name]))
+        (self.time, self.gas_injected_m3, self.gas_produced_m3, self.gas_escaped_m3,
+         self.gas_initial_m3, self._dt_last) = (float(v) for v in st["scalars"])  # fmt: skip
+        self.n_steps, self._next_id = (int(v) for v in st["counters"])
+        self.nozzle_owed = np.array(st["nozzle_owed"], dtype=np.float64)
+        self.rng.bit_generator.state = ast.literal_eval(bytes(st["rng_state"]).decode())
+        self._alloc_scratch()
+        self._update_rest_density()
+        self._lists_valid = False
