@@ -12,11 +12,10 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 import imageio.v2 as iio
 import numpy as np
 import pytest
-from plyfile import PlyData, PlyElement
 
 pytest.importorskip("pyvista")
 
-from vfbubbles import render
+from vfbubbles import render, writers
 from vfbubbles.categories import BubbleKind
 from vfbubbles.frames import UniformGrid
 from vfbubbles.surfaces import liquid_surface, write_mesh_ply
@@ -273,6 +272,8 @@ def _chroma_mask(img: np.ndarray, rgb, tol: float = 0.06) -> np.ndarray:
 def test_empty_frame_renders(tmp_path: Path) -> None:
     out = tmp_path / "run"
     write_out(out, {3: bubbles(np.zeros((0, 3)), 1e-3, 0)}, surface=False)
+    # an empty surface (no liquid) too
+    write_mesh_ply(out / "surfaces" / "frame_000003.ply", np.zeros((0, 3)), np.zeros((0, 3), int))
     img = render.render_frame(out, 3, size=SIZE, domain=GRID)
     assert img.shape == (SIZE[1], SIZE[0], 3) and img.dtype == np.uint8
     assert img.std() > 1.0  # background gradient, box outline, caption
@@ -289,14 +290,8 @@ def test_foam_replaces_the_spheres_of_its_bubbles(tmp_path: Path) -> None:
     v, f, owner = foam_mesh(b["x"][:2], np.full(2, 5e-3), b["id"][:2], 1)
     out = tmp_path / "run"
     write_out(out, {0: b}, surface=False)
-    vertex = np.array([tuple(p) for p in v], dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
-    face = np.empty(len(f), dtype=[("vertex_indices", "<i4", (3,)), ("bubble_id", "<i4")])
-    face["vertex_indices"] = f
-    face["bubble_id"] = owner
-    (out / "foam").mkdir()
-    PlyData([PlyElement.describe(vertex, "vertex"), PlyElement.describe(face, "face")]).write(
-        str(out / "foam" / "frame_000000.ply")
-    )
+    writers.write_mesh_ply(out / "foam" / "frame_000000.ply", v, f, "vfbubbles foam",
+                           {"bubble_id": owner})  # fmt: skip
     with render.FrameRenderer(GRID.origin, GRID.upper, size=SIZE) as r:
         img = render._draw_index(r, out, 0)
         assert r._bubbles.n_points == 1  # only bubble 8 is a sphere

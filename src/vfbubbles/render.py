@@ -59,7 +59,7 @@ from .categories import BubbleKind
 from .frames import UniformGrid
 from .preview import KIND_COLOURS as _PREVIEW_COLOURS
 from .preview import OTHER_COLOUR, _bubble_extent, _ply_files, view_axes
-from .writers import atomic_write_bytes, frame_name, read_bubbles_ply
+from .writers import atomic_write_bytes, frame_name, read_bubbles_ply, read_mesh_ply
 
 if TYPE_CHECKING:
     import pyvista as pv
@@ -397,25 +397,6 @@ def obstacle_mesh(grid: UniformGrid, solid: np.ndarray) -> pv.PolyData:
     cells[:, 0] = 4
     cells[:, 1:] = inverse.reshape(-1, 4)
     return pv.PolyData(points.astype(np.float64), faces=cells.ravel())
-
-
-def _read_mesh(path: Path, face_field: str | None = None):
-    """``(vertices (m, 3), faces (k, 3), field (k,) or None)`` of a triangle mesh PLY."""
-    from plyfile import PlyData
-
-    ply = PlyData.read(str(path), known_list_len={"face": {"vertex_indices": 3}})
-    vd = ply["vertex"].data
-    v = np.stack([vd["x"], vd["y"], vd["z"]], axis=1).astype(np.float64)
-    fd = ply["face"].data
-    f = (
-        np.asarray(fd["vertex_indices"], dtype=np.int64).reshape(-1, 3)
-        if len(fd)
-        else (np.zeros((0, 3), dtype=np.int64))
-    )
-    field = None
-    if face_field is not None and face_field in fd.dtype.names:
-        field = np.asarray(fd[face_field], dtype=np.int64)
-    return v, f, field
 
 
 def _polydata(v: np.ndarray, f: np.ndarray) -> pv.PolyData:
@@ -850,10 +831,11 @@ def _draw_index(r: FrameRenderer, out_dir: Path, index: int) -> np.ndarray:
     cols, time = read_bubbles_ply(files["bubbles"])
     surface = foam = None
     if "surfaces" in files:
-        v, f, _ = _read_mesh(files["surfaces"])
+        v, f, _ = read_mesh_ply(files["surfaces"])
         surface = (v, f)
     if "foam" in files:
-        v, f, owner = _read_mesh(files["foam"], "bubble_id")
+        v, f, fields = read_mesh_ply(files["foam"])
+        owner = fields.get("bubble_id")
         if owner is None:
             log.warning("render: %s has no per-face bubble_id; drawn as spheres", files["foam"])
         else:
