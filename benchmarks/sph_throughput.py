@@ -11,7 +11,10 @@ particle sampling and our numba compilation are outside; ours is warmed by a sho
 its own first). Reported for each: particles, steps, ``particle_updates_per_second`` (particles x
 timed steps / timed wall seconds) and ``wall_per_sim_second`` (timed wall seconds / timed
 simulated seconds). Both take their own adaptive (CFL) steps, so the second figure is the one
-that compares the work to simulate the same motion.
+that compares the work to simulate the same motion. Process CPU seconds (all threads) per
+simulated second and steps per simulated second are printed too (``cpu_speed_ratio``: a machine
+shared with other jobs disturbs it less than the wall-clock ratio), with the load average at the
+start and end.
 
 SPlisHSPlasH runs in a subprocess (``benchmarks/splishsplash_dambreak.py``: ``LD_PRELOAD`` for
 the wheel, ``runSimulation()`` with a per-step callback). It needs the ``bench`` extra
@@ -180,6 +183,11 @@ def main() -> None:
         print(f"particle_update_ratio={ours['particle_updates_per_second'] / theirs['particle_updates_per_second']:.3f} "
               f"(ours / theirs; reference SPlisHSPlasH wall per simulated second on two cores: "
               f"{REFERENCE_WALL_PER_SIM_SECOND} s)")  # fmt: skip
+        cpu_t = theirs["cpu_seconds_timed"] / theirs["sim_seconds_timed"]
+        cpu_o = ours["cpu_seconds_timed"] / ours["sim_seconds_timed"]
+        print(f"cpu_per_sim_second: theirs={cpu_t:.4g} ours={cpu_o:.4g} cpu_speed_ratio={cpu_t / cpu_o:.3f} "
+              f"steps_per_sim_second: theirs={theirs['steps_timed'] / theirs['sim_seconds_timed']:.4g} "
+              f"ours={ours['steps_timed'] / ours['sim_seconds_timed']:.4g}")  # fmt: skip
         print(f"speed_ratio={theirs['wall_per_sim_second'] / ours['wall_per_sim_second']:.3f}")
 
 
