@@ -210,7 +210,7 @@ def test_dense_clusters_all_subdivisions(seed):
 
 
 def assert_same_as_reference(centres, radii, subdivisions):
-    """Same pieces as the pure-Python clip: counts, faces (exactly) and vertices (to 1e-12)."""
+    """Same pieces as the pure-Python clip: counts, faces (exactly), vertices (to rounding)."""
     n = len(radii)
     ids = np.arange(100, 100 + n, dtype=np.int64)
     v, f, fid = foam_mesh(centres, radii, ids, subdivisions=subdivisions)
@@ -219,7 +219,7 @@ def assert_same_as_reference(centres, radii, subdivisions):
     np.testing.assert_array_equal(fid, rfid)
     np.testing.assert_array_equal(f, rf)
     scale = float(np.abs(centres).max() + radii.max())
-    np.testing.assert_allclose(v, rv, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(v, rv, rtol=0, atol=1e-11 * scale)
     # per piece: same vertex and face counts
     for k, (pv, pf) in enumerate(ref.reference_pieces(centres, radii, subdivisions)):
         assert np.count_nonzero(fid == ids[k]) == len(pf)

@@ -52,6 +52,7 @@ Limits:
 from __future__ import annotations
 
 import itertools
+import os
 from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
@@ -278,20 +279,26 @@ def foam_mesh(
 
     if len(bounds) == 1:
         return chunk(0, n)
-    with ThreadPoolExecutor(min(threads, len(bounds))) as pool:
-        parts = list(pool.map(lambda lh: chunk(*lh), bounds))
-        voff = np.cumsum([0] + [len(p[0]) for p in parts])
-        foff = np.cumsum([0] + [len(p[1]) for p in parts])
-        vertices = np.empty((int(voff[-1]), 3), dtype=np.float64)
-        faces = np.empty((int(foff[-1]), 3), dtype=np.int64)
-        face_id = np.empty(int(foff[-1]), dtype=np.int64)
-        jobs = [
-            pool.submit(_k.place, *p, int(vo), int(fo), vertices, faces, face_id)
-            for p, vo, fo in zip(parts, voff[:-1], foff[:-1], strict=True)
-        ]
-        for job in jobs:
-            job.result()
+    pool = _pool(threads, os.getpid())
+    parts = list(pool.map(lambda lh: chunk(*lh), bounds))
+    voff = np.cumsum([0] + [len(p[0]) for p in parts])
+    foff = np.cumsum([0] + [len(p[1]) for p in parts])
+    vertices = np.empty((int(voff[-1]), 3), dtype=np.float64)
+    faces = np.empty((int(foff[-1]), 3), dtype=np.int64)
+    face_id = np.empty(int(foff[-1]), dtype=np.int64)
+    jobs = [
+        pool.submit(_k.place, *p, int(vo), int(fo), vertices, faces, face_id)
+        for p, vo, fo in zip(parts, voff[:-1], foff[:-1], strict=True)
+    ]
+    for job in jobs:
+        job.result()
     return vertices, faces, face_id
+
+
+@lru_cache(maxsize=4)
+def _pool(threads: int, pid: int) -> ThreadPoolExecutor:
+    """A kept pool of ``threads`` workers for process ``pid`` (a forked child makes its own)."""
+    return ThreadPoolExecutor(threads, thread_name_prefix="vfbubbles-foam")
 
 
 def _mesh_range(
