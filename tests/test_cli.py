@@ -302,6 +302,26 @@ def test_synthetic_bubbles_render(tmp_path):
     for png in [*(out / "frames").glob("*.png"), out / "stats.png"]:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "video.mp4").read_bytes()[4:8] == b"ftyp"
+    for folder in ("surfaces", "foam"):
+        assert sorted(p.name for p in (out / folder).glob("*.ply")) == ply_names(out)
+    assert (out / "scene.usdc").is_file()
+
+
+def test_render_camera_options(tmp_path, capsys):
+    flow, out = tmp_path / "flow.zarr", tmp_path / "out"
+    assert main(["synthetic", str(flow), "--frames", "1", "-q"]) == 0
+    args = ["bubbles", str(flow), "--out", str(out), "-q", "--no-foam", "--no-usd"]
+    assert main(args) == 0
+    assert not (out / "foam").exists() and not (out / "scene.usdc").exists()
+    cam = ["--position", "0.5,-0.6,0.5", "--focal-point", "0.1,0.1,0.5", "--view-up", "0,0,1"]
+    assert main(["render", str(out), "-q", "--size", "320x200", *cam]) == 0
+    import imageio.v3 as iio
+
+    assert iio.imread(out / "frames" / "frame_000000.png").shape[:2] == (200, 320)
+    assert main(["render", str(out), "-q", "--position", "1,2"]) == 2
+    assert "--position '1,2': expected three numbers" in capsys.readouterr().err
+    assert main(["render", str(out), "-q", "--size", "big"]) == 2
+    assert main(["render", str(tmp_path / "nothing"), "-q"]) == 2
 
 
 def test_demo_end_to_end(tmp_path):

@@ -178,16 +178,26 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--quality", choices=["preview", "full"], default="preview",
                     help="show frame counts at this quality (default preview)")  # fmt: skip
 
-    r = sub.add_parser("render", parents=[verbosity], help="draw the frames of a bubbles output, its video and stats plot",
-                       description="Preview pictures (matplotlib, headless): OUT/frames/frame_NNNNNN.png, "
-                       "OUT/video.mp4 and OUT/stats.png.")  # fmt: skip
-    r.add_argument("out", type=Path, help="a folder written by 'vfbubbles bubbles'")
+    r = sub.add_parser("render", parents=[verbosity], help="draw the frames of a run, its video and stats plot",
+                       description="Pictures with pyvista (headless EGL): translucent liquid surface, bubbles as spheres "
+                       "coloured by kind, foam, obstacles. Writes OUT/frames/frame_NNNNNN.png, OUT/video.mp4 and "
+                       "OUT/stats.png. The camera is the scene's (saved by 'simulate') or an automatic 3/4 view; "
+                       "the options below override it.")  # fmt: skip
+    r.add_argument("out", type=Path, help="a folder written by 'vfbubbles bubbles' or 'simulate'")
     r.add_argument("--fps", type=float, default=25.0, help="video frames per second (default 25)")
+    r.add_argument("--up", choices=["x", "y", "z"],
+                   help="vertical axis (default: the scene's, else the domain's longest side)")  # fmt: skip
+    for name, what in (("position", "camera position"), ("focal-point", "point looked at"),
+                       ("view-up", "direction that is up in the picture")):  # fmt: skip
+        r.add_argument(f"--{name}", metavar="X,Y,Z", help=f"{what}, m")
+    r.add_argument("--zoom", type=float, help="zoom factor on the camera (default 1)")
     r.add_argument(
-        "--up",
-        choices=["x", "y", "z"],
-        help="vertical axis of the side view (default: the domain's longest side)",
+        "--size",
+        default="1280x720",
+        metavar="WxH",
+        help="picture size in pixels (default 1280x720)",
     )
+    r.add_argument("--force", action="store_true", help="redraw pictures that are up to date")
     return top
 
 
@@ -319,28 +329,46 @@ def cmd_synthetic(args) -> int:
     return 0
 
 
+def _triple(text: str, option: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3:
+        raise ValueError(f"--{option} {text!r}: expected three numbers X,Y,Z (m)")
+    return values
+
+
 def cmd_render(args) -> int:
-    from .preview import render_preview
-
-    paths = render_preview(
-        args.out, _grid_of_run(args.out), fps=args.fps, progress=not args.quiet, up=args.up
-    )
-    log.info("wrote %d pictures to %s/frames/, %s and %s", len(paths["frames"]), args.out,
-             paths["video"], paths["stats_plot"])  # fmt: skip
-    return 0
-
-
-def _grid_of_run(out: Path):
-    """The grid of the source a bubbles output was made from, when that source is still there."""
     import json
 
-    from .cache import FrameCache, is_cache
+    from .scene_run import RENDER_JSON, render_outputs
 
+    saved = args.out / RENDER_JSON
+    camera = json.loads(saved.read_text()) if saved.exists() else {}
+    for name in ("position", "focal_point", "view_up"):
+        text = getattr(args, name)
+        if text is not None:
+            camera[name] = _triple(text, name.replace("_", "-"))
+    if args.zoom is not None:
+        camera["zoom"] = args.zoom
+    if args.up is not None:
+        camera["up"] = args.up
     try:
-        source = json.loads((out / "run.json").read_text())["source"]
-    except (OSError, ValueError, KeyError):
-        return None
-    return FrameCache.open(source).grid if is_cache(source) else None
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--size {args.size!r}: expected WIDTHxHEIGHT in pixels") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise ValueError(f"--size {args.size}: expected 16 to 8192 pixels each way")
+    if not (args.out / "bubbles").is_dir():
+        raise FileNotFoundError(f"{args.out}: no bubbles/ folder; run 'vfbubbles bubbles' first")
+    bar = _Progress(not args.quiet, "pictures")
+    try:
+        paths = render_outputs(args.out, camera, args.fps, (w, h), args.force, bar)
+    finally:
+        bar.close()
+    log.info("wrote %s/, %s and %s", paths["frames"], paths["video"], paths["stats_plot"])
+    return 0
 
 
 _STAGE_LABEL = {"simulate": ("primary simulation", "frame"), "bubbles": ("bubbles", "frame"),

@@ -13,6 +13,7 @@ run where it stopped):
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from collections.abc import Callable
@@ -20,8 +21,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .scene import Outputs, Scene, SolverKind
+from .writers import atomic_write_bytes
 
 log = logging.getLogger("vfbubbles")
+
+#: The camera of a scene run, kept for ``vfbubbles render``.
+RENDER_JSON = "render.json"
 
 #: Stages of a run, in order.
 STAGES = ("simulate", "bubbles", "surfaces", "foam", "usd", "render")
@@ -132,8 +137,9 @@ def run_scene(
     summary.written.update(written)
     if not pictures:
         return summary
+    atomic_write_bytes(out / RENDER_JSON, json.dumps(scene.render, indent=2).encode())
     written = _stage("render", progress, summary.seconds,
-                     lambda bar: render_outputs(out, scene, cache, bar))  # fmt: skip
+                     lambda bar: render_outputs(out, scene.render, scene.fps, progress=bar))  # fmt: skip
     summary.written.update(written)
     return summary
 
@@ -188,23 +194,41 @@ def timed_outputs(
     return written
 
 
-def render_outputs(out: Path, scene: Scene | None, cache, progress: Progress | None = None) -> dict:
-    """Frames, video and statistics plot of a run folder; returns the paths written."""
-    from .preview import plot_stats, write_video
-    from .render import camera_from_dict, render_frames
+def render_outputs(
+    out: Path,
+    camera: dict | None = None,
+    fps: float = 25.0,
+    size: tuple[int, int] = (1280, 720),
+    force: bool = False,
+    progress: Progress | None = None,
+) -> dict:
+    """Frames (pyvista), video and statistics plot of a run folder.
 
-    cam_table = dict(scene.render) if scene is not None else {}
-    up = cam_table.pop("up", None)
-    camera = camera_from_dict(cam_table, f"{scene.path}: render") if scene else None
-    solid = None
-    if cache.grid is not None and cache.kind == "grid":
-        solid = cache.frame(int(cache.indices[0])).cell_solid
-    obstacles = (cache.grid, solid) if solid is not None and solid.any() else None
-    frames = render_frames(out, camera=camera, up=up, obstacles=obstacles, progress=progress)
-    fps = scene.fps if scene is not None else 25.0
-    return {
-        "frames": out / "frames",
-        "video": write_video(out, fps=fps),
-        "stats_plot": plot_stats(out),
-        "n_frames": len(frames),
-    }
+    Args:
+        out: The run folder (``bubbles/`` written; ``surfaces/``, ``foam/`` drawn when there).
+        camera: A ``[render]`` table (``render.camera_from_dict`` keys, ``up`` included); None
+            for the one saved by ``run_scene`` in ``OUT/render.json``, else automatic.
+        fps: Video frames per second.
+        size: Picture width and height, pixels.
+        force: Redraw pictures that are newer than their inputs.
+        progress: ``(done, total)`` callback of the frames.
+
+    Returns:
+        ``frames``, ``video``, ``stats_plot`` paths.
+    """
+    import json
+
+    from .preview import plot_stats, write_video
+    from .render import camera_from_dict, obstacles_of_run, render_frames
+
+    out = Path(out)
+    saved = out / RENDER_JSON
+    if camera is None and saved.exists():
+        camera = json.loads(saved.read_text())
+    table = dict(camera or {})
+    up = table.pop("up", None)
+    cam = camera_from_dict(table, f"{out}: render")
+    render_frames(out, camera=cam, up=up, size=size, obstacles=obstacles_of_run(out),
+                  progress=progress, force=force)  # fmt: skip
+    return {"frames": out / "frames", "video": write_video(out, fps=fps),
+            "stats_plot": plot_stats(out)}  # fmt: skip
