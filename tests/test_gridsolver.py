@@ -100,8 +100,8 @@ def test_scene_files_build_params(name):
     preview = _deep_merge(scene, scene.get("preview", {}))
     params_from_dict(preview["solver"], f"{name}.toml [preview]")
     if name == "pipe":
-        assert params.domain.cells == (100, 20, 20)
-        assert params.inlets[0].face == "x-" and params.inlets[0].gas_fraction == 0.3
+        assert params.domain.cells == (20, 20, 100)
+        assert params.inlets[0].face == "z-" and params.inlets[0].gas_fraction == 0.3
         assert params.obstacles
 
 
