@@ -42,9 +42,11 @@ Limits:
   icosphere's faceting and a plane that cuts the sphere only within a facet's sag is missed;
 - a bubble whose power cell misses its own icosphere (e.g. a small bubble deep inside a big one)
   gives no faces; bubbles with the same centre and radius are not separated (both stay whole);
-- the cost is ``O(neighbours * faces)`` per bubble: about 20-30 ms per 1,000 bubbles of a random
-  foam at 2 subdivisions (about 1.8 neighbours each) on two cores (``benchmarks/foam_mesh.py``);
-  the first call compiles the kernels (cached on disk);
+- the cost is ``O(neighbours * faces)`` per bubble: about 15 us of CPU per bubble of a random
+  foam at 2 subdivisions (about 1.8 neighbours each; 8 us of clipping, the rest writing and
+  gathering the 15 kB of output per bubble), i.e. 2,000 bubbles in 20-60 ms and 20,000 in
+  0.2-0.5 s on two (shared) cores (``benchmarks/foam_mesh.py``); the first call in a process
+  loads the compiled kernels from Numba's disk cache (about 0.3 s; 20 s when it must compile);
 - the kernels find the cut's boundary among the half-edges between vertices on the plane, which
   holds for the closed inputs every clip makes (the reference looks at all half-edges).
 """

@@ -2,7 +2,8 @@
 
 Plain arrays in, plain arrays out. The clip is the same as the readable reference
 ``vfbubbles.foam.clip_mesh_by_plane``, step by step and in the same order, so the kernels give the
-same pieces (same vertices in the same order, same faces): ``tests/test_foam.py`` compares them.
+same pieces (same faces, same vertices in the same order up to rounding: the plane values are
+summed in another order than NumPy's ``@``): ``tests/test_foam.py`` compares them.
 
 A bubble's working mesh lives in a workspace (:func:`workspace`): vertices ``V (cv, 3)``, two face
 arrays ``F, T (cf, 3)`` (a clip reads one and writes the other), the split and cap vertices of one
