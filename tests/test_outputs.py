@@ -94,3 +94,37 @@ def test_particle_surfaces_have_the_gas_pocket_as_a_cavity(tmp_path):
     assert n_comp == 2 and volumes[0] < 0 < volumes[1]  # the pocket is an inner, inverted shell
     pocket = (alpha_g == 1.0).sum() * dx**3
     assert abs(-volumes[0] - pocket) < 0.3 * pocket
+
+
+def _bubbles(x, r, ids):
+    x = np.asarray(x, float)
+    n = len(x)
+    return {"id": np.asarray(ids), "x": x, "v": np.zeros((n, 3)),
+            "volume": 4 / 3 * np.pi * np.asarray(r, float) ** 3,
+            "kind": np.zeros(n, np.uint8), "birth": np.zeros(n)}  # fmt: skip
+
+
+def test_foam_is_the_bubbles_in_contact_at_the_free_surface(swirl, tmp_path):
+    from vfbubbles.outputs import write_foam
+    from vfbubbles.writers import write_bubbles_ply
+
+    grid = swirl.grid
+    top = grid.origin[2] + 0.9 * (grid.upper[2] - grid.origin[2])  # the swirl's free surface
+    r = 0.002
+    x = [[0.10, 0.10, top - 0.004], [0.10, 0.1035, top - 0.004],  # touching, at the surface
+         [0.10, 0.10, 0.5], [0.10, 0.1035, 0.5],  # touching, deep in the liquid
+         [0.0021, 0.10, 0.6], [0.0021, 0.1035, 0.6],  # touching, at a wall, deep
+         [0.05, 0.05, top - 0.004]]  # alone at the surface  # fmt: skip
+    ids = [10, 11, 20, 21, 30, 31, 40]
+    out = tmp_path / "run"
+    write_bubbles_ply(out / "bubbles" / frame_name(0, "ply"), _bubbles(x, [r] * 7, ids), 0.0)
+    write_surfaces(out, swirl, [0])
+    (path,) = write_foam(out, swirl, [0], depth=0.02)
+    v, f, fields = read_mesh_ply(path)
+    assert set(np.unique(fields["bubble_id"])) == {10, 11}
+    for b in (10, 11):  # each piece closed: a sphere cut by the membrane
+        assert is_closed_manifold(f[fields["bubble_id"] == b])
+    # without surfaces every bubble in contact is foam
+    (out / "surfaces" / frame_name(0, "ply")).unlink()
+    (path,) = write_foam(out, swirl, [0])
+    assert set(np.unique(read_mesh_ply(path)[2]["bubble_id"])) == {10, 11, 20, 21, 30, 31}

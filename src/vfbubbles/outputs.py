@@ -104,8 +104,41 @@ def foam_depth_default(radii: np.ndarray) -> float:
     return 8.0 * float(np.median(radii)) if len(radii) else 0.0
 
 
+def free_surface_vertices(vertices: np.ndarray, cache, index: int) -> np.ndarray:
+    """The vertices of a liquid surface that are free surface: not on a wall or an obstacle.
+
+    The closed liquid mesh also runs along the domain walls and the obstacles the liquid
+    touches; foam forms only where liquid meets gas. With a grid, vertices within 3/4 of a cell
+    of the domain boundary or of a solid cell are dropped; without one, all are kept.
+
+    Args:
+        vertices: Surface vertices, shape (m, 3), m.
+        cache: The frame source (its ``grid``; grid frames' ``cell_solid``).
+        index: The frame index.
+
+    Returns:
+        The free-surface vertices, shape (m', 3), m.
+    """
+    grid = getattr(cache, "grid", None)
+    if grid is None or len(vertices) == 0:
+        return vertices
+    margin = 0.75 * grid.cell_size
+    inside = np.all((vertices > grid.origin + margin) & (vertices < grid.upper - margin), axis=1)
+    frame = cache.frame(index) if cache.kind == "grid" else None
+    solid = None if frame is None else frame.cell_solid
+    if solid is not None and solid.any():
+        from scipy.ndimage import binary_dilation
+
+        near = binary_dilation(solid, np.ones((3, 3, 3), bool))
+        cell = np.floor((vertices - grid.origin) / grid.cell_size).astype(np.int64)
+        cell = np.clip(cell, 0, np.asarray(grid.shape) - 1)
+        inside &= ~near[cell[:, 0], cell[:, 1], cell[:, 2]]
+    return vertices[inside]
+
+
 def write_foam(
     out: str | Path,
+    cache,
     indices: Sequence[int],
     depth: float | None = None,
     subdivisions: int = 1,
@@ -115,10 +148,12 @@ def write_foam(
     """Write ``OUT/foam/frame_NNNNNN.ply`` from the bubble files of the given frames.
 
     The foam of a frame is every bubble that touches another and lies within ``depth`` of the
-    frame's liquid surface (``OUT/surfaces/``; without surfaces, every bubble in contact).
+    frame's free liquid surface (``OUT/surfaces/`` less walls and obstacles, see
+    :func:`free_surface_vertices`; without surfaces, every bubble in contact).
 
     Args:
         out: Output folder holding ``bubbles/`` (and ``surfaces/``).
+        cache: The frame source the bubbles were made from.
         indices: Frame indices.
         depth: Foam layer depth below the surface, m; None for :func:`foam_depth_default`.
         subdivisions: Icosphere subdivisions per bubble (1: 80 triangles, 2: 320).
@@ -142,7 +177,9 @@ def write_foam(
             x = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
             r = cols["radius"].astype(np.float64)
             surface = out / SURFACES / frame_name(i, "ply")
-            sv = read_mesh_ply(surface)[0] if surface.exists() else None
+            sv = None
+            if surface.exists():
+                sv = free_surface_vertices(read_mesh_ply(surface)[0], cache, i)
             d = foam_depth_default(r) if depth is None else depth
             pick = foam_selection(x, r, sv, d if sv is not None else None)
             v, f, owner = foam_mesh(x[pick], r[pick], cols["id"][pick].astype(np.int64),

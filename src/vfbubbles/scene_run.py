@@ -186,7 +186,7 @@ def timed_outputs(
                                                    theta2, resume, bar))  # fmt: skip
         written["surfaces"] = out / "surfaces"
     if outputs.foam:
-        run("foam", lambda bar: write_foam(out, indices, resume=resume, progress=bar))
+        run("foam", lambda bar: write_foam(out, cache, indices, resume=resume, progress=bar))
         written["foam"] = out / "foam"
     if outputs.usd:
         written["usd"] = run("usd", lambda bar: write_usd(out, fps=fps, up_axis=up.upper(),
