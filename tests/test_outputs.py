@@ -29,7 +29,7 @@ def test_mesh_ply_round_trip_with_face_fields(tmp_path):
 def test_mesh_ply_empty_and_bad_fields(tmp_path):
     path = tmp_path / "e.ply"
     write_mesh_ply(path, np.zeros((0, 3)), np.zeros((0, 3), dtype=int))
-    v, f, fields = read_mesh_ply(path)
+    _, f, fields = read_mesh_ply(path)
     assert v.shape == (0, 3) and f.shape == (0, 3) and fields == {}
     with pytest.raises(ValueError, match="bubble_id"):
         write_mesh_ply(path, np.zeros((3, 3)), [[0, 1, 2]], face_fields={"bubble_id": [1, 2]})
@@ -120,7 +120,7 @@ def test_foam_is_the_bubbles_in_contact_at_the_free_surface(swirl, tmp_path):
     write_bubbles_ply(out / "bubbles" / frame_name(0, "ply"), _bubbles(x, [r] * 7, ids), 0.0)
     write_surfaces(out, swirl, [0])
     (path,) = write_foam(out, swirl, [0], depth=0.02)
-    v, f, fields = read_mesh_ply(path)
+    _, f, fields = read_mesh_ply(path)
     assert set(np.unique(fields["bubble_id"])) == {10, 11}
     for b in (10, 11):  # each piece closed: a sphere cut by the membrane
         assert is_closed_manifold(f[fields["bubble_id"] == b])
