@@ -29,7 +29,7 @@ def test_mesh_ply_round_trip_with_face_fields(tmp_path):
 def test_mesh_ply_empty_and_bad_fields(tmp_path):
     path = tmp_path / "e.ply"
     write_mesh_ply(path, np.zeros((0, 3)), np.zeros((0, 3), dtype=int))
-    _, f, fields = read_mesh_ply(path)
+    v, f, fields = read_mesh_ply(path)
     assert v.shape == (0, 3) and f.shape == (0, 3) and fields == {}
     with pytest.raises(ValueError, match="bubble_id"):
         write_mesh_ply(path, np.zeros((3, 3)), [[0, 1, 2]], face_fields={"bubble_id": [1, 2]})
