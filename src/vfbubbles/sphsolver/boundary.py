@@ -2,8 +2,8 @@
 
 Boundary particles sit on the fluid lattice (spacing ``2 r``) continued beyond the fluid, in as
 many layers as the kernel support needs, so that a fluid particle at a wall has a full kernel
-support; their volumes ``psi_b = 1 / sum_b' W_bb'`` (``kernels.boundary_volumes``) make a
-boundary of any sampling density count as the volume it covers.
+support; each then stands for the lattice volume, like a fluid particle (the solver sets
+``psi_b`` so; Akinci's ``psi_b = 1 / sum_b' W_bb'`` is meant for a single surface layer).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def _lattice(lo: np.ndarray, hi: np.ndarray, s: float) -> np.ndarray:
 
 def layers(params: SphParams) -> int:
     """Number of boundary layers: enough to cover the kernel support, ``ceil(h / (2 r))``."""
-    return int(math.ceil(params.support / params.spacing - 1e-9))
+    return math.ceil(params.support / params.spacing - 1e-9)
 
 
 def wall_particles(params: SphParams) -> np.ndarray:

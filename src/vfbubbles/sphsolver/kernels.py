@@ -1,7 +1,9 @@
 """Numba kernels of the mixture-model SPH solver, on plain arrays (inputs before outputs).
 
-Notation: fluid particles i, j with the common volume ``V0`` (m^3), boundary particles b with
-volumes ``psi_b`` (Akinci et al. 2012, ``psi_b = 1 / sum_b' W_bb'``), kernel ``W`` of support ``h``
+Notation: fluid particles i, j with the common kernel volume ``V0`` (m^3: the particle volume
+divided by the lattice's kernel sum, so that sums are 1 on the initial lattice), boundary
+particles b with volumes ``psi_b`` (Akinci et al. 2012; they sample the solid on the fluid's
+lattice, so ``psi_b = V0``), kernel ``W`` of support ``h``
 (``vfbubbles.sph``), ``grad_i W_ij = grad W(x_i - x_j)``. Neighbour lists are CSR arrays
 (``offsets``, ``nbr``) from :func:`build_neighbours`, holding every particle within ``h + skin``
 (self included); kernels test ``r < h`` themselves.
@@ -38,20 +40,6 @@ def build_neighbours(queries, r, origin, cs, dims, cell_start, order, pts):
     nbr = np.empty(offsets[nq], np.int64)
     radius_fill(queries, r, origin, cs, dims, cell_start, order, pts, offsets, nbr)
     return offsets, nbr
-
-
-@njit(cache=True, parallel=True)
-def boundary_volumes(kind, h, boundary_x, offsets, nbr, out):
-    """Akinci et al. (2012) Eq. 4: ``psi_b = 1 / sum_b' W(x_b - x_b', h)``, m^3."""
-    for b in prange(boundary_x.shape[0]):
-        s = 0.0
-        for k in range(offsets[b], offsets[b + 1]):
-            c = nbr[k]
-            dx = boundary_x[b, 0] - boundary_x[c, 0]
-            dy = boundary_x[b, 1] - boundary_x[c, 1]
-            dz = boundary_x[b, 2] - boundary_x[c, 2]
-            s += kernel_w(kind, math.sqrt(dx * dx + dy * dy + dz * dz), h)
-        out[b] = 1.0 / s
 
 
 @njit(cache=True, parallel=True)
@@ -128,10 +116,11 @@ def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_n, 
     Forces on the particle's mass ``V0 rho0_i`` (weight ``V0 rho0_i g``) accelerate its inertial
     mass ``V0 rhobar_i`` (:func:`density_pressure`); for one phase ``rhobar = rho0``.
 
-    Pressure (Solenthaler and Pajarola 2008, Eq. 8, in relative number densities; Akinci et al.
-    2012, Eq. 10, for the boundary):
+    Pressure (Solenthaler and Pajarola 2008, Eq. 8, in relative number densities; boundary
+    particles as in Akinci et al. 2012, Eq. 10, with the pressure extrapolated into the wall
+    hydrostatically, ``p_b = max(p_i + rhobar_i g . (x_b - x_i), 0)``, Adami et al. 2012):
     ``a_i^p = -(1 / rhobar_i) [V0 sum_j (p_i / n_i^2 + p_j / n_j^2) grad_i W_ij
-    + sum_b psi_b p_i / n_i^2 grad_i W_ib]``, pairwise antisymmetric in the forces
+    + sum_b psi_b (p_i + p_b) / n_i^2 grad_i W_ib]``, pairwise antisymmetric in the forces
     ``m_i a_i = V0 rho0_i a_i``, so momentum is conserved between fluid particles.
 
     Viscosity (Monaghan 2005 / the "standard" viscosity of SPlisHSPlasH, kinematic ``nu``):
@@ -173,6 +162,7 @@ def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_n, 
         ab0 = 0.0
         ab1 = 0.0
         ab2 = 0.0
+        rhobar = particle_inertia[i]
         for k in range(boffsets[i], boffsets[i + 1]):
             b = bnbr[k]
             dx = xi0 - boundary_x[b, 0]
@@ -182,16 +172,20 @@ def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_n, 
             if r2 >= h * h or r2 == 0.0:
                 continue
             r = math.sqrt(r2)
-            f = boundary_volume[b] * kernel_dw(kind, r, h) / r
+            # boundary pressure: the fluid's, extrapolated hydrostatically (Adami et al. 2012)
+            pb = max(
+                pi_ * ni * ni - rhobar * (gravity[0] * dx + gravity[1] * dy + gravity[2] * dz), 0.0
+            )
+            f = boundary_volume[b] * (pi_ + pb / (ni * ni)) * kernel_dw(kind, r, h) / r
             ab0 += f * dx
             ab1 += f * dy
             ab2 += f * dz
         inv_rho = 1.0 / particle_inertia[i]
         gw = particle_rest_density[i] * inv_rho
         cv = 10.0 * nu * v0
-        particle_a[i, 0] = gw * gravity[0] - inv_rho * (v0 * ap0 + pi_ * ab0) + cv * av0
-        particle_a[i, 1] = gw * gravity[1] - inv_rho * (v0 * ap1 + pi_ * ab1) + cv * av1
-        particle_a[i, 2] = gw * gravity[2] - inv_rho * (v0 * ap2 + pi_ * ab2) + cv * av2
+        particle_a[i, 0] = gw * gravity[0] - inv_rho * (v0 * ap0 + ab0) + cv * av0
+        particle_a[i, 1] = gw * gravity[1] - inv_rho * (v0 * ap1 + ab1) + cv * av1
+        particle_a[i, 2] = gw * gravity[2] - inv_rho * (v0 * ap2 + ab2) + cv * av2
 
 
 @njit(cache=True)

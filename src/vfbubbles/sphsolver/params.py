@@ -315,7 +315,8 @@ def _convert(where: str, key: str, tp: Any, value: Any) -> Any:
         if len(value) != len(args):
             raise _fail(where, key, value, f"a list of {len(args)} numbers")
         return tuple(
-            _convert(where, f"{key}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value))
+            _convert(where, f"{key}[{i}]", a, v)
+            for i, (a, v) in enumerate(zip(args, value, strict=True))
         )
     if tp is float:
         if not _is_number(value):
@@ -389,14 +390,14 @@ def validate(p: SphParams, where: str = "SphParams") -> None:
     if ph.gas not in ph.names:
         raise _fail(where, "phases.gas", ph.gas, f"one of {list(ph.names)}")
     dom = p.domain
-    if any(h <= lo for lo, h in zip(dom.lo, dom.hi)):
+    if any(h <= lo for lo, h in zip(dom.lo, dom.hi, strict=True)):
         raise _fail(where, "domain.hi", list(dom.hi), f"each coordinate > domain.lo {list(dom.lo)}")
     for w in dom.walls:
         if w not in WALLS:
             raise _fail(where, "domain.walls", list(dom.walls), f"names from {list(WALLS)}")
     for i, b in enumerate(p.fluid_blocks):
         key = f"fluid_blocks[{i}]"
-        if any(h <= lo for lo, h in zip(b.lo, b.hi)):
+        if any(h <= lo for lo, h in zip(b.lo, b.hi, strict=True)):
             raise _fail(where, f"{key}.hi", list(b.hi), f"each coordinate > lo {list(b.lo)}")
         if (
             len(b.alpha) != k
@@ -406,7 +407,7 @@ def validate(p: SphParams, where: str = "SphParams") -> None:
             raise _fail(where, f"{key}.alpha", list(b.alpha),
                         f"{k} fractions in [0, 1] summing to 1 (phases {list(ph.names)})")  # fmt: skip
     for i, s in enumerate(p.solids):
-        if any(h <= lo for lo, h in zip(s.lo, s.hi)):
+        if any(h <= lo for lo, h in zip(s.lo, s.hi, strict=True)):
             raise _fail(where, f"solids[{i}].hi", list(s.hi), f"each coordinate > lo {list(s.lo)}")
     for i, n in enumerate(p.nozzles):
         if math.sqrt(sum(c * c for c in n.direction)) == 0:

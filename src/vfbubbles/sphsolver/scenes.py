@@ -6,7 +6,7 @@ import math
 from importlib import resources
 from pathlib import Path
 
-from .params import DomainParams, FluidBlock, PhaseParams, SphParams
+from .params import DomainParams, EscapeParams, FluidBlock, PhaseParams, SphParams
 
 #: Scenes of the built-in SPH solver shipped in ``vfbubbles/scenes``.
 SCENES = ("soap", "reaction", "dambreak")
@@ -17,6 +17,10 @@ def scene_path(name: str) -> Path:
     if name not in SCENES:
         raise ValueError(f"scene {name!r}: expected one of {list(SCENES)}")
     return Path(str(resources.files("vfbubbles") / "scenes" / f"{name}.toml"))
+
+
+def _round3(*v: float) -> tuple[float, float, float]:
+    return tuple(round(x, 10) for x in v)  # type: ignore[return-value]
 
 
 def dambreak_params(particle_radius: float = 0.0125) -> SphParams:
@@ -30,7 +34,7 @@ def dambreak_params(particle_radius: float = 0.0125) -> SphParams:
     with particle centres at least one radius inside it (39^3 = 59,319 particles at radius
     0.0125 m, its spacing 2r); the block here is shrunk by one radius on each side to give the
     same count. The air phase is present only so that the cache has a gas phase; it holds no
-    volume. Sound speed ``10 sqrt(2 g H)`` with the column height H.
+    volume; no gas escapes. Sound speed ``10 sqrt(2 g H)`` (44.3 m/s) with the column height H.
     """
     r = float(particle_radius)
     height = 1.0
@@ -42,14 +46,15 @@ def dambreak_params(particle_radius: float = 0.0125) -> SphParams:
         domain=DomainParams(lo=(-2.0, 0.0, -0.75), hi=(2.0, 3.0, 0.75)),
         fluid_blocks=(
             FluidBlock(
-                lo=(-1.95 + r, 0.05 + r, -0.5 + r),
-                hi=(-0.95 - r, 1.05 - r, 0.5 - r),
+                lo=_round3(-1.95 + r, 0.05 + r, -0.5 + r),
+                hi=_round3(-0.95 - r, 1.05 - r, 0.5 - r),
                 alpha=(1.0, 0.0),
             ),
-        ),  # fmt: skip
+        ),
         viscosity=0.01,
         gravity=(0.0, -9.81, 0.0),
-        sound_speed=10.0 * math.sqrt(2 * 9.81 * height),
+        sound_speed=round(10.0 * math.sqrt(2 * 9.81 * height), 1),
+        escape=EscapeParams(enabled=False),
         cfl=0.4,
         max_dt=0.005,
     )

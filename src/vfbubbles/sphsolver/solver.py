@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from .. import sph
@@ -39,7 +40,22 @@ SKIN = 0.15
 #: Random candidate points per emitted particle, and the smallest gap to other particles at which
 #: a nozzle emits (a fraction of the spacing 2r; the pressure then makes room).
 EMIT_CANDIDATES = 16
+#: Fewer fluid particles than this run the kernels on one thread.
+PARALLEL_MIN = 4000
 EMIT_MIN_GAP = 0.5
+
+
+def lattice_number_density(kind: int, spacing: float, h: float, volume: float) -> float:
+    """``V0 sum_j W(x_i - x_j)`` over a cubic lattice of the given spacing (the rest value).
+
+    Kernel sums are divided by it, so a particle inside the initial lattice has the relative
+    number density 1 exactly (the lattice error of the kernel, a few per cent at ``h = 2``
+    spacings, does not become a rest pressure).
+    """
+    m = math.ceil(h / spacing) + 1
+    g = np.arange(-m, m + 1) * spacing
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    return float(volume * sph.kernel(np.linalg.norm(x, axis=1), h, kind).sum())
 
 
 class SphSolver:
@@ -70,6 +86,7 @@ class SphSolver:
         self.kind = sph.kernel_code(p.kernel)
         self.h = p.support
         self.v0 = p.particle_volume
+        self.vk = self.v0 / lattice_number_density(self.kind, p.spacing, self.h, self.v0)
         self.phase_density = np.asarray(p.phases.rest_density, dtype=np.float64)
         self.ig = p.gas_index
         liquids = [k for k in range(len(p.phases.names)) if k != self.ig]
@@ -96,11 +113,11 @@ class SphSolver:
     def _init_boundary(self) -> None:
         p = self.params
         self.boundary_x = boundary_particles(p)
-        self.boundary_volume = np.empty(self.boundary_x.shape[0])
+        # boundary particles continue the fluid's lattice at least a support deep: each stands
+        # for the lattice volume, like a fluid particle
+        self.boundary_volume = np.full(self.boundary_x.shape[0], self.vk)
         if self.boundary_x.shape[0]:
             self.boundary_grid = sph.CellGrid.build(self.boundary_x, self.h * (1 + SKIN))
-            off, nbr = self._query(self.boundary_grid, self.boundary_x, self.h)
-            K.boundary_volumes(self.kind, self.h, self.boundary_x, off, nbr, self.boundary_volume)
         else:
             self.boundary_grid = None
 
@@ -237,9 +254,18 @@ class SphSolver:
 
     def step(self, dt_cap: float | None = None) -> float:
         """One adaptive time step, at most ``dt_cap`` s when given; returns dt, s."""
+        threads = numba.get_num_threads()
+        if self.n_particles < PARALLEL_MIN:  # thread start-up would cost more than it saves
+            numba.set_num_threads(1)
+        try:
+            return self._step(dt_cap)
+        finally:
+            numba.set_num_threads(threads)
+
+    def _step(self, dt_cap: float | None) -> float:
         p = self.params
         self._ensure_neighbours()
-        h, v0 = self.h, self.v0
+        h, v0 = self.h, self.vk
         if self.n_particles:
             K.density_pressure(self.kind, h, v0, self.particle_x, self.offsets, self.nbr,
                                self.boundary_x, self.boffsets, self.bnbr, self.boundary_volume,
@@ -272,15 +298,15 @@ class SphSolver:
 
     def _mixture(self, dt: float) -> None:
         d = self.params.drift
-        K.drift_velocities(self.kind, self.h, self.v0, d.tau, d.tau_pressure, d.max_speed,
+        K.drift_velocities(self.kind, self.h, self.vk, d.tau, d.tau_pressure, d.max_speed,
                            self.gravity, self.phase_density, self.particle_x, self.particle_alpha,
                            self.particle_rest_density, self.particle_n, self.particle_p,
                            self.particle_a, self.offsets, self.nbr,
                            self.particle_drift)  # fmt: skip
-        K.fraction_outflow(self.kind, self.h, self.v0, dt, d.diffusion, self.particle_x,
+        K.fraction_outflow(self.kind, self.h, self.vk, dt, d.diffusion, self.particle_x,
                            self.particle_alpha, self.particle_drift, self.offsets, self.nbr,
                            self.particle_limit)  # fmt: skip
-        K.fraction_update(self.kind, self.h, self.v0, dt, d.diffusion, self.particle_x,
+        K.fraction_update(self.kind, self.h, self.vk, dt, d.diffusion, self.particle_x,
                           self.particle_alpha, self.particle_drift, self.offsets, self.nbr,
                           self.particle_limit, self.particle_alpha_new)  # fmt: skip
         self.particle_alpha, self.particle_alpha_new = self.particle_alpha_new, self.particle_alpha

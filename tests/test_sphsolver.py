@@ -1,0 +1,319 @@
+"""The built-in mixture-model SPH solver: kernel moments, a tank at rest, conservation of every
+phase with sources and escape, bounded fractions, heavy-below-light separation, reactions,
+scene files, parameter validation, resume and the coupled-mode callback. Tiny particle counts."""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from vfbubbles import sph
+from vfbubbles.cache import FrameCache
+from vfbubbles.sphsolver import (
+    DomainParams,
+    DriftParams,
+    EscapeParams,
+    FluidBlock,
+    Nozzle,
+    PhaseParams,
+    Reaction,
+    SphParams,
+    SphSolver,
+    dambreak_params,
+    params_from_dict,
+    simulate_sph,
+)
+from vfbubbles.sphsolver import kernels as K
+from vfbubbles.sphsolver.scenes import SCENES, scene_path
+
+
+def deep_merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def tank(r=0.01, n=(8, 8, 8), top=1.6, phases=None, alpha=None, blocks=None, **kw) -> SphParams:
+    """A closed box of side ``2 r n`` filled with liquid to ``n[2]`` layers, ``top`` x as tall."""
+    s = 2 * r
+    hi = (n[0] * s, n[1] * s, n[2] * s)
+    phases = phases or PhaseParams(("water", "air"), (1000.0, 1.2), "air")
+    alpha = alpha or (1.0,) + (0.0,) * (len(phases.names) - 1)
+    blocks = blocks or (FluidBlock(lo=(0, 0, 0), hi=hi, alpha=alpha),)
+    depth = hi[2]
+    kw.setdefault(
+        "sound_speed", max(10 * math.sqrt(2 * 9.81 * depth), math.sqrt(200 * 9.81 * depth))
+    )
+    return SphParams(
+        phases=phases,
+        particle_radius=r,
+        domain=DomainParams(lo=(0, 0, 0), hi=(hi[0], hi[1], top * hi[2])),
+        fluid_blocks=blocks,
+        **kw,
+    )
+
+
+# -- kernels ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kernel", ["cubic", "wendland2"])
+def test_kernel_moments_on_the_solver_lattice(kernel):
+    # the solver's lattice: spacing 2r, support h = 4r (two spacings), V = (2r)^3
+    r = 0.01
+    s, h = 2 * r, 4 * r
+    g = np.arange(-4, 5) * s
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    rng = np.random.default_rng(0)
+    for xi in (np.zeros(3), rng.uniform(-0.5 * s, 0.5 * s, 3)):
+        d = x - xi  # x_j - x_i
+        w = sph.kernel(np.linalg.norm(d, axis=1), h, kernel)
+        grad_i = sph.kernel_gradient(-d, h, kernel)  # grad_i W_ij = grad W(x_i - x_j)
+        v = s**3
+        assert abs((w * v).sum() - 1.0) < 0.04  # lattice error at h = 2 spacings
+        np.testing.assert_allclose((d * w[:, None] * v).sum(0), 0.0, atol=0.02 * s)
+        m = v * np.einsum("ja,jb->ab", d, sph.kernel_gradient(d, h, kernel))
+        np.testing.assert_allclose(m, -np.eye(3), atol=0.05)
+        np.testing.assert_allclose(v * np.einsum("ja,jb->ab", d, grad_i), np.eye(3), atol=0.05)
+
+
+def test_number_density_is_one_inside_and_at_walls_of_a_filled_box():
+    p = tank(n=(8, 8, 8), top=1.0)
+    solver = SphSolver(p)
+    solver._ensure_neighbours()
+    solver.step(dt_cap=1e-9)
+    n = solver.particle_n
+    x = solver.particle_x
+    top = x[:, 2] > x[:, 2].max() - 1e-9
+    # number density of walls (Akinci volumes) and fluid: 1 within a few per cent, top too (closed)
+    assert np.abs(n[~top] - 1.0).max() < 1e-9
+    # the kernel volume is the particle volume over the lattice's kernel sum (a few per cent off)
+    assert abs(solver.vk / solver.v0 - 1) < 0.05
+
+
+# -- statics and dynamics -----------------------------------------------------------------------
+
+
+def test_tank_at_rest_stays_at_rest():
+    p = tank(n=(6, 6, 10), viscosity=0.01)
+    solver = SphSolver(p)
+    x0 = solver.frame().particle_x
+    solver.advance(0.5)
+    speed = np.linalg.norm(solver.particle_v, axis=1)
+    depth = solver.particle_x[:, 2].max() - solver.particle_x[:, 2]
+    inner = depth > 2 * p.spacing  # below the free-surface layers (kernel deficit there)
+    assert np.abs(solver.particle_n[inner] - 1.0).max() < 0.01
+    assert speed.max() < 0.05 * math.sqrt(9.81 * 10 * p.spacing)
+    x = solver.frame().particle_x
+    # the initial cubic lattice rearranges locally (a column may drop by a spacing), but the
+    # liquid as a whole stays put: its centre of mass moves less than half a spacing
+    assert np.abs(x.mean(0) - x0.mean(0)).max() < 0.5 * p.spacing
+    assert np.abs(x - x0).max() < 2 * p.spacing
+    # hydrostatic pressure at the bottom within 20 %
+    bottom = solver.particle_x[:, 2] < p.spacing
+    p_expected = 1000 * 9.81 * (10 * p.spacing - 0.5 * p.spacing)
+    assert abs(solver.particle_p[bottom].mean() / p_expected - 1) < 0.2
+
+
+def test_heavy_liquid_settles_below_light_one():
+    phases = PhaseParams(("heavy", "light", "air"), (2000.0, 1000.0, 1.2), "air")
+    p = tank(
+        n=(6, 6, 8),
+        phases=phases,
+        alpha=(0.5, 0.5, 0.0),
+        drift=DriftParams(tau=1e-4, diffusion=0.0, max_speed=1.0),
+        viscosity=0.01,
+    )
+    solver = SphSolver(p)
+    vol0 = solver.phase_volumes_m3()
+
+    def centroid(k):
+        a = solver.particle_alpha[:, k]
+        return (a * solver.particle_x[:, 2]).sum() / a.sum()
+
+    assert abs(centroid(0) - centroid(1)) < 1e-9
+    solver.advance(0.3)
+    # the heavy phase's centroid is now clearly below the light one's
+    assert centroid(0) < centroid(1) - 0.15 * 8 * p.spacing
+    z = solver.particle_x[:, 2]
+    low, high = z < np.quantile(z, 0.25), z > np.quantile(z, 0.75)
+    assert solver.particle_alpha[low, 0].mean() > 0.6 > 0.4 > solver.particle_alpha[high, 0].mean()
+    np.testing.assert_allclose(solver.phase_volumes_m3(), vol0, rtol=1e-12, atol=1e-18)
+    a = solver.particle_alpha
+    assert a.min() >= 0.0 and a.max() <= 1.0
+    np.testing.assert_allclose(a.sum(1), 1.0, atol=1e-12)
+
+
+def test_drift_velocities_point_gas_up_and_balance_volume():
+    phases = PhaseParams(("water", "air"), (1000.0, 1.2), "air")
+    alpha = np.array([[0.8, 0.2], [1.0, 0.0], [0.3, 0.7]])
+    rho = alpha @ np.array([1000.0, 1.2])
+    x = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])
+    drift = np.zeros((3, 2, 3))
+    off = np.array([0, 1, 2, 3])
+    nbr = np.array([0, 1, 2])
+    K.drift_velocities(0, 0.1, 1e-6, 1e-5, 0.0, 10.0, np.array([0, 0, -9.81]),
+                       np.asarray(phases.rest_density), x, alpha, rho, np.ones(3), np.zeros(3),
+                       np.zeros((3, 3)), off, nbr, drift)  # fmt: skip
+    assert drift[0, 1, 2] > 0 and drift[0, 0, 2] < 0  # gas up, water down
+    assert np.allclose(alpha[1][:, None] * drift[1], 0.0)  # a pure particle has no phase flux
+    np.testing.assert_allclose(np.einsum("ik,ikc->ic", alpha, drift), 0.0, atol=1e-15)
+    # slip of dilute gas in water ~ tau (rho_w - rho_g) g
+    assert abs(drift[0, 1, 2] - drift[0, 0, 2]) == pytest.approx(
+        1e-5 * (1000 - 1.2) * 9.81, rel=0.05
+    )
+
+
+# -- sources, escape, conservation ---------------------------------------------------------------
+
+
+def test_gas_injection_is_conserved_and_escapes_at_the_surface():
+    p = tank(
+        n=(6, 6, 5),
+        top=2.5,
+        nozzles=(
+            Nozzle(
+                position=(0.06, 0.06, 0.0),
+                direction=(0, 0, 1),
+                radius=0.02,
+                gas_rate=2e-4,
+                speed=0.3,
+            ),
+        ),
+        drift=DriftParams(tau=2e-5, diffusion=1e-4, max_speed=0.5),
+        escape=EscapeParams(enabled=True, alpha=0.6, surface_density=0.85),
+        gas_stiffness=0.05,
+        viscosity=0.005,
+    )
+    solver = SphSolver(p)
+    liquid0 = solver.phase_volumes_m3()[0]
+    ids_seen = set(solver.particle_id.tolist())
+    solver.advance(1.0)
+    assert solver.gas_injected_m3 > 0.8 * 2e-4 * 1.0  # the nozzle delivered its rate
+    assert solver.gas_injected_m3 <= 2e-4 * 1.0 + 1e-12
+    balance = solver.gas_injected_m3 - solver.gas_volume_m3() - solver.gas_escaped_m3
+    assert abs(balance) <= 1e-6 * solver.gas_injected_m3
+    assert solver.gas_escaped_m3 > 0  # gas reached the surface and left
+    assert solver.phase_volumes_m3()[0] == pytest.approx(liquid0, rel=1e-12)
+    a = solver.particle_alpha
+    assert a.min() >= 0.0 and a.max() <= 1.0
+    np.testing.assert_allclose(a.sum(1), 1.0, atol=1e-12)
+    assert (
+        np.isfinite(solver.particle_x).all() and np.linalg.norm(solver.particle_v, axis=1).max() < 5
+    )
+    ids = solver.particle_id
+    assert np.unique(ids).size == ids.size and ids.max() >= max(ids_seen)
+
+
+def test_reaction_turns_two_liquids_into_gas_and_product():
+    phases = PhaseParams(("a", "b", "c", "gas"), (1000.0, 1100.0, 1050.0, 2.0), "gas")
+    r = 0.01
+    s = 2 * r
+    blocks = (FluidBlock(lo=(0, 0, 0), hi=(6 * s, 6 * s, 3 * s), alpha=(0.6, 0.4, 0.0, 0.0)),)
+    p = tank(r=r, n=(6, 6, 3), top=3.0, phases=phases, blocks=blocks,
+             reactions=(Reaction(a="a", b="b", rate=5.0, product="c", gas_share=0.4),),
+             escape=EscapeParams(enabled=False), gas_stiffness=0.05)  # fmt: skip
+    solver = SphSolver(p)
+    v0 = solver.phase_volumes_m3()
+    solver.advance(0.1)
+    v = solver.phase_volumes_m3()
+    used_a, used_b = v0[0] - v[0], v0[1] - v[1]
+    assert used_a > 0 and used_a == pytest.approx(used_b, rel=1e-9)
+    assert v[3] == pytest.approx(0.4 * (used_a + used_b), rel=1e-9)
+    assert v[2] == pytest.approx(0.6 * (used_a + used_b), rel=1e-9)
+    assert solver.gas_produced_m3 == pytest.approx(v[3], rel=1e-9)
+    # the rate follows k alpha_a alpha_b at first: d alpha_a / dt = -k alpha_a alpha_b
+    a_mean = v[0] / v0.sum()
+    # exact solution of da/dt = -k a (a - 0.2): a(t) = 0.2 a0 / (a0 - (a0 - 0.2) e^{-0.2 k t})
+    a_exact = 0.2 * 0.6 / (0.6 - 0.4 * math.exp(-0.2 * 5.0 * 0.1))
+    assert a_mean == pytest.approx(a_exact, rel=0.02)
+
+
+# -- params, scenes ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_scene_files_load_at_both_qualities(name):
+    with open(scene_path(name), "rb") as f:
+        doc = tomllib.load(f)
+    assert doc["scene"]["solver"] == "sph"
+    full = params_from_dict(doc["solver"], f"{name}.toml [solver]")
+    preview = params_from_dict(
+        deep_merge(doc, doc.get("preview", {}))["solver"], f"{name}.toml [preview]"
+    )
+    assert preview.particle_radius > full.particle_radius
+    assert params_from_dict(full.to_dict(), "round trip") == full
+    if name == "dambreak":
+        assert full == dambreak_params(0.0125)
+
+
+def test_dambreak_matches_splishsplash_particle_count():
+    solver = SphSolver(dambreak_params(0.0125))
+    assert solver.n_particles == 39**3
+    x = solver.particle_x
+    assert x[:, 0].min() > -1.95 and x[:, 0].max() < -0.95 and x[:, 1].min() > 0.05
+
+
+@pytest.mark.parametrize(
+    "patch, key",
+    [
+        ({"particle_radiu": 0.1}, "particle_radiu"),
+        ({"particle_radius": "big"}, "particle_radius"),
+        ({"particle_radius": -1.0}, "particle_radius"),
+        ({"cfl": 2.0}, "cfl"),
+        ({"drift": {"tau": -1.0}}, "drift.tau"),
+        ({"domain": {"lo": [0, 0]}}, "domain.lo"),
+        ({"nozzles": [{"radius": 0.0}]}, "nozzles[0].radius"),
+        (
+            {"fluid_blocks": [{"lo": [0, 0, 0], "hi": [1, 1, 1], "alpha": [0.5, 0.6]}]},
+            "fluid_blocks[0].alpha",
+        ),
+        ({"phases": {"gas": "steam"}}, "phases.gas"),
+        ({"escape": {"enabled": 1}}, "escape.enabled"),
+        ({"reactions": [{"a": "water", "b": "water"}]}, "reactions[0].b"),
+    ],
+)
+def test_params_from_dict_names_the_bad_key(patch, key):
+    with pytest.raises(ValueError) as e:
+        params_from_dict(patch, "scene.toml [solver]")
+    msg = str(e.value)
+    assert msg.startswith("scene.toml [solver]") and key in msg and "expected" in msg
+
+
+# -- simulate: cache, resume, coupled mode --------------------------------------------------------
+
+
+def small_injection() -> SphParams:
+    return tank(
+        r=0.01, n=(4, 4, 4), top=2.0,
+        nozzles=(Nozzle(position=(0.04, 0.04, 0.0), radius=0.015, gas_rate=5e-4, speed=0.2),),
+        gas_stiffness=0.05,
+    )  # fmt: skip
+
+
+def test_simulate_writes_frames_resumes_identically_and_calls_on_step(tmp_path):
+    p = small_injection()
+    seen = []
+    summary = simulate_sph(p, tmp_path / "a", n_frames=4, fps=50.0, on_step=seen.append)
+    cache = FrameCache.open(tmp_path / "a")
+    assert list(cache.indices) == [0, 1, 2, 3]
+    np.testing.assert_allclose(cache.times, np.arange(4) / 50.0, atol=1e-12)
+    assert len(seen) == summary["steps"] and seen[-1].time == pytest.approx(3 / 50)
+    assert summary["gas_balance_rel_error"] < 1e-6 and summary["gas_injected_m3"] > 0
+    f3 = cache.frame(3)
+    assert f3.n_particles > SphSolver(p).n_particles  # gas particles were added, with new ids
+    np.testing.assert_allclose(f3.particle_mass, f3.particle_rest_density * p.particle_volume)
+
+    simulate_sph(p, tmp_path / "b", n_frames=2, fps=50.0)
+    resumed = simulate_sph(p, tmp_path / "b", n_frames=4, fps=50.0, resume=True)
+    assert resumed["resumed_from"] == 1
+    g3 = FrameCache.open(tmp_path / "b").frame(3)
+    for name in ("particle_id", "particle_x", "particle_v", "particle_alpha", "particle_mass"):
+        np.testing.assert_array_equal(getattr(f3, name), getattr(g3, name))
