@@ -209,6 +209,8 @@ def _scene_options(p: argparse.ArgumentParser) -> None:
                    help="only the primary simulation (OUT/flow.zarr)")  # fmt: skip
     p.add_argument("--no-pictures", action="store_true", help="no frames, video or stats plot")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run into OUT")
+    p.add_argument("--coupled", action="store_true",
+                   help="SPH scenes: run the bubble model inside the primary loop, at every solver step")  # fmt: skip
 
 
 def _overrides(args) -> dict:
@@ -417,7 +419,7 @@ def cmd_simulate(args) -> int:
     scene = load_scene(args.scene, args.quality)
     s = run_scene(scene, args.out, frames=args.frames, bubbles=not args.no_bubbles,
                   pictures=not args.no_pictures, resume=args.resume,
-                  progress=_stage_bars(args.quiet))  # fmt: skip
+                  progress=_stage_bars(args.quiet), coupled=args.coupled)  # fmt: skip
     if not args.quiet:
         print("\n".join(_scene_summary(s, t0)))
     return 0

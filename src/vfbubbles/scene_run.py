@@ -85,6 +85,56 @@ def simulate_primary(
                             resume=resume)  # fmt: skip
 
 
+def simulate_coupled(
+    scene: Scene, out: Path, flow: Path, frames: int | None = None,
+    progress: Progress | None = None,
+) -> tuple[dict, list[dict], float]:  # fmt: skip
+    """The SPH scene with the Lagrangian bubble model inside the loop, at every primary step.
+
+    Writes the flow cache ``flow`` and, at every stored frame, ``OUT/bubbles/`` and a
+    ``stats.csv`` row, as the offline run does (``run.json`` says ``"coupled": true``).
+
+    Returns:
+        ``(primary summary, stats rows, bubble-model wall seconds)``.
+    """
+    from . import __version__
+    from .coupled import CoupledBubbles
+    from .eulerian import STATS_COLUMNS
+    from .writers import StatsCsv, frame_name, write_bubbles_ply
+
+    if scene.solver is not SolverKind.SPH:
+        raise ValueError(f"{scene.name}: coupled mode needs an SPH scene, not {scene.solver}")
+    mod = scene.solver_module()
+    n = scene.frames if frames is None else frames
+    from .sphsolver.simulate import phases_of
+
+    model = CoupledBubbles(phases_of(scene.solver_params), scene.bubble_params)
+    stats = StatsCsv(out / "stats.csv", STATS_COLUMNS)
+    for old in (out / "bubbles").glob("frame_*.ply"):
+        old.unlink()
+
+    def keep(result, index: int) -> None:
+        row = dict(result.stats, frame=index)
+        write_bubbles_ply(out / "bubbles" / frame_name(index, "ply"), result.bubbles, result.time)
+        stats.append(row)
+
+    keep(model.step(mod.SphSolver(scene.solver_params).frame()), 0)  # the stored frame 0
+
+    def on_step(frame) -> None:
+        result = model.step(frame)
+        f = frame.time * scene.fps
+        if abs(f - round(f)) < 1e-6:  # the solver lands on every stored frame's time
+            keep(result, round(f))
+
+    run = {"vfbubbles": __version__, "model": "lagrangian", "coupled": True,
+           "source": str(flow.resolve()), "params": scene.bubble_params.to_dict(),
+           "scene": scene.name, "quality": str(scene.quality)}  # fmt: skip
+    atomic_write_bytes(out / "run.json", (json.dumps(run, indent=2) + "\n").encode())
+    primary = mod.simulate_sph(scene.solver_params, flow, n, scene.fps, progress=progress,
+                               on_step=on_step)  # fmt: skip
+    return primary, stats.rows, model.seconds
+
+
 def up_axis(scene: Scene) -> str:
     """The scene's vertical axis, ``"x"``, ``"y"`` or ``"z"`` (``[render] up``, default z)."""
     return str(scene.render.get("up", "z"))
@@ -98,6 +148,7 @@ def run_scene(
     pictures: bool = True,
     resume: bool = False,
     progress: Callable[[str], Progress | None] | None = None,
+    coupled: bool = False,
 ) -> SceneRunSummary:
     """Run a scene end to end.
 
@@ -110,6 +161,8 @@ def run_scene(
         resume: Continue an interrupted run into the same ``out``.
         progress: Called with a stage name (``STAGES``); returns that stage's
             ``(done, total)`` callback or None.
+        coupled: SPH scenes: run the bubble model inside the primary loop, one secondary step
+            per primary step (:func:`simulate_coupled`), instead of afterwards on the frames.
 
     Returns:
         A ``SceneRunSummary``.
@@ -121,14 +174,25 @@ def run_scene(
     out.mkdir(parents=True, exist_ok=True)
     summary = SceneRunSummary(out, scene)
     flow = out / "flow.zarr"
-    summary.primary = _stage("simulate", progress, summary.seconds,
-                             lambda bar: simulate_primary(scene, flow, frames, resume, bar))  # fmt: skip
-    summary.written["flow"] = flow
-    if not bubbles:
-        return summary
-    run = _stage("bubbles", progress, summary.seconds, lambda bar: add_bubbles(
-        flow, out, scene.bubble_params, resume=resume, progress=bar))  # fmt: skip
-    summary.stats = run.stats
+    if coupled:
+        if resume or not bubbles:
+            raise ValueError("coupled mode runs primary and bubbles together from the start: "
+                             "no --resume or --no-bubbles with it")  # fmt: skip
+        summary.primary, summary.stats, bubble_s = _stage(
+            "simulate", progress, summary.seconds,
+            lambda bar: simulate_coupled(scene, out, flow, frames, bar))  # fmt: skip
+        summary.seconds["bubbles (in the loop)"] = bubble_s
+        summary.seconds["simulate"] -= bubble_s
+        summary.written["flow"] = flow
+    else:
+        summary.primary = _stage("simulate", progress, summary.seconds,
+                                 lambda bar: simulate_primary(scene, flow, frames, resume, bar))  # fmt: skip
+        summary.written["flow"] = flow
+        if not bubbles:
+            return summary
+        run = _stage("bubbles", progress, summary.seconds, lambda bar: add_bubbles(
+            flow, out, scene.bubble_params, resume=resume, progress=bar))  # fmt: skip
+        summary.stats = run.stats
     summary.written["bubbles"] = out / "bubbles"
     summary.written["stats"] = out / "stats.csv"
     cache = FrameCache.open(flow)
