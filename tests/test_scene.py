@@ -1,0 +1,109 @@
+"""Scene files: every shipped scene loads at both qualities; every wrong key is named."""
+
+from __future__ import annotations
+
+import pytest
+
+from vfbubbles.eulerian import EulerianParams
+from vfbubbles.lagrangian import LagrangianParams
+from vfbubbles.scene import (
+    Quality,
+    SceneError,
+    SolverKind,
+    deep_merge,
+    list_scenes,
+    load_scene,
+    scenes_dir,
+)
+
+SHIPPED = {"pipe": "grid", "column": "grid", "soap": "sph", "reaction": "sph", "dambreak": "sph"}
+
+
+def test_shipped_scenes_listed():
+    assert set(SHIPPED) <= set(list_scenes())
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+@pytest.mark.parametrize("quality", ["preview", "full"])
+def test_every_shipped_scene_loads(name, quality):
+    sc = load_scene(name, quality)
+    assert sc.name == name and sc.quality is Quality(quality)
+    assert sc.solver is SolverKind(SHIPPED[name])
+    want = EulerianParams if sc.solver is SolverKind.GRID else LagrangianParams
+    assert isinstance(sc.bubble_params, want)
+    assert sc.description and sc.fps > 0 and sc.frames >= 1
+    assert type(sc.solver_params).__module__.startswith(sc.solver_module().__name__)
+
+
+def test_preview_overrides_full():
+    full, preview = load_scene("pipe", "full"), load_scene("pipe", "preview")
+    assert preview.frames <= full.frames
+    assert preview.solver_params != full.solver_params or preview.frames != full.frames
+
+
+def test_deep_merge_merges_tables_and_copies():
+    base = {"a": {"b": 1, "c": [1, 2]}, "d": 1}
+    over = {"a": {"b": 2}, "e": {"f": 3}}
+    out = deep_merge(base, over)
+    assert out == {"a": {"b": 2, "c": [1, 2]}, "d": 1, "e": {"f": 3}}
+    out["a"]["c"].append(3)
+    assert base["a"]["c"] == [1, 2]
+
+
+def scene_file(tmp_path, text: str, name: str = "my.toml"):
+    base = (scenes_dir() / "pipe.toml").read_text()
+    path = tmp_path / name
+    path.write_text(base + "\n" + text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ("[extra]\na = 1", "unknown tables ['extra']"),
+        ("[preview.camera]\na = 1", "[preview] has unknown tables ['camera']"),
+        ("[outputs]\nfoam = 1", "outputs.foam = 1 is a int, expected bool"),
+        ("[outputs]\nsurface_threshold = 1.5", "outputs.surface_threshold = 1.5"),
+        ("[outputs]\nshiny = true", "outputs.shiny: unknown key"),
+    ],
+)
+def test_wrong_tables_and_keys_are_named(tmp_path, extra, message):
+    with pytest.raises(
+        SceneError, match=rf"my\.toml.*{message.replace('[', '.').replace(']', '.')}"
+    ):
+        load_scene(scene_file(tmp_path, extra))
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ('solver = "grid"', 'solver = "lbm"', "scene.solver = 'lbm'; expected one of"),
+        ("fps = 25.0", "fps = -1.0", "scene.fps = -1.0"),
+        ("fps = 25.0", 'fps = "fast"', "scene.fps = 'fast' is a str, expected float"),
+        ("steps_per_frame = 5", "steps_per_frame = 0", "scene.steps_per_frame = 0"),
+        ("steps_per_frame = 5", "steps = 5", "scene.steps: unknown key"),
+        ("theta1 = 0.3", "theta1 = 3.0", "theta1 = 3.0"),
+        ("theta1 = 0.3", "theta9 = 0.3", "unknown key 'theta9'"),
+        ('face = "z-"', 'face = "q+"', "q\\+"),
+    ],
+)
+def test_wrong_values_are_named(tmp_path, old, new, message):
+    text = (scenes_dir() / "pipe.toml").read_text()
+    assert old in text
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(old, new, 1))
+    with pytest.raises(SceneError, match=rf"bad\.toml.*{message}"):
+        load_scene(path, "full")
+
+
+def test_unknown_scene_and_quality_and_bad_toml(tmp_path):
+    with pytest.raises(SceneError, match=r"unknown scene 'nope'; shipped scenes: .*pipe"):
+        load_scene("nope")
+    with pytest.raises(SceneError, match="quality 'huge'"):
+        load_scene("pipe", "huge")
+    bad = tmp_path / "broken.toml"
+    bad.write_text("[scene\n")
+    with pytest.raises(SceneError, match=r"broken\.toml: not valid TOML"):
+        load_scene(bad)
+    with pytest.raises(SceneError, match="no such scene file"):
+        load_scene(tmp_path / "missing.toml")
