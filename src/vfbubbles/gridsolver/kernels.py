@@ -68,13 +68,46 @@ def face_average(cell_q, axis, face_q):
 
 
 @njit(cache=True)
+def godunov_gas_flux(a_lo, a_hi, j, s):
+    """Godunov flux of the gas, ``F(a) = a j + a (1 - a) s``, between two states (m/s).
+
+    The exact flux of the Riemann problem with ``a_lo`` below (on the -axis side of) the face and
+    ``a_hi`` above it: the minimum of F over ``[a_lo, a_hi]`` when ``a_lo <= a_hi``, else the
+    maximum over ``[a_hi, a_lo]``. F is a parabola (concave for s > 0), so the extremum is at an
+    end or at ``a* = (j + s) / (2 s)``. With s = 0 this is the upwind flux ``j a_upwind``. At a
+    free surface (bubbly liquid below gas, ``a_hi = 1``) the flux is the smaller of the
+    liquid's gas flux and j: the gas leaves the liquid and the liquid stays, which a split of
+    upwind mixture flux plus drift flux does not give (it pushes liquid into the gas).
+    """
+    f_lo = a_lo * (j + s) - s * a_lo * a_lo
+    f_hi = a_hi * (j + s) - s * a_hi * a_hi
+    if a_lo <= a_hi:
+        f = f_lo if f_lo < f_hi else f_hi
+        if s < 0.0:
+            a_star = (j + s) / (2.0 * s)
+            if a_lo < a_star < a_hi:
+                f_star = a_star * (j + s) - s * a_star * a_star
+                if f_star < f:
+                    f = f_star
+    else:
+        f = f_lo if f_lo > f_hi else f_hi
+        if s > 0.0:
+            a_star = (j + s) / (2.0 * s)
+            if a_hi < a_star < a_lo:
+                f_star = a_star * (j + s) - s * a_star * a_star
+                if f_star > f:
+                    f = f_star
+    return f
+
+
+@njit(cache=True)
 def _gas_flux_axis(alpha, face_j, face_slip, face_kind, face_gas, face_back, axis, h, dt, net):
     """Add the gas volume fluxes of one axis's faces to ``net``; return (volume in, volume out).
 
-    Flux along +axis through a face, per m^2 and s: upwind ``j a`` for the mixture flux and the
-    bounded drift flux ``s a_up (1 - a_down)`` (gas from the cell the slip comes from, into the
-    liquid of the cell it goes to); a fixed face carries its prescribed gas flux. At an open face
-    the outside cell has the backflow gas fraction (or the inside one's when it is negative).
+    Flux along +axis through a face, per m^2 and s: the Godunov flux of ``F(a) = a j + a (1 - a) s``
+    with the face's j and s (``godunov_gas_flux``); a fixed face carries its prescribed gas flux.
+    At an open face the outside cell has the backflow gas fraction (or the inside one's when it
+    is negative).
     """
     n = alpha.shape[axis]
     area = h[0] * h[1] * h[2] / h[axis]
@@ -102,13 +135,7 @@ def _gas_flux_axis(alpha, face_j, face_slip, face_kind, face_gas, face_back, axi
                     else:
                         a_lo = alpha[il, jl, kl]
                         a_hi = alpha[i, j, k]
-                    u = face_j[i, j, k]
-                    s = face_slip[i, j, k]
-                    flux = u * a_lo if u > 0.0 else u * a_hi
-                    if s > 0.0:
-                        flux += s * a_lo * (1.0 - a_hi)
-                    else:
-                        flux += s * a_hi * (1.0 - a_lo)
+                    flux = godunov_gas_flux(a_lo, a_hi, face_j[i, j, k], face_slip[i, j, k])
                 if flux == 0.0:
                     continue
                 if m > 0:
@@ -355,13 +382,11 @@ def divergence(face_j0, face_j1, face_j2, cell_solid, h, cell_div):
 
 
 @njit(cache=True)
-def pressure_correct(
-    face_u, face_kind, face_rho, face_pghost, cell_p, axis, h, dt, rho_gas, g_axis, face_force
-):
-    """Subtract ``dt / rho grad p`` on one axis's non-fixed faces and store the gas's driving force.
+def pressure_correct(face_u, face_kind, face_rho, face_pghost, cell_p, axis, h, dt, face_grad):
+    """Subtract ``dt / rho grad p`` on one axis's non-fixed faces and store the gradient.
 
-    ``face_force = -dp/dx + rho_gas g`` (N/m^3): the net pressure and gravity force per unit gas
-    volume that the drag balances (0 on fixed faces). Open faces use their ghost pressure.
+    ``face_grad = dp/dx`` (N/m^3, 0 on fixed faces): with gravity it gives the net force on a
+    unit volume of either phase that the drag balances. Open faces use their ghost pressure.
 
     Args:
         face_u: Normal velocity of the faces of ``axis``, m/s (updated in place).
@@ -372,9 +397,7 @@ def pressure_correct(
         axis: Face axis.
         h: Cell edge lengths, (3,) m.
         dt: Time step, s.
-        rho_gas: Gas density, kg/m^3.
-        g_axis: Gravity along the axis, m/s^2.
-        face_force: Output, N/m^3.
+        face_grad: Output, Pa/m.
     """
     n = cell_p.shape[axis]
     s0, s1, s2 = face_u.shape
@@ -383,7 +406,7 @@ def pressure_correct(
             for k in range(s2):
                 kind = face_kind[i, j, k]
                 if kind == FACE_FIXED:
-                    face_force[i, j, k] = 0.0
+                    face_grad[i, j, k] = 0.0
                     continue
                 m = _face_index(i, j, k, axis)
                 il, jl, kl = _lo_cell(i, j, k, axis)
@@ -395,38 +418,74 @@ def pressure_correct(
                     dp = cell_p[i, j, k] - cell_p[il, jl, kl]
                 grad = dp / h[axis]
                 face_u[i, j, k] -= dt * grad / face_rho[i, j, k]
-                face_force[i, j, k] = -grad + rho_gas * g_axis
+                face_grad[i, j, k] = grad
 
 
 @njit(cache=True)
-def slip_schiller_naumann(face_force, face_kind, diameter, rho_liquid, mu_liquid, face_slip):
-    """Gas-liquid slip velocity where drag balances the driving force (Schiller-Naumann).
+def slip_schiller_naumann(
+    face_force_gas,
+    face_force_liq,
+    face_alpha,
+    face_kind,
+    bubble,
+    droplet,
+    bubbly_below,
+    droplets_above,
+    face_slip_bubble,
+    face_slip_droplet,
+    face_slip,
+):
+    """Gas-liquid slip ``s = u_g - u_l`` where drag balances the driving force (Schiller-Naumann).
 
-    Solves ``(3/4) Cd(Re) rho_l |s| s / d = f`` for s along f, with ``Re = rho_l |s| d / mu_l``
-    and ``Cd = 24/Re (1 + 0.15 Re^0.687)`` for Re <= 1000, 0.44 above (continuous at 1000 to
-    within 0.1%), by Newton's method on the speed started from the face's previous slip (a warm
-    start: two or three iterations per step).
+    Bubbles in liquid: ``(3/4) Cd(Re) rho_l |s| s / d_b = f_gas`` (Re with the liquid's density
+    and viscosity); droplets in gas: ``(3/4) Cd(Re) rho_g |s| (-s) / d_d = f_liq`` (Re with the
+    gas's). ``Cd = 24/Re (1 + 0.15 Re^0.687)`` for Re <= 1000, 0.44 above. The slip is the bubble
+    one for face gas fraction <= ``bubbly_below``, the droplet one >= ``droplets_above``, blended
+    linearly between. Each speed is found by Newton's method from the face's previous value
+    (``drag_balance_speed_from``); a regime with weight 0 is not computed (its slip is 0).
 
     Args:
-        face_force: Driving force per unit gas volume along +axis, N/m^3.
+        face_force_gas: ``-dp/dx + rho_g g`` per axis component, N/m^3.
+        face_force_liq: ``-dp/dx + rho_l g``, N/m^3.
+        face_alpha: Gas fraction at the faces (mean of the two cells).
         face_kind: Face kinds, int8 (fixed faces get 0).
-        diameter: Bubble diameter, m.
-        rho_liquid: kg/m^3.
-        mu_liquid: Pa s (> 0 for the Stokes regime; 0 means the 0.44 regime everywhere).
-        face_slip: In: the previous slip (start value), out: the slip along +axis, m/s.
+        bubble: (diameter m, continuous density kg/m^3, continuous viscosity Pa s) of bubbles.
+        droplet: The same for droplets (continuous phase: the gas).
+        bubbly_below: Gas fraction of pure bubble drag.
+        droplets_above: Gas fraction of pure droplet drag.
+        face_slip_bubble: In: previous bubble slip; out: the bubble slip, m/s.
+        face_slip_droplet: In: previous droplet slip; out: the droplet slip, m/s.
+        face_slip: Output, the blended slip along +axis, m/s.
     """
-    s0, s1, s2 = face_force.shape
+    s0, s1, s2 = face_force_gas.shape
     for i in range(s0):
         for j in range(s1):
             for k in range(s2):
-                f = face_force[i, j, k]
-                if face_kind[i, j, k] == FACE_FIXED or f == 0.0:
+                if face_kind[i, j, k] == FACE_FIXED:
+                    face_slip_bubble[i, j, k] = 0.0
+                    face_slip_droplet[i, j, k] = 0.0
                     face_slip[i, j, k] = 0.0
                     continue
-                s = drag_balance_speed_from(
-                    abs(f), abs(face_slip[i, j, k]), diameter, rho_liquid, mu_liquid
-                )
-                face_slip[i, j, k] = s if f > 0.0 else -s
+                a = face_alpha[i, j, k]
+                w = (droplets_above - a) / (droplets_above - bubbly_below)
+                w = 1.0 if w > 1.0 else (0.0 if w < 0.0 else w)
+                sb = 0.0
+                sd = 0.0
+                if w > 0.0:
+                    f = face_force_gas[i, j, k]
+                    sb = drag_balance_speed_from(
+                        abs(f), abs(face_slip_bubble[i, j, k]), bubble[0], bubble[1], bubble[2]
+                    )
+                    sb = sb if f > 0.0 else -sb
+                if w < 1.0:
+                    f = face_force_liq[i, j, k]
+                    sd = drag_balance_speed_from(
+                        abs(f), abs(face_slip_droplet[i, j, k]), droplet[0], droplet[1], droplet[2]
+                    )
+                    sd = -sd if f > 0.0 else sd  # the liquid moves along f: s = u_g - u_l
+                face_slip_bubble[i, j, k] = sb
+                face_slip_droplet[i, j, k] = sd
+                face_slip[i, j, k] = w * sb + (1.0 - w) * sd
 
 
 @njit(cache=True)

@@ -7,7 +7,8 @@ came from, the dotted key, what was given and what was expected. Omitted keys ta
 Table layout (every sub-table optional except ``domain``)::
 
     [solver.domain]     size = [Lx, Ly, Lz] (m), cells = [nx, ny, nz], origin = [x, y, z] (m)
-    [solver.fluids]     liquid / gas names, densities, viscosities, bubble_diameter, gravity
+    [solver.fluids]     liquid / gas names, densities, viscosities, bubble and droplet
+                        diameters, bubbly_below / droplets_above, gravity
     [[solver.obstacles]]    lower = [...], upper = [...]  (solid boxes, m)
     [[solver.inlets]]   face = "x-", lower/upper (optional box, m), liquid_velocity,
                         gas_velocity (m/s, into the domain), gas_fraction
@@ -85,6 +86,13 @@ class FluidParams:
         liquid_viscosity: Dynamic viscosity of the liquid, Pa s, >= 0 (drag and momentum).
         gas_viscosity: Dynamic viscosity of the gas, Pa s, >= 0 (momentum).
         bubble_diameter: Bubble diameter in the Schiller-Naumann drag, m, > 0.
+        droplet_diameter: Diameter of liquid droplets dispersed in gas (the gas-rich cells above
+            a free surface, spray), m, > 0; their drag uses the gas's density and viscosity.
+        bubbly_below: Gas fraction up to which the gas is dispersed as bubbles in the liquid, in
+            [0, 1).
+        droplets_above: Gas fraction from which the liquid is dispersed as droplets in the gas,
+            in (bubbly_below, 1]; in between the slip is blended linearly (as OpenFOAM's
+            ``linear`` blending of the two dispersed drag laws).
         gravity: Gravity vector, m/s^2; at most one non-zero component (the up axis is its axis).
     """
 
@@ -95,6 +103,9 @@ class FluidParams:
     liquid_viscosity: float = 1.0e-3
     gas_viscosity: float = 1.8e-5
     bubble_diameter: float = 3.0e-3
+    droplet_diameter: float = 1.0e-4
+    bubbly_below: float = 0.3
+    droplets_above: float = 0.7
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
 
 
@@ -376,8 +387,15 @@ def _fluids(r: _Reader) -> FluidParams:
         liquid_viscosity=r.number("liquid_viscosity", d.liquid_viscosity, 0.0),
         gas_viscosity=r.number("gas_viscosity", d.gas_viscosity, 0.0),
         bubble_diameter=r.number("bubble_diameter", d.bubble_diameter, 0.0, lo_open=True),
+        droplet_diameter=r.number("droplet_diameter", d.droplet_diameter, 0.0, lo_open=True),
+        bubbly_below=r.number("bubbly_below", d.bubbly_below, 0.0, 1.0),
+        droplets_above=r.number("droplets_above", d.droplets_above, 0.0, 1.0),
         gravity=gravity,
     )
+    if not out.bubbly_below < out.droplets_above:
+        r.fail(
+            "droplets_above", out.droplets_above, f"a fraction > bubbly_below ({out.bubbly_below})"
+        )
     if out.liquid_name == out.gas_name:
         r.fail("gas_name", out.gas_name, "a name different from liquid_name")
     r.done(_names(FluidParams))

@@ -3,9 +3,10 @@
 Frame ``i`` is the state at ``t = i / fps`` (frame 0 the initial state). After each frame the
 solver state is saved to ``<out parent>/.state/<out name>.gridsolver.npz`` (written to a
 temporary file, then renamed into place), with the parameters, the frame index and the summary
-so far. ``resume=True`` continues after the last frame of an existing cache whose checkpoint
-matches (same parameters, fps and steps per frame, checkpoint at the cache's last frame); the
-continuation is the same, to the byte, as the uninterrupted run.
+so far. ``resume=True`` continues after the checkpoint's frame in an existing cache whose checkpoint
+matches (same parameters, fps and steps per frame; the checkpoint is at the cache's last frame,
+or one behind it after a kill between the two writes); the continuation is the same, to the
+byte, as the uninterrupted run.
 """
 
 from __future__ import annotations
@@ -131,16 +132,19 @@ def simulate_grid(
                     f"{out}: cannot resume: checkpoint {ckpt} was written with other parameters, "
                     "fps or steps per frame (run without resume)"
                 )
-            if int(state["frame_index"]) != last or list(done) != list(range(last + 1)):
+            at = int(state["frame_index"])
+            # A run killed between writing a frame and its checkpoint leaves the checkpoint one
+            # frame behind: continue from the checkpoint (the frame is rewritten identically).
+            if at > last or list(done[: at + 1]) != list(range(at + 1)):
                 raise ValueError(
-                    f"{out}: cannot resume: checkpoint is at frame {int(state['frame_index'])}, "
-                    f"the cache holds frames {list(done)[:3]}..{last} (run without resume)"
+                    f"{out}: cannot resume: checkpoint is at frame {at}, the cache holds "
+                    f"frames {list(done)[:3]}..{last} (run without resume)"
                 )
             solver.load_state(state)
             summary = {key: state[f"summary_{key}"].tolist() for key in SUMMARY_KEYS}
             for key in ("steps", "cg_iterations"):
                 summary[key] = [int(v) for v in summary[key]]
-            first = last + 1
+            first = at + 1
     else:
         writer = CacheWriter(
             out, kind="grid", phases=solver.phases, grid=solver.grid, attrs=attrs, overwrite=True

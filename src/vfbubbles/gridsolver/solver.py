@@ -10,7 +10,7 @@ normal to each face, solenoidal because both phases are incompressible; mixture 
    ``nu = mu / rho`` of the new densities;
 3. projection with the new face densities (``projection``): walls, solids and inlets fix the
    normal velocity, outlets hold the hydrostatic pressure of the fluid inside;
-4. slip from the new pressure (``drift``).
+4. slip from the new pressure (``drift``): bubbles in liquid, droplets in gas-rich cells.
 
 The free surface is where the liquid ends: above it the cells hold gas (``a = 1``); the
 projection with the 1000:1 density jump keeps the liquid in hydrostatic balance below it, and
@@ -36,12 +36,10 @@ from .transport import stable_dt, transport_gas_fraction
 
 STATE_ARRAYS = (
     "cell_alpha",
-    "face_j0",
-    "face_j1",
-    "face_j2",
-    "face_slip0",
-    "face_slip1",
-    "face_slip2",
+    *(f"face_j{a}" for a in range(3)),
+    *(f"face_slip{a}" for a in range(3)),
+    *(f"face_slip_bubble{a}" for a in range(3)),
+    *(f"face_slip_droplet{a}" for a in range(3)),
     "cell_p",
 )
 
@@ -83,6 +81,8 @@ class GridSolver:
         cell_alpha: Gas volume fraction, (nx, ny, nz) float64.
         face_j: Mixture volumetric velocity normal to the faces, list of 3 face arrays, m/s.
         face_slip: Slip velocity normal to the faces, list of 3 face arrays, m/s.
+        face_slip_bubble: The bubble-regime slip (Newton start values), list of 3, m/s.
+        face_slip_droplet: The droplet-regime slip, list of 3, m/s.
         cell_p: Pressure, (nx, ny, nz) Pa (0 at the domain top in hydrostatic balance).
     """
 
@@ -133,6 +133,8 @@ class GridSolver:
             f[fixed] = d.face_fixed[a][fixed]
             self.face_j.append(f)
         self.cell_p = np.zeros(d.shape)
+        self.face_slip_bubble = [np.zeros(kind.shape) for kind in d.face_kind]
+        self.face_slip_droplet = [np.zeros(kind.shape) for kind in d.face_kind]
         rho_f, _ = self._face_density_viscosity()
         # The initial velocity made solenoidal (pressure discarded) ...
         self._project(self.face_j, rho_f, 1.0, pressure_only=False, zero_ghost=True)
@@ -193,18 +195,20 @@ class GridSolver:
         if zero_ghost:
             pghost = [np.zeros_like(g) for g in pghost]
         p, info = self.pressure.solve(div, rho_f, pghost, dt, self.cell_p)
-        forces = []
+        grads, alphas = [], []
         target = [u.copy() for u in face_u] if pressure_only else face_u
         for a in range(3):
-            f = np.empty_like(target[a])
-            k.pressure_correct(
-                target[a], d.face_kind[a], rho_f[a], pghost[a], p, a, d.h, dt,
-                self.params.fluids.gas_density, float(self.g[a]), f,
-            )  # fmt: skip
-            forces.append(f)
+            grad = np.empty_like(target[a])
+            k.pressure_correct(target[a], d.face_kind[a], rho_f[a], pghost[a], p, a, d.h, dt, grad)
+            grads.append(grad)
+            fa = np.empty_like(target[a])
+            k.face_average(self.cell_alpha, a, fa)
+            alphas.append(fa)
         self.cell_p = p
-        prev = getattr(self, "face_slip", None)
-        self.face_slip = slip_velocity(forces, d.face_kind, self.params.fluids, prev)
+        self.face_slip = slip_velocity(
+            grads, alphas, d.face_kind, self.params.fluids, self.face_slip_bubble,
+            self.face_slip_droplet,
+        )  # fmt: skip
         k.divergence(*target, d.cell_solid, d.h, div)
         return info.iterations, float(np.abs(div).max()) * dt
 
@@ -298,6 +302,8 @@ class GridSolver:
             "cell_alpha": self.cell_alpha,
             **{f"face_j{a}": self.face_j[a] for a in range(3)},
             **{f"face_slip{a}": self.face_slip[a] for a in range(3)},
+            **{f"face_slip_bubble{a}": self.face_slip_bubble[a] for a in range(3)},
+            **{f"face_slip_droplet{a}": self.face_slip_droplet[a] for a in range(3)},
             "cell_p": self.cell_p,
         }
         out = {name: np.array(v, copy=True) for name, v in arrays.items()}
@@ -318,6 +324,12 @@ class GridSolver:
         self.cell_alpha = np.array(state["cell_alpha"], dtype=np.float64)
         self.face_j = [np.array(state[f"face_j{a}"], dtype=np.float64) for a in range(3)]
         self.face_slip = [np.array(state[f"face_slip{a}"], dtype=np.float64) for a in range(3)]
+        self.face_slip_bubble = [
+            np.array(state[f"face_slip_bubble{a}"], dtype=np.float64) for a in range(3)
+        ]
+        self.face_slip_droplet = [
+            np.array(state[f"face_slip_droplet{a}"], dtype=np.float64) for a in range(3)
+        ]
         self.cell_p = np.array(state["cell_p"], dtype=np.float64)
         self.time = float(state["time"])
         self.n_steps = int(state["n_steps"])

@@ -1,10 +1,11 @@
 """Conservative, bounded transport of the gas fraction by the mixture flux and the slip.
 
-``d a / dt + div(a j + a (1 - a) s) = 0``, finite volumes on the cells: the mixture part is
-upwind, the drift part takes gas from the cell the slip comes from and liquid from the one it goes
-to (``s a_up (1 - a_down)``), so no cell gives gas it lacks or takes gas it has no liquid to
-exchange for. With a solenoidal j and ``dt sum_faces (|j| + |s|) / h <= 1`` the result stays in
-[0, 1]; sums of gas volume change only by the boundary fluxes.
+``d a / dt + div(a j + a (1 - a) s) = 0``, finite volumes on the cells with the Godunov flux of
+``F(a) = a j + a (1 - a) s`` on every face (the exact flux of the local Riemann problem, with the
+face's j and s). The scheme is monotone for a Courant number ``dt (|j| + |s|) / h`` up to 1 per
+axis (``|F'| <= |j| + |s|``) and keeps the states a = 0 and, with a solenoidal j, a = 1, so the
+gas fraction stays in [0, 1]; sums of gas volume change only by the boundary fluxes. At a free
+surface it lets the gas out of the liquid and keeps the liquid below it.
 """
 
 from __future__ import annotations
