@@ -92,9 +92,14 @@ def our_geometry(params) -> dict:
     }
 
 
-def run_ours(seconds: float, radius: float, warm_seconds: float) -> dict:
+def run_ours(seconds: float, radius: float, warm_seconds: float, threads: int | None) -> dict:
     """Our solver on the dam break: warm (untimed), then ``seconds`` simulated, timed."""
+    import numba
+
     from vfbubbles.sphsolver import SphSolver, dambreak_params
+
+    if threads is not None:
+        numba.set_num_threads(int(threads))
 
     params = dambreak_params(particle_radius=radius)
     warm = SphSolver(params)
@@ -147,15 +152,19 @@ def main() -> None:
                     help=f"particle radius, m (default {PARTICLE_RADIUS})")  # fmt: skip
     ap.add_argument("--warm-seconds", type=float, default=0.02,
                     help="simulated seconds of our untimed warm-up run (default 0.02)")  # fmt: skip
+    ap.add_argument("--threads", type=int, default=None,
+                    help="threads of each solver (SPlisHSPlasH's OMP_NUM_THREADS, numba's "
+                         "set_num_threads; default: all cores)")  # fmt: skip
     ap.add_argument("--ours-only", action="store_true", help="skip SPlisHSPlasH")
     ap.add_argument("--theirs-only", action="store_true", help="skip our solver")
     args = ap.parse_args()
-    print(f"loadavg_start={_loadavg()} seconds={args.seconds} particle_radius={args.radius} cpus={os.cpu_count()} "
+    print(f"loadavg_start={_loadavg()} seconds={args.seconds} particle_radius={args.radius} "
+          f"cpus={os.cpu_count()} threads={args.threads or 'all'} "
           f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')} "
           f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'unset')}")  # fmt: skip
     theirs = ours = None
     if not args.ours_only:
-        theirs = run_splishsplash(args.seconds, args.radius)
+        theirs = run_splishsplash(args.seconds, args.radius, threads=args.threads)
         report("splishsplash", theirs)
         g = theirs["geometry"]
     else:
@@ -164,7 +173,7 @@ def main() -> None:
         g = scene_geometry(json.loads(bundled_scene().read_text()))
     print("splishsplash_geometry: " + " ".join(f"{k}={_fmt(v)}" for k, v in g.items()))
     if not args.theirs_only:
-        ours = run_ours(args.seconds, args.radius, args.warm_seconds)
+        ours = run_ours(args.seconds, args.radius, args.warm_seconds, args.threads)
         report("ours", ours)
         print("ours_geometry: " + " ".join(f"{k}={_fmt(v)}" for k, v in ours["geometry"].items()))
     print(

@@ -171,17 +171,21 @@ def run_splishsplash(
     radius: float = PARTICLE_RADIUS,
     timeout: float | None = None,
     verbose: bool = False,
+    threads: int | None = None,
 ) -> dict:
     """SPlisHSPlasH DFSPH on the dam break for ``seconds`` simulated, in a child process.
 
     Returns the child's figures plus ``wall_per_sim_second`` and ``particle_updates_per_second``
-    (particles x timed steps / timed wall seconds) and the scene's ``geometry``.
+    (particles x timed steps / timed wall seconds) and the scene's ``geometry``. ``threads``
+    sets ``OMP_NUM_THREADS`` of the child (SPlisHSPlasH's OpenMP threads); None leaves it.
     """
     with tempfile.TemporaryDirectory(prefix="splish_dambreak_") as tmp:
         tmpd = Path(tmp)
         scene_file = make_scene(tmpd, seconds, radius)
         geometry = scene_geometry(json.loads(scene_file.read_text()))
         env = dict(os.environ)
+        if threads is not None:
+            env["OMP_NUM_THREADS"] = str(int(threads))
         if os.path.exists(GL_DISPATCH):
             pre = env.get("LD_PRELOAD", "")
             if GL_DISPATCH not in pre.split(":"):
@@ -211,13 +215,14 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=0.2, help="simulated seconds (default 0.2)")
     ap.add_argument("--radius", type=float, default=PARTICLE_RADIUS, help="particle radius, m")
     ap.add_argument("--verbose", action="store_true", help="show SPlisHSPlasH's own log")
+    ap.add_argument("--threads", type=int, default=None, help="OpenMP threads (default: all)")
     ap.add_argument("--child", metavar="SCENE", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         _child(args.child, args.seconds, args.out)
         return
-    res = run_splishsplash(args.seconds, args.radius, verbose=args.verbose)
+    res = run_splishsplash(args.seconds, args.radius, verbose=args.verbose, threads=args.threads)
     for key, val in res.items():
         print(f"{key}={val}")
 
