@@ -150,8 +150,8 @@ def main() -> None:
                     help="simulated seconds per solver (default 0.25)")  # fmt: skip
     ap.add_argument("--radius", type=float, default=PARTICLE_RADIUS,
                     help=f"particle radius, m (default {PARTICLE_RADIUS})")  # fmt: skip
-    ap.add_argument("--warm-seconds", type=float, default=0.02,
-                    help="simulated seconds of our untimed warm-up run (default 0.02)")  # fmt: skip
+    ap.add_argument("--warm-seconds", type=float, default=0.005,
+                    help="simulated seconds of our untimed warm-up run (default 0.005)")  # fmt: skip
     ap.add_argument("--threads", type=int, default=None,
                     help="threads of each solver (SPlisHSPlasH's OMP_NUM_THREADS, numba's "
                          "set_num_threads; default: all cores)")  # fmt: skip
@@ -170,8 +170,13 @@ def main() -> None:
     else:
         import json
 
-        g = scene_geometry(json.loads(bundled_scene().read_text()))
-    print("splishsplash_geometry: " + " ".join(f"{k}={_fmt(v)}" for k, v in g.items()))
+        try:
+            g = scene_geometry(json.loads(bundled_scene().read_text()))
+        except SystemExit as e:  # pysplishsplash not installed: nothing to compare with
+            print(f"splishsplash_geometry: n/a ({e})")
+            g = None
+    if g is not None:
+        print("splishsplash_geometry: " + " ".join(f"{k}={_fmt(v)}" for k, v in g.items()))
     if not args.theirs_only:
         ours = run_ours(args.seconds, args.radius, args.warm_seconds, args.threads)
         report("ours", ours)
@@ -179,7 +184,7 @@ def main() -> None:
     print(
         f"loadavg_end={_loadavg()} (1/5/15 min; the timings are only as good as the machine is idle)"
     )
-    if ours is not None:
+    if ours is not None and g is not None:
         og = ours["geometry"]
         same = all(
             len(g[k]) == len(og[k])
