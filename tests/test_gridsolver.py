@@ -350,3 +350,20 @@ def test_simulate_writes_a_grid_cache_and_resumes_identically(tmp_path):
     other = params_from_dict(_deep_merge(_small_scene(), {"numerics": {"cfl": 0.4}}), "other")
     with pytest.raises(ValueError, match="other parameters"):
         simulate_grid(other, tmp_path / "part.zarr", 8, 25.0, 2, resume=True)
+
+
+def test_a_bubbling_column_keeps_its_liquid_and_a_sharp_surface():
+    """Gas through the bottom leaves at the free surface; the liquid stays below it."""
+    d = _column(level=0.12, cells=(8, 1, 20), size=0.1)
+    d["inlets"] = [{"face": "z-", "gas_fraction": 0.5, "gas_velocity": 0.06}]
+    solver = GridSolver(params_from_dict(d, "bubbling column"))
+    v_cell = float(np.prod(solver.domain.h))
+    liquid0 = float((1.0 - solver.cell_alpha).sum()) * v_cell
+    solver.advance_to(1.5, 1)
+    liquid = float((1.0 - solver.cell_alpha).sum()) * v_cell
+    assert abs(liquid - liquid0) < 1e-3 * liquid0
+    profile = solver.cell_alpha[:, 0, :].mean(axis=0)
+    # bubbly below (holdup of a few percent to tens of percent), gas above, a thin transition
+    assert 0.03 < profile[2:8].mean() < 0.4
+    assert np.all(profile[-4:] > 0.99)
+    assert np.sum((profile > 0.5) & (profile < 0.99)) <= 2

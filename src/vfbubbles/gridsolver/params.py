@@ -115,7 +115,9 @@ class InletParams:
 
     Attributes:
         face: Domain face, one of ``x-, x+, y-, y+, z-, z+``.
-        region: The part of the face (face cells whose centre lies in the box), or None for all.
+        region: The part of the face: the boundary faces whose centre has its two tangential
+            coordinates inside the box (m; its extent along the normal is ignored), or None
+            for the whole face.
         liquid_velocity: Normal liquid velocity into the domain, m/s.
         gas_velocity: Normal gas velocity into the domain, m/s.
         gas_fraction: Gas volume fraction of the entering mixture, in [0, 1]. The volumetric

@@ -32,7 +32,7 @@ SUMMARY_KEYS = (
     "steps",
     "max_divergence",
     "cg_iterations",
-    "wall_s",
+    "frame_wall_s",
 )
 
 
@@ -59,8 +59,8 @@ def _save_checkpoint(path: Path, solver: GridSolver, index: int, ident: str, sum
         arrays[f"summary_{key}"] = np.asarray(summary[key], dtype=np.float64)
     with open(tmp, "wb") as f:
         np.savez(f, **arrays)
-        f.flush()
-        os.fsync(f.fileno())
+    # The rename is atomic: a killed run leaves the old or the new checkpoint, never a partial
+    # one (no fsync: it guards against power loss only, and costs more than a frame's steps).
     os.replace(tmp, path)
 
 
@@ -89,7 +89,8 @@ def simulate_grid(
         call), ``grid_shape``, and per frame lists (index = frame): ``time`` (s), ``gas_in`` and
         ``gas_out`` (m^3 through the boundary since the previous frame), ``gas_volume`` (m^3 in
         the domain), ``clipped`` (m^3), ``steps``, ``max_divergence`` (largest ``|div j| dt``
-        of the frame's steps), ``cg_iterations`` (total) and ``wall_s`` (s).
+        of the frame's steps), ``cg_iterations`` (total) and ``frame_wall_s`` (s, solver and
+        writing).
 
     Raises:
         ValueError: Bad counts, or ``resume`` with a checkpoint that does not match.
@@ -195,4 +196,4 @@ def _append(summary, t, vin, vout, vol, clipped, reports, wall) -> None:
     summary["steps"].append(len(reports))
     summary["max_divergence"].append(max((r.max_divergence for r in reports), default=0.0))
     summary["cg_iterations"].append(sum(r.cg_iterations for r in reports))
-    summary["wall_s"].append(float(wall))
+    summary["frame_wall_s"].append(float(wall))
