@@ -324,10 +324,20 @@ def test_render_camera_options(tmp_path, capsys):
     assert main(["render", str(tmp_path / "nothing"), "-q"]) == 2
 
 
-def test_demo_end_to_end(tmp_path):
-    root = tmp_path / "synthetic"
-    assert main(["demo", "--out", str(tmp_path), "--frames", "2", "--seed", "1", "-q"]) == 0
-    assert ply_names(root) == ["frame_000000.ply", "frame_000001.ply"]
+def test_demo_end_to_end(tmp_path, capsys):
+    from vfbubbles.cli import default_scene
+
+    assert default_scene() == "soap"
+    root = tmp_path / "pipe"
+    assert main(["demo", "pipe", "--out", str(tmp_path), "--frames", "3", "--seed", "1"]) == 0
+    names = ["frame_000000.ply", "frame_000001.ply", "frame_000002.ply"]
+    assert ply_names(root) == names
+    for folder in ("surfaces", "foam"):
+        assert sorted(p.name for p in (root / folder).glob("*.ply")) == names
     assert run_json(root)["params"]["seed"] == 1
-    assert len(list((root / "frames").glob("*.png"))) == 2
-    assert (root / "video.mp4").is_file() and (root / "stats.png").is_file()
+    assert len(list((root / "frames").glob("*.png"))) == 3
+    for name in ("video.mp4", "stats.png", "stats.csv", "scene.usdc", "render.json"):
+        assert (root / name).is_file(), name
+    assert FrameCache.open(root / "flow.zarr").indices.tolist() == [0, 1, 2]
+    summary = capsys.readouterr().out
+    assert "pipe (preview) finished" in summary and str(root / "scene.usdc") in summary

@@ -13,7 +13,7 @@ from . import __version__
 log = logging.getLogger("vfbubbles")
 
 
-def _bubble_options(p: argparse.ArgumentParser) -> None:
+def _bubble_options(p: argparse.ArgumentParser, config: bool = True) -> None:
     g = p.add_argument_group(
         "bubble model (grid data: vfbubbles.EulerianParams; particle data: vfbubbles.lagrangian.LagrangianParams)"
     )
@@ -55,12 +55,13 @@ def _bubble_options(p: argparse.ArgumentParser) -> None:
         help="smallest bubble spawned, m^3 (default 1e-4 of a cell; 0 spawns every deficit)",
     )
     g.add_argument("--seed", type=int, help="seed of every random choice (default 0)")
-    g.add_argument(
-        "--config",
-        type=Path,
-        metavar="FILE.toml",
-        help="parameters from a TOML file ([bubbles] table); options given here win",
-    )
+    if config:
+        g.add_argument(
+            "--config",
+            type=Path,
+            metavar="FILE.toml",
+            help="parameters from a TOML file ([bubbles] table); options given here win",
+        )
 
 
 def _source_options(p: argparse.ArgumentParser) -> None:
@@ -156,13 +157,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-obstacle", action="store_true", help="leave out the box obstacle")
 
     d = sub.add_parser("demo", parents=[verbosity], help="the default scene end to end: flow, bubbles, pictures, video",
-                       description="Write the synthetic flow, add bubbles, draw every frame and the statistics, "
-                       "and encode a video, all under OUT/synthetic/.")  # fmt: skip
+                       description="Run a scene at preview size end to end (the default: soap, the paper's "
+                       "Figs. 3-4; 'vfbubbles scenes' lists the others): primary simulation, bubbles, surfaces, foam, "
+                       "USD stage, pictures, video and statistics plot, all under OUT/SCENE/.")  # fmt: skip
     d.add_argument("scene", nargs="?", help="scene to run (default: soap, else pipe)")
     d.add_argument("--out", type=Path, default=Path("out"), help="output root (default out/)")
     d.add_argument("--frames", type=int, help="number of frames (default: the scene's preview)")
     d.add_argument("--resume", action="store_true", help="continue an interrupted demo")
-    _bubble_options(d)
+    _bubble_options(d, config=False)
 
     sim = sub.add_parser("simulate", parents=[verbosity], help="run a built-in scene: primary simulation, bubbles, meshes, USD, pictures",
                          description="Simulate a scene with the built-in primary solver (grid or SPH), then add bubbles "
@@ -172,6 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     _scene_options(sim)
+    _bubble_options(sim, config=False)
 
     sc = sub.add_parser("scenes", parents=[verbosity], help="list the shipped scenes",
                         description="The shipped scenes: name, solver, frames and what each shows.")  # fmt: skip
@@ -411,12 +414,26 @@ def _scene_summary(s, t0: float) -> list[str]:
     return lines
 
 
+def _with_overrides(scene, args):
+    """The scene with the bubble-model options of the command line on top of its [bubbles]."""
+    import dataclasses
+
+    from .config import params_from_dict
+
+    given = {k: v for k, v in _overrides(args).items() if v is not None}
+    if not given:
+        return scene
+    merged = {**scene.bubble_params.to_dict(), **given}
+    params = params_from_dict({}, "command line", merged, scene.model)
+    return dataclasses.replace(scene, bubble_params=params)
+
+
 def cmd_simulate(args) -> int:
     from .scene import load_scene
     from .scene_run import run_scene
 
     t0 = time.perf_counter()
-    scene = load_scene(args.scene, args.quality)
+    scene = _with_overrides(load_scene(args.scene, args.quality), args)
     s = run_scene(scene, args.out, frames=args.frames, bubbles=not args.no_bubbles,
                   pictures=not args.no_pictures, resume=args.resume,
                   progress=_stage_bars(args.quiet), coupled=args.coupled)  # fmt: skip
@@ -462,48 +479,13 @@ def cmd_demo(args) -> int:
         from .scene_run import run_scene
 
         t0 = time.perf_counter()
-        sc = load_scene(scene, "preview")
+        sc = _with_overrides(load_scene(scene, "preview"), args)
         s = run_scene(sc, args.out / sc.name, frames=args.frames, resume=args.resume,
                       progress=_stage_bars(args.quiet))  # fmt: skip
         if not args.quiet:
             print("\n".join(_scene_summary(s, t0)))
         return 0
-    return _synthetic_demo(args)
-
-
-def _synthetic_demo(args) -> int:
-    from .preview import render_preview
-    from .synthetic import write_swirl_cache
-
-    t0 = time.perf_counter()
-    root = args.out / "synthetic"
-    source = root / "flow.zarr"
-    quiet = args.quiet
-    bar = _Progress(not quiet, "synthetic flow")
-    try:
-        write_swirl_cache(source, args.frames or 50, progress=bar)
-    finally:
-        bar.close()
-    s = _run_bubbles(source, root, args, quiet)
-    from .cache import FrameCache
-
-    cache = FrameCache.open(source)
-    solid = cache.frame(int(cache.indices[0])).cell_solid
-    paths = render_preview(root, cache.grid, solid=solid, progress=not quiet)
-    last = s.stats[-1]
-    summary = [
-        f"demo finished in {time.perf_counter() - t0:.0f} s: {len(s.frames)} frames, "
-        f"{last['n_small'] + last['n_medium']} bubbles in the last one "
-        f"(max eq1_residual {max(r['eq1_residual'] for r in s.stats):.1e})",
-        f"  flow (frame cache)  {source}",
-        f"  bubbles (PLY)       {root / 'bubbles'}/",
-        f"  statistics          {root / 'stats.csv'}, {paths['stats_plot']}",
-        f"  pictures            {root / 'frames'}/",
-        f"  video               {paths['video']}",
-    ]
-    if not quiet:
-        print("\n".join(summary))
-    return 0
+    raise ValueError("no scene to run: the built-in solvers are missing from this install")
 
 
 COMMANDS = {
