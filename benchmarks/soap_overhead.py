@@ -20,8 +20,9 @@ wrapped around ``SphSolver`` methods in this process only, per coupled primary s
 
 Stored frames, cache writes and checkpoints are not counted. A short run of the same scene into
 another temporary cache warms numba first (untimed). On a machine shared with other jobs the
-totals swing with its load (numba's parallel kernels wait for descheduled threads), so the 10th
-percentiles of the per-step times are printed too, with the load average. The last line is
+totals swing with its load (numba's parallel kernels wait for descheduled threads; the bubble
+model's many small kernels suffer most), so ratios of the medians and 10th percentiles of the
+per-step times are printed too, with the load average; ``--threads 1`` avoids the waits. The last line is
 ``overhead_percent=<(bubble model + coupling frames) / primary * 100>`` over the timed steps.
 """
 
@@ -180,8 +181,11 @@ def main() -> None:
           f"frame={statistics.median(coupler.frame_s) * 1e3:.3f}; p10: "
           f"primary={_p10(coupler.primary_s) * 1e3:.3f} bubble={_p10(coupler.model_s) * 1e3:.3f} "
           f"frame={_p10(coupler.frame_s) * 1e3:.3f}")  # fmt: skip
+    med = statistics.median
+    p50 = (med(coupler.model_s) + med(coupler.frame_s)) / med(coupler.primary_s) * 100
     p10 = (_p10(coupler.model_s) + _p10(coupler.frame_s)) / _p10(coupler.primary_s) * 100
-    print(f"overhead_percent_p10={p10:.2f} (from the 10th percentiles of the per-step times)")
+    print(f"overhead_percent_median={p50:.2f} overhead_percent_p10={p10:.2f} (from the medians and "
+          "10th percentiles of the per-step times: less disturbed by a loaded machine)")  # fmt: skip
     print(f"wall_s={wall:.3f} timed: primary_s={primary:.3f} bubble_model_s={model:.3f} "
           f"coupling_frames_s={frames:.3f}")  # fmt: skip
     print(f"bubble_model_only_percent={model / primary * 100:.2f}")
