@@ -386,7 +386,7 @@ def test_bad_obstacles_argument() -> None:
 
 
 def test_video_of_rendered_frames(tmp_path: Path) -> None:
-    from vfbubbles.preview import write_video
+    from vfbubbles.video import write_video
 
     out = tmp_path / "run"
     write_out(out, {0: scattered_bubbles(5), 1: scattered_bubbles(5, seed=2)}, surface=False)

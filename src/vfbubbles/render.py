@@ -3,8 +3,7 @@
 Each picture shows, in one perspective view of the domain:
 
 - the bubbles of ``OUT/bubbles/frame_NNNNNN.ply`` as shaded spheres of their true radius, coloured
-  by kind (``KIND_COLOURS``: small yellow, medium orange, large magenta; the preview's blue for
-  small bubbles would vanish in the blue liquid);
+  by kind (``KIND_COLOURS``: small yellow, medium orange, large magenta; ``OTHER_COLOUR`` grey);
 - the liquid surface ``OUT/surfaces/frame_NNNNNN.ply`` (when there is one), translucent blue with
   specular highlights and more opaque where it is seen edge-on, so that the bubbles inside the
   liquid show through it and its shape still reads;
@@ -34,7 +33,7 @@ obstacles are pushed back in depth (polygon offset) where the surface lies on th
 One off-screen ``pyvista.Plotter`` draws all the frames of a call (:class:`FrameRenderer`); the
 per-frame data replaces the data of the same actors. Outputs: ``OUT/frames/frame_NNNNNN.png``
 (written atomically; a PNG at least as new as all of its inputs is kept unless ``force``); the
-video is :func:`vfbubbles.preview.write_video` of those frames.
+video is :func:`vfbubbles.video.write_video` of those frames.
 
 Headless use needs an EGL-capable VTK (the PyPI wheels are) and an EGL driver (Mesa:
 ``libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1``). ``VTK_DEFAULT_OPENGL_WINDOW`` is set to
@@ -57,8 +56,7 @@ import numpy as np
 
 from .categories import BubbleKind
 from .frames import UniformGrid
-from .preview import KIND_COLOURS as _PREVIEW_COLOURS
-from .preview import OTHER_COLOUR, _bubble_extent, _ply_files, view_axes
+from .video import bubble_extent, ply_files, view_axes
 from .writers import atomic_write_bytes, frame_name, read_bubbles_ply, read_mesh_ply
 
 if TYPE_CHECKING:
@@ -69,13 +67,14 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 log = logging.getLogger("vfbubbles")
 
-#: Colour (RGB, 0..1) of each bubble kind. Medium is the preview's orange; small is yellow here,
-#: not the preview's blue, which would vanish in the blue liquid; large is magenta.
+#: Colour (RGB, 0..1) of each bubble kind: small yellow (blue would vanish in the blue liquid),
+#: medium orange, large magenta; other kinds (none are expected in bubble files) are grey.
 KIND_COLOURS: dict[int, tuple[float, float, float]] = {
     BubbleKind.SMALL: (0.98, 0.82, 0.10),  # yellow
-    BubbleKind.MEDIUM: _PREVIEW_COLOURS[BubbleKind.MEDIUM],  # orange
+    BubbleKind.MEDIUM: (0.90, 0.38, 0.00),  # orange
     BubbleKind.LARGE: (0.80, 0.15, 0.55),  # magenta
 }
+OTHER_COLOUR = (0.35, 0.35, 0.35)
 #: Liquid surface: colour, opacity and specular shading.
 LIQUID_COLOUR = (0.30, 0.62, 0.92)
 LIQUID_OPACITY = 0.3
@@ -228,7 +227,7 @@ def fit_camera(
     """Fill the None fields of ``camera`` for the domain box ``[lo, hi]``.
 
     The automatic view looks at the centre of the box from the front (the low side of the depth
-    axis, see :func:`vfbubbles.preview.view_axes`), turned ``AUTO_AZIMUTH`` towards the horizontal
+    axis, see :func:`vfbubbles.video.view_axes`), turned ``AUTO_AZIMUTH`` towards the horizontal
     axis and raised ``AUTO_ELEVATION`` above it: a 3/4 view. Without a position, the eye is on that
     line (or on the line from the given focal point) at the smallest distance at which all eight box
     corners are inside the picture, plus ``AUTO_MARGIN``.
@@ -739,7 +738,7 @@ def _box(
     grid = domain_of_run(out_dir)
     if grid is not None:
         return grid.origin.copy(), grid.upper
-    lo, hi = _bubble_extent(plys)
+    lo, hi = bubble_extent(plys)
     bounds = getattr(obstacles, "bounds", None)
     if bounds is not None and getattr(obstacles, "n_points", 0):
         b = np.asarray(bounds, dtype=np.float64)
@@ -790,7 +789,7 @@ def render_frames(
         FileNotFoundError: no ``OUT/bubbles`` folder, or a requested frame has no bubble file.
     """
     out_dir = Path(out_dir)
-    plys = dict(_ply_files(out_dir))
+    plys = dict(ply_files(out_dir))
     if frames is None:
         indices = sorted(plys)
     else:
@@ -877,6 +876,7 @@ def render_frame(
 
 __all__ = [
     "KIND_COLOURS",
+    "OTHER_COLOUR",
     "Camera",
     "FrameRenderer",
     "camera_from_dict",

@@ -282,8 +282,8 @@ def render_outputs(
     """
     import json
 
-    from .preview import plot_stats, write_video
     from .render import camera_from_dict, obstacles_of_run, render_frames
+    from .video import plot_stats, write_video
 
     out = Path(out)
     saved = out / RENDER_JSON
