@@ -14,6 +14,11 @@ throw-away model first, and is timed over the same frames (bubbles as views, ``c
 
 Prints ``primary_ms_per_frame=<median>``, ``bubbles_ms_per_frame=<median>`` and, last,
 ``overhead_percent=<100*bubbles/primary>``. The paper: the bubble model adds under 4%.
+
+The bubble model's kernels run on numba's thread pool (``NUMBA_NUM_THREADS``, printed); on a
+machine whose cores other work keeps busy a pool of two can be several times slower than one
+thread, so the figure depends on the load: compare with ``benchmarks/eulerian_secondary.py``
+run at the same time.
 """
 
 from __future__ import annotations
@@ -23,6 +28,8 @@ import statistics
 import time
 import tomllib
 from importlib import resources
+
+import numba
 
 from vfbubbles import EulerianParams, run_eulerian
 from vfbubbles.gridsolver import GridSolver, params_from_dict
@@ -72,6 +79,7 @@ def main() -> None:
     print(f"grid={list(params.domain.cells)} frames_timed={len(primary_ms)} fps={FPS:g}")
     print(f"solver_steps_per_frame_min={min(steps)} max={max(steps)} (at least {steps_per_frame})")
     print(f"live_bubbles_median={int(statistics.median(counts))} substeps={bubble_params.substeps}")
+    print(f"numba_threads={numba.get_num_threads()}")
     print(f"primary_ms_per_frame={primary:.1f}")
     print(f"bubbles_ms_per_frame={bubbles:.2f}")
     print(f"overhead_percent={100.0 * bubbles / primary:.2f}")

@@ -367,3 +367,26 @@ def test_a_bubbling_column_keeps_its_liquid_and_a_sharp_surface():
     assert 0.03 < profile[2:8].mean() < 0.4
     assert np.all(profile[-4:] > 0.99)
     assert np.sum((profile > 0.5) & (profile < 0.99)) <= 2
+
+
+def test_pipe_scene_gas_and_water_part_ways_behind_the_obstacle():
+    """The pipe scene at its preview size: in the obstacle's wake the water slows (and turns),
+    the gas keeps rising through it, so the two velocities differ there by more than the slip
+    of the open pipe would suggest for the water alone."""
+    scene = _scene("pipe")
+    preview = _deep_merge(scene, scene["preview"])
+    params = params_from_dict(preview["solver"], "pipe.toml [preview]")
+    solver = GridSolver(params)
+    solver.advance_to(0.6, 15)
+    frame = solver.frame()
+    ix, iy, iz = np.nonzero(frame.cell_solid)
+    wake = (
+        slice(ix.min(), ix.max() + 1),
+        slice(iy.min(), iy.max() + 1),
+        slice(iz.max() + 1, iz.max() + 4),
+    )
+    u_l, u_g = frame.cell_u_liquid[wake][..., 2], frame.cell_u_gas[wake][..., 2]
+    free_l = frame.cell_u_liquid[:, :, 5:8, 2]  # upstream, across the whole pipe
+    assert u_l.mean() < 0.5 * free_l.mean(), "the water is slowed in the wake"
+    assert u_g.mean() > u_l.mean() + 0.15, "the gas rises through the wake"
+    assert np.all(u_g > u_l)
