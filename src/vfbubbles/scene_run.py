@@ -8,7 +8,7 @@ run where it stopped):
 2. ``bubbles/``, ``stats.csv``, ``run.json``: the bubble model (``pipeline.add_bubbles``);
 3. ``surfaces/``, ``foam/``: per-frame meshes (``outputs``);
 4. ``scene.usdc``: one USD stage of the whole run (``usd.write_usd``);
-5. ``frames/``, ``video.mp4``, ``stats.png``: pictures (``render``, ``preview``).
+5. ``frames/``, ``video.mp4``, ``stats.png``: pictures (``render``, ``video``).
 """
 
 from __future__ import annotations
