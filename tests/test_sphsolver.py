@@ -161,7 +161,7 @@ def test_drift_velocities_point_gas_up_and_balance_volume():
     nbr = np.array([0, 1, 2])
     K.drift_velocities(0, 0.1, 1e-6, 1e-5, 0.0, 10.0, np.array([0, 0, -9.81]),
                        np.asarray(phases.rest_density), x, alpha, rho, np.ones(3), np.zeros(3),
-                       np.zeros((3, 3)), off, nbr, drift)  # fmt: skip
+                       np.zeros((3, 3)), off, nbr, np.zeros((3, 2, 3)), drift)  # fmt: skip
     assert drift[0, 1, 2] > 0 and drift[0, 0, 2] < 0  # gas up, water down
     assert np.allclose(alpha[1][:, None] * drift[1], 0.0)  # a pure particle has no phase flux
     np.testing.assert_allclose(np.einsum("ik,ikc->ic", alpha, drift), 0.0, atol=1e-15)
@@ -188,7 +188,7 @@ def test_gas_injection_is_conserved_and_escapes_at_the_surface():
             ),
         ),
         drift=DriftParams(tau=2e-5, diffusion=1e-4, max_speed=0.5),
-        escape=EscapeParams(enabled=True, alpha=0.6, surface_density=0.85),
+        escape=EscapeParams(enabled=True, alpha=0.4, surface_density=0.85),
         gas_stiffness=0.05,
         viscosity=0.005,
     )

@@ -237,7 +237,7 @@ def mixture_rest_density(particle_alpha, phase_density, particle_rest_density):
 @njit(cache=True, parallel=True)
 def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density, particle_x,
                      particle_alpha, particle_rest_density, particle_n, particle_p, particle_a,
-                     offsets, nbr, particle_drift):  # fmt: skip
+                     offsets, nbr, particle_grad, particle_drift):  # fmt: skip
     """Drift velocity of each phase relative to the particle (volume-averaged) velocity, m/s.
 
     Ren et al. (2014), Eq. 7, slip and pressure terms (diffusion is a separate flux, see
@@ -253,6 +253,7 @@ def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density,
 
     Args:
         particle_a: Acceleration ``Du/Dt`` of the last step, (n, 3) m/s^2.
+        particle_grad: Scratch, (n, K, 3) 1/m.
         particle_drift: Output, (n, K, 3) m/s.
     """
     nk = particle_alpha.shape[1]
@@ -265,7 +266,8 @@ def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density,
         ga0 = gravity[0] - particle_a[i, 0]
         ga1 = gravity[1] - particle_a[i, 1]
         ga2 = gravity[2] - particle_a[i, 2]
-        grad = np.zeros((nk, 3))
+        grad = particle_grad[i]
+        grad[:, :] = 0.0
         if tau_p > 0.0 and particle_p[i] > 0.0:
             xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
             for kk in range(offsets[i], offsets[i + 1]):
@@ -324,77 +326,123 @@ def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density,
 
 
 @njit(cache=True, inline="always")
-def _pair_flux(kind, h, eps, v0, dt, diff, particle_x, particle_alpha, particle_drift, i, j, k):
-    """Volume of phase k moving from particle i to j in ``dt`` (before limiting), m^3.
+def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, phase_density, gravity, particle_x,
+                 particle_alpha, particle_drift, particle_a, i, j, out):  # fmt: skip
+    """Volume of each phase k moving from particle i to j in ``dt`` (before limiting) into
+    ``out`` (K,) m^3; returns False when j is outside the support.
 
-    Drift: ``dt V0^2 (alpha_ki u_ki + alpha_kj u_kj) . grad_i W_ij`` (the SPH divergence of the
-    phase flux ``alpha_k u_k``, Ren et al. 2014, Eq. 9, in conservative pair form); diffusion
-    (Brookshaw Laplacian): ``dt D V0^2 2 (alpha_ki - alpha_kj) |W'(r)| r / (r^2 + 0.01 h^2)``.
-    Both are antisymmetric in i, j, so every phase's volume is conserved exactly.
+    Three antisymmetric pair terms (so every phase's volume is conserved exactly), each summing
+    to zero over the phases (so fractions keep summing to one at fixed particle volume):
+
+    - slip (Ren et al. 2014, Eq. 7, body-force term; Manninen et al. 1996): phase k slips
+      relative to phase l with ``w_kl = tau (rho_k - rho_l) (g - a_ij)``, ``a_ij`` the pair's mean
+      acceleration; k moves from i to j in exchange for l where ``w_kl`` points from i to j:
+      ``2 dt V0^2 sum_l [alpha_ki alpha_lj (w_kl . grad_i W_ij)^+
+      - alpha_kj alpha_li (w_kl . grad_j W_ji)^+]`` (first-order upwind; the factor 2 makes the
+      transport speed ``w`` to first order, as half the neighbours lie upwind);
+    - pressure drift: ``dt V0^2 (alpha_ki u_ki + alpha_kj u_kj) . grad_i W_ij`` with the drift
+      velocities ``u`` of :func:`drift_velocities` (the SPH divergence of ``alpha_k u_k``,
+      Ren et al. 2014, Eq. 9, in conservative pair form);
+    - diffusion (Brookshaw Laplacian): ``dt D V0^2 2 (alpha_ki - alpha_kj) |W'(r)| r /
+      (r^2 + 0.01 h^2)``.
     """
     dx = particle_x[i, 0] - particle_x[j, 0]
     dy = particle_x[i, 1] - particle_x[j, 1]
     dz = particle_x[i, 2] - particle_x[j, 2]
     r2 = dx * dx + dy * dy + dz * dz
     if r2 >= h * h or r2 == 0.0:
-        return 0.0
+        return False
     r = math.sqrt(r2)
     dw = kernel_dw(kind, r, h)
     f = dw / r
-    ai = particle_alpha[i, k]
-    aj = particle_alpha[j, k]
-    j0 = ai * particle_drift[i, k, 0] + aj * particle_drift[j, k, 0]
-    j1 = ai * particle_drift[i, k, 1] + aj * particle_drift[j, k, 1]
-    j2 = ai * particle_drift[i, k, 2] + aj * particle_drift[j, k, 2]
-    adv = (j0 * dx + j1 * dy + j2 * dz) * f
-    dif = diff * 2.0 * (ai - aj) * (-dw) * r / (r2 + eps)
-    return dt * v0 * v0 * (adv + dif)
+    cd = dt * v0 * v0
+    cdiff = diff * 2.0 * (-dw) * r / (r2 + eps)
+    # (g - a_ij) . grad_i W_ij
+    g0 = gravity[0] - 0.5 * (particle_a[i, 0] + particle_a[j, 0])
+    g1 = gravity[1] - 0.5 * (particle_a[i, 1] + particle_a[j, 1])
+    g2 = gravity[2] - 0.5 * (particle_a[i, 2] + particle_a[j, 2])
+    sg = (g0 * dx + g1 * dy + g2 * dz) * f
+    nk = particle_alpha.shape[1]
+    for k in range(nk):
+        ai = particle_alpha[i, k]
+        aj = particle_alpha[j, k]
+        j0 = ai * particle_drift[i, k, 0] + aj * particle_drift[j, k, 0]
+        j1 = ai * particle_drift[i, k, 1] + aj * particle_drift[j, k, 1]
+        j2 = ai * particle_drift[i, k, 2] + aj * particle_drift[j, k, 2]
+        slip = 0.0
+        if tau > 0.0:
+            for m in range(nk):
+                if m == k:
+                    continue
+                w = tau * (phase_density[k] - phase_density[m]) * sg
+                if w > 0.0:
+                    slip += ai * particle_alpha[j, m] * w
+                else:
+                    slip += aj * particle_alpha[i, m] * w
+        out[k] = cd * ((j0 * dx + j1 * dy + j2 * dz) * f + cdiff * (ai - aj) + 2.0 * slip)
+    return True
 
 
 @njit(cache=True, parallel=True)
-def fraction_outflow(kind, h, v0, dt, diff, particle_x, particle_alpha, particle_drift, offsets,
-                     nbr, particle_limit):  # fmt: skip
+def fraction_outflow(kind, h, v0, dt, diff, tau, phase_density, gravity, particle_x,
+                     particle_alpha, particle_drift, particle_a, offsets, nbr, particle_flux,
+                     particle_sum, particle_limit):  # fmt: skip
     """Flux limiter: ``lambda_i = min(1, min_k V0 alpha_ki / O_ik)`` with ``O_ik`` the summed
     outgoing raw fluxes of phase k; scaling a pair's fluxes by ``min(lambda_i, lambda_j)`` keeps
-    every fraction >= 0 (and the phase fluxes of a pair summing to zero)."""
+    every fraction >= 0 (and the phase fluxes of a pair summing to zero).
+
+    Args:
+        particle_flux, particle_sum: Scratch, (n, K) m^3.
+        particle_limit: Output ``lambda_i``, (n,) 1.
+    """
     nk = particle_alpha.shape[1]
     eps = 0.01 * h * h
     for i in prange(particle_x.shape[0]):
+        fl = particle_flux[i]
+        out = particle_sum[i]
+        for k in range(nk):
+            out[k] = 0.0
+        for kk in range(offsets[i], offsets[i + 1]):
+            j = nbr[kk]
+            if j == i:
+                continue
+            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, phase_density, gravity, particle_x,
+                            particle_alpha, particle_drift, particle_a, i, j, fl):  # fmt: skip
+                for k in range(nk):
+                    if fl[k] > 0.0:
+                        out[k] += fl[k]
         lam = 1.0
         for k in range(nk):
-            out = 0.0
-            for kk in range(offsets[i], offsets[i + 1]):
-                j = nbr[kk]
-                if j == i:
-                    continue
-                fl = _pair_flux(kind, h, eps, v0, dt, diff, particle_x, particle_alpha,
-                                particle_drift, i, j, k)  # fmt: skip
-                if fl > 0.0:
-                    out += fl
-            if out > 0.0:
-                lam = min(lam, v0 * particle_alpha[i, k] / out)
+            if out[k] > 0.0:
+                lam = min(lam, v0 * particle_alpha[i, k] / out[k])
         particle_limit[i] = lam
 
 
 @njit(cache=True, parallel=True)
-def fraction_update(kind, h, v0, dt, diff, particle_x, particle_alpha, particle_drift, offsets,
-                    nbr, particle_limit, particle_alpha_new):  # fmt: skip
+def fraction_update(kind, h, v0, dt, diff, tau, phase_density, gravity, particle_x,
+                    particle_alpha, particle_drift, particle_a, offsets, nbr, particle_limit,
+                    particle_flux, particle_sum, particle_alpha_new):  # fmt: skip
     """``alpha_ki' = alpha_ki - (1 / V0) sum_j min(lambda_i, lambda_j) F_ij,k`` (limited pair
-    fluxes of :func:`_pair_flux`); round-off below 0 is clipped and rows renormalised."""
+    fluxes of :func:`_pair_fluxes`); round-off below 0 is clipped and rows renormalised."""
     nk = particle_alpha.shape[1]
     eps = 0.01 * h * h
     for i in prange(particle_x.shape[0]):
+        fl = particle_flux[i]
+        d = particle_sum[i]
+        for k in range(nk):
+            d[k] = 0.0
+        for kk in range(offsets[i], offsets[i + 1]):
+            j = nbr[kk]
+            if j == i:
+                continue
+            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, phase_density, gravity, particle_x,
+                            particle_alpha, particle_drift, particle_a, i, j, fl):  # fmt: skip
+                lam = min(particle_limit[i], particle_limit[j])
+                for k in range(nk):
+                    d[k] += lam * fl[k]
         tot = 0.0
         for k in range(nk):
-            d = 0.0
-            for kk in range(offsets[i], offsets[i + 1]):
-                j = nbr[kk]
-                if j == i:
-                    continue
-                lam = min(particle_limit[i], particle_limit[j])
-                d += lam * _pair_flux(kind, h, eps, v0, dt, diff, particle_x, particle_alpha,
-                                      particle_drift, i, j, k)  # fmt: skip
-            a = max(particle_alpha[i, k] - d / v0, 0.0)
+            a = max(particle_alpha[i, k] - d[k] / v0, 0.0)
             particle_alpha_new[i, k] = a
             tot += a
         for k in range(nk):

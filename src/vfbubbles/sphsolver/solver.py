@@ -6,11 +6,12 @@ One step (weakly compressible SPH, symplectic Euler, adaptive time step):
    has moved half the skin, particles then re-ordered by cell for memory locality);
 2. number density, Tait pressure, surface normal (``kernels.density_pressure``);
 3. the time step ``dt = min(max_dt, cfl 2r / (c_max + v_max), 0.25 sqrt(2r / a_max),
-   0.125 (h/2)^2 / nu, 0.1 (h/2)^2 / D)`` (``c_max`` the largest sound speed present: the gas
+   0.125 (h/2)^2 / nu)`` (``c_max`` the largest sound speed present: the gas
    phase is ``sqrt(gas_stiffness rho_liquid / rho_gas)`` times faster than the liquid);
 4. pressure, viscosity and gravity accelerations;
 5. mixture model (when more than one phase is present): drift velocities and the limited,
-   conservative fraction fluxes (``kernels.drift_velocities``, ``fraction_*``); reactions;
+   conservative fraction fluxes (``kernels.drift_velocities``, ``fraction_*``), on a longer
+   step of their own (``_mixture_dt``: every few acoustic steps, and at every frame); reactions;
    masses and rest densities follow the fractions;
 6. integration;
 7. escape of gas at the free surface; gas emission from nozzles.
@@ -41,7 +42,7 @@ SKIN = 0.15
 #: a nozzle emits (a fraction of the spacing 2r; the pressure then makes room).
 EMIT_CANDIDATES = 16
 #: Fewer fluid particles than this run the kernels on one thread.
-PARALLEL_MIN = 4000
+PARALLEL_MIN = 16000
 EMIT_MIN_GAP = 0.5
 
 
@@ -107,6 +108,7 @@ class SphSolver:
         self._init_fluid()
         self.gas_initial_m3 = self.gas_volume_m3()
         self._dt_last = p.max_dt
+        self._mix_dt = 0.0
 
     # -- setup ---------------------------------------------------------------------------------
 
@@ -151,6 +153,7 @@ class SphSolver:
         self._next_id = n
         self.particle_v = np.zeros((n, 3))
         self.particle_a = np.zeros((n, 3))
+        self.particle_v_mix = np.zeros((n, 3))
         self._alloc_scratch()
         self._update_rest_density()
         self._lists_valid = False
@@ -168,6 +171,10 @@ class SphSolver:
         self.particle_drift = np.zeros((n, nk, 3))
         self.particle_limit = np.ones(n)
         self.particle_alpha_new = np.empty((n, nk))
+        self.particle_grad = np.empty((n, nk, 3))
+        self.particle_a_mix = np.zeros((n, 3))
+        self.particle_flux = np.empty((n, nk))
+        self.particle_sum = np.empty((n, nk))
         self.particle_scratch = np.zeros(n)
         self.particle_flag = np.zeros(n, dtype=np.uint8)
 
@@ -186,7 +193,7 @@ class SphSolver:
 
     def _permute(self, order: np.ndarray) -> None:
         for name in ("particle_x", "particle_v", "particle_a", "particle_alpha", "particle_id",
-                     "particle_drift"):  # fmt: skip
+                     "particle_drift", "particle_v_mix"):  # fmt: skip
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
         self._alloc_scratch()
         self._update_rest_density()
@@ -248,8 +255,6 @@ class SphSolver:
         hh = 0.5 * self.h
         if p.viscosity > 0:
             dt = min(dt, 0.125 * hh * hh / p.viscosity)
-        if p.drift.diffusion > 0:
-            dt = min(dt, 0.1 * hh * hh / p.drift.diffusion)
         return max(dt, p.min_dt)
 
     def step(self, dt_cap: float | None = None) -> float:
@@ -282,8 +287,15 @@ class SphSolver:
                             self.nbr, self.boundary_x,
                             self.boffsets, self.bnbr, self.boundary_volume,
                             self.particle_a)  # fmt: skip
-            if self._mixed():
-                self._mixture(dt)
+            self._mix_dt += dt
+            if self._mix_dt >= self._mixture_dt() or dt_cap is not None and dt >= dt_cap:
+                # fractions move far slower than sound: they are transported on their own,
+                # longer step (every few acoustic steps, and at the end of every frame)
+                if self._mixed():
+                    self._mixture(self._mix_dt)
+                else:
+                    self.particle_v_mix[:] = self.particle_v
+                self._mix_dt = 0.0
             self._react(dt)
             self._update_rest_density()
             K.integrate(dt, self.box_lo, self.box_hi, self.particle_a, self.particle_v,
@@ -296,20 +308,44 @@ class SphSolver:
         self._dt_last = dt
         return dt
 
+    def _mixture_dt(self) -> float:
+        """Longest fraction-transport step: ``0.2 * 2r / (2 max_speed)`` (drift Courant number)
+        and ``0.2 (h/2)^2 / D`` (explicit diffusion), s; the flux limiter keeps fractions
+        bounded whatever the step."""
+        d = self.params.drift
+        lim = 0.2 * self.params.spacing / (2.0 * d.max_speed)
+        if d.diffusion > 0:
+            lim = min(lim, 0.2 * (0.5 * self.h) ** 2 / d.diffusion)
+        return lim
+
     def _mixture(self, dt: float) -> None:
         d = self.params.drift
-        K.drift_velocities(self.kind, self.h, self.vk, d.tau, d.tau_pressure, d.max_speed,
+        # the slip term's acceleration Du/Dt, averaged over the fraction step: the velocity change
+        # since the last fraction update (the acoustic steps' accelerations are noisy)
+        np.subtract(self.particle_v, self.particle_v_mix, out=self.particle_a_mix)
+        self.particle_a_mix /= dt
+        self.particle_v_mix[:] = self.particle_v
+        if d.tau_pressure > 0:  # the pressure term as drift velocities (slip is a pair term)
+            self._drift(0.0, self.particle_drift)
+        else:
+            self.particle_drift[:] = 0.0
+        args = (self.kind, self.h, self.vk, dt, d.diffusion, d.tau, self.phase_density,
+                self.gravity, self.particle_x, self.particle_alpha, self.particle_drift,
+                self.particle_a_mix, self.offsets, self.nbr)  # fmt: skip
+        K.fraction_outflow(*args, self.particle_flux, self.particle_sum, self.particle_limit)
+        K.fraction_update(*args, self.particle_limit, self.particle_flux, self.particle_sum,
+                          self.particle_alpha_new)  # fmt: skip
+        self.particle_alpha, self.particle_alpha_new = self.particle_alpha_new, self.particle_alpha
+
+    def _drift(self, tau: float, out: np.ndarray) -> None:
+        """Drift velocities (``kernels.drift_velocities``) with slip coefficient ``tau`` into
+        ``out`` (n, K, 3) m/s; needs the neighbour lists of the current step."""
+        d = self.params.drift
+        K.drift_velocities(self.kind, self.h, self.vk, tau, d.tau_pressure, d.max_speed,
                            self.gravity, self.phase_density, self.particle_x, self.particle_alpha,
                            self.particle_rest_density, self.particle_n, self.particle_p,
-                           self.particle_a, self.offsets, self.nbr,
-                           self.particle_drift)  # fmt: skip
-        K.fraction_outflow(self.kind, self.h, self.vk, dt, d.diffusion, self.particle_x,
-                           self.particle_alpha, self.particle_drift, self.offsets, self.nbr,
-                           self.particle_limit)  # fmt: skip
-        K.fraction_update(self.kind, self.h, self.vk, dt, d.diffusion, self.particle_x,
-                          self.particle_alpha, self.particle_drift, self.offsets, self.nbr,
-                          self.particle_limit, self.particle_alpha_new)  # fmt: skip
-        self.particle_alpha, self.particle_alpha_new = self.particle_alpha_new, self.particle_alpha
+                           self.particle_a_mix, self.offsets, self.nbr, self.particle_grad,
+                           out)  # fmt: skip
 
     def _react(self, dt: float) -> None:
         p = self.params
@@ -330,7 +366,7 @@ class SphSolver:
 
     def _keep(self, mask: np.ndarray) -> None:
         for name in ("particle_x", "particle_v", "particle_a", "particle_alpha", "particle_id",
-                     "particle_drift"):  # fmt: skip
+                     "particle_drift", "particle_v_mix"):  # fmt: skip
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[mask]))
         self._alloc_scratch()
         self._update_rest_density()
@@ -390,6 +426,7 @@ class SphSolver:
             self._next_id += m
             self.particle_id = np.concatenate([self.particle_id, ids])
             self.particle_drift = np.concatenate([self.particle_drift, np.zeros((m, nk, 3))])
+            self.particle_v_mix = np.concatenate([self.particle_v_mix, np.asarray(new_v)])
             self._alloc_scratch()
             self._update_rest_density()
             self._lists_valid = False
@@ -423,6 +460,9 @@ class SphSolver:
         order = np.argsort(self.particle_id, kind="stable")
         ig = self.ig
         v = self.particle_v[order]
+        drift = np.zeros_like(self.particle_drift)
+        if self._lists_valid and self.n_particles and self._mixed():
+            self._drift(self.params.drift.tau, drift)  # slip and pressure terms, for output
         return ParticleFrame(
             time=float(self.time),
             particle_id=self.particle_id[order].copy(),
@@ -432,7 +472,7 @@ class SphSolver:
             particle_mass=self.v0 * self.particle_rest_density[order],
             particle_rest_density=self.particle_rest_density[order].copy(),
             smoothing_length=float(self.h),
-            particle_v_gas=v + self.particle_drift[order, ig, :],
+            particle_v_gas=v + drift[order, ig, :],
         )
 
     # -- checkpoint ----------------------------------------------------------------------------
@@ -446,8 +486,10 @@ class SphSolver:
             "particle_a": self.particle_a,
             "particle_alpha": self.particle_alpha,
             "particle_drift": self.particle_drift,
+            "particle_v_mix": self.particle_v_mix,
             "scalars": np.array([self.time, self.gas_injected_m3, self.gas_produced_m3,
-                                 self.gas_escaped_m3, self.gas_initial_m3, self._dt_last]),
+                                 self.gas_escaped_m3, self.gas_initial_m3, self._dt_last,
+                                 self._mix_dt]),
             "counters": np.array([self.n_steps, self._next_id], dtype=np.int64),
             "nozzle_owed": self.nozzle_owed,
             "rng_state": np.frombuffer(
@@ -460,10 +502,10 @@ class SphSolver:
         import ast
 
         for name in ("particle_id", "particle_x", "particle_v", "particle_a", "particle_alpha",
-                     "particle_drift"):  # fmt: skip
+                     "particle_drift", "particle_v_mix"):  # fmt: skip
             setattr(self, name, np.ascontiguousarray(st[name]))
         (self.time, self.gas_injected_m3, self.gas_produced_m3, self.gas_escaped_m3,
-         self.gas_initial_m3, self._dt_last) = (float(v) for v in st["scalars"])  # fmt: skip
+         self.gas_initial_m3, self._dt_last, self._mix_dt) = (float(v) for v in st["scalars"])  # fmt: skip
         self.n_steps, self._next_id = (int(v) for v in st["counters"])
         self.nozzle_owed = np.array(st["nozzle_owed"], dtype=np.float64)
         self.rng.bit_generator.state = ast.literal_eval(bytes(st["rng_state"]).decode())
