@@ -390,3 +390,88 @@ def test_pipe_scene_gas_and_water_part_ways_behind_the_obstacle():
     assert u_l.mean() < 0.5 * free_l.mean(), "the water is slowed in the wake"
     assert u_g.mean() > u_l.mean() + 0.15, "the gas rises through the wake"
     assert np.all(u_g > u_l)
+
+
+# -- kernels against plain NumPy / brute force -----------------------------------------------------
+
+
+def test_godunov_flux_is_the_extremum_of_the_flux_function():
+    rng = np.random.default_rng(7)
+    a = np.linspace(0.0, 1.0, 20001)
+    for _ in range(300):
+        a_lo, a_hi = rng.random(2)
+        j, s = rng.normal(scale=0.5, size=2)
+        lo, hi = min(a_lo, a_hi), max(a_lo, a_hi)
+        sel = (a >= lo) & (a <= hi)
+        values = np.concatenate([(a * j + a * (1 - a) * s)[sel], [
+            x * j + x * (1 - x) * s for x in (lo, hi)]])  # fmt: skip
+        ref = values.min() if a_lo <= a_hi else values.max()
+        got = k.godunov_gas_flux(a_lo, a_hi, j, s)
+        assert abs(got - ref) < 1e-8
+    # no slip: plain upwind; a free surface (gas above) lets through the liquid's gas flux only
+    assert k.godunov_gas_flux(0.2, 0.7, 0.3, 0.0) == pytest.approx(0.2 * 0.3)
+    assert k.godunov_gas_flux(0.2, 0.7, -0.3, 0.0) == pytest.approx(-0.7 * 0.3)
+    f_liq = 0.2 * 0.06 + 0.2 * 0.8 * 0.27
+    assert k.godunov_gas_flux(0.2, 1.0, 0.06, 0.27) == pytest.approx(min(f_liq, 0.06))
+
+
+def test_face_average_hydrostatic_and_centre_velocity_kernels_match_numpy():
+    rng = np.random.default_rng(3)
+    shape = (4, 3, 5)
+    q = rng.random(shape)
+    for axis in range(3):
+        fs = list(shape)
+        fs[axis] += 1
+        out = np.empty(fs)
+        k.face_average(q, axis, out)
+        qm = np.moveaxis(q, axis, 0)
+        ref = np.concatenate([qm[:1], 0.5 * (qm[1:] + qm[:-1]), qm[-1:]])
+        assert np.allclose(np.moveaxis(out, axis, 0), ref)
+    rho = 1.0 + 1000.0 * rng.random(shape)
+    p = np.empty(shape)
+    k.hydrostatic_pressure(rho, 2, 9.81, 0.1, p)
+    ref = np.empty(shape)
+    ref[..., -1] = 0.5 * rho[..., -1] * 9.81 * 0.1
+    for m in range(shape[2] - 2, -1, -1):
+        ref[..., m] = ref[..., m + 1] + 0.5 * (rho[..., m] + rho[..., m + 1]) * 9.81 * 0.1
+    assert np.allclose(p, ref, rtol=1e-13)
+    j = [rng.normal(size=(5, 3, 5)), rng.normal(size=(4, 4, 5)), rng.normal(size=(4, 3, 6))]
+    s = [rng.normal(size=f.shape) for f in j]
+    alpha = rng.random(shape)
+    solid = np.zeros(shape, dtype=bool)
+    solid[1, 1, 1] = True
+    u_l, u_g = np.empty((*shape, 3)), np.empty((*shape, 3))
+    k.cell_centre_velocities(*j, *s, alpha, solid, u_l, u_g)
+    jc = np.stack([0.5 * (j[0][1:] + j[0][:-1]), 0.5 * (j[1][:, 1:] + j[1][:, :-1]),
+                   0.5 * (j[2][:, :, 1:] + j[2][:, :, :-1])], axis=-1)  # fmt: skip
+    sc = np.stack([0.5 * (s[0][1:] + s[0][:-1]), 0.5 * (s[1][:, 1:] + s[1][:, :-1]),
+                   0.5 * (s[2][:, :, 1:] + s[2][:, :, :-1])], axis=-1)  # fmt: skip
+    a = alpha[..., None]
+    ref_l, ref_g = jc - a * sc, jc + (1 - a) * sc
+    ref_l[solid] = ref_g[solid] = 0.0
+    assert np.allclose(u_l, ref_l) and np.allclose(u_g, ref_g)
+
+
+def test_semi_lagrangian_advection_translates_a_linear_field_exactly():
+    """The z velocity ``w + eps (x + 2 y)`` in a uniform (u, v) flow: each face gets the value one
+    step upstream (trilinear interpolation is exact for a linear field; the RK2 back-trace of a
+    velocity constant in x and y moves by exactly (u, v) dt there)."""
+    nx, ny, nz = 8, 6, 7
+    h = np.array([0.1, 0.1, 0.1])
+    u, v, w = 0.3, -0.2, 0.1
+    dt = 0.05
+    j0 = np.full((nx + 1, ny, nz), u)
+    j1 = np.full((nx, ny + 1, nz), v)
+    x = (np.arange(nx) + 0.5) * h[0]
+    y = (np.arange(ny) + 0.5) * h[1]
+    eps = 1e-3
+    lin = eps * (x[:, None, None] + 2.0 * y[None, :, None]) + np.zeros((1, 1, nz + 1))
+    j2 = w + lin
+    kind = np.zeros(j2.shape, dtype=np.int8)
+    out = np.empty_like(j2)
+    k.advect_faces(j0, j1, j2, kind, 2, h, dt, out)
+    # interior faces whose departure point stays inside the sampled region
+    inner = (slice(2, nx - 2), slice(2, ny - 2), slice(2, nz - 1))
+    ref = w + eps * ((x[:, None, None] - u * dt) + 2.0 * (y[None, :, None] - v * dt))
+    ref = ref + np.zeros((1, 1, nz + 1))
+    assert np.allclose(out[inner], ref[inner], atol=1e-12)
