@@ -12,6 +12,11 @@ normal to each face, solenoidal because both phases are incompressible; mixture 
    normal velocity, outlets hold the hydrostatic pressure of the fluid inside;
 4. slip from the new pressure (``drift``): bubbles in liquid, droplets in gas-rich cells.
 
+Limits: both phases are incompressible and isothermal (no gas expansion with pressure or
+heat); walls are free-slip for the tangential velocity (viscous diffusion sees no wall shear);
+the gas transport is first order (Godunov) and the momentum advection first-order semi-
+Lagrangian, so both are diffusive at coarse resolution; gravity must lie along one axis.
+
 The free surface is where the liquid ends: above it the cells hold gas (``a = 1``); the
 projection with the 1000:1 density jump keeps the liquid in hydrostatic balance below it, and
 bubbles rising through it leave their gas in the gas region (the drift flux into a full gas cell
