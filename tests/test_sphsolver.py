@@ -98,6 +98,24 @@ def test_number_density_is_one_inside_and_at_walls_of_a_filled_box():
     assert abs(solver.vk / solver.v0 - 1) < 0.05
 
 
+def test_number_density_and_neighbours_match_brute_force():
+    p = tank(n=(5, 5, 5), top=2.0)
+    solver = SphSolver(p)
+    rng = np.random.default_rng(3)
+    solver.particle_x += rng.normal(0, 0.2 * p.spacing, solver.particle_x.shape)
+    solver.particle_x = np.clip(solver.particle_x, solver.clamp_lo, solver.clamp_hi)
+    solver.invalidate_neighbours()
+    solver.step(dt_cap=1e-12)
+    x, h = solver.particle_x, solver.h
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    db = np.linalg.norm(x[:, None] - solver.boundary_x[None], axis=-1)
+    n_ref = solver.vk * sph.kernel(d, h).sum(1) + solver.vk * sph.kernel(db, h).sum(1)
+    np.testing.assert_allclose(solver.particle_n, n_ref, rtol=1e-12)
+    for i in range(0, x.shape[0], 17):  # the lists hold every particle within h (and skin)
+        listed = set(solver.nbr[solver.offsets[i] : solver.offsets[i + 1]].tolist())
+        assert set(np.flatnonzero(d[i] < h).tolist()) <= listed
+
+
 # -- statics and dynamics -----------------------------------------------------------------------
 
 
@@ -175,7 +193,9 @@ def test_drift_velocities_point_gas_up_and_balance_volume():
 
 
 def test_gas_injection_is_conserved_and_escapes_at_the_surface():
+    # liquid : gas density ratio 1000 : 1
     p = tank(
+        phases=PhaseParams(("water", "air"), (1000.0, 1.0), "air"),
         n=(6, 6, 5),
         top=2.5,
         nozzles=(

@@ -13,7 +13,7 @@ One step (weakly compressible SPH, symplectic Euler, adaptive time step):
    conservative fraction fluxes (``kernels.drift_velocities``, ``fraction_*``), on a longer
    step of their own (``_mixture_dt``: every few acoustic steps, and at every frame); reactions;
    masses and rest densities follow the fractions;
-6. integration;
+6. integration (particle centres kept a radius inside the domain box);
 7. escape of gas at the free surface; gas emission from nozzles.
 
 Every fluid particle has the same volume ``V0 = (2r)^3``; its mass is ``V0 rho0_i`` with
@@ -97,6 +97,10 @@ class SphSolver:
         self.up = -self.gravity / gn if gn > 0 else np.array([0.0, 0.0, 1.0])
         self.box_lo = np.asarray(p.domain.lo, dtype=np.float64)
         self.box_hi = np.asarray(p.domain.hi, dtype=np.float64)
+        # particle centres stay a radius inside the box, as on the initial lattice: a particle
+        # without pressure (a splash, n < 1) gets no wall force and would else reach the wall
+        self.clamp_lo = self.box_lo + p.particle_radius
+        self.clamp_hi = self.box_hi - p.particle_radius
         self.rng = np.random.default_rng(p.seed)
         self.time = 0.0
         self.n_steps = 0
@@ -288,7 +292,7 @@ class SphSolver:
                             self.boffsets, self.bnbr, self.boundary_volume,
                             self.particle_a)  # fmt: skip
             self._mix_dt += dt
-            if self._mix_dt >= self._mixture_dt() or dt_cap is not None and dt >= dt_cap:
+            if self._mix_dt >= self._mixture_dt() or (dt_cap is not None and dt >= dt_cap):
                 # fractions move far slower than sound: they are transported on their own,
                 # longer step (every few acoustic steps, and at the end of every frame)
                 if self._mixed():
@@ -298,7 +302,7 @@ class SphSolver:
                 self._mix_dt = 0.0
             self._react(dt)
             self._update_rest_density()
-            K.integrate(dt, self.box_lo, self.box_hi, self.particle_a, self.particle_v,
+            K.integrate(dt, self.clamp_lo, self.clamp_hi, self.particle_a, self.particle_v,
                         self.particle_x)  # fmt: skip
             if p.escape.enabled:
                 self._escape()
@@ -399,7 +403,7 @@ class SphSolver:
                 rr = nz.radius * np.sqrt(self.rng.random(EMIT_CANDIDATES))
                 th = 2.0 * math.pi * self.rng.random(EMIT_CANDIDATES)
                 cand = c + rr[:, None] * (np.cos(th)[:, None] * e1 + np.sin(th)[:, None] * e2)
-                cand = np.clip(cand, self.box_lo, self.box_hi)
+                cand = np.clip(cand, self.clamp_lo, self.clamp_hi)
                 pts = np.concatenate([others, np.asarray(placed).reshape(-1, 3)])
                 if pts.shape[0]:
                     d2 = ((cand[:, None, :] - pts[None, :, :]) ** 2).sum(-1).min(axis=1)
