@@ -230,6 +230,14 @@ def test_gas_injection_is_conserved_and_escapes_at_the_surface():
     )
     ids = solver.particle_id
     assert np.unique(ids).size == ids.size and ids.max() >= max(ids_seen)
+    # steady state: what comes in goes out at the surface; the gas held stops growing
+    held, injected, escaped = solver.gas_volume_m3(), solver.gas_injected_m3, solver.gas_escaped_m3
+    solver.advance(2.0)
+    assert solver.gas_volume_m3() < 1.3 * held
+    d_in, d_out = solver.gas_injected_m3 - injected, solver.gas_escaped_m3 - escaped
+    assert d_out > 0.7 * d_in
+    balance = solver.gas_injected_m3 - solver.gas_volume_m3() - solver.gas_escaped_m3
+    assert abs(balance) <= 1e-6 * solver.gas_injected_m3
 
 
 def test_reaction_turns_two_liquids_into_gas_and_product():
