@@ -167,7 +167,8 @@ def main() -> None:
     primary, model, frames = sum(coupler.primary_s), sum(coupler.model_s), sum(coupler.frame_s)
     last = coupler.stats[-1]
     n = coupler.n_particles
-    print(f"scene={args.scene.name} quality={args.quality} frames={n_frames} fps={fps} "
+    print(f"scene={args.scene.name} solver_params_digest={scene.solver_params.digest()[:12]} "
+          f"quality={args.quality} frames={n_frames} fps={fps} "
           f"start_s={args.start} end_s={summary['sim_time_s']:.4f} "
           f"primary_steps_all={summary['primary_steps_all']} timed_steps={steps} "
           f"particles_first={n[0]} particles_last={n[-1]} cpus={os.cpu_count()} "
