@@ -46,7 +46,7 @@ def build_neighbours(queries, r, origin, cs, dims, cell_start, order, pts):
 def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets, bnbr,
                      boundary_volume, particle_stiffness, gamma, particle_rest_density,
                      particle_n, particle_p, particle_normal, particle_c2,
-                     particle_inertia):  # fmt: skip
+                     particle_inertia, mixed):  # fmt: skip
     """Number density, Tait pressure, surface normal, inertial density and sound speed.
 
     ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (Solenthaler and Pajarola 2008, with Akinci
@@ -63,6 +63,7 @@ def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets
         particle_n: Output, (n,) 1.  particle_p: Output, (n,) Pa.
         particle_normal: Output, (n, 3) 1/m.  particle_c2: Output, (n,) m^2/s^2.
     """
+    h2 = h * h
     for i in prange(particle_x.shape[0]):
         xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
         s = 0.0
@@ -75,10 +76,13 @@ def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets
             dx = xi0 - particle_x[j, 0]
             dy = xi1 - particle_x[j, 1]
             dz = xi2 - particle_x[j, 2]
-            r = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if r < h:
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < h2:
+                r = math.sqrt(r2)
                 w = kernel_w(kind, r, h)
                 s += w
+                if not mixed:
+                    continue
                 sr += w * particle_rest_density[j]
                 if r > 0.0:
                     f = kernel_dw(kind, r, h) / r
@@ -91,12 +95,14 @@ def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets
             dx = xi0 - boundary_x[b, 0]
             dy = xi1 - boundary_x[b, 1]
             dz = xi2 - boundary_x[b, 2]
-            r = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if r < h:
-                sb += boundary_volume[b] * kernel_w(kind, r, h)
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < h2:
+                sb += boundary_volume[b] * kernel_w(kind, math.sqrt(r2), h)
         n = v0 * s + sb
         particle_n[i] = n
-        rbar = (v0 * sr + particle_rest_density[i] * sb) / n
+        rbar = particle_rest_density[i]
+        if mixed:
+            rbar = (v0 * sr + particle_rest_density[i] * sb) / n
         particle_inertia[i] = rbar
         bi = particle_stiffness[i]
         p = bi / gamma * (n**gamma - 1.0)

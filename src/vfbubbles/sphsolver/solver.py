@@ -280,7 +280,8 @@ class SphSolver:
                                self.boundary_x, self.boffsets, self.bnbr, self.boundary_volume,
                                self.particle_stiffness, GAMMA, self.particle_rest_density,
                                self.particle_n, self.particle_p, self.particle_normal,
-                               self.particle_c2, self.particle_inertia)  # fmt: skip
+                               self.particle_c2, self.particle_inertia,
+                               self._mixed())  # fmt: skip
         dt = self._time_step()
         if dt_cap is not None:
             dt = min(dt, dt_cap)
