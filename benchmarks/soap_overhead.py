@@ -22,7 +22,9 @@ Stored frames, cache writes and checkpoints are not counted. A short run of the 
 another temporary cache warms numba first (untimed). On a machine shared with other jobs the
 totals swing with its load (numba's parallel kernels wait for descheduled threads; the bubble
 model's many small kernels suffer most), so ratios of the medians and 10th percentiles of the
-per-step times are printed too, with the load average; ``--threads 1`` avoids the waits. The last line is
+per-step times are printed too, with the load average (they miss the primary's occasional
+neighbour-list rebuilds, so the totals are the measure on a quiet machine); ``--threads 1``
+avoids the waits. The last line is
 ``overhead_percent=<(bubble model + coupling frames) / primary * 100>`` over the timed steps.
 """
 
@@ -186,7 +188,8 @@ def main() -> None:
     p50 = (med(coupler.model_s) + med(coupler.frame_s)) / med(coupler.primary_s) * 100
     p10 = (_p10(coupler.model_s) + _p10(coupler.frame_s)) / _p10(coupler.primary_s) * 100
     print(f"overhead_percent_median={p50:.2f} overhead_percent_p10={p10:.2f} (from the medians and "
-          "10th percentiles of the per-step times: less disturbed by a loaded machine)")  # fmt: skip
+          "10th percentiles of the per-step times: less disturbed by a loaded machine, but blind "
+          "to the primary's occasional neighbour rebuilds)")  # fmt: skip
     print(f"wall_s={wall:.3f} timed: primary_s={primary:.3f} bubble_model_s={model:.3f} "
           f"coupling_frames_s={frames:.3f}")  # fmt: skip
     print(f"bubble_model_only_percent={model / primary * 100:.2f}")
