@@ -21,7 +21,42 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..sph import kernel_dw, kernel_w, radius_count, radius_fill
+from ..sph import WENDLAND2, kernel_dw, radius_count, radius_fill
+
+
+@njit(cache=True, inline="always")
+def shape_w(kind, q):
+    """Dimensionless kernel shape ``f(q)``, ``W(r, h) = sigma(h) f(r / h)`` (``vfbubbles.sph``)."""
+    if q >= 1.0:
+        return 0.0
+    t = 1.0 - q
+    if kind == WENDLAND2:
+        t2 = t * t
+        return t2 * t2 * (1.0 + 4.0 * q)
+    if q <= 0.5:
+        return 1.0 - 6.0 * q * q + 6.0 * q * q * q
+    return 2.0 * t * t * t
+
+
+@njit(cache=True, inline="always")
+def shape_dw(kind, q):
+    """``df/dq``: ``dW/dr = sigma(h) / h * f'(r / h)``."""
+    if q >= 1.0:
+        return 0.0
+    t = 1.0 - q
+    if kind == WENDLAND2:
+        return -20.0 * q * t * t * t
+    if q <= 0.5:
+        return 18.0 * q * q - 12.0 * q
+    return -6.0 * t * t
+
+
+@njit(cache=True, inline="always")
+def sigma(kind, h):
+    """Normalisation ``sigma(h)`` of :func:`shape_w`, 1/m^3."""
+    if kind == WENDLAND2:
+        return 21.0 / (2.0 * math.pi * h * h * h)
+    return 8.0 / (math.pi * h * h * h)
 
 
 @njit(cache=True, parallel=True)
@@ -46,7 +81,7 @@ def build_neighbours(queries, r, origin, cs, dims, cell_start, order, pts):
 def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets, bnbr,
                      boundary_volume, particle_stiffness, gamma, particle_rest_density,
                      particle_n, particle_p, particle_normal, particle_c2,
-                     particle_inertia, mixed):  # fmt: skip
+                     particle_inertia, particle_pn2, particle_inv_n, mixed):  # fmt: skip
     """Number density, Tait pressure, surface normal, inertial density and sound speed.
 
     ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (Solenthaler and Pajarola 2008, with Akinci
@@ -64,6 +99,9 @@ def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets
         particle_normal: Output, (n, 3) 1/m.  particle_c2: Output, (n,) m^2/s^2.
     """
     h2 = h * h
+    inv_h = 1.0 / h
+    sg = sigma(kind, h)
+    sgd = sg * inv_h
     for i in prange(particle_x.shape[0]):
         xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
         s = 0.0
@@ -79,13 +117,13 @@ def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < h2:
                 r = math.sqrt(r2)
-                w = kernel_w(kind, r, h)
+                w = shape_w(kind, r * inv_h)
                 s += w
                 if not mixed:
                     continue
                 sr += w * particle_rest_density[j]
                 if r > 0.0:
-                    f = kernel_dw(kind, r, h) / r
+                    f = shape_dw(kind, r * inv_h) / r
                     g0 += f * dx
                     g1 += f * dy
                     g2 += f * dz
@@ -97,24 +135,28 @@ def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets
             dz = xi2 - boundary_x[b, 2]
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < h2:
-                sb += boundary_volume[b] * kernel_w(kind, math.sqrt(r2), h)
-        n = v0 * s + sb
+                sb += boundary_volume[b] * shape_w(kind, math.sqrt(r2) * inv_h)
+        sb *= sg
+        n = v0 * sg * s + sb
         particle_n[i] = n
         rbar = particle_rest_density[i]
         if mixed:
-            rbar = (v0 * sr + particle_rest_density[i] * sb) / n
+            rbar = (v0 * sg * sr + particle_rest_density[i] * sb) / n
         particle_inertia[i] = rbar
         bi = particle_stiffness[i]
-        p = bi / gamma * (n**gamma - 1.0)
-        particle_p[i] = max(p, 0.0)
-        particle_normal[i, 0] = -v0 * g0
-        particle_normal[i, 1] = -v0 * g1
-        particle_normal[i, 2] = -v0 * g2
+        p = max(bi / gamma * (n**gamma - 1.0), 0.0)
+        particle_p[i] = p
+        inv_n = 1.0 / n
+        particle_inv_n[i] = inv_n
+        particle_pn2[i] = p * inv_n * inv_n
+        particle_normal[i, 0] = -v0 * sgd * g0
+        particle_normal[i, 1] = -v0 * sgd * g1
+        particle_normal[i, 2] = -v0 * sgd * g2
         particle_c2[i] = bi * max(n, 1.0) ** (gamma - 1.0) / rbar
 
 
 @njit(cache=True, parallel=True)
-def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_n, particle_p,
+def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_pn2, particle_inv_n,
                   particle_rest_density, particle_inertia, offsets, nbr, boundary_x, boffsets,
                   bnbr, boundary_volume, particle_a):  # fmt: skip
     """Pressure, viscosity and gravity accelerations, m/s^2.
@@ -133,11 +175,13 @@ def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_n, 
     ``a_i^v = 2 (d + 2) nu sum_j (V0 / n_j) (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) grad_i W_ij``.
     """
     eps = 0.01 * h * h
+    h2 = h * h
+    inv_h = 1.0 / h
+    sgd = sigma(kind, h) * inv_h  # dW/dr = sgd f'(q)
     for i in prange(particle_x.shape[0]):
         xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
         vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
-        ni = particle_n[i]
-        pi_ = particle_p[i] / (ni * ni)
+        pi_ = particle_pn2[i]
         ap0 = 0.0
         ap1 = 0.0
         ap2 = 0.0
@@ -150,18 +194,17 @@ def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_n, 
             dy = xi1 - particle_x[j, 1]
             dz = xi2 - particle_x[j, 2]
             r2 = dx * dx + dy * dy + dz * dz
-            if r2 >= h * h or r2 == 0.0:
+            if r2 >= h2 or r2 == 0.0:
                 continue
             r = math.sqrt(r2)
-            f = kernel_dw(kind, r, h) / r
-            nj = particle_n[j]
-            pf = pi_ + particle_p[j] / (nj * nj)
-            ap0 += pf * f * dx
-            ap1 += pf * f * dy
-            ap2 += pf * f * dz
+            f = shape_dw(kind, r * inv_h) / r
+            pf = (pi_ + particle_pn2[j]) * f
+            ap0 += pf * dx
+            ap1 += pf * dy
+            ap2 += pf * dz
             vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
             vd += (vi2 - particle_v[j, 2]) * dz
-            vf = vd / (nj * (r2 + eps)) * f
+            vf = vd * particle_inv_n[j] / (r2 + eps) * f
             av0 += vf * dx
             av1 += vf * dy
             av2 += vf * dz
@@ -169,29 +212,30 @@ def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_n, 
         ab1 = 0.0
         ab2 = 0.0
         rhobar = particle_inertia[i]
+        inv_n2 = particle_inv_n[i] * particle_inv_n[i]
+        pi_full = pi_ / inv_n2  # p_i
         for k in range(boffsets[i], boffsets[i + 1]):
             b = bnbr[k]
             dx = xi0 - boundary_x[b, 0]
             dy = xi1 - boundary_x[b, 1]
             dz = xi2 - boundary_x[b, 2]
             r2 = dx * dx + dy * dy + dz * dz
-            if r2 >= h * h or r2 == 0.0:
+            if r2 >= h2 or r2 == 0.0:
                 continue
             r = math.sqrt(r2)
             # boundary pressure: the fluid's, extrapolated hydrostatically (Adami et al. 2012)
-            pb = max(
-                pi_ * ni * ni - rhobar * (gravity[0] * dx + gravity[1] * dy + gravity[2] * dz), 0.0
-            )
-            f = boundary_volume[b] * (pi_ + pb / (ni * ni)) * kernel_dw(kind, r, h) / r
+            pb = max(pi_full - rhobar * (gravity[0] * dx + gravity[1] * dy + gravity[2] * dz), 0.0)
+            f = boundary_volume[b] * (pi_ + pb * inv_n2) * shape_dw(kind, r * inv_h) / r
             ab0 += f * dx
             ab1 += f * dy
             ab2 += f * dz
-        inv_rho = 1.0 / particle_inertia[i]
+        inv_rho = 1.0 / rhobar
         gw = particle_rest_density[i] * inv_rho
-        cv = 10.0 * nu * v0
-        particle_a[i, 0] = gw * gravity[0] - inv_rho * (v0 * ap0 + ab0) + cv * av0
-        particle_a[i, 1] = gw * gravity[1] - inv_rho * (v0 * ap1 + ab1) + cv * av1
-        particle_a[i, 2] = gw * gravity[2] - inv_rho * (v0 * ap2 + ab2) + cv * av2
+        cp = inv_rho * sgd
+        cv = 10.0 * nu * v0 * sgd
+        particle_a[i, 0] = gw * gravity[0] - cp * (v0 * ap0 + ab0) + cv * av0
+        particle_a[i, 1] = gw * gravity[1] - cp * (v0 * ap1 + ab1) + cv * av1
+        particle_a[i, 2] = gw * gravity[2] - cp * (v0 * ap2 + ab2) + cv * av2
 
 
 @njit(cache=True)

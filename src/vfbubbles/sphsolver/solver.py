@@ -172,6 +172,8 @@ class SphSolver:
         self.particle_normal = np.zeros((n, 3))
         self.particle_c2 = np.zeros(n)
         self.particle_inertia = np.empty(n)
+        self.particle_pn2 = np.zeros(n)
+        self.particle_inv_n = np.ones(n)
         self.particle_drift = np.zeros((n, nk, 3))
         self.particle_limit = np.ones(n)
         self.particle_alpha_new = np.empty((n, nk))
@@ -280,14 +282,14 @@ class SphSolver:
                                self.boundary_x, self.boffsets, self.bnbr, self.boundary_volume,
                                self.particle_stiffness, GAMMA, self.particle_rest_density,
                                self.particle_n, self.particle_p, self.particle_normal,
-                               self.particle_c2, self.particle_inertia,
-                               self._mixed())  # fmt: skip
+                               self.particle_c2, self.particle_inertia, self.particle_pn2,
+                               self.particle_inv_n, self._mixed())  # fmt: skip
         dt = self._time_step()
         if dt_cap is not None:
             dt = min(dt, dt_cap)
         if self.n_particles:
             K.accelerations(self.kind, h, v0, p.viscosity, self.gravity, self.particle_x,
-                            self.particle_v, self.particle_n, self.particle_p,
+                            self.particle_v, self.particle_pn2, self.particle_inv_n,
                             self.particle_rest_density, self.particle_inertia, self.offsets,
                             self.nbr, self.boundary_x,
                             self.boffsets, self.bnbr, self.boundary_volume,
