@@ -135,7 +135,8 @@ def step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, eps, min_volume, k
     vol = vol.copy()
     pairs, near = scan(bx, parts.xa, parts.xb, parts.flag, s, h, kernel)
     # step 1
-    ok = (near >= 0) & small(st["alpha"][near], st["cg"][near], theta1, theta2)
+    in_liquid = np.array([len(p) > 0 for p in pairs], dtype=bool)  # a particle within h
+    ok = (near >= 0) & in_liquid & small(st["alpha"][near], st["cg"][near], theta1, theta2)
     n_region = int((~ok).sum())
     alive = ok.copy()
     cnt = np.bincount(near[alive], minlength=n)

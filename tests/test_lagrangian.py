@@ -341,6 +341,15 @@ def test_small_bubble_at_medium_particle_is_deleted():
     assert res.bubbles["volume"][med][0] == pytest.approx(0.4 * 0.1)
 
 
+def test_small_bubble_out_of_the_liquid_pops():
+    """A bubble with no particle within h has risen above the free surface: it is deleted."""
+    frame = tiny_frame([0.05, 0.05], [[0, 0, 0], [0.6, 0, 0]])  # h = 1
+    res, _ = first_frame_with(frame, [[0.3, 0, 0.5], [0.3, 0, 1.2]], [0.01, 0.01])
+    assert res.stats["deleted_region"] == 1
+    small_ids = res.bubbles["id"][res.bubbles["kind"] == BubbleKind.SMALL]
+    assert 0 in small_ids and 1 not in small_ids
+
+
 # -- invariants on sequences ------------------------------------------------------------------
 
 

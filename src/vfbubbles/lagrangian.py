@@ -5,8 +5,10 @@ secondary step, at time ``t`` with the particles interpolated in time (below):
 
 1. each small bubble finds its nearest fluid particle ``i``; the bubble is deleted if that particle
    is not in the small region (``alpha_g >= theta1`` or ``c_g >= theta2``: it travelled too far
-   into another region) [``deleted_region``]; ``n_i`` counts the bubbles whose nearest particle is
-   ``i``;
+   into another region) or is no nearer than the kernel radius ``h`` (the bubble rose out of the
+   liquid, above the free surface where no particle is: it pops, the paper's Sec. 4.3 "rapid
+   drop of liquid fraction") [``deleted_region``]; ``n_i`` counts the bubbles whose nearest
+   particle is ``i``;
 2. Eq. 5, ``a_i = sum_b V_b W(x_i - x_b, h)``, the bubbles' estimate of the gas volume fraction at
    each small-region particle;
 3. Eq. 6: each bubble's volume changes by ``(alphabar_i - a_i) V_i / n_i``, with ``alphabar_i``
@@ -623,8 +625,9 @@ class LagrangianBubbleModel:
         ok1, ok2 = s < 0.5, s >= 0.5
         a, mark, cnt = self._a, self._mark, self._cnt
         # step 1: region test and n_i
-        gone_region = k.region_check(nb, self._near, status, s, seg.alpha_a, seg.alpha_b,
-                                     seg.cga, seg.cgb, p.theta1, p.theta2, cnt)  # fmt: skip
+        gone_region = k.region_check(nb, self._near, self._near_d2, seg.h(s), status, s,
+                                     seg.alpha_a, seg.alpha_b, seg.cga, seg.cgb, p.theta1,
+                                     p.theta2, cnt)  # fmt: skip
         # step 2: Eq. 5
         self._estimate(0, nb)
         # step 3: Eq. 6
@@ -713,8 +716,9 @@ class LagrangianBubbleModel:
         nb, skin, status = self._begin_scan(seg, s)
         self._scan(seg, s, 0, nb, skin)
         cnt, a, mark = self._cnt, self._a, self._mark
-        gone = int(k.region_check(nb, self._near, status, s, seg.alpha_a, seg.alpha_b, seg.cga,
-                                  seg.cgb, p.theta1, p.theta2, cnt))  # fmt: skip
+        gone = int(k.region_check(nb, self._near, self._near_d2, seg.h(s), status, s,
+                                  seg.alpha_a, seg.alpha_b, seg.cga, seg.cgb, p.theta1, p.theta2,
+                                  cnt))  # fmt: skip
         k.reset_counts(nb, self._near, cnt)
         self._estimate(0, nb)
         res, gas = self._residual(seg, s)

@@ -21,7 +21,7 @@ slow regions are searched with a small skin however fast the flow is elsewhere.
 
 Bubble status codes: 0 alive, 1 deleted because its volume reached zero (Eq. 6), 2 deleted because
 its nearest particle is not in the small-bubble region (``alpha_g >= theta1`` or
-``c_g >= theta2``).
+``c_g >= theta2``) or is at least ``h`` away (the bubble left the liquid).
 
 One secondary step (``lagrangian.LagrangianBubbleModel.step``):
 
@@ -538,22 +538,26 @@ def scan(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_start, s
 
 
 @njit(cache=True)
-def region_check(nb, near, status, s, alpha_a, alpha_b, cga, cgb, theta1, theta2, cnt):
+def region_check(nb, near, near_d2, h, status, s, alpha_a, alpha_b, cga, cgb, theta1, theta2,
+                 cnt):  # fmt: skip
     """Step 1: delete bubbles whose nearest particle is outside the small region; count ``n_i``.
 
     A live bubble whose nearest particle ``i`` has ``alpha_g >= theta1`` or ``c_g >= theta2`` at
-    ``s`` (or has none) gets status 2; every other live bubble adds 1 to ``cnt[i]`` (``n_i``).
+    ``s``, or is no nearer than the kernel radius ``h`` (the bubble has left the liquid: it rose
+    above the free surface, where no particle is), or does not exist, gets status 2; every other
+    live bubble adds 1 to ``cnt[i]`` (``n_i``).
 
     Returns:
         The number deleted.
     """
     r = 1.0 - s
+    h2 = h * h
     gone = 0
     for b in range(nb):
         if status[b] != ALIVE:
             continue
         i = near[b]
-        if i < 0:
+        if i < 0 or near_d2[b] >= h2:
             status[b] = DEL_REGION
             gone += 1
             continue
