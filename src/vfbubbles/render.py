@@ -336,7 +336,7 @@ def obstacles_of_run(out_dir: str | os.PathLike) -> tuple[UniformGrid, np.ndarra
     """
     src = _run_source(Path(out_dir))
     grid = None if src is None else getattr(src, "grid", None)
-    if grid is None:
+    if grid is None or getattr(src, "kind", "grid") != "grid":  # particle data: no solid cells
         return None
     try:
         indices = np.asarray(src.indices)
