@@ -20,6 +20,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .scene import Outputs, Scene, SolverKind
 from .writers import atomic_write_bytes
 
@@ -136,8 +138,16 @@ def simulate_coupled(
 
 
 def up_axis(scene: Scene) -> str:
-    """The scene's vertical axis, ``"x"``, ``"y"`` or ``"z"`` (``[render] up``, default z)."""
-    return str(scene.render.get("up", "z"))
+    """The scene's vertical axis: ``[render] up``, else the axis gravity lies along, else z."""
+    if "up" in scene.render:
+        return str(scene.render["up"])
+    sp = scene.solver_params
+    g = getattr(sp, "gravity", None)
+    if g is None:
+        g = getattr(getattr(sp, "fluids", None), "gravity", None)
+    if g is None or not np.any(g):
+        return "z"
+    return "xyz"[int(np.argmax(np.abs(g)))]
 
 
 def run_scene(
@@ -201,9 +211,10 @@ def run_scene(
     summary.written.update(written)
     if not pictures:
         return summary
-    atomic_write_bytes(out / RENDER_JSON, json.dumps(scene.render, indent=2).encode())
+    camera = {"up": up_axis(scene), **scene.render}
+    atomic_write_bytes(out / RENDER_JSON, json.dumps(camera, indent=2).encode())
     written = _stage("render", progress, summary.seconds,
-                     lambda bar: render_outputs(out, scene.render, scene.fps, progress=bar))  # fmt: skip
+                     lambda bar: render_outputs(out, camera, scene.fps, progress=bar))  # fmt: skip
     summary.written.update(written)
     return summary
 
