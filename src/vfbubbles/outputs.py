@@ -84,19 +84,12 @@ def write_surfaces(
     Returns:
         The files, in frame order.
     """
-    folder = Path(out) / SURFACES
-    folder.mkdir(parents=True, exist_ok=True)
-    _remove_others(folder, indices)
-    paths = []
-    for n, i in enumerate(indices, 1):
-        path = folder / frame_name(i, "ply")
-        if not (resume and path.exists()):
-            v, f = frame_surface(cache, cache.frame(i), threshold, theta2)
-            write_mesh_ply(path, v, f, "vfbubbles liquid surface")
-        paths.append(path)
-        if progress:
-            progress(n, len(indices))
-    return paths
+
+    def one(i: int, path: Path) -> None:
+        v, f = frame_surface(cache, cache.frame(i), threshold, theta2)
+        write_mesh_ply(path, v, f, "vfbubbles liquid surface")
+
+    return _per_frame(Path(out) / SURFACES, indices, resume, progress, one)
 
 
 def foam_depth_default(radii: np.ndarray) -> float:
@@ -166,25 +159,39 @@ def write_foam(
     from .foam import foam_mesh, foam_selection
 
     out = Path(out)
-    folder = out / FOAM
+
+    def one(i: int, path: Path) -> None:
+        cols, _ = read_bubbles_ply(out / "bubbles" / frame_name(i, "ply"))
+        x = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
+        r = cols["radius"].astype(np.float64)
+        surface = out / SURFACES / frame_name(i, "ply")
+        sv = None
+        if surface.exists():
+            sv = free_surface_vertices(read_mesh_ply(surface)[0], cache, i)
+        d = foam_depth_default(r) if depth is None else depth
+        pick = foam_selection(x, r, sv, d if sv is not None else None)
+        v, f, owner = foam_mesh(x[pick], r[pick], cols["id"][pick].astype(np.int64), subdivisions)
+        write_mesh_ply(path, v, f, "vfbubbles foam", {"bubble_id": owner})
+
+    return _per_frame(out / FOAM, indices, resume, progress, one)
+
+
+def _per_frame(
+    folder: Path,
+    indices: Sequence[int],
+    resume: bool,
+    progress: Callable[[int, int], None] | None,
+    make: Callable[[int, Path], None],
+) -> list[Path]:
+    """``make(index, path)`` for each frame's file in ``folder`` (kept with ``resume`` when it
+    exists); files of other frames are removed. Returns the files in frame order."""
     folder.mkdir(parents=True, exist_ok=True)
     _remove_others(folder, indices)
     paths = []
     for n, i in enumerate(indices, 1):
         path = folder / frame_name(i, "ply")
         if not (resume and path.exists()):
-            cols, _ = read_bubbles_ply(out / "bubbles" / frame_name(i, "ply"))
-            x = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
-            r = cols["radius"].astype(np.float64)
-            surface = out / SURFACES / frame_name(i, "ply")
-            sv = None
-            if surface.exists():
-                sv = free_surface_vertices(read_mesh_ply(surface)[0], cache, i)
-            d = foam_depth_default(r) if depth is None else depth
-            pick = foam_selection(x, r, sv, d if sv is not None else None)
-            v, f, owner = foam_mesh(x[pick], r[pick], cols["id"][pick].astype(np.int64),
-                                    subdivisions)  # fmt: skip
-            write_mesh_ply(path, v, f, "vfbubbles foam", {"bubble_id": owner})
+            make(i, path)
         paths.append(path)
         if progress:
             progress(n, len(indices))
