@@ -1,0 +1,65 @@
+"""A scene end to end through the library: stages, coupled mode, errors."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from vfbubbles.scene import load_scene, scenes_dir
+from vfbubbles.scene_run import run_scene, up_axis
+from vfbubbles.writers import StatsCsv, read_bubbles_ply
+
+
+def tiny_soap(tmp_path):
+    """The soap scene with 1 cm particles (1,000 liquid particles) and 3 frames."""
+    text = (scenes_dir() / "soap.toml").read_text()
+    text = text.replace("particle_radius = 0.0025 ", "particle_radius = 0.005 ", 1)
+    data = tomllib.loads(text)
+    assert data["solver"]["particle_radius"] == 0.005
+    path = tmp_path / "tiny_soap.toml"
+    path.write_text(text)
+    return load_scene(path, "full")
+
+
+def test_coupled_soap_writes_every_output(tmp_path):
+    scene = tiny_soap(tmp_path)
+    out = tmp_path / "run"
+    s = run_scene(scene, out, frames=3, pictures=False, coupled=True)
+    names = sorted(p.name for p in (out / "bubbles").glob("*.ply"))
+    assert names == ["frame_000000.ply", "frame_000001.ply", "frame_000002.ply"]
+    rows = StatsCsv.read(out / "stats.csv")
+    assert [int(r["frame"]) for r in rows] == [0, 1, 2]
+    for r, name in zip(rows, names, strict=True):
+        cols, t = read_bubbles_ply(out / "bubbles" / name)
+        assert t == pytest.approx(float(r["time"]))
+        assert len(cols["id"]) == int(r["n_small"]) + int(r["n_medium"])
+        assert np.all(cols["volume"] > 0)
+    assert json.loads((out / "run.json").read_text())["coupled"] is True
+    for key in ("flow", "surfaces", "foam", "usd"):
+        assert s.written[key].exists(), key
+    assert s.primary["gas_balance_rel_error"] < 1e-6
+    assert s.seconds["bubbles (in the loop)"] > 0
+
+
+def test_coupled_needs_sph_and_no_resume(tmp_path):
+    with pytest.raises(ValueError, match="coupled mode needs an SPH scene"):
+        run_scene(load_scene("pipe"), tmp_path / "p", frames=2, coupled=True)
+    with pytest.raises(ValueError, match="no --resume"):
+        run_scene(tiny_soap(tmp_path), tmp_path / "s", frames=2, coupled=True, resume=True)
+
+
+def test_pipe_primary_only_then_resume(tmp_path):
+    out = tmp_path / "pipe"
+    s = run_scene(load_scene("pipe"), out, frames=2, bubbles=False)
+    assert set(s.written) == {"flow"} and not (out / "bubbles").exists()
+    s = run_scene(load_scene("pipe"), out, frames=3, pictures=False, resume=True)
+    assert [r["frame"] for r in s.stats] == [0, 1, 2]
+    assert s.primary["resumed_from"] == 2  # the first frame computed by this call
+
+
+def test_up_axis_follows_gravity():
+    assert up_axis(load_scene("dambreak")) == "y"
+    assert up_axis(load_scene("soap")) == "z"
