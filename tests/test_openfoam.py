@@ -201,6 +201,11 @@ def test_cli_on_an_openfoam_case_matches_the_api_and_info_describes_it(tmp_path,
     assert names == [f"frame_{i:06d}.ply" for i in (10, 11, 12, 13)]  # t = 5, 5.5, 6, 6.5
     for name in [*(f"bubbles/{n}" for n in names), "stats.csv"]:
         assert (tmp_path / "cli" / name).read_bytes() == (tmp_path / "api" / name).read_bytes()
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(tmp_path / "cli" / "scene.usdc"))
+    assert UsdGeom.GetStageUpAxis(stage) == "Y"  # the column stands along OpenFOAM's y
+    assert sorted(p.name for p in (tmp_path / "cli" / "surfaces").iterdir()) == names
     capsys.readouterr()
     assert main(["info", str(src)]) == 0
     text = capsys.readouterr().out

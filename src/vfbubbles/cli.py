@@ -135,8 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     o.add_argument("--no-foam", action="store_true", help="no OUT/foam/ membrane meshes")
     o.add_argument("--no-usd", action="store_true", help="no OUT/scene.usdc")
-    o.add_argument("--up", choices=["x", "y", "z"], default="z",
-                   help="vertical axis written into the USD stage (default z)")  # fmt: skip
+    o.add_argument("--up", choices=["x", "y", "z"],
+                   help="vertical axis written into the USD stage (default: the domain's longest "
+                   "side, as the pictures; z for particle data)")  # fmt: skip
 
     i = sub.add_parser("info", parents=[verbosity], help="what a source holds and what the bubble model will use",
                        description="Print the solver, phases and densities, mesh kind and size, fields, "
@@ -298,7 +299,13 @@ def cmd_bubbles(args) -> int:
         import json
 
         theta2 = json.loads((s.out / "run.json").read_text())["params"]["theta2"]
-        written = timed_outputs(s.out, cache, outputs, theta2, None, args.up, args.resume,
+        up = args.up
+        if up is None:
+            from .video import AXIS_NAMES, view_axes
+
+            grid = cache.grid
+            up = "z" if grid is None else AXIS_NAMES[view_axes(None, grid.origin, grid.upper)[2]]
+        written = timed_outputs(s.out, cache, outputs, theta2, None, up, args.resume,
                                 _stage_bars(args.quiet))  # fmt: skip
         log.info("wrote %s", ", ".join(f"{p}" for p in written.values()))
     return 0
