@@ -101,10 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("bubbles", parents=[verbosity], help="add bubbles to a stored simulation",
-                       description="Run the Eulerian bubble model (paper Sec. 4.2) on a stored grid "
-                       "simulation and write OUT/bubbles/frame_NNNNNN.ply, OUT/stats.csv and OUT/run.json.")  # fmt: skip
+                       description="Run the bubble model (grid data: Eulerian, paper Sec. 4.2; particle data: "
+                       "Lagrangian, Sec. 4.1) on a stored simulation and write OUT/bubbles/frame_NNNNNN.ply, "
+                       "OUT/stats.csv, OUT/run.json, OUT/surfaces/, OUT/foam/ and OUT/scene.usdc.")  # fmt: skip
     b.add_argument(
-        "source", type=Path, help="a vfbubbles frame cache (Zarr folder) or an OpenFOAM case folder"
+        "source",
+        type=Path,
+        help="a vfbubbles cache, an OpenFOAM case, a VTK or EnSight file, or a "
+        "particle file pattern (frame_%%04d.ply, *.vtp)",
     )
     b.add_argument("--out", type=Path, required=True, help="output folder")
     b.add_argument(
@@ -151,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("synthetic", parents=[verbosity], help="write the synthetic swirling bubbly flow as a frame cache",
                        description="A 20 x 20 x 100 swirling bubbly column (gas fraction near 0.3, a box obstacle, "
-                       "a gas layer on top): the flow of the benchmark and the demo.")  # fmt: skip
+                       "a gas layer on top): the flow of benchmarks/eulerian_secondary.py.")  # fmt: skip
     s.add_argument("out", type=Path, help="cache folder to write (replaced if it is a cache)")
     s.add_argument("--frames", type=int, default=50, help="number of frames (default 50)")
     s.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25)")
@@ -161,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run a scene at preview size end to end (the default: soap, the paper's "
                        "Figs. 3-4; 'vfbubbles scenes' lists the others): primary simulation, bubbles, surfaces, foam, "
                        "USD stage, pictures, video and statistics plot, all under OUT/SCENE/.")  # fmt: skip
-    d.add_argument("scene", nargs="?", help="scene to run (default: soap, else pipe)")
+    d.add_argument("scene", nargs="?", help="scene to run (default: soap)")
     d.add_argument("--out", type=Path, default=Path("out"), help="output root (default out/)")
     d.add_argument("--frames", type=int, help="number of frames (default: the scene's preview)")
     d.add_argument("--resume", action="store_true", help="continue an interrupted demo")
