@@ -24,11 +24,13 @@ behind the column slow the front.
 Usage::
 
     python benchmarks/dambreak_front.py [--radius 0.025] [--t-end 1.0] [--out front.csv] [--compare]
+        [--pressure wcsph|dfsph]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -55,10 +57,14 @@ def main() -> None:
     ap.add_argument("--t-end", type=float, default=0.7, help="simulated time, s")
     ap.add_argument("--dt-out", type=float, default=0.01, help="sampling interval, s")
     ap.add_argument("--out", type=Path, default=Path("dambreak_front.csv"))
+    ap.add_argument("--pressure", choices=("wcsph", "dfsph"), default=None,
+                    help="pressure solver (default: that of dambreak_params)")  # fmt: skip
     ap.add_argument("--compare", action="store_true", help="print Z against Martin & Moyce")
     args = ap.parse_args()
 
     params = dambreak_params(args.radius)
+    if args.pressure is not None:
+        params = dataclasses.replace(params, pressure=args.pressure)
     solver = SphSolver(params)
     rows = []
     t0 = time.perf_counter()
@@ -71,7 +77,7 @@ def main() -> None:
     with open(args.out, "w") as f:
         f.write(f"# column_width={COLUMN_WIDTH}\n# column_height={COLUMN_HEIGHT}\n")
         f.write(f"# particle_radius={args.radius}\n# n_particles={solver.n_particles}\n")
-        f.write(f"# steps={solver.n_steps}\n# wall_s={wall:.2f}\n")
+        f.write(f"# pressure={params.pressure}\n# steps={solver.n_steps}\n# wall_s={wall:.2f}\n")
         f.write("t,front_x\n")
         for t, x in rows:
             f.write(f"{t:.6f},{x:.6f}\n")

@@ -19,6 +19,8 @@ start and end.
 SPlisHSPlasH runs in a subprocess (``benchmarks/splishsplash_dambreak.py``: ``LD_PRELOAD`` for
 the wheel, ``runSimulation()`` with a per-step callback). It needs the ``bench`` extra
 (``pip install -e '.[bench]'``); ``--ours-only`` skips it.
+``--pressure dfsph`` runs ours with its DFSPH pressure solver (``SphParams.pressure``; the
+default is that of ``dambreak_params``); ``steps_per_sim_second`` is in ``ours_extra``.
 
 Target: ``speed_ratio`` at least 1.0 (SPlisHSPlasH DFSPH took about 41 s per simulated second on
 two cores here). The last line is ``speed_ratio=<their wall per simulated second / ours>``.
@@ -92,8 +94,12 @@ def our_geometry(params) -> dict:
     }
 
 
-def run_ours(seconds: float, radius: float, warm_seconds: float, threads: int | None) -> dict:
-    """Our solver on the dam break: warm (untimed), then ``seconds`` simulated, timed."""
+def run_ours(seconds: float, radius: float, warm_seconds: float, threads: int | None,
+             pressure: str | None = None) -> dict:  # fmt: skip
+    """Our solver on the dam break: warm (untimed), then ``seconds`` simulated, timed
+    (``pressure``: ``SphParams.pressure``, default that of ``dambreak_params``)."""
+    import dataclasses
+
     import numba
 
     from vfbubbles.sphsolver import SphSolver, dambreak_params
@@ -102,6 +108,8 @@ def run_ours(seconds: float, radius: float, warm_seconds: float, threads: int | 
         numba.set_num_threads(int(threads))
 
     params = dambreak_params(particle_radius=radius)
+    if pressure is not None:
+        params = dataclasses.replace(params, pressure=pressure)
     warm = SphSolver(params)
     t0 = time.perf_counter()
     warm.advance(warm_seconds)  # numba compilation and caches, untimed
@@ -132,6 +140,8 @@ def run_ours(seconds: float, radius: float, warm_seconds: float, threads: int | 
         "wall_per_sim_second": wall / span,
         "particle_updates_per_second": n * steps / wall,
         "geometry": our_geometry(params),
+        "pressure": params.pressure,
+        "steps_per_sim_second": steps / span,
     }
 
 
@@ -140,7 +150,7 @@ def report(tag: str, res: dict) -> None:
             "particle_updates_per_second", "wall_per_sim_second")  # fmt: skip
     print(f"{tag}: solver={res['solver']!r} " + " ".join(f"{k}={_fmt(res[k])}" for k in keys))
     extra = ("cpu_seconds_timed", "steps_total", "sim_seconds_total", "setup_seconds", "warm_seconds",
-             "first_step_seconds", "particle_radius")  # fmt: skip
+             "first_step_seconds", "particle_radius", "pressure", "steps_per_sim_second")  # fmt: skip
     print(f"{tag}_extra: " + " ".join(f"{k}={_fmt(res[k])}" for k in extra if k in res))
 
 
@@ -155,6 +165,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None,
                     help="threads of each solver (SPlisHSPlasH's OMP_NUM_THREADS, numba's "
                          "set_num_threads; default: all cores)")  # fmt: skip
+    ap.add_argument("--pressure", choices=("wcsph", "dfsph"), default=None,
+                    help="our pressure solver (default: that of dambreak_params)")  # fmt: skip
     ap.add_argument("--ours-only", action="store_true", help="skip SPlisHSPlasH")
     ap.add_argument("--theirs-only", action="store_true", help="skip our solver")
     args = ap.parse_args()
@@ -178,7 +190,8 @@ def main() -> None:
     if g is not None:
         print("splishsplash_geometry: " + " ".join(f"{k}={_fmt(v)}" for k, v in g.items()))
     if not args.theirs_only:
-        ours = run_ours(args.seconds, args.radius, args.warm_seconds, args.threads)
+        ours = run_ours(args.seconds, args.radius, args.warm_seconds, args.threads,
+                        args.pressure)  # fmt: skip
         report("ours", ours)
         print("ours_geometry: " + " ".join(f"{k}={_fmt(v)}" for k, v in ours["geometry"].items()))
     print(

@@ -5,6 +5,7 @@ scene files, parameter validation, resume and the coupled-mode callback. Tiny pa
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import tomllib
 
@@ -344,4 +345,78 @@ def test_simulate_writes_frames_resumes_identically_and_calls_on_step(tmp_path):
     assert resumed["resumed_from"] == 1
     g3 = FrameCache.open(tmp_path / "b").frame(3)
     for name in ("particle_id", "particle_x", "particle_v", "particle_alpha", "particle_mass"):
+        np.testing.assert_array_equal(getattr(f3, name), getattr(g3, name))
+
+
+# -- DFSPH pressure solver ------------------------------------------------------------------------
+
+
+def test_dfsph_tank_at_rest_stays_at_rest():
+    p = tank(n=(6, 6, 10), viscosity=0.01, pressure="dfsph")
+    solver = SphSolver(p)
+    x0 = solver.frame().particle_x
+    solver.advance(0.05)
+    rms_early = np.sqrt((solver.particle_v**2).sum(1).mean())
+    solver.advance(0.5)
+    speed = np.linalg.norm(solver.particle_v, axis=1)
+    depth = solver.particle_x[:, 2].max() - solver.particle_x[:, 2]
+    inner = depth > 2 * p.spacing
+    assert np.abs(solver.particle_n[inner] - 1.0).max() < 0.01
+    assert speed.max() < 0.05 * math.sqrt(9.81 * 10 * p.spacing)
+    assert np.sqrt((speed**2).mean()) < 0.5 * rms_early  # settling
+    x = solver.frame().particle_x
+    assert np.abs(x.mean(0) - x0.mean(0)).max() < 0.5 * p.spacing
+    # no sound speed: the step is the largest allowed while the liquid is (nearly) at rest
+    assert solver.time / solver.n_steps > 0.5 * p.max_dt
+    bottom = solver.particle_x[:, 2] < p.spacing
+    p_expected = 1000 * 9.81 * (10 * p.spacing - 0.5 * p.spacing)
+    assert abs(solver.particle_p[bottom].mean() / p_expected - 1) < 0.25
+
+
+def test_dfsph_dambreak_takes_long_steps_and_the_front_keeps_its_speed():
+    # T = t sqrt(2 g / a) = 1 with the column width a = 1 m
+    t_end = 1.0 / math.sqrt(2 * 9.81)
+    fronts, steps = {}, {}
+    for pressure in ("wcsph", "dfsph"):
+        p = dataclasses.replace(dambreak_params(0.05), pressure=pressure)
+        solver = SphSolver(p)
+        solver.advance(t_end)
+        fronts[pressure] = float(solver.particle_x[:, 0].max()) + p.particle_radius + 1.95
+        steps[pressure] = solver.n_steps
+        assert np.isfinite(solver.particle_x).all()
+    assert steps["wcsph"] >= 5 * steps["dfsph"]
+    assert abs(fronts["dfsph"] / fronts["wcsph"] - 1) < 0.1
+    assert fronts["dfsph"] > 1.05  # the front has moved (Martin & Moyce: Z = 1.11 at T = 0.41)
+
+
+def test_dfsph_mixture_path_runs_and_conserves_gas():
+    p = dataclasses.replace(small_injection(), pressure="dfsph")
+    solver = SphSolver(p)
+    solver.advance(0.05)
+    assert np.isfinite(solver.particle_x).all() and np.isfinite(solver.particle_v).all()
+    a = solver.particle_alpha
+    assert a.min() >= -1e-12 and a.max() <= 1 + 1e-12
+    gas = solver.gas_volume_m3() + solver.gas_escaped_m3
+    assert gas == pytest.approx(
+        solver.gas_initial_m3 + solver.gas_injected_m3 + solver.gas_produced_m3, rel=1e-9, abs=1e-15
+    )
+
+
+def test_pressure_solver_is_validated():
+    assert params_from_dict({"pressure": "dfsph"}, "s").pressure == "dfsph"
+    assert SphParams().pressure == "wcsph"
+    with pytest.raises(ValueError) as e:
+        params_from_dict({"pressure": "pcisph"}, "scene.toml [solver]")
+    assert "pressure" in str(e.value) and "dfsph" in str(e.value)
+
+
+def test_dfsph_simulate_resumes_identically(tmp_path):
+    p = dataclasses.replace(small_injection(), pressure="dfsph")
+    summary = simulate_sph(p, tmp_path / "a", n_frames=4, fps=50.0)
+    assert summary["gas_balance_rel_error"] < 1e-6
+    f3 = FrameCache.open(tmp_path / "a").frame(3)
+    simulate_sph(p, tmp_path / "b", n_frames=2, fps=50.0)
+    simulate_sph(p, tmp_path / "b", n_frames=4, fps=50.0, resume=True)
+    g3 = FrameCache.open(tmp_path / "b").frame(3)
+    for name in ("particle_id", "particle_x", "particle_v", "particle_alpha"):
         np.testing.assert_array_equal(getattr(f3, name), getattr(g3, name))

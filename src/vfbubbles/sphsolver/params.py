@@ -21,6 +21,8 @@ Vec3 = tuple[float, float, float]
 #: Wall names of the domain box: the side of the box each one closes.
 WALLS = ("x-", "x+", "y-", "y+", "z-", "z+")
 KERNEL_NAMES = ("cubic", "wendland2")
+#: Pressure solvers of ``SphParams.pressure``.
+PRESSURE_SOLVERS = ("wcsph", "dfsph")
 
 
 def _positive(v: float) -> str | None:
@@ -214,6 +216,11 @@ class SphParams:
         gas_stiffness: Volumetric stiffness of the gas relative to the liquids, in (0, 1] (1: gas
             as incompressible as the liquid; smaller: a compressible gas and larger time steps).
         cfl: Courant factor of the adaptive step, (0, 1].
+        pressure: Pressure solver: ``"wcsph"`` (weakly compressible, Tait equation of state; the
+            step is limited by the sound speed, ``dt <= cfl 2r / (c + v_max)``) or ``"dfsph"``
+            (divergence-free SPH, Bender and Koschier 2015, as SPlisHSPlasH's ``TimeStepDFSPH``:
+            Jacobi solves to 0.01 % mean density error and 0.1 % mean density change per step;
+            ``dt <= cfl 2r / v_max``, ``sound_speed`` and ``gas_stiffness`` unused).
         max_dt: Largest time step, s.
         min_dt: Smallest time step (a floor against stalls), s.
         seed: Seed of the solver's one random generator (nozzle emission positions).
@@ -240,6 +247,12 @@ class SphParams:
     sound_speed: float = field(default=40.0, metadata=_check(_positive))
     gas_stiffness: float = field(default=1.0, metadata=_check(_open_fraction))
     cfl: float = field(default=0.4, metadata=_check(_open_fraction))
+    pressure: str = field(
+        default="wcsph",
+        metadata=_check(
+            lambda v: None if v in PRESSURE_SOLVERS else f"one of {list(PRESSURE_SOLVERS)}"
+        ),
+    )
     max_dt: float = field(default=0.005, metadata=_check(_positive))
     min_dt: float = field(default=1e-7, metadata=_check(_positive))
     seed: int = 0

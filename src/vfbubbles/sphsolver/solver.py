@@ -16,6 +16,15 @@ One step (weakly compressible SPH, symplectic Euler, adaptive time step):
 6. integration (particle centres kept a radius inside the domain box);
 7. escape of gas at the free surface; gas emission from nozzles.
 
+With ``SphParams.pressure = "dfsph"`` the step is divergence-free SPH instead (Bender and
+Koschier 2015, as SPlisHSPlasH's ``TimeStepDFSPH``; :meth:`SphSolver._step_dfsph`,
+``dfsph_kernels``): number density and DFSPH factor, a divergence solve, the non-pressure
+accelerations (viscosity, gravity), a step limited by the largest speed only
+(``cfl 2r / v_max``, no sound speed), a constant-density solve, then steps 5 to 7 as above.
+Both solves are Jacobi iterations with SPlisHSPlasH's defaults and warm start; mixtures keep
+the number-density formulation (the density ratio is ``n_i``, so every particle is held at its
+rest volume; the pressure velocity change ignores the particles' different rest densities).
+
 Every fluid particle has the same volume ``V0 = (2r)^3``; its mass is ``V0 rho0_i`` with
 ``rho0_i = sum_k alpha_ki rho_k``. Phase volumes ``V0 sum_i alpha_ki`` change only by sources
 (nozzles, reactions) and escape, all counted.
@@ -30,6 +39,7 @@ import numpy as np
 
 from .. import sph
 from ..frames import ParticleFrame
+from . import dfsph_kernels as D
 from . import kernels as K
 from .boundary import boundary_particles, inside_solids
 from .params import SphParams, validate
@@ -44,6 +54,18 @@ EMIT_CANDIDATES = 16
 #: Fewer fluid particles than this run the kernels on one thread.
 PARALLEL_MIN = 16000
 EMIT_MIN_GAP = 0.5
+#: DFSPH solver settings (SPlisHSPlasH's defaults): mean density error of the constant-density
+#: solve (0.01 %), mean density change per step of the divergence solve (0.1 %), iteration
+#: bounds, and the fewest neighbours of a particle that takes part in the divergence solve.
+DFSPH_MAX_ERROR = 1e-4
+DFSPH_MAX_ERROR_V = 1e-3
+DFSPH_MIN_ITER = 2
+DFSPH_MAX_ITER = 100
+DFSPH_MIN_ITER_V = 1
+DFSPH_MAX_ITER_V = 50
+DFSPH_MIN_NEIGHBOURS = 20
+#: DFSPH re-orders the particles by cell every this many neighbour-list rebuilds.
+DFSPH_REORDER_EVERY = 8
 
 
 def lattice_number_density(kind: int, spacing: float, h: float, volume: float) -> float:
@@ -108,11 +130,14 @@ class SphSolver:
         self.gas_produced_m3 = 0.0
         self.gas_escaped_m3 = 0.0
         self.nozzle_owed = np.zeros(len(p.nozzles))
+        self._rebuilds = DFSPH_REORDER_EVERY  # list rebuilds since the last re-ordering
         self._init_boundary()
         self._init_fluid()
         self.gas_initial_m3 = self.gas_volume_m3()
         self._dt_last = p.max_dt
         self._mix_dt = 0.0
+        #: Iterations of the last DFSPH constant-density and divergence solves.
+        self.dfsph_iterations = (0, 0)
 
     # -- setup ---------------------------------------------------------------------------------
 
@@ -183,6 +208,18 @@ class SphSolver:
         self.particle_sum = np.empty((n, nk))
         self.particle_scratch = np.zeros(n)
         self.particle_flag = np.zeros(n, dtype=np.uint8)
+        if self.params.pressure == "dfsph":
+            self.particle_gsum = np.zeros((n, 3))
+            self.particle_gb = np.zeros((n, 3))
+            self.particle_factor = np.zeros(n)
+            self.particle_count = np.zeros(n, dtype=np.int64)
+            self.particle_m = np.zeros(n, dtype=np.int64)
+            self.particle_kappa = np.zeros(n)
+            self.particle_kappa_sum = np.zeros(n)
+            self.particle_zero3 = np.zeros((n, 3))
+            # warm start: the last step's summed kappa times dt^2 (density) and dt (divergence)
+            self.particle_kappa_ws = np.zeros(n)
+            self.particle_kappa_ws_v = np.zeros(n)
 
     def _update_rest_density(self) -> None:
         K.mixture_rest_density(self.particle_alpha, self.phase_density, self.particle_rest_density)
@@ -201,20 +238,33 @@ class SphSolver:
         for name in ("particle_x", "particle_v", "particle_a", "particle_alpha", "particle_id",
                      "particle_drift", "particle_v_mix"):  # fmt: skip
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+        warm = None
+        if self.params.pressure == "dfsph":
+            warm = (self.particle_kappa_ws[order], self.particle_kappa_ws_v[order])
         self._alloc_scratch()
+        if warm is not None:
+            self.particle_kappa_ws, self.particle_kappa_ws_v = warm
         self._update_rest_density()
 
     def _ensure_neighbours(self) -> None:
         n = self.particle_x.shape[0]
-        if self._lists_valid:
+        dfsph = self.params.pressure == "dfsph"
+        # DFSPH steps move particles about 0.4 spacings, past any useful skin: its lists hold the
+        # support only and are rebuilt every step, the particles re-ordered every few rebuilds
+        skin = 0.0 if dfsph else SKIN
+        if self._lists_valid and not dfsph:
             d2 = K.max_displacement2(self.particle_x, self.particle_x_ref)
-            if 4.0 * d2 < (SKIN * self.h) ** 2:
+            if 4.0 * d2 < (skin * self.h) ** 2:
                 return
-        r = self.h * (1.0 + SKIN)
+        r = self.h * (1.0 + skin)
         if n:
             grid = sph.CellGrid.build(self.particle_x, r)
-            self._permute(grid.order)  # cell order: neighbours near in memory
-            grid.order = np.arange(n, dtype=np.int64)
+            self._rebuilds += 1
+            if not dfsph or self._rebuilds >= DFSPH_REORDER_EVERY:
+                self._permute(grid.order)  # cell order: neighbours near in memory
+                grid.order = np.arange(n, dtype=np.int64)
+                grid.points = self.particle_x
+                self._rebuilds = 0
             self.offsets, self.nbr = self._query(grid, self.particle_x, r)
         else:
             self.offsets, self.nbr = np.zeros(1, np.int64), np.zeros(0, np.int64)
@@ -224,6 +274,9 @@ class SphSolver:
             self.boffsets, self.bnbr = np.zeros(n + 1, np.int64), np.zeros(0, np.int64)
         self.particle_x_ref = self.particle_x.copy()
         self._lists_valid = True
+        if self.params.pressure == "dfsph":
+            self.pair_grad = np.zeros((self.nbr.shape[0], 3), dtype=np.float32)
+            self.pair_j = np.zeros(self.nbr.shape[0], dtype=np.int32)
 
     # -- the step ------------------------------------------------------------------------------
 
@@ -275,6 +328,8 @@ class SphSolver:
 
     def _step(self, dt_cap: float | None) -> float:
         p = self.params
+        if p.pressure == "dfsph":
+            return self._step_dfsph(dt_cap)
         self._ensure_neighbours()
         h, v0 = self.h, self.vk
         if self.n_particles:
@@ -314,6 +369,112 @@ class SphSolver:
         self.n_steps += 1
         self._dt_last = dt
         return dt
+
+    def _step_dfsph(self, dt_cap: float | None) -> float:
+        """One DFSPH step (Bender and Koschier 2015, Algorithm 1; SPlisHSPlasH's order):
+        neighbours; number density and DFSPH factor; divergence solve (with the last step's dt);
+        non-pressure accelerations; the CFL step ``dt = min(max_dt, cfl 2r / v_max,
+        0.25 sqrt(2r / a_max), 0.125 (h/2)^2 / nu)``; ``v += dt a``; constant-density solve;
+        mixture, reactions; ``x += dt v``; escape, emission."""
+        p = self.params
+        self._ensure_neighbours()
+        h, v0 = self.h, self.vk
+        n = self.n_particles
+        if n:
+            mixed = self._mixed()
+            K.density_pressure(self.kind, h, v0, self.particle_x, self.offsets, self.nbr,
+                               self.boundary_x, self.boffsets, self.bnbr, self.boundary_volume,
+                               self.particle_stiffness, GAMMA, self.particle_rest_density,
+                               self.particle_n, self.particle_p, self.particle_normal,
+                               self.particle_c2, self.particle_inertia, self.particle_pn2,
+                               self.particle_inv_n, mixed)  # fmt: skip
+            D.dfsph_prepare(self.kind, h, v0, self.particle_x, self.offsets, self.nbr,
+                            self.boundary_x, self.boffsets, self.bnbr, self.boundary_volume,
+                            self.pair_j, self.pair_grad, self.particle_m, self.particle_gsum,
+                            self.particle_gb,
+                            self.particle_factor, self.particle_count)  # fmt: skip
+            it_v = self._dfsph_solve(False, self._dt_last, DFSPH_MIN_ITER_V, DFSPH_MAX_ITER_V,
+                                     DFSPH_MAX_ERROR_V / self._dt_last)  # fmt: skip
+            D.nonpressure_accelerations(h, p.viscosity, self.gravity, self.particle_x,
+                                        self.particle_v, self.particle_inv_n,
+                                        self.particle_rest_density, self.particle_inertia,
+                                        self.offsets, self.particle_m, self.pair_j,
+                                        self.pair_grad, self.particle_a)  # fmt: skip
+        dt = self._time_step_dfsph()
+        if dt_cap is not None:
+            dt = min(dt, dt_cap)
+        if n:
+            D.add_scaled(dt, self.particle_a, self.particle_v)
+            it_p = self._dfsph_solve(True, dt, DFSPH_MIN_ITER, DFSPH_MAX_ITER, DFSPH_MAX_ERROR)
+            self.dfsph_iterations = (it_p, it_v)
+            # pressure for output and the mixture's pressure drift: kappa = p / (rho0 n^2)
+            np.multiply(self.particle_kappa_sum, self.particle_rest_density, out=self.particle_p)
+            self.particle_p *= self.particle_n
+            self.particle_p *= self.particle_n
+            self._mix_dt += dt
+            if self._mix_dt >= self._mixture_dt() or (dt_cap is not None and dt >= dt_cap):
+                if mixed:
+                    self._mixture(self._mix_dt)
+                else:
+                    self.particle_v_mix[:] = self.particle_v
+                self._mix_dt = 0.0
+            self._react(dt)
+            self._update_rest_density()
+            K.integrate(dt, self.clamp_lo, self.clamp_hi, self.particle_zero3, self.particle_v,
+                        self.particle_x)  # fmt: skip
+            if p.escape.enabled:
+                self._escape()
+        self._emit(dt)
+        self.time += dt
+        self.n_steps += 1
+        self._dt_last = dt
+        return dt
+
+    def _dfsph_solve(self, density: bool, dt: float, min_iter: int, max_iter: int,
+                     eta: float) -> int:  # fmt: skip
+        """Jacobi iterations of the constant-density (``density``) or divergence solve until the
+        mean source is at most ``eta`` (and at least ``min_iter`` of them); returns their number."""
+        n = self.n_particles
+        kappa = self.particle_kappa
+        args = (self.particle_n, self.offsets, self.particle_m, self.pair_j, self.pair_grad,
+                self.particle_gb,
+                self.particle_factor, self.particle_count, self.particle_v, kappa)  # fmt: skip
+        uargs = (dt, self.clamp_lo, self.clamp_hi, self.particle_x, self.offsets, self.particle_m,
+                 self.pair_j, self.pair_grad, self.particle_gsum, kappa, self.particle_v)  # fmt: skip
+        ws = self.particle_kappa_ws if density else self.particle_kappa_ws_v
+        scale = dt * dt if density else dt
+        # warm start (SPlisHSPlasH's): half the last step's kappa where the source is positive
+        D.dfsph_source(density, dt, DFSPH_MIN_NEIGHBOURS, *args)
+        np.multiply(ws, (0.5 / scale) * (kappa > 0.0), out=kappa)
+        total = kappa.copy()
+        D.dfsph_update(*uargs)
+        err = D.dfsph_source(density, dt, DFSPH_MIN_NEIGHBOURS, *args) / n
+        it = 0
+        while it < max_iter and (it < min_iter or err > eta):
+            total += kappa
+            D.dfsph_update(*uargs)
+            err = D.dfsph_source(density, dt, DFSPH_MIN_NEIGHBOURS, *args) / n
+            it += 1
+        np.multiply(total, scale, out=ws)
+        if density:
+            self.particle_kappa_sum[:] = total
+        return it
+
+    def _time_step_dfsph(self) -> float:
+        p = self.params
+        s = p.spacing
+        dt = p.max_dt
+        if self.n_particles:
+            v = math.sqrt(float(np.einsum("ij,ij->i", self.particle_v, self.particle_v).max()))
+            a = math.sqrt(float(np.einsum("ij,ij->i", self.particle_a, self.particle_a).max()))
+            if v > 0:
+                dt = min(dt, p.cfl * s / v)
+            if a > 0:
+                dt = min(dt, 0.25 * math.sqrt(s / a))
+        hh = 0.5 * self.h
+        if p.viscosity > 0:
+            dt = min(dt, 0.125 * hh * hh / p.viscosity)
+        return max(dt, p.min_dt)
 
     def _mixture_dt(self) -> float:
         """Longest fraction-transport step: ``0.2 * 2r / (2 max_speed)`` (drift Courant number)
@@ -486,6 +647,14 @@ class SphSolver:
 
     def state(self) -> dict:
         """Everything needed to continue the run bit for bit, as arrays."""
+        st = self._state()
+        if self.params.pressure == "dfsph":  # the solves' warm start
+            st["particle_kappa_ws"] = self.particle_kappa_ws
+            st["particle_kappa_ws_v"] = self.particle_kappa_ws_v
+            st["dfsph_rebuilds"] = np.array(self._rebuilds, dtype=np.int64)
+        return st
+
+    def _state(self) -> dict:
         return {
             "particle_id": self.particle_id,
             "particle_x": self.particle_x,
@@ -517,5 +686,9 @@ class SphSolver:
         self.nozzle_owed = np.array(st["nozzle_owed"], dtype=np.float64)
         self.rng.bit_generator.state = ast.literal_eval(bytes(st["rng_state"]).decode())
         self._alloc_scratch()
+        if self.params.pressure == "dfsph" and "particle_kappa_ws" in st:
+            self.particle_kappa_ws = np.array(st["particle_kappa_ws"], dtype=np.float64)
+            self.particle_kappa_ws_v = np.array(st["particle_kappa_ws_v"], dtype=np.float64)
+            self._rebuilds = int(st["dfsph_rebuilds"])
         self._update_rest_density()
         self._lists_valid = False
