@@ -349,6 +349,13 @@ class SphSolver:
                             self.nbr, self.boundary_x,
                             self.boffsets, self.bnbr, self.boundary_volume,
                             self.particle_a)  # fmt: skip
+        return self._finish_step(dt, dt_cap, self.particle_a)
+
+    def _finish_step(self, dt: float, dt_cap: float | None, accel: np.ndarray) -> float:
+        """The end of a step after the pressure solve, for both solvers: the mixture on its own
+        step, reactions, rest densities, ``v += dt accel`` and ``x += dt v``, escape, emission,
+        the clock. Returns ``dt``."""
+        if self.n_particles:
             self._mix_dt += dt
             if self._mix_dt >= self._mixture_dt() or (dt_cap is not None and dt >= dt_cap):
                 # fractions move far slower than sound: they are transported on their own,
@@ -360,9 +367,9 @@ class SphSolver:
                 self._mix_dt = 0.0
             self._react(dt)
             self._update_rest_density()
-            K.integrate(dt, self.clamp_lo, self.clamp_hi, self.particle_a, self.particle_v,
+            K.integrate(dt, self.clamp_lo, self.clamp_hi, accel, self.particle_v,
                         self.particle_x)  # fmt: skip
-            if p.escape.enabled:
+            if self.params.escape.enabled:
                 self._escape()
         self._emit(dt)
         self.time += dt
@@ -411,24 +418,8 @@ class SphSolver:
             np.multiply(self.particle_kappa_sum, self.particle_rest_density, out=self.particle_p)
             self.particle_p *= self.particle_n
             self.particle_p *= self.particle_n
-            self._mix_dt += dt
-            if self._mix_dt >= self._mixture_dt() or (dt_cap is not None and dt >= dt_cap):
-                if mixed:
-                    self._mixture(self._mix_dt)
-                else:
-                    self.particle_v_mix[:] = self.particle_v
-                self._mix_dt = 0.0
-            self._react(dt)
-            self._update_rest_density()
-            K.integrate(dt, self.clamp_lo, self.clamp_hi, self.particle_zero3, self.particle_v,
-                        self.particle_x)  # fmt: skip
-            if p.escape.enabled:
-                self._escape()
-        self._emit(dt)
-        self.time += dt
-        self.n_steps += 1
-        self._dt_last = dt
-        return dt
+        # v already holds its update: integrate with zero acceleration
+        return self._finish_step(dt, dt_cap, self.particle_zero3)
 
     def _dfsph_solve(self, density: bool, dt: float, min_iter: int, max_iter: int,
                      eta: float) -> int:  # fmt: skip
