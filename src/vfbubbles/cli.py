@@ -277,10 +277,13 @@ def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None 
 
 
 def cmd_bubbles(args) -> int:
-    from .readers import open_source, parse_densities, parse_faces, parse_map
     from .scene import Outputs
     from .scene_run import timed_outputs
 
+    outputs = Outputs(surfaces=not args.no_surfaces, surface_threshold=args.surface_threshold,
+                      foam=not args.no_foam, usd=not args.no_usd)  # fmt: skip
+    if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:
+        raise ValueError(f"--surface-threshold {outputs.surface_threshold}: expected (0, 1)")
     t0 = time.perf_counter()
     s = _run_bubbles(args.source, args.out, args, args.quiet, args.frames)
     last = s.stats[-1]
@@ -290,26 +293,14 @@ def cmd_bubbles(args) -> int:
         len(s.frames), time.perf_counter() - t0, s.velocity, last["n_small"], last["n_medium"],
         last["eq1_residual"], s.out, s.out,
     )  # fmt: skip
-    outputs = Outputs(surfaces=not args.no_surfaces, surface_threshold=args.surface_threshold,
-                      foam=not args.no_foam, usd=not args.no_usd)  # fmt: skip
-    if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:
-        raise ValueError(f"--surface-threshold {outputs.surface_threshold}: expected (0, 1)")
     if outputs.surfaces or outputs.foam or outputs.usd:
-        cache = open_source(
-            args.source, gas=args.gas, cell_size=args.cell_size, field_map=parse_map(args.map),
-            densities=parse_densities(args.densities), open_faces=parse_faces(args.open),
-            smoothing_length=args.smoothing_length,
-        )  # fmt: skip
-        import json
-
-        theta2 = json.loads((s.out / "run.json").read_text())["params"]["theta2"]
         up = args.up
+        grid = s.source.grid
         if up is None:
             from .video import AXIS_NAMES, view_axes
 
-            grid = cache.grid
             up = "z" if grid is None else AXIS_NAMES[view_axes(None, grid.origin, grid.upper)[2]]
-        written = timed_outputs(s.out, cache, outputs, theta2, None, up, args.resume,
+        written = timed_outputs(s.out, s.source, outputs, s.params.theta2, None, up, args.resume,
                                 _stage_bars(args.quiet))  # fmt: skip
         log.info("wrote %s", ", ".join(f"{p}" for p in written.values()))
     return 0

@@ -18,6 +18,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,12 +47,16 @@ class RunSummary:
         frames: Frame indices written by this call.
         stats: Every ``stats.csv`` row of the run (resumed rows included).
         velocity: Velocity that advected the bubbles (``"liquid"`` or ``"gas"``).
+        params: The bubble-model parameters used (``EulerianParams`` / ``LagrangianParams``).
+        source: The opened frame source (``vfbubbles.readers.open_source``), for the meshes.
     """
 
     out: Path
     frames: list[int]
     stats: list[dict]
     velocity: str
+    params: Any = None
+    source: Any = None
 
 
 def select_frames(
@@ -299,7 +304,7 @@ def add_bubbles(
         written.append(result.index)
         if progress:
             progress(len(stats.rows), len(picked), result.stats)
-    return RunSummary(out, written, stats.rows, run["velocity"])
+    return RunSummary(out, written, stats.rows, run["velocity"], params, cache)
 
 
 def _remove_stale(out: Path, picked: list[int]) -> None:
