@@ -21,71 +21,125 @@ import math
 
 from numba import njit, prange
 
-from .kernels import shape_dw, sigma
+from .. import sph
+from .kernels import shape_dw, shape_w, sigma
+from .rowgrid import column_range
 
 
 @njit(cache=True, parallel=True)
-def dfsph_prepare(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets, bnbr,
-                  boundary_volume, pair_j, pair_grad, particle_m, particle_gsum, particle_gb,
-                  particle_factor, particle_count):  # fmt: skip
-    """The fluid neighbours within ``h`` (self excluded) of each particle i, compacted at the
-    start of its row of the lists: ``pair_j[offsets[i]:offsets[i] + particle_m[i]]`` (int32) with
-    their gradients ``g_ij`` (pair_grad, (nnz, 3) float32 1/m: half the memory traffic of the
-    iterations); ``G_i`` (particle_gsum, (n, 3) 1/m), the boundary part
-    ``sum_b psi_b grad_i W_ib`` (particle_gb, (n, 3) 1/m), the DFSPH factor (particle_factor,
-    (n,) m^2) and the fluid and boundary neighbour count (particle_count, (n,))."""
+def dfsph_neighbours(kind, h, v0, particle_x, origin, cs, slab, dims, cell_start, order, pts,
+                     b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts, b_volume, cap, pair_j,
+                     pair_grad, particle_m, particle_gsum, particle_gb, particle_factor,
+                     particle_count, particle_n, particle_inv_n):  # fmt: skip
+    """The neighbour search, number density and DFSPH factor in one pass over slab grids
+    (``rowgrid.RowGrid``: cell edge ``cs``, slab thickness ``slab``) of the fluid (``order``
+    maps its sorted points ``pts`` to particles) and the boundary (``b_volume``: the boundary
+    volumes in its sorted order).
+
+    Writes the fluid neighbours within ``h`` (self excluded) of particle i to
+    ``pair_j[i cap : i cap + particle_m[i]]`` (int32) with their gradients ``g_ij``
+    (pair_grad, (n cap, 3) float32 1/m); a particle with more than ``cap`` neighbours stores
+    the first ``cap`` and reports its full count in ``particle_m`` (the caller grows ``cap``
+    and repeats). Also ``G_i`` (particle_gsum), ``sum_b psi_b grad_i W_ib`` (particle_gb),
+    the DFSPH factor, the neighbour count (fluid and boundary), the relative number density
+    ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (particle_n; self included) and ``1 / n_i``.
+    """
     h2 = h * h
     inv_h = 1.0 / h
-    sgd = sigma(kind, h) * inv_h
+    sg = sigma(kind, h)
+    sgd = sg * inv_h
+    w0 = shape_w(kind, 0.0)
     for i in prange(particle_x.shape[0]):
-        xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
+        q0, q1, q2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
         g0 = 0.0
         g1 = 0.0
         g2 = 0.0
         sq = 0.0
-        cnt = 0
-        m = offsets[i]
-        for k in range(offsets[i], offsets[i + 1]):
-            j = nbr[k]
-            dx = xi0 - particle_x[j, 0]
-            dy = xi1 - particle_x[j, 1]
-            dz = xi2 - particle_x[j, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            if r2 >= h2 or r2 == 0.0:
-                continue
-            r = math.sqrt(r2)
-            f = v0 * sgd * shape_dw(kind, r * inv_h) / r
+        m = 0
+        z = 0
+        base = i * cap
+        # fluid: 3 x 3 columns, in each the slabs within reach in z
+        rp = h * (1.0 + sph.SLACK) + sph.SLACK * cs
+        inv_c = 1.0 / cs
+        x0, x1 = sph.axis_range(q0, rp, origin[0], inv_c, dims[0])
+        y0, y1 = sph.axis_range(q1, rp, origin[1], inv_c, dims[1])
+        for ix in range(x0, x1 + 1):
+            gx = sph.axis_gap(q0, origin[0] + ix * cs, origin[0] + (ix + 1) * cs)
+            for iy in range(y0, y1 + 1):
+                gy = sph.axis_gap(q1, origin[1] + iy * cs, origin[1] + (iy + 1) * cs)
+                lo, hi = column_range(q2, rp * rp - gx * gx - gy * gy, origin[2], 1.0 / slab,
+                                      dims[2])  # fmt: skip
+                if lo > hi:
+                    continue
+                row = (ix * dims[1] + iy) * dims[2]
+                # hits first, without branches (a mispredicted one per candidate costs more
+                # than the arithmetic); past ``cap`` they overwrite the last slot, and the count
+                # tells the caller to grow the rows
+                for k in range(cell_start[row + lo], cell_start[row + hi + 1]):
+                    dx = q0 - pts[k, 0]
+                    dy = q1 - pts[k, 1]
+                    dz = q2 - pts[k, 2]
+                    r2 = dx * dx + dy * dy + dz * dz
+                    pair_j[base + min(m, cap - 1)] = k
+                    m += (r2 < h2) & (r2 > 0.0)
+                    z += r2 == 0.0
+        s = z * w0  # the particle itself (and any exactly on it)
+        for t in range(base, base + min(m, cap)):
+            k = pair_j[t]
+            dx = q0 - pts[k, 0]
+            dy = q1 - pts[k, 1]
+            dz = q2 - pts[k, 2]
+            r = math.sqrt(dx * dx + dy * dy + dz * dz)
+            qq = r * inv_h
+            s += shape_w(kind, qq)
+            f = v0 * sgd * shape_dw(kind, qq) / r
             a0 = f * dx
             a1 = f * dy
             a2 = f * dz
-            pair_j[m] = j
-            pair_grad[m, 0] = a0
-            pair_grad[m, 1] = a1
-            pair_grad[m, 2] = a2
-            m += 1
+            pair_j[t] = order[k]
+            pair_grad[t, 0] = a0
+            pair_grad[t, 1] = a1
+            pair_grad[t, 2] = a2
             g0 += a0
             g1 += a1
             g2 += a2
             sq += a0 * a0 + a1 * a1 + a2 * a2
-            cnt += 1
-        particle_m[i] = m - offsets[i]
+        particle_m[i] = m
+        cnt = m
+        # boundary: the same walk over its (static) grid
         b0 = 0.0
         b1 = 0.0
         b2 = 0.0
-        for k in range(boffsets[i], boffsets[i + 1]):
-            b = bnbr[k]
-            dx = xi0 - boundary_x[b, 0]
-            dy = xi1 - boundary_x[b, 1]
-            dz = xi2 - boundary_x[b, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            if r2 >= h2 or r2 == 0.0:
-                continue
-            r = math.sqrt(r2)
-            f = boundary_volume[b] * sgd * shape_dw(kind, r * inv_h) / r
-            b0 += f * dx
-            b1 += f * dy
-            b2 += f * dz
-            cnt += 1
+        sb = 0.0
+        rp = h * (1.0 + sph.SLACK) + sph.SLACK * b_cs
+        inv_c = 1.0 / b_cs
+        x0, x1 = sph.axis_range(q0, rp, b_origin[0], inv_c, b_dims[0])
+        y0, y1 = sph.axis_range(q1, rp, b_origin[1], inv_c, b_dims[1])
+        for ix in range(x0, x1 + 1):
+            gx = sph.axis_gap(q0, b_origin[0] + ix * b_cs, b_origin[0] + (ix + 1) * b_cs)
+            for iy in range(y0, y1 + 1):
+                gy = sph.axis_gap(q1, b_origin[1] + iy * b_cs, b_origin[1] + (iy + 1) * b_cs)
+                lo, hi = column_range(q2, rp * rp - gx * gx - gy * gy, b_origin[2],
+                                      1.0 / b_slab, b_dims[2])  # fmt: skip
+                if lo > hi:
+                    continue
+                row = (ix * b_dims[1] + iy) * b_dims[2]
+                for k in range(b_cell_start[row + lo], b_cell_start[row + hi + 1]):
+                    dx = q0 - b_pts[k, 0]
+                    dy = q1 - b_pts[k, 1]
+                    dz = q2 - b_pts[k, 2]
+                    r2 = dx * dx + dy * dy + dz * dz
+                    if r2 >= h2:
+                        continue
+                    r = math.sqrt(r2)
+                    sb += b_volume[k] * shape_w(kind, r * inv_h)
+                    cnt += 1
+                    if r2 == 0.0:
+                        continue
+                    f = b_volume[k] * sgd * shape_dw(kind, r * inv_h) / r
+                    b0 += f * dx
+                    b1 += f * dy
+                    b2 += f * dz
         particle_gb[i, 0] = b0
         particle_gb[i, 1] = b1
         particle_gb[i, 2] = b2
@@ -95,9 +149,24 @@ def dfsph_prepare(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets, b
         particle_gsum[i, 0] = g0
         particle_gsum[i, 1] = g1
         particle_gsum[i, 2] = g2
-        s = g0 * g0 + g1 * g1 + g2 * g2 + sq
-        particle_factor[i] = 1.0 / s if s > 1e-9 * sgd * sgd * v0 * v0 else 0.0
+        ss = g0 * g0 + g1 * g1 + g2 * g2 + sq
+        particle_factor[i] = 1.0 / ss if ss > 1e-9 * sgd * sgd * v0 * v0 else 0.0
         particle_count[i] = cnt
+        n = sg * (v0 * s + sb)
+        particle_n[i] = n
+        particle_inv_n[i] = 1.0 / n
+
+
+@njit(cache=True, parallel=True)
+def pairs_to_lists(cap, particle_m, pair_j, offsets, nbr):
+    """CSR neighbour lists (self first, then the stored pairs) from the pair rows of
+    :func:`dfsph_neighbours`, for the kernels that take ``offsets, nbr``: ``offsets`` (n + 1,)
+    must hold the running sum of ``particle_m + 1``; ``nbr`` (offsets[n],) int64."""
+    for i in prange(particle_m.shape[0]):
+        o = offsets[i]
+        nbr[o] = i
+        for m in range(particle_m[i]):
+            nbr[o + 1 + m] = pair_j[i * cap + m]
 
 
 @njit(cache=True, parallel=True)

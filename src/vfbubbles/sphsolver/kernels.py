@@ -26,29 +26,27 @@ from ..sph import WENDLAND2, kernel_dw, radius_count, radius_fill
 
 @njit(cache=True, inline="always")
 def shape_w(kind, q):
-    """Dimensionless kernel shape ``f(q)``, ``W(r, h) = sigma(h) f(r / h)`` (``vfbubbles.sph``)."""
-    if q >= 1.0:
-        return 0.0
-    t = 1.0 - q
+    """Dimensionless kernel shape ``f(q)``, ``W(r, h) = sigma(h) f(r / h)`` (``vfbubbles.sph``).
+
+    Written without branches on ``q`` (the cubic as ``2 max(1 - q, 0)^3 - 8 max(1/2 - q, 0)^3``):
+    in the pair loops ``q`` is random, and mispredicted branches cost more than the arithmetic.
+    """
+    t = max(1.0 - q, 0.0)
     if kind == WENDLAND2:
         t2 = t * t
         return t2 * t2 * (1.0 + 4.0 * q)
-    if q <= 0.5:
-        return 1.0 - 6.0 * q * q + 6.0 * q * q * q
-    return 2.0 * t * t * t
+    u = max(0.5 - q, 0.0)
+    return 2.0 * t * t * t - 8.0 * u * u * u
 
 
 @njit(cache=True, inline="always")
 def shape_dw(kind, q):
-    """``df/dq``: ``dW/dr = sigma(h) / h * f'(r / h)``."""
-    if q >= 1.0:
-        return 0.0
-    t = 1.0 - q
+    """``df/dq``: ``dW/dr = sigma(h) / h * f'(r / h)`` (no branches on ``q``, as ``shape_w``)."""
+    t = max(1.0 - q, 0.0)
     if kind == WENDLAND2:
         return -20.0 * q * t * t * t
-    if q <= 0.5:
-        return 18.0 * q * q - 12.0 * q
-    return -6.0 * t * t
+    u = max(0.5 - q, 0.0)
+    return 24.0 * u * u - 6.0 * t * t
 
 
 @njit(cache=True, inline="always")

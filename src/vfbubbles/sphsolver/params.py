@@ -219,8 +219,12 @@ class SphParams:
         pressure: Pressure solver: ``"wcsph"`` (weakly compressible, Tait equation of state; the
             step is limited by the sound speed, ``dt <= cfl 2r / (c + v_max)``) or ``"dfsph"``
             (divergence-free SPH, Bender and Koschier 2015, as SPlisHSPlasH's ``TimeStepDFSPH``:
-            Jacobi solves to 0.01 % mean density error and 0.1 % mean density change per step;
+            Jacobi solves to ``density_error`` and ``divergence_error``;
             ``dt <= cfl 2r / v_max``, ``sound_speed`` and ``gas_stiffness`` unused).
+        density_error: DFSPH only: mean relative density error the constant-density solve
+            stops at, 1 (SPlisHSPlasH's ``maxError`` / 100; its default 0.01 %).
+        divergence_error: DFSPH only: mean relative density change per step the divergence
+            solve stops at, 1 (SPlisHSPlasH's ``maxErrorV`` / 100; its default 0.1 %).
         max_dt: Largest time step, s.
         min_dt: Smallest time step (a floor against stalls), s.
         seed: Seed of the solver's one random generator (nozzle emission positions).
@@ -253,6 +257,8 @@ class SphParams:
             lambda v: None if v in PRESSURE_SOLVERS else f"one of {list(PRESSURE_SOLVERS)}"
         ),
     )
+    density_error: float = field(default=1e-4, metadata=_check(_open_fraction))
+    divergence_error: float = field(default=1e-3, metadata=_check(_open_fraction))
     max_dt: float = field(default=0.005, metadata=_check(_positive))
     min_dt: float = field(default=1e-7, metadata=_check(_positive))
     seed: int = 0

@@ -43,6 +43,7 @@ from . import dfsph_kernels as D
 from . import kernels as K
 from .boundary import boundary_particles, inside_solids
 from .params import SphParams, validate
+from .rowgrid import RowGrid
 
 #: Tait exponent of the equation of state.
 GAMMA = 7.0
@@ -54,11 +55,8 @@ EMIT_CANDIDATES = 16
 #: Fewer fluid particles than this run the kernels on one thread.
 PARALLEL_MIN = 16000
 EMIT_MIN_GAP = 0.5
-#: DFSPH solver settings (SPlisHSPlasH's defaults): mean density error of the constant-density
-#: solve (0.01 %), mean density change per step of the divergence solve (0.1 %), iteration
+#: DFSPH solver settings (SPlisHSPlasH's defaults; the tolerances are ``SphParams``): iteration
 #: bounds, and the fewest neighbours of a particle that takes part in the divergence solve.
-DFSPH_MAX_ERROR = 1e-4
-DFSPH_MAX_ERROR_V = 1e-3
 DFSPH_MIN_ITER = 2
 DFSPH_MAX_ITER = 100
 DFSPH_MIN_ITER_V = 1
@@ -66,6 +64,8 @@ DFSPH_MAX_ITER_V = 50
 DFSPH_MIN_NEIGHBOURS = 20
 #: DFSPH re-orders the particles by cell every this many neighbour-list rebuilds.
 DFSPH_REORDER_EVERY = 8
+#: Initial room for fluid neighbours per particle in DFSPH's pair rows (grown when exceeded).
+DFSPH_PAIR_CAP = 48
 
 
 def lattice_number_density(kind: int, spacing: float, h: float, volume: float) -> float:
@@ -151,6 +151,10 @@ class SphSolver:
             self.boundary_grid = sph.CellGrid.build(self.boundary_x, self.h * (1 + SKIN))
         else:
             self.boundary_grid = None
+        if p.pressure == "dfsph":  # the fused DFSPH pass walks a slab grid of the walls
+            self.boundary_rows = RowGrid.build(self.boundary_x, self.h)
+            self.boundary_rows_volume = self.boundary_volume[self.boundary_rows.order].copy()
+            self._pair_cap = DFSPH_PAIR_CAP
 
     def _init_fluid(self) -> None:
         p = self.params
@@ -247,36 +251,81 @@ class SphSolver:
         self._update_rest_density()
 
     def _ensure_neighbours(self) -> None:
+        if self.params.pressure == "dfsph":
+            self._dfsph_neighbours()
+            return
         n = self.particle_x.shape[0]
-        dfsph = self.params.pressure == "dfsph"
-        # DFSPH steps move particles about 0.4 spacings, past any useful skin: its lists hold the
-        # support only and are rebuilt every step, the particles re-ordered every few rebuilds
-        skin = 0.0 if dfsph else SKIN
-        if self._lists_valid and not dfsph:
+        if self._lists_valid:
             d2 = K.max_displacement2(self.particle_x, self.particle_x_ref)
-            if 4.0 * d2 < (skin * self.h) ** 2:
+            if 4.0 * d2 < (SKIN * self.h) ** 2:
                 return
-        r = self.h * (1.0 + skin)
+        r = self.h * (1.0 + SKIN)
         if n:
             grid = sph.CellGrid.build(self.particle_x, r)
-            self._rebuilds += 1
-            if not dfsph or self._rebuilds >= DFSPH_REORDER_EVERY:
-                self._permute(grid.order)  # cell order: neighbours near in memory
-                grid.order = np.arange(n, dtype=np.int64)
-                grid.points = self.particle_x
-                self._rebuilds = 0
+            self._permute(grid.order)  # cell order: neighbours near in memory
+            grid.order = np.arange(n, dtype=np.int64)
+            grid.points = self.particle_x
             self.offsets, self.nbr = self._query(grid, self.particle_x, r)
         else:
             self.offsets, self.nbr = np.zeros(1, np.int64), np.zeros(0, np.int64)
+        self._query_boundary(r)
+        self.particle_x_ref = self.particle_x.copy()
+        self._lists_valid = True
+
+    def _query_boundary(self, r: float) -> None:
+        n = self.n_particles
         if self.boundary_grid is not None and n:
             self.boffsets, self.bnbr = self._query(self.boundary_grid, self.particle_x, r)
         else:
             self.boffsets, self.bnbr = np.zeros(n + 1, np.int64), np.zeros(0, np.int64)
-        self.particle_x_ref = self.particle_x.copy()
+
+    def _dfsph_neighbours(self) -> None:
+        """DFSPH's neighbour pass (``dfsph_kernels.dfsph_neighbours``): its steps move particles
+        about 0.4 spacings, past any useful skin, so the pairs within the support are found
+        afresh every step (with the number density and the DFSPH factor, in one walk of a slab
+        grid), and the particles re-ordered by cell every few steps."""
+        n = self.n_particles
+        grid = RowGrid.build(self.particle_x, self.h)
+        self._rebuilds += 1
+        if self._rebuilds >= DFSPH_REORDER_EVERY and n:
+            self._permute(grid.order)  # cell order: neighbours near in memory
+            grid.order = np.arange(n, dtype=np.int64)
+            grid.points = self.particle_x
+            self._rebuilds = 0
+        b = self.boundary_rows
+        while True:
+            cap = self._pair_cap
+            if getattr(self, "pair_j", None) is None or self.pair_j.shape[0] != n * cap:
+                self.pair_j = np.zeros(n * cap, dtype=np.int32)
+                self.pair_grad = np.zeros((n * cap, 3), dtype=np.float32)
+            D.dfsph_neighbours(self.kind, self.h, self.vk, self.particle_x, grid.origin,
+                               grid.cell_size, grid.slab, grid.dims, grid.cell_start, grid.order,
+                               grid.points, b.origin, b.cell_size, b.slab, b.dims, b.cell_start,
+                               b.points, self.boundary_rows_volume, cap, self.pair_j,
+                               self.pair_grad, self.particle_m, self.particle_gsum,
+                               self.particle_gb, self.particle_factor, self.particle_count,
+                               self.particle_n, self.particle_inv_n)  # fmt: skip
+            most = int(self.particle_m.max()) if n else 0
+            if most <= cap:
+                break
+            self._pair_cap = most + 8  # a crowded particle: room for all, and repeat
+        self.pair_start = np.arange(n + 1, dtype=np.int64) * cap
         self._lists_valid = True
-        if self.params.pressure == "dfsph":
-            self.pair_grad = np.zeros((self.nbr.shape[0], 3), dtype=np.float32)
-            self.pair_j = np.zeros(self.nbr.shape[0], dtype=np.int32)
+        self._csr_valid = False
+
+    def _neighbour_lists(self) -> None:
+        """Make ``offsets, nbr`` (fluid, self included) and ``boffsets, bnbr`` (boundary) valid:
+        the CSR lists of the mixture, escape and drift kernels (DFSPH builds them from its pair
+        rows only when a step needs them)."""
+        if self.params.pressure != "dfsph" or self._csr_valid:
+            return
+        n = self.n_particles
+        self.offsets = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(self.particle_m + 1, out=self.offsets[1:])
+        self.nbr = np.empty(int(self.offsets[-1]), dtype=np.int64)
+        D.pairs_to_lists(self._pair_cap, self.particle_m, self.pair_j, self.offsets, self.nbr)
+        self._query_boundary(self.h)
+        self._csr_valid = True
 
     # -- the step ------------------------------------------------------------------------------
 
@@ -389,30 +438,30 @@ class SphSolver:
         n = self.n_particles
         if n:
             mixed = self._mixed()
-            K.density_pressure(self.kind, h, v0, self.particle_x, self.offsets, self.nbr,
-                               self.boundary_x, self.boffsets, self.bnbr, self.boundary_volume,
-                               self.particle_stiffness, GAMMA, self.particle_rest_density,
-                               self.particle_n, self.particle_p, self.particle_normal,
-                               self.particle_c2, self.particle_inertia, self.particle_pn2,
-                               self.particle_inv_n, mixed)  # fmt: skip
-            D.dfsph_prepare(self.kind, h, v0, self.particle_x, self.offsets, self.nbr,
-                            self.boundary_x, self.boffsets, self.bnbr, self.boundary_volume,
-                            self.pair_j, self.pair_grad, self.particle_m, self.particle_gsum,
-                            self.particle_gb,
-                            self.particle_factor, self.particle_count)  # fmt: skip
+            if mixed:  # the smoothed-mixture inertia and the normals need the CSR lists
+                self._neighbour_lists()
+                K.density_pressure(self.kind, h, v0, self.particle_x, self.offsets, self.nbr,
+                                   self.boundary_x, self.boffsets, self.bnbr,
+                                   self.boundary_volume, self.particle_stiffness, GAMMA,
+                                   self.particle_rest_density, self.particle_n, self.particle_p,
+                                   self.particle_normal, self.particle_c2, self.particle_inertia,
+                                   self.particle_pn2, self.particle_inv_n, mixed)  # fmt: skip
+            else:  # one phase: inertia is the rest density, no normals (no escape)
+                self.particle_inertia[:] = self.particle_rest_density
+                self.particle_normal[:] = 0.0
             it_v = self._dfsph_solve(False, self._dt_last, DFSPH_MIN_ITER_V, DFSPH_MAX_ITER_V,
-                                     DFSPH_MAX_ERROR_V / self._dt_last)  # fmt: skip
+                                     p.divergence_error / self._dt_last)  # fmt: skip
             D.nonpressure_accelerations(h, p.viscosity, self.gravity, self.particle_x,
                                         self.particle_v, self.particle_inv_n,
                                         self.particle_rest_density, self.particle_inertia,
-                                        self.offsets, self.particle_m, self.pair_j,
+                                        self.pair_start, self.particle_m, self.pair_j,
                                         self.pair_grad, self.particle_a)  # fmt: skip
         dt = self._time_step_dfsph()
         if dt_cap is not None:
             dt = min(dt, dt_cap)
         if n:
             D.add_scaled(dt, self.particle_a, self.particle_v)
-            it_p = self._dfsph_solve(True, dt, DFSPH_MIN_ITER, DFSPH_MAX_ITER, DFSPH_MAX_ERROR)
+            it_p = self._dfsph_solve(True, dt, DFSPH_MIN_ITER, DFSPH_MAX_ITER, p.density_error)
             self.dfsph_iterations = (it_p, it_v)
             # pressure for output and the mixture's pressure drift: kappa = p / (rho0 n^2)
             np.multiply(self.particle_kappa_sum, self.particle_rest_density, out=self.particle_p)
@@ -427,10 +476,10 @@ class SphSolver:
         mean source is at most ``eta`` (and at least ``min_iter`` of them); returns their number."""
         n = self.n_particles
         kappa = self.particle_kappa
-        args = (self.particle_n, self.offsets, self.particle_m, self.pair_j, self.pair_grad,
+        args = (self.particle_n, self.pair_start, self.particle_m, self.pair_j, self.pair_grad,
                 self.particle_gb,
                 self.particle_factor, self.particle_count, self.particle_v, kappa)  # fmt: skip
-        uargs = (dt, self.clamp_lo, self.clamp_hi, self.particle_x, self.offsets, self.particle_m,
+        uargs = (dt, self.clamp_lo, self.clamp_hi, self.particle_x, self.pair_start, self.particle_m,
                  self.pair_j, self.pair_grad, self.particle_gsum, kappa, self.particle_v)  # fmt: skip
         ws = self.particle_kappa_ws if density else self.particle_kappa_ws_v
         scale = dt * dt if density else dt
@@ -479,6 +528,7 @@ class SphSolver:
 
     def _mixture(self, dt: float) -> None:
         d = self.params.drift
+        self._neighbour_lists()
         # the slip term's acceleration Du/Dt, averaged over the fraction step: the velocity change
         # since the last fraction update (the acoustic steps' accelerations are noisy)
         np.subtract(self.particle_v, self.particle_v_mix, out=self.particle_a_mix)
@@ -500,6 +550,7 @@ class SphSolver:
         """Drift velocities (``kernels.drift_velocities``) with slip coefficient ``tau`` into
         ``out`` (n, K, 3) m/s; needs the neighbour lists of the current step."""
         d = self.params.drift
+        self._neighbour_lists()
         K.drift_velocities(self.kind, self.h, self.vk, tau, d.tau_pressure, d.max_speed,
                            self.gravity, self.phase_density, self.particle_x, self.particle_alpha,
                            self.particle_rest_density, self.particle_n, self.particle_p,
@@ -516,6 +567,7 @@ class SphSolver:
 
     def _escape(self) -> None:
         e = self.params.escape
+        self._neighbour_lists()
         count = K.escape(self.ig, self.up, e.alpha, e.surface_density, self.particle_alpha,
                          self.particle_n, self.particle_normal, self.offsets, self.nbr,
                          self.particle_flag)  # fmt: skip

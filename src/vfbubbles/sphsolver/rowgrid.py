@@ -1,0 +1,92 @@
+"""A cell grid whose cells are split into thin slabs along z, for the DFSPH neighbour pass.
+
+The cells are those of ``vfbubbles.sph.CellGrid`` (cubes of edge ``cell_size`` over the points'
+bounding box, rows of cells along z contiguous), each cut into ``sub`` slabs of height
+``cell_size / sub`` along z, bucketed by the same stable counting sort. The points of one
+(x, y) column are then sorted by slab, so a query of radius ``r`` visits, in each of the 3 x 3
+columns around it, only the slabs within ``sqrt(r^2 - gx^2 - gy^2)`` of it in z (``gx``, ``gy``
+the gaps from the query to the column): about 12 h^3 of candidate volume instead of the 27 h^3
+of whole cells, for the sphere's 4.2 h^3.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from .. import sph
+
+#: Slabs per cell along z.
+SUB = 8
+
+
+@njit(cache=True, parallel=True)
+def assign_slabs(points, origin, inv_cell, inv_slab, dims, nzs, cell):
+    """Linear slab index ``(ix * ny + iy) * nzs + izs`` of each point, clamped into the grid."""
+    nx, ny = dims[0], dims[1]
+    for i in prange(points.shape[0]):
+        ix = min(max(sph.cell_coord(points[i, 0], origin[0], inv_cell), 0), nx - 1)
+        iy = min(max(sph.cell_coord(points[i, 1], origin[1], inv_cell), 0), ny - 1)
+        iz = min(max(sph.cell_coord(points[i, 2], origin[2], inv_slab), 0), nzs - 1)
+        cell[i] = (ix * ny + iy) * nzs + iz
+
+
+@njit(cache=True, inline="always")
+def column_range(q2, rem, oz, inv_slab, nzs):
+    """Slab range ``[lo, hi]`` of a column within ``sqrt(rem)`` of ``q2`` in z (``lo > hi``:
+    none)."""
+    if rem < 0.0:
+        return 1, 0
+    reach = math.sqrt(rem) * (1.0 + sph.SLACK)
+    lo = max(sph.cell_coord(q2 - reach, oz, inv_slab), 0)
+    hi = min(sph.cell_coord(q2 + reach, oz, inv_slab), nzs - 1)
+    return lo, hi
+
+
+@dataclass
+class RowGrid:
+    """Points bucketed by slab (see the module docstring).
+
+    Attributes:
+        origin: Lower corner, (3,) float64, m.
+        cell_size: Cell edge in x and y, m (slabs are ``cell_size / sub`` thick).
+        dims: Cells along x and y, slabs along z, (3,) int64.
+        cell_start: Points of slab ``c`` are ``order[cell_start[c]:cell_start[c + 1]]``,
+            (n_slabs + 1,) int64.
+        order: Point indices in slab order, (n,) int64.
+        points: The points in slab order, (n, 3) m.
+        sub: Slabs per cell.
+    """
+
+    origin: np.ndarray
+    cell_size: float
+    dims: np.ndarray
+    cell_start: np.ndarray
+    order: np.ndarray
+    points: np.ndarray
+    sub: int
+
+    @classmethod
+    def build(cls, points: np.ndarray, cell_size: float, sub: int = SUB) -> RowGrid:
+        """Bucket ``points`` ((n, 3) m) in slabs of cells of edge ``cell_size`` (at least)."""
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        n = points.shape[0]
+        origin, cs, cdims = sph.grid_layout(points, cell_size)
+        dims = np.array([cdims[0], cdims[1], cdims[2] * sub], dtype=np.int64)
+        cell = np.empty(n, np.int64)
+        assign_slabs(points, origin, 1.0 / cs, sub / cs, dims, dims[2], cell)
+        n_cells = int(np.prod(dims))
+        cell_start = np.empty(n_cells + 1, np.int64)
+        order = np.empty(n, np.int64)
+        sph.counting_sort(cell, n_cells, cell_start, order)
+        sorted_pts = np.empty_like(points)
+        sph.gather_rows(points, order, sorted_pts)
+        return cls(origin, cs, dims, cell_start, order, sorted_pts, int(sub))
+
+    @property
+    def slab(self) -> float:
+        """Slab thickness along z, m."""
+        return self.cell_size / self.sub
