@@ -28,6 +28,7 @@ from vfbubbles.sphsolver import (
     params_from_dict,
     simulate_sph,
 )
+from vfbubbles.sphsolver import dfsph_kernels as D
 from vfbubbles.sphsolver import kernels as K
 from vfbubbles.sphsolver.scenes import SCENES, scene_path
 
@@ -371,6 +372,76 @@ def test_dfsph_tank_at_rest_stays_at_rest():
     bottom = solver.particle_x[:, 2] < p.spacing
     p_expected = 1000 * 9.81 * (10 * p.spacing - 0.5 * p.spacing)
     assert abs(solver.particle_p[bottom].mean() / p_expected - 1) < 0.25
+
+
+def test_dfsph_pairs_density_factor_and_solver_sums_match_brute_force():
+    p = tank(n=(5, 5, 5), top=2.0, pressure="dfsph")
+    solver = SphSolver(p)
+    rng = np.random.default_rng(4)
+    solver.particle_x += rng.normal(0, 0.2 * p.spacing, solver.particle_x.shape)
+    solver.particle_x = np.clip(solver.particle_x, solver.clamp_lo, solver.clamp_hi)
+    solver.particle_x[7] = solver.particle_x[3]  # two particles on one spot: no pair, both W(0)
+    solver._pair_cap = 4  # forces the rows to grow
+    solver._dfsph_neighbours()
+    x, h, v0, n = solver.particle_x, solver.h, solver.vk, solver.n_particles
+    xb = solver.boundary_x
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    db = np.linalg.norm(x[:, None] - xb[None], axis=-1)
+    n_ref = v0 * sph.kernel(d, h).sum(1) + v0 * sph.kernel(db, h).sum(1)
+    np.testing.assert_allclose(solver.particle_n, n_ref, rtol=1e-12)
+
+    def grad(dx, r):  # V0 grad W(x_i - x_j), zero at r = 0 and beyond h
+        return v0 * sph.kernel_gradient(dx, h)
+
+    dx = x[:, None] - x[None]
+    g_full = grad(dx, d)
+    gb_ref = grad(x[:, None] - xb[None], db).sum(1)
+    G_ref = g_full.sum(1) + gb_ref
+    factor_ref = 1.0 / ((G_ref**2).sum(1) + (g_full**2).sum((1, 2)))
+    np.testing.assert_allclose(solver.particle_gb, gb_ref, rtol=1e-5, atol=1e-6 * abs(gb_ref).max())
+    np.testing.assert_allclose(solver.particle_gsum, G_ref, rtol=1e-5, atol=1e-5 * abs(G_ref).max())
+    np.testing.assert_allclose(solver.particle_factor, factor_ref, rtol=1e-5)
+    assert solver._pair_cap > 4
+    seen = set()
+    for i in range(n):  # every pair within h once, at its lower index, with its gradient
+        k0 = solver.pair_start[i]
+        js = solver.pair_j[k0 : k0 + solver.particle_m[i]]
+        assert set(js.tolist()) == set(
+            np.flatnonzero((d[i] < h) & (d[i] > 0) & (np.arange(n) > i)).tolist()
+        )
+        gs = solver.pair_grad[k0 : k0 + solver.particle_m[i]]
+        np.testing.assert_allclose(gs, g_full[i, js], rtol=1e-5, atol=1e-5 * abs(g_full).max())
+        seen.update((i, int(j)) for j in js)
+    assert (3, 7) not in seen
+    # the CSR lists of the mixture kernels: self first, then every neighbour within h
+    solver._neighbour_lists()
+    for i in range(n):
+        row = solver.nbr[solver.offsets[i] : solver.offsets[i + 1]]
+        assert row[0] == i
+        assert sorted(row[1:].tolist()) == np.flatnonzero((d[i] < h) & (d[i] > 0)).tolist()
+    # block sums of the solver = the full pair sums
+    v = rng.normal(0, 0.1, x.shape)
+    solver.particle_v[:] = v
+    dt = 1e-3
+    args = (solver.particle_n, solver.pair_start, solver.particle_m, solver.pair_j,
+            solver.pair_grad, solver.particle_gb, solver.particle_factor, solver.particle_count,
+            solver.particle_v, solver.block_lo, solver.block_top, solver.particle_acc)  # fmt: skip
+    kappa = np.empty(n)
+    D.dfsph_source(True, dt, 0, *args, kappa)
+    div = (g_full * (v[:, None] - v[None])).sum((1, 2)) + (gb_ref * v).sum(1)
+    s_ref = np.maximum(n_ref + dt * div - 1.0, 0.0)
+    np.testing.assert_allclose(
+        kappa, s_ref * factor_ref / dt**2, rtol=1e-4, atol=1e-8 * abs(kappa).max()
+    )
+    kappa = rng.normal(0, 1.0, n)
+    lo, hi = np.full(3, -1e9), np.full(3, 1e9)
+    D.dfsph_update(dt, lo, hi, x, solver.pair_start, solver.particle_m, solver.pair_j,
+                   solver.pair_grad, solver.particle_gsum, kappa, solver.block_lo,
+                   solver.block_top, solver.particle_acc, solver.particle_v)  # fmt: skip
+    dv_ref = -dt * (kappa[:, None] * G_ref + (kappa[None, :, None] * g_full).sum(1))
+    np.testing.assert_allclose(
+        solver.particle_v - v, dv_ref, rtol=1e-4, atol=1e-6 * abs(dv_ref).max()
+    )
 
 
 def test_dfsph_dambreak_takes_long_steps_and_the_front_keeps_its_speed():

@@ -6,7 +6,8 @@ The density ratio is the relative number density ``n_i = V0 sum_j W_ij + sum_b p
 ``kappa_i`` (m^2/s^2) as the velocity change ``dv_i = -dt [V0 sum_j (kappa_i + kappa_j)
 grad_i W_ij + kappa_i sum_b psi_b grad_i W_ib]`` (Akinci boundary: the wall carries the
 particle's own kappa). Per step the pair gradients ``g_ij = V0 grad_i W_ij`` (zero outside the
-support) are stored once, as the positions do not change within the two solves; the DFSPH
+support) are stored once per step and pair (half pairs, at the lower index), as the positions
+do not change within the two solves; the DFSPH
 factor is ``1 / (|G_i|^2 + sum_j |g_ij|^2)``, ``G_i = sum_j g_ij + sum_b psi_b grad_i W_ib``.
 With the source ``s_i`` (the density error to remove) the Jacobi update is
 ``kappa_i = s_i factor_i / dt^2`` (constant-density solve, ``s_i = max(n_i + dt Dn_i/Dt - 1,
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 from .. import sph
@@ -36,11 +38,12 @@ def dfsph_neighbours(kind, h, v0, particle_x, origin, cs, slab, dims, cell_start
     maps its sorted points ``pts`` to particles) and the boundary (``b_volume``: the boundary
     volumes in its sorted order).
 
-    Writes the fluid neighbours within ``h`` (self excluded) of particle i to
-    ``pair_j[i cap : i cap + particle_m[i]]`` (int32) with their gradients ``g_ij``
-    (pair_grad, (n cap, 3) float32 1/m); a particle with more than ``cap`` neighbours stores
-    the first ``cap`` and reports its full count in ``particle_m`` (the caller grows ``cap``
-    and repeats). Also ``G_i`` (particle_gsum), ``sum_b psi_b grad_i W_ib`` (particle_gb),
+    Each pair of fluid neighbours within ``h`` is stored once, at its lower index: the
+    neighbours ``j > i`` of particle i in ``pair_j[i cap : i cap + particle_m[i]]`` (int32) with
+    their gradients ``g_ij`` (pair_grad, (n cap, 3) float32 1/m); the kernels that use them add
+    each pair's share to both particles (``g_ji = -g_ij``). The rows need room for all of a
+    particle's neighbours while it is searched: one with more than ``cap`` fluid neighbours has
+    a ``particle_count`` above ``cap`` (the caller grows ``cap`` and repeats). Also ``G_i`` (particle_gsum), ``sum_b psi_b grad_i W_ib`` (particle_gb),
     the DFSPH factor, the neighbour count (fluid and boundary), the relative number density
     ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (particle_n; self included) and ``1 / n_i``.
     """
@@ -84,6 +87,7 @@ def dfsph_neighbours(kind, h, v0, particle_x, origin, cs, slab, dims, cell_start
                     m += (r2 < h2) & (r2 > 0.0)
                     z += r2 == 0.0
         s = z * w0  # the particle itself (and any exactly on it)
+        w = 0
         for t in range(base, base + min(m, cap)):
             k = pair_j[t]
             dx = q0 - pts[k, 0]
@@ -96,15 +100,18 @@ def dfsph_neighbours(kind, h, v0, particle_x, origin, cs, slab, dims, cell_start
             a0 = f * dx
             a1 = f * dy
             a2 = f * dz
-            pair_j[t] = order[k]
-            pair_grad[t, 0] = a0
-            pair_grad[t, 1] = a1
-            pair_grad[t, 2] = a2
+            # each pair is kept once, at its lower index (w <= t: slot t was read above)
+            j = order[k]
+            pair_j[base + w] = j
+            pair_grad[base + w, 0] = a0
+            pair_grad[base + w, 1] = a1
+            pair_grad[base + w, 2] = a2
+            w += j > i
             g0 += a0
             g1 += a1
             g2 += a2
             sq += a0 * a0 + a1 * a1 + a2 * a2
-        particle_m[i] = m
+        particle_m[i] = w
         cnt = m
         # boundary: the same walk over its (static) grid
         b0 = 0.0
@@ -157,37 +164,93 @@ def dfsph_neighbours(kind, h, v0, particle_x, origin, cs, slab, dims, cell_start
         particle_inv_n[i] = 1.0 / n
 
 
-@njit(cache=True, parallel=True)
-def pairs_to_lists(cap, particle_m, pair_j, offsets, nbr):
-    """CSR neighbour lists (self first, then the stored pairs) from the pair rows of
-    :func:`dfsph_neighbours`, for the kernels that take ``offsets, nbr``: ``offsets`` (n + 1,)
-    must hold the running sum of ``particle_m + 1``; ``nbr`` (offsets[n],) int64."""
-    for i in prange(particle_m.shape[0]):
-        o = offsets[i]
-        nbr[o] = i
-        for m in range(particle_m[i]):
-            nbr[o + 1 + m] = pair_j[i * cap + m]
+@njit(cache=True)
+def pairs_to_lists(pair_start, particle_m, pair_j, offsets, nbr):
+    """CSR neighbour lists (self first, then every neighbour within ``h``) from the half pairs
+    of :func:`dfsph_neighbours`, for the kernels that take ``offsets, nbr``.
+
+    Args:
+        offsets: Output, (n + 1,) int64.
+        nbr: Output, (2 sum(particle_m) + n,) int64.
+    """
+    n = particle_m.shape[0]
+    deg = np.ones(n, np.int64)
+    for i in range(n):
+        deg[i] += particle_m[i]
+        for k in range(pair_start[i], pair_start[i] + particle_m[i]):
+            deg[pair_j[k]] += 1
+    offsets[0] = 0
+    for i in range(n):
+        offsets[i + 1] = offsets[i] + deg[i]
+        nbr[offsets[i]] = i
+        deg[i] = offsets[i] + 1  # next free slot
+    for i in range(n):
+        for k in range(pair_start[i], pair_start[i] + particle_m[i]):
+            j = pair_j[k]
+            nbr[deg[i]] = j
+            deg[i] += 1
+            nbr[deg[j]] = i
+            deg[j] += 1
 
 
 @njit(cache=True, parallel=True)
-def dfsph_source(density, dt, min_count, particle_n, offsets, particle_m, pair_j, pair_grad,
-                 particle_gb,
-particle_factor, particle_count, particle_v, particle_kappa):  # fmt: skip
+def block_tops(pair_start, particle_m, pair_j, block_lo, block_top):
+    """The highest particle each block of rows ``[block_lo[b], block_lo[b + 1])`` touches
+    through its pairs (at least its own last row), (B,) int64: the accumulators of a block are
+    cleared and read only up to there."""
+    nb = block_top.shape[0]
+    for b in prange(nb):
+        top = block_lo[b + 1] - 1
+        for i in range(block_lo[b], block_lo[b + 1]):
+            for k in range(pair_start[i], pair_start[i] + particle_m[i]):
+                top = max(top, pair_j[k])
+        block_top[b] = top
+
+
+@njit(cache=True)  # not numba-inlined: that breaks the parfor reduction of dfsph_source
+def _gather(acc, block_lo, block_top, i, c):
+    """Sum over the blocks of ``acc[b, i, c]`` (the blocks that reach particle ``i``)."""
+    t = 0.0
+    for b in range(block_top.shape[0]):
+        if block_lo[b] <= i <= block_top[b]:
+            t += acc[b, i, c]
+    return t
+
+
+@njit(cache=True, parallel=True)
+def dfsph_source(density, dt, min_count, particle_n, pair_start, particle_m, pair_j, pair_grad,
+                 particle_gb, particle_factor, particle_count, particle_v, block_lo, block_top,
+                 acc, particle_kappa):  # fmt: skip
     """The source ``s_i`` and ``kappa_i`` (particle_kappa, (n,) m^2/s^2) of the constant-density
     (``density`` True) or divergence solve, from the current velocities; returns ``sum_i s_i``
-    (1 for the density solve, 1/s for the divergence solve)."""
+    (1 for the density solve, 1/s for the divergence solve).
+
+    Each half pair gives ``g_ij . (v_i - v_j)`` to both i and j (``g_ji . (v_j - v_i)`` is the
+    same number). The rows are split in fixed blocks (``block_lo``, (B + 1,)), each summing into
+    its own accumulator ``acc[b]`` ((B, n, 3) scratch; component 0 used), so that no two threads
+    write one place and the sums do not depend on the number of threads."""
+    nb = block_top.shape[0]
+    for b in prange(nb):
+        for i in range(block_lo[b], block_top[b] + 1):
+            acc[b, i, 0] = 0.0
+        for i in range(block_lo[b], block_lo[b + 1]):
+            vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
+            d = 0.0
+            for k in range(pair_start[i], pair_start[i] + particle_m[i]):
+                j = pair_j[k]
+                c = (
+                    pair_grad[k, 0] * (vi0 - particle_v[j, 0])
+                    + pair_grad[k, 1] * (vi1 - particle_v[j, 1])
+                    + pair_grad[k, 2] * (vi2 - particle_v[j, 2])
+                )
+                d += c
+                acc[b, j, 0] += c
+            acc[b, i, 0] += d
     scale = 1.0 / (dt * dt) if density else 1.0 / dt
     total = 0.0
     for i in prange(particle_v.shape[0]):
-        vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
-        d = particle_gb[i, 0] * vi0 + particle_gb[i, 1] * vi1 + particle_gb[i, 2] * vi2
-        for k in range(offsets[i], offsets[i] + particle_m[i]):
-            j = pair_j[k]
-            d += (
-                pair_grad[k, 0] * (vi0 - particle_v[j, 0])
-                + pair_grad[k, 1] * (vi1 - particle_v[j, 1])
-                + pair_grad[k, 2] * (vi2 - particle_v[j, 2])
-            )
+        d = particle_gb[i, 0] * particle_v[i, 0] + particle_gb[i, 1] * particle_v[i, 1]
+        d += particle_gb[i, 2] * particle_v[i, 2] + _gather(acc, block_lo, block_top, i, 0)
         if density:
             s = max(particle_n[i] + dt * d - 1.0, 0.0)
         elif particle_count[i] < min_count:
@@ -200,26 +263,42 @@ particle_factor, particle_count, particle_v, particle_kappa):  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
-def dfsph_update(dt, lo, hi, particle_x, offsets, particle_m, pair_j, pair_grad, particle_gsum,
-                 particle_kappa, particle_v):  # fmt: skip
+def dfsph_update(dt, lo, hi, particle_x, pair_start, particle_m, pair_j, pair_grad,
+                 particle_gsum, particle_kappa, block_lo, block_top, acc, particle_v):  # fmt: skip
     """``v_i -= dt (kappa_i G_i + sum_j kappa_j g_ij)``: the pressure velocity change of the
-    module docstring (reads only kappa, writes only v_i: race free). A velocity that would carry
-    the particle out of the box ``[lo, hi]`` in ``dt`` is cut to land on it, so that the position
-    clamp of ``kernels.integrate`` does not undo what the solve assumed."""
+    module docstring; a half pair gives ``kappa_j g_ij`` to i and ``-kappa_i g_ij`` to j, summed
+    by blocks as in :func:`dfsph_source`. A velocity that would carry the particle out of the
+    box ``[lo, hi]`` in ``dt`` is cut to land on it, so that the position clamp of
+    ``kernels.integrate`` does not undo what the solve assumed."""
+    nb = block_top.shape[0]
+    for b in prange(nb):
+        for i in range(block_lo[b], block_top[b] + 1):
+            acc[b, i, 0] = 0.0
+            acc[b, i, 1] = 0.0
+            acc[b, i, 2] = 0.0
+        for i in range(block_lo[b], block_lo[b + 1]):
+            ki = particle_kappa[i]
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            for k in range(pair_start[i], pair_start[i] + particle_m[i]):
+                j = pair_j[k]
+                kj = particle_kappa[j]
+                g0, g1, g2 = pair_grad[k, 0], pair_grad[k, 1], pair_grad[k, 2]
+                a0 += kj * g0
+                a1 += kj * g1
+                a2 += kj * g2
+                acc[b, j, 0] -= ki * g0
+                acc[b, j, 1] -= ki * g1
+                acc[b, j, 2] -= ki * g2
+            acc[b, i, 0] += a0
+            acc[b, i, 1] += a1
+            acc[b, i, 2] += a2
     for i in prange(particle_v.shape[0]):
         ki = particle_kappa[i]
-        a0 = ki * particle_gsum[i, 0]
-        a1 = ki * particle_gsum[i, 1]
-        a2 = ki * particle_gsum[i, 2]
-        for k in range(offsets[i], offsets[i] + particle_m[i]):
-            kj = particle_kappa[pair_j[k]]
-            a0 += kj * pair_grad[k, 0]
-            a1 += kj * pair_grad[k, 1]
-            a2 += kj * pair_grad[k, 2]
-        particle_v[i, 0] -= dt * a0
-        particle_v[i, 1] -= dt * a1
-        particle_v[i, 2] -= dt * a2
         for c in range(3):
+            a = ki * particle_gsum[i, c] + _gather(acc, block_lo, block_top, i, c)
+            particle_v[i, c] -= dt * a
             x = particle_x[i, c]
             xn = x + dt * particle_v[i, c]
             if xn < lo[c]:
@@ -230,34 +309,52 @@ def dfsph_update(dt, lo, hi, particle_x, offsets, particle_m, pair_j, pair_grad,
 
 @njit(cache=True, parallel=True)
 def nonpressure_accelerations(h, nu, gravity, particle_x, particle_v, particle_inv_n,
-                              particle_rest_density, particle_inertia, offsets, particle_m,
-                              pair_j, pair_grad, particle_a):  # fmt: skip
+                              particle_rest_density, particle_inertia, pair_start, particle_m,
+                              pair_j, pair_grad, block_lo, block_top, acc,
+                              particle_a):  # fmt: skip
     """Viscosity and gravity accelerations, m/s^2, as in ``kernels.accelerations`` without the
     pressure (viscosity ``10 nu sum_j (v_ij . x_ij) / (n_j (|x_ij|^2 + 0.01 h^2)) g_ij``;
-    weight ``g rho0_i / rhobar_i``), on the stored pair gradients."""
+    weight ``g rho0_i / rhobar_i``), on the stored half pairs (j gets ``-(v_ij . x_ij) /
+    (n_i (...)) g_ij``), summed by blocks as in :func:`dfsph_source`."""
     eps = 0.01 * h * h
+    nb = block_top.shape[0]
+    for b in prange(nb):
+        for i in range(block_lo[b], block_top[b] + 1):
+            acc[b, i, 0] = 0.0
+            acc[b, i, 1] = 0.0
+            acc[b, i, 2] = 0.0
+        for i in range(block_lo[b], block_lo[b + 1]):
+            xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
+            vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
+            ini = particle_inv_n[i]
+            av0 = 0.0
+            av1 = 0.0
+            av2 = 0.0
+            for k in range(pair_start[i], pair_start[i] + particle_m[i]):
+                j = pair_j[k]
+                dx = xi0 - particle_x[j, 0]
+                dy = xi1 - particle_x[j, 1]
+                dz = xi2 - particle_x[j, 2]
+                vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
+                vd += (vi2 - particle_v[j, 2]) * dz
+                vf = vd / (dx * dx + dy * dy + dz * dz + eps)
+                g0, g1, g2 = pair_grad[k, 0], pair_grad[k, 1], pair_grad[k, 2]
+                fi = vf * particle_inv_n[j]
+                av0 += fi * g0
+                av1 += fi * g1
+                av2 += fi * g2
+                fj = vf * ini
+                acc[b, j, 0] -= fj * g0
+                acc[b, j, 1] -= fj * g1
+                acc[b, j, 2] -= fj * g2
+            acc[b, i, 0] += av0
+            acc[b, i, 1] += av1
+            acc[b, i, 2] += av2
+    cv = 10.0 * nu
     for i in prange(particle_x.shape[0]):
-        xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
-        vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
-        av0 = 0.0
-        av1 = 0.0
-        av2 = 0.0
-        for k in range(offsets[i], offsets[i] + particle_m[i]):
-            j = pair_j[k]
-            dx = xi0 - particle_x[j, 0]
-            dy = xi1 - particle_x[j, 1]
-            dz = xi2 - particle_x[j, 2]
-            vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
-            vd += (vi2 - particle_v[j, 2]) * dz
-            vf = vd * particle_inv_n[j] / (dx * dx + dy * dy + dz * dz + eps)
-            av0 += vf * pair_grad[k, 0]
-            av1 += vf * pair_grad[k, 1]
-            av2 += vf * pair_grad[k, 2]
         gw = particle_rest_density[i] / particle_inertia[i]
-        cv = 10.0 * nu
-        particle_a[i, 0] = gw * gravity[0] + cv * av0
-        particle_a[i, 1] = gw * gravity[1] + cv * av1
-        particle_a[i, 2] = gw * gravity[2] + cv * av2
+        for c in range(3):
+            particle_a[i, c] = gw * gravity[c] + cv * _gather(acc, block_lo, block_top, i, c)
 
 
 @njit(cache=True, parallel=True)

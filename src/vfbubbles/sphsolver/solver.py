@@ -66,6 +66,9 @@ DFSPH_MIN_NEIGHBOURS = 20
 DFSPH_REORDER_EVERY = 8
 #: Initial room for fluid neighbours per particle in DFSPH's pair rows (grown when exceeded).
 DFSPH_PAIR_CAP = 48
+#: DFSPH's pair loops run over this many fixed blocks of particles, each with its own
+#: accumulator (``dfsph_kernels.dfsph_source``): race free, and independent of the thread count.
+DFSPH_BLOCKS = 8
 
 
 def lattice_number_density(kind: int, spacing: float, h: float, volume: float) -> float:
@@ -224,6 +227,9 @@ class SphSolver:
             # warm start: the last step's summed kappa times dt^2 (density) and dt (divergence)
             self.particle_kappa_ws = np.zeros(n)
             self.particle_kappa_ws_v = np.zeros(n)
+            self.particle_acc = np.zeros((DFSPH_BLOCKS, n, 3))
+            self.block_lo = (np.arange(DFSPH_BLOCKS + 1, dtype=np.int64) * n) // DFSPH_BLOCKS
+            self.block_top = self.block_lo[1:] - 1
 
     def _update_rest_density(self) -> None:
         K.mixture_rest_density(self.particle_alpha, self.phase_density, self.particle_rest_density)
@@ -305,11 +311,13 @@ class SphSolver:
                                self.pair_grad, self.particle_m, self.particle_gsum,
                                self.particle_gb, self.particle_factor, self.particle_count,
                                self.particle_n, self.particle_inv_n)  # fmt: skip
-            most = int(self.particle_m.max()) if n else 0
+            most = int(self.particle_count.max()) if n else 0
             if most <= cap:
                 break
             self._pair_cap = most + 8  # a crowded particle: room for all, and repeat
         self.pair_start = np.arange(n + 1, dtype=np.int64) * cap
+        D.block_tops(self.pair_start, self.particle_m, self.pair_j, self.block_lo,
+                     self.block_top)  # fmt: skip
         self._lists_valid = True
         self._csr_valid = False
 
@@ -321,9 +329,8 @@ class SphSolver:
             return
         n = self.n_particles
         self.offsets = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(self.particle_m + 1, out=self.offsets[1:])
-        self.nbr = np.empty(int(self.offsets[-1]), dtype=np.int64)
-        D.pairs_to_lists(self._pair_cap, self.particle_m, self.pair_j, self.offsets, self.nbr)
+        self.nbr = np.empty(n + 2 * int(self.particle_m.sum()), dtype=np.int64)
+        D.pairs_to_lists(self.pair_start, self.particle_m, self.pair_j, self.offsets, self.nbr)
         self._query_boundary(self.h)
         self._csr_valid = True
 
@@ -455,7 +462,8 @@ class SphSolver:
                                         self.particle_v, self.particle_inv_n,
                                         self.particle_rest_density, self.particle_inertia,
                                         self.pair_start, self.particle_m, self.pair_j,
-                                        self.pair_grad, self.particle_a)  # fmt: skip
+                                        self.pair_grad, self.block_lo, self.block_top,
+                                        self.particle_acc, self.particle_a)  # fmt: skip
         dt = self._time_step_dfsph()
         if dt_cap is not None:
             dt = min(dt, dt_cap)
@@ -476,11 +484,13 @@ class SphSolver:
         mean source is at most ``eta`` (and at least ``min_iter`` of them); returns their number."""
         n = self.n_particles
         kappa = self.particle_kappa
+        blocks = (self.block_lo, self.block_top, self.particle_acc)
         args = (self.particle_n, self.pair_start, self.particle_m, self.pair_j, self.pair_grad,
-                self.particle_gb,
-                self.particle_factor, self.particle_count, self.particle_v, kappa)  # fmt: skip
+                self.particle_gb, self.particle_factor, self.particle_count, self.particle_v,
+                *blocks, kappa)  # fmt: skip
         uargs = (dt, self.clamp_lo, self.clamp_hi, self.particle_x, self.pair_start, self.particle_m,
-                 self.pair_j, self.pair_grad, self.particle_gsum, kappa, self.particle_v)  # fmt: skip
+                 self.pair_j, self.pair_grad, self.particle_gsum, kappa, *blocks,
+                 self.particle_v)  # fmt: skip
         ws = self.particle_kappa_ws if density else self.particle_kappa_ws_v
         scale = dt * dt if density else dt
         # warm start (SPlisHSPlasH's): half the last step's kappa where the source is positive
