@@ -402,30 +402,30 @@ def test_dfsph_pairs_density_factor_and_solver_sums_match_brute_force():
     np.testing.assert_allclose(solver.particle_gsum, G_ref, rtol=1e-5, atol=1e-5 * abs(G_ref).max())
     np.testing.assert_allclose(solver.particle_factor, factor_ref, rtol=1e-5)
     assert solver._pair_cap > 4
-    seen = set()
-    for i in range(n):  # every pair within h once, at its lower index, with its gradient
+    seen = []
+    for i in range(n):  # every pair within h once, at either end, with its gradient
         k0 = solver.pair_start[i]
         js = solver.pair_j[k0 : k0 + solver.particle_m[i]]
-        assert set(js.tolist()) == set(
-            np.flatnonzero((d[i] < h) & (d[i] > 0) & (np.arange(n) > i)).tolist()
-        )
         gs = solver.pair_grad[k0 : k0 + solver.particle_m[i]]
         np.testing.assert_allclose(gs, g_full[i, js], rtol=1e-5, atol=1e-5 * abs(g_full).max())
-        seen.update((i, int(j)) for j in js)
-    assert (3, 7) not in seen
+        seen += [(min(i, int(j)), max(i, int(j))) for j in js]
+    expected = [(i, j) for i in range(n) for j in range(i + 1, n) if d[i, j] < h]
+    assert sorted(seen) == expected  # the coincident pair (3, 7) too, with a zero gradient
+    assert not solver.particle_acc.any()  # the accumulators are left clear
     # the CSR lists of the mixture kernels: self first, then every neighbour within h
     solver._neighbour_lists()
     for i in range(n):
         row = solver.nbr[solver.offsets[i] : solver.offsets[i + 1]]
         assert row[0] == i
-        assert sorted(row[1:].tolist()) == np.flatnonzero((d[i] < h) & (d[i] > 0)).tolist()
+        assert sorted(row[1:].tolist()) == np.flatnonzero((d[i] < h) & (np.arange(n) != i)).tolist()
     # block sums of the solver = the full pair sums
     v = rng.normal(0, 0.1, x.shape)
     solver.particle_v[:] = v
     dt = 1e-3
     args = (solver.particle_n, solver.pair_start, solver.particle_m, solver.pair_j,
             solver.pair_grad, solver.particle_gb, solver.particle_factor, solver.particle_count,
-            solver.particle_v, solver.block_lo, solver.block_top, solver.particle_acc)  # fmt: skip
+            solver.particle_v, solver.block_lo, solver.block_bot, solver.block_top,
+            solver.particle_acc)  # fmt: skip
     kappa = np.empty(n)
     D.dfsph_source(True, dt, 0, *args, kappa)
     div = (g_full * (v[:, None] - v[None])).sum((1, 2)) + (gb_ref * v).sum(1)
@@ -437,7 +437,8 @@ def test_dfsph_pairs_density_factor_and_solver_sums_match_brute_force():
     lo, hi = np.full(3, -1e9), np.full(3, 1e9)
     D.dfsph_update(dt, lo, hi, x, solver.pair_start, solver.particle_m, solver.pair_j,
                    solver.pair_grad, solver.particle_gsum, kappa, solver.block_lo,
-                   solver.block_top, solver.particle_acc, solver.particle_v)  # fmt: skip
+                   solver.block_bot, solver.block_top, solver.particle_acc,
+                   solver.particle_v)  # fmt: skip
     dv_ref = -dt * (kappa[:, None] * G_ref + (kappa[None, :, None] * g_full).sum(1))
     np.testing.assert_allclose(
         solver.particle_v - v, dv_ref, rtol=1e-4, atol=1e-6 * abs(dv_ref).max()

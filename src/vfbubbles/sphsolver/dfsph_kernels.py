@@ -28,125 +28,166 @@ from .kernels import shape_dw, shape_w, sigma
 from .rowgrid import column_range
 
 
+@njit(cache=True, inline="always")
+def _boundary_sums(kind, h, q0, q1, q2, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts,
+                   b_volume):  # fmt: skip
+    """``sum_b psi_b W_ib / sigma`` (kernel shape only), ``sum_b psi_b grad_i W_ib`` and the
+    number of boundary particles within ``h`` of the point ``q`` (slab-grid walk)."""
+    h2 = h * h
+    inv_h = 1.0 / h
+    sgd = sigma(kind, h) * inv_h
+    b0 = 0.0
+    b1 = 0.0
+    b2 = 0.0
+    sb = 0.0
+    cnt = 0
+    rp = h * (1.0 + sph.SLACK) + sph.SLACK * b_cs
+    inv_c = 1.0 / b_cs
+    x0, x1 = sph.axis_range(q0, rp, b_origin[0], inv_c, b_dims[0])
+    y0, y1 = sph.axis_range(q1, rp, b_origin[1], inv_c, b_dims[1])
+    for ix in range(x0, x1 + 1):
+        gx = sph.axis_gap(q0, b_origin[0] + ix * b_cs, b_origin[0] + (ix + 1) * b_cs)
+        for iy in range(y0, y1 + 1):
+            gy = sph.axis_gap(q1, b_origin[1] + iy * b_cs, b_origin[1] + (iy + 1) * b_cs)
+            lo, hi = column_range(q2, rp * rp - gx * gx - gy * gy, b_origin[2], 1.0 / b_slab,
+                                  b_dims[2])  # fmt: skip
+            if lo > hi:
+                continue
+            row = (ix * b_dims[1] + iy) * b_dims[2]
+            for k in range(b_cell_start[row + lo], b_cell_start[row + hi + 1]):
+                dx = q0 - b_pts[k, 0]
+                dy = q1 - b_pts[k, 1]
+                dz = q2 - b_pts[k, 2]
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 >= h2:
+                    continue
+                r = max(math.sqrt(r2), 1e-300)  # dW/dr is 0 at r = 0: a zero gradient
+                sb += b_volume[k] * shape_w(kind, r * inv_h)
+                f = b_volume[k] * sgd * shape_dw(kind, r * inv_h) / r
+                b0 += f * dx
+                b1 += f * dy
+                b2 += f * dz
+                cnt += 1
+    return sb, b0, b1, b2, cnt
+
+
 @njit(cache=True, parallel=True)
-def dfsph_neighbours(kind, h, v0, particle_x, origin, cs, slab, dims, cell_start, order, pts,
-                     b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts, b_volume, cap, pair_j,
-                     pair_grad, particle_m, particle_gsum, particle_gb, particle_factor,
-                     particle_count, particle_n, particle_inv_n):  # fmt: skip
+def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, dims, cell_start,
+                     order, pts, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts, b_volume,
+                     cap, block_lo, block_bot, block_top, acc, pair_j, pair_grad, particle_m,
+                     particle_gsum, particle_gb, particle_factor, particle_count, particle_n,
+                     particle_inv_n):  # fmt: skip
     """The neighbour search, number density and DFSPH factor in one pass over slab grids
     (``rowgrid.RowGrid``: cell edge ``cs``, slab thickness ``slab``) of the fluid (``order``
-    maps its sorted points ``pts`` to particles) and the boundary (``b_volume``: the boundary
-    volumes in its sorted order).
+    maps its sorted points ``pts`` to particles, ``particle_rank`` back) and the boundary
+    (``b_volume``: the boundary volumes in its sorted order).
 
-    Each pair of fluid neighbours within ``h`` is stored once, at its lower index: the
-    neighbours ``j > i`` of particle i in ``pair_j[i cap : i cap + particle_m[i]]`` (int32) with
-    their gradients ``g_ij`` (pair_grad, (n cap, 3) float32 1/m); the kernels that use them add
-    each pair's share to both particles (``g_ji = -g_ij``). The rows need room for all of a
-    particle's neighbours while it is searched: one with more than ``cap`` fluid neighbours has
-    a ``particle_count`` above ``cap`` (the caller grows ``cap`` and repeats). Also ``G_i`` (particle_gsum), ``sum_b psi_b grad_i W_ib`` (particle_gb),
-    the DFSPH factor, the neighbour count (fluid and boundary), the relative number density
-    ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (particle_n; self included) and ``1 / n_i``.
+    Each pair of fluid particles within ``h`` of each other is found and stored once, by the
+    one earlier in the grid's order (in a column, only the sorted points after the particle's
+    own are searched): particle i's pairs are ``pair_j[i cap : i cap + particle_m[i]]`` (int32)
+    with their gradients ``g_ij`` (pair_grad, (n cap, 3) float32 1/m), and every kernel that uses
+    them gives each pair's share to both particles (``g_ji = -g_ij``). A particle with more than
+    ``cap`` pairs reports its full count in ``particle_m`` (the caller grows ``cap`` and
+    repeats). The particles are taken in fixed blocks (``block_lo``, (B + 1,)); the other
+    end's shares go to the block's accumulator ``acc[b]`` ((B, n, >= 6) scratch, all zero
+    between kernels: each reader clears what it read), and the range of particles each block
+    touched is written to ``block_bot``, ``block_top`` (B,) for the kernels of the step.
+
+    Also ``G_i`` (particle_gsum), ``sum_b psi_b grad_i W_ib`` (particle_gb), the DFSPH factor
+    ``1 / (|G_i|^2 + sum_j |g_ij|^2)``, the neighbour count (fluid and boundary), the relative
+    number density ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (particle_n; self included) and
+    ``1 / n_i``.
     """
     h2 = h * h
     inv_h = 1.0 / h
     sg = sigma(kind, h)
     sgd = sg * inv_h
     w0 = shape_w(kind, 0.0)
+    nb = block_lo.shape[0] - 1
+    for b in prange(nb):
+        bot = block_lo[b]
+        top = block_lo[b + 1] - 1
+        for i in range(block_lo[b], block_lo[b + 1]):
+            q0, q1, q2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
+            ki = particle_rank[i]
+            m = 0
+            base = i * cap
+            rp = h * (1.0 + sph.SLACK) + sph.SLACK * cs
+            inv_c = 1.0 / cs
+            x0, x1 = sph.axis_range(q0, rp, origin[0], inv_c, dims[0])
+            y0, y1 = sph.axis_range(q1, rp, origin[1], inv_c, dims[1])
+            for ix in range(x0, x1 + 1):
+                gx = sph.axis_gap(q0, origin[0] + ix * cs, origin[0] + (ix + 1) * cs)
+                for iy in range(y0, y1 + 1):
+                    gy = sph.axis_gap(q1, origin[1] + iy * cs, origin[1] + (iy + 1) * cs)
+                    lo, hi = column_range(q2, rp * rp - gx * gx - gy * gy, origin[2],
+                                          1.0 / slab, dims[2])  # fmt: skip
+                    if lo > hi:
+                        continue
+                    row = (ix * dims[1] + iy) * dims[2]
+                    # hits first, without branches (a mispredicted one per candidate costs
+                    # more than the arithmetic); past ``cap`` they overwrite the last slot
+                    for k in range(max(cell_start[row + lo], ki + 1), cell_start[row + hi + 1]):
+                        dx = q0 - pts[k, 0]
+                        dy = q1 - pts[k, 1]
+                        dz = q2 - pts[k, 2]
+                        pair_j[base + min(m, cap - 1)] = k
+                        m += dx * dx + dy * dy + dz * dz < h2
+            particle_m[i] = m
+            s = w0  # the particle itself
+            g0 = 0.0
+            g1 = 0.0
+            g2 = 0.0
+            sq = 0.0
+            for t in range(base, base + min(m, cap)):
+                k = pair_j[t]
+                dx = q0 - pts[k, 0]
+                dy = q1 - pts[k, 1]
+                dz = q2 - pts[k, 2]
+                r = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-300)  # 0: zero gradient
+                qq = r * inv_h
+                w = shape_w(kind, qq)
+                f = v0 * sgd * shape_dw(kind, qq) / r
+                a0 = f * dx
+                a1 = f * dy
+                a2 = f * dz
+                a2s = a0 * a0 + a1 * a1 + a2 * a2
+                j = order[k]
+                pair_j[t] = j
+                pair_grad[t, 0] = a0
+                pair_grad[t, 1] = a1
+                pair_grad[t, 2] = a2
+                s += w
+                g0 += a0
+                g1 += a1
+                g2 += a2
+                sq += a2s
+                acc[b, j, 0] += w
+                acc[b, j, 1] -= a0
+                acc[b, j, 2] -= a1
+                acc[b, j, 3] -= a2
+                acc[b, j, 4] += a2s
+                acc[b, j, 5] += 1.0
+                bot = min(bot, j)
+                top = max(top, j)
+            acc[b, i, 0] += s
+            acc[b, i, 1] += g0
+            acc[b, i, 2] += g1
+            acc[b, i, 3] += g2
+            acc[b, i, 4] += sq
+            acc[b, i, 5] += m
+        block_bot[b] = bot
+        block_top[b] = top
     for i in prange(particle_x.shape[0]):
-        q0, q1, q2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
-        g0 = 0.0
-        g1 = 0.0
-        g2 = 0.0
-        sq = 0.0
-        m = 0
-        z = 0
-        base = i * cap
-        # fluid: 3 x 3 columns, in each the slabs within reach in z
-        rp = h * (1.0 + sph.SLACK) + sph.SLACK * cs
-        inv_c = 1.0 / cs
-        x0, x1 = sph.axis_range(q0, rp, origin[0], inv_c, dims[0])
-        y0, y1 = sph.axis_range(q1, rp, origin[1], inv_c, dims[1])
-        for ix in range(x0, x1 + 1):
-            gx = sph.axis_gap(q0, origin[0] + ix * cs, origin[0] + (ix + 1) * cs)
-            for iy in range(y0, y1 + 1):
-                gy = sph.axis_gap(q1, origin[1] + iy * cs, origin[1] + (iy + 1) * cs)
-                lo, hi = column_range(q2, rp * rp - gx * gx - gy * gy, origin[2], 1.0 / slab,
-                                      dims[2])  # fmt: skip
-                if lo > hi:
-                    continue
-                row = (ix * dims[1] + iy) * dims[2]
-                # hits first, without branches (a mispredicted one per candidate costs more
-                # than the arithmetic); past ``cap`` they overwrite the last slot, and the count
-                # tells the caller to grow the rows
-                for k in range(cell_start[row + lo], cell_start[row + hi + 1]):
-                    dx = q0 - pts[k, 0]
-                    dy = q1 - pts[k, 1]
-                    dz = q2 - pts[k, 2]
-                    r2 = dx * dx + dy * dy + dz * dz
-                    pair_j[base + min(m, cap - 1)] = k
-                    m += (r2 < h2) & (r2 > 0.0)
-                    z += r2 == 0.0
-        s = z * w0  # the particle itself (and any exactly on it)
-        w = 0
-        for t in range(base, base + min(m, cap)):
-            k = pair_j[t]
-            dx = q0 - pts[k, 0]
-            dy = q1 - pts[k, 1]
-            dz = q2 - pts[k, 2]
-            r = math.sqrt(dx * dx + dy * dy + dz * dz)
-            qq = r * inv_h
-            s += shape_w(kind, qq)
-            f = v0 * sgd * shape_dw(kind, qq) / r
-            a0 = f * dx
-            a1 = f * dy
-            a2 = f * dz
-            # each pair is kept once, at its lower index (w <= t: slot t was read above)
-            j = order[k]
-            pair_j[base + w] = j
-            pair_grad[base + w, 0] = a0
-            pair_grad[base + w, 1] = a1
-            pair_grad[base + w, 2] = a2
-            w += j > i
-            g0 += a0
-            g1 += a1
-            g2 += a2
-            sq += a0 * a0 + a1 * a1 + a2 * a2
-        particle_m[i] = w
-        cnt = m
-        # boundary: the same walk over its (static) grid
-        b0 = 0.0
-        b1 = 0.0
-        b2 = 0.0
-        sb = 0.0
-        rp = h * (1.0 + sph.SLACK) + sph.SLACK * b_cs
-        inv_c = 1.0 / b_cs
-        x0, x1 = sph.axis_range(q0, rp, b_origin[0], inv_c, b_dims[0])
-        y0, y1 = sph.axis_range(q1, rp, b_origin[1], inv_c, b_dims[1])
-        for ix in range(x0, x1 + 1):
-            gx = sph.axis_gap(q0, b_origin[0] + ix * b_cs, b_origin[0] + (ix + 1) * b_cs)
-            for iy in range(y0, y1 + 1):
-                gy = sph.axis_gap(q1, b_origin[1] + iy * b_cs, b_origin[1] + (iy + 1) * b_cs)
-                lo, hi = column_range(q2, rp * rp - gx * gx - gy * gy, b_origin[2],
-                                      1.0 / b_slab, b_dims[2])  # fmt: skip
-                if lo > hi:
-                    continue
-                row = (ix * b_dims[1] + iy) * b_dims[2]
-                for k in range(b_cell_start[row + lo], b_cell_start[row + hi + 1]):
-                    dx = q0 - b_pts[k, 0]
-                    dy = q1 - b_pts[k, 1]
-                    dz = q2 - b_pts[k, 2]
-                    r2 = dx * dx + dy * dy + dz * dz
-                    if r2 >= h2:
-                        continue
-                    r = math.sqrt(r2)
-                    sb += b_volume[k] * shape_w(kind, r * inv_h)
-                    cnt += 1
-                    if r2 == 0.0:
-                        continue
-                    f = b_volume[k] * sgd * shape_dw(kind, r * inv_h) / r
-                    b0 += f * dx
-                    b1 += f * dy
-                    b2 += f * dz
+        s = _gather(acc, block_bot, block_top, i, 0)
+        g0 = _gather(acc, block_bot, block_top, i, 1)
+        g1 = _gather(acc, block_bot, block_top, i, 2)
+        g2 = _gather(acc, block_bot, block_top, i, 3)
+        sq = _gather(acc, block_bot, block_top, i, 4)
+        cnt = int(_gather(acc, block_bot, block_top, i, 5) + 0.5)
+        sb, b0, b1, b2, bc = _boundary_sums(kind, h, particle_x[i, 0], particle_x[i, 1],
+                                            particle_x[i, 2], b_origin, b_cs, b_slab, b_dims,
+                                            b_cell_start, b_pts, b_volume)  # fmt: skip
         particle_gb[i, 0] = b0
         particle_gb[i, 1] = b1
         particle_gb[i, 2] = b2
@@ -158,7 +199,7 @@ def dfsph_neighbours(kind, h, v0, particle_x, origin, cs, slab, dims, cell_start
         particle_gsum[i, 2] = g2
         ss = g0 * g0 + g1 * g1 + g2 * g2 + sq
         particle_factor[i] = 1.0 / ss if ss > 1e-9 * sgd * sgd * v0 * v0 else 0.0
-        particle_count[i] = cnt
+        particle_count[i] = cnt + bc
         n = sg * (v0 * s + sb)
         particle_n[i] = n
         particle_inv_n[i] = 1.0 / n
@@ -193,46 +234,33 @@ def pairs_to_lists(pair_start, particle_m, pair_j, offsets, nbr):
             deg[j] += 1
 
 
-@njit(cache=True, parallel=True)
-def block_tops(pair_start, particle_m, pair_j, block_lo, block_top):
-    """The highest particle each block of rows ``[block_lo[b], block_lo[b + 1])`` touches
-    through its pairs (at least its own last row), (B,) int64: the accumulators of a block are
-    cleared and read only up to there."""
-    nb = block_top.shape[0]
-    for b in prange(nb):
-        top = block_lo[b + 1] - 1
-        for i in range(block_lo[b], block_lo[b + 1]):
-            for k in range(pair_start[i], pair_start[i] + particle_m[i]):
-                top = max(top, pair_j[k])
-        block_top[b] = top
-
-
 @njit(cache=True)  # not numba-inlined: that breaks the parfor reduction of dfsph_source
-def _gather(acc, block_lo, block_top, i, c):
-    """Sum over the blocks of ``acc[b, i, c]`` (the blocks that reach particle ``i``)."""
+def _gather(acc, block_bot, block_top, i, c):
+    """Sum over the blocks of ``acc[b, i, c]`` (those whose range reaches particle ``i``),
+    clearing what it read (the accumulators are zero between kernels)."""
     t = 0.0
     for b in range(block_top.shape[0]):
-        if block_lo[b] <= i <= block_top[b]:
+        if block_bot[b] <= i <= block_top[b]:
             t += acc[b, i, c]
+            acc[b, i, c] = 0.0
     return t
 
 
 @njit(cache=True, parallel=True)
 def dfsph_source(density, dt, min_count, particle_n, pair_start, particle_m, pair_j, pair_grad,
-                 particle_gb, particle_factor, particle_count, particle_v, block_lo, block_top,
-                 acc, particle_kappa):  # fmt: skip
+                 particle_gb, particle_factor, particle_count, particle_v, block_lo, block_bot,
+                 block_top, acc, particle_kappa):  # fmt: skip
     """The source ``s_i`` and ``kappa_i`` (particle_kappa, (n,) m^2/s^2) of the constant-density
     (``density`` True) or divergence solve, from the current velocities; returns ``sum_i s_i``
     (1 for the density solve, 1/s for the divergence solve).
 
     Each half pair gives ``g_ij . (v_i - v_j)`` to both i and j (``g_ji . (v_j - v_i)`` is the
     same number). The rows are split in fixed blocks (``block_lo``, (B + 1,)), each summing into
-    its own accumulator ``acc[b]`` ((B, n, 3) scratch; component 0 used), so that no two threads
-    write one place and the sums do not depend on the number of threads."""
+    its own accumulator ``acc[b]`` (component 0; zero between kernels, over the particles
+    ``block_bot[b]..block_top[b]`` of :func:`dfsph_neighbours`), so that no two threads write one
+    place and the sums do not depend on the number of threads."""
     nb = block_top.shape[0]
     for b in prange(nb):
-        for i in range(block_lo[b], block_top[b] + 1):
-            acc[b, i, 0] = 0.0
         for i in range(block_lo[b], block_lo[b + 1]):
             vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
             d = 0.0
@@ -250,7 +278,7 @@ def dfsph_source(density, dt, min_count, particle_n, pair_start, particle_m, pai
     total = 0.0
     for i in prange(particle_v.shape[0]):
         d = particle_gb[i, 0] * particle_v[i, 0] + particle_gb[i, 1] * particle_v[i, 1]
-        d += particle_gb[i, 2] * particle_v[i, 2] + _gather(acc, block_lo, block_top, i, 0)
+        d += particle_gb[i, 2] * particle_v[i, 2] + _gather(acc, block_bot, block_top, i, 0)
         if density:
             s = max(particle_n[i] + dt * d - 1.0, 0.0)
         elif particle_count[i] < min_count:
@@ -264,7 +292,7 @@ def dfsph_source(density, dt, min_count, particle_n, pair_start, particle_m, pai
 
 @njit(cache=True, parallel=True)
 def dfsph_update(dt, lo, hi, particle_x, pair_start, particle_m, pair_j, pair_grad,
-                 particle_gsum, particle_kappa, block_lo, block_top, acc, particle_v):  # fmt: skip
+                 particle_gsum, particle_kappa, block_lo, block_bot, block_top, acc, particle_v):  # fmt: skip
     """``v_i -= dt (kappa_i G_i + sum_j kappa_j g_ij)``: the pressure velocity change of the
     module docstring; a half pair gives ``kappa_j g_ij`` to i and ``-kappa_i g_ij`` to j, summed
     by blocks as in :func:`dfsph_source`. A velocity that would carry the particle out of the
@@ -272,10 +300,6 @@ def dfsph_update(dt, lo, hi, particle_x, pair_start, particle_m, pair_j, pair_gr
     ``kernels.integrate`` does not undo what the solve assumed."""
     nb = block_top.shape[0]
     for b in prange(nb):
-        for i in range(block_lo[b], block_top[b] + 1):
-            acc[b, i, 0] = 0.0
-            acc[b, i, 1] = 0.0
-            acc[b, i, 2] = 0.0
         for i in range(block_lo[b], block_lo[b + 1]):
             ki = particle_kappa[i]
             a0 = 0.0
@@ -297,7 +321,7 @@ def dfsph_update(dt, lo, hi, particle_x, pair_start, particle_m, pair_j, pair_gr
     for i in prange(particle_v.shape[0]):
         ki = particle_kappa[i]
         for c in range(3):
-            a = ki * particle_gsum[i, c] + _gather(acc, block_lo, block_top, i, c)
+            a = ki * particle_gsum[i, c] + _gather(acc, block_bot, block_top, i, c)
             particle_v[i, c] -= dt * a
             x = particle_x[i, c]
             xn = x + dt * particle_v[i, c]
@@ -310,7 +334,7 @@ def dfsph_update(dt, lo, hi, particle_x, pair_start, particle_m, pair_j, pair_gr
 @njit(cache=True, parallel=True)
 def nonpressure_accelerations(h, nu, gravity, particle_x, particle_v, particle_inv_n,
                               particle_rest_density, particle_inertia, pair_start, particle_m,
-                              pair_j, pair_grad, block_lo, block_top, acc,
+                              pair_j, pair_grad, block_lo, block_bot, block_top, acc,
                               particle_a):  # fmt: skip
     """Viscosity and gravity accelerations, m/s^2, as in ``kernels.accelerations`` without the
     pressure (viscosity ``10 nu sum_j (v_ij . x_ij) / (n_j (|x_ij|^2 + 0.01 h^2)) g_ij``;
@@ -319,10 +343,6 @@ def nonpressure_accelerations(h, nu, gravity, particle_x, particle_v, particle_i
     eps = 0.01 * h * h
     nb = block_top.shape[0]
     for b in prange(nb):
-        for i in range(block_lo[b], block_top[b] + 1):
-            acc[b, i, 0] = 0.0
-            acc[b, i, 1] = 0.0
-            acc[b, i, 2] = 0.0
         for i in range(block_lo[b], block_lo[b + 1]):
             xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
             vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
@@ -354,7 +374,7 @@ def nonpressure_accelerations(h, nu, gravity, particle_x, particle_v, particle_i
     for i in prange(particle_x.shape[0]):
         gw = particle_rest_density[i] / particle_inertia[i]
         for c in range(3):
-            particle_a[i, c] = gw * gravity[c] + cv * _gather(acc, block_lo, block_top, i, c)
+            particle_a[i, c] = gw * gravity[c] + cv * _gather(acc, block_bot, block_top, i, c)
 
 
 @njit(cache=True, parallel=True)

@@ -227,8 +227,11 @@ class SphSolver:
             # warm start: the last step's summed kappa times dt^2 (density) and dt (divergence)
             self.particle_kappa_ws = np.zeros(n)
             self.particle_kappa_ws_v = np.zeros(n)
-            self.particle_acc = np.zeros((DFSPH_BLOCKS, n, 3))
+            # the pair loops' accumulators (zero between kernels) and the particle range that
+            # each block of particles reaches through its pairs (set by the neighbour pass)
+            self.particle_acc = np.zeros((DFSPH_BLOCKS, n, 6))
             self.block_lo = (np.arange(DFSPH_BLOCKS + 1, dtype=np.int64) * n) // DFSPH_BLOCKS
+            self.block_bot = self.block_lo[:-1].copy()
             self.block_top = self.block_lo[1:] - 1
 
     def _update_rest_density(self) -> None:
@@ -298,26 +301,27 @@ class SphSolver:
             grid.order = np.arange(n, dtype=np.int64)
             grid.points = self.particle_x
             self._rebuilds = 0
+        rank = np.empty(n, dtype=np.int64)
+        rank[grid.order] = np.arange(n, dtype=np.int64)
         b = self.boundary_rows
         while True:
             cap = self._pair_cap
             if getattr(self, "pair_j", None) is None or self.pair_j.shape[0] != n * cap:
                 self.pair_j = np.zeros(n * cap, dtype=np.int32)
                 self.pair_grad = np.zeros((n * cap, 3), dtype=np.float32)
-            D.dfsph_neighbours(self.kind, self.h, self.vk, self.particle_x, grid.origin,
+            D.dfsph_neighbours(self.kind, self.h, self.vk, self.particle_x, rank, grid.origin,
                                grid.cell_size, grid.slab, grid.dims, grid.cell_start, grid.order,
                                grid.points, b.origin, b.cell_size, b.slab, b.dims, b.cell_start,
-                               b.points, self.boundary_rows_volume, cap, self.pair_j,
+                               b.points, self.boundary_rows_volume, cap, self.block_lo,
+                               self.block_bot, self.block_top, self.particle_acc, self.pair_j,
                                self.pair_grad, self.particle_m, self.particle_gsum,
                                self.particle_gb, self.particle_factor, self.particle_count,
                                self.particle_n, self.particle_inv_n)  # fmt: skip
-            most = int(self.particle_count.max()) if n else 0
+            most = int(self.particle_m.max()) if n else 0
             if most <= cap:
                 break
             self._pair_cap = most + 8  # a crowded particle: room for all, and repeat
         self.pair_start = np.arange(n + 1, dtype=np.int64) * cap
-        D.block_tops(self.pair_start, self.particle_m, self.pair_j, self.block_lo,
-                     self.block_top)  # fmt: skip
         self._lists_valid = True
         self._csr_valid = False
 
@@ -462,8 +466,9 @@ class SphSolver:
                                         self.particle_v, self.particle_inv_n,
                                         self.particle_rest_density, self.particle_inertia,
                                         self.pair_start, self.particle_m, self.pair_j,
-                                        self.pair_grad, self.block_lo, self.block_top,
-                                        self.particle_acc, self.particle_a)  # fmt: skip
+                                        self.pair_grad, self.block_lo, self.block_bot,
+                                        self.block_top, self.particle_acc,
+                                        self.particle_a)  # fmt: skip
         dt = self._time_step_dfsph()
         if dt_cap is not None:
             dt = min(dt, dt_cap)
@@ -484,7 +489,7 @@ class SphSolver:
         mean source is at most ``eta`` (and at least ``min_iter`` of them); returns their number."""
         n = self.n_particles
         kappa = self.particle_kappa
-        blocks = (self.block_lo, self.block_top, self.particle_acc)
+        blocks = (self.block_lo, self.block_bot, self.block_top, self.particle_acc)
         args = (self.particle_n, self.pair_start, self.particle_m, self.pair_j, self.pair_grad,
                 self.particle_gb, self.particle_factor, self.particle_count, self.particle_v,
                 *blocks, kappa)  # fmt: skip
