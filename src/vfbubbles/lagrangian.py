@@ -67,6 +67,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 
+import numba
 import numpy as np
 
 from . import lagrangian_kernels as k
@@ -473,6 +474,9 @@ class LagrangianBubbleModel:
         self._carry: tuple | None = None  # (frame data, bubbles, n) the last scan is valid for
         #: Let a frame's first step reuse the output test's scan where that is bit-identical.
         self.reuse_scan = True
+        #: The estimate, marks and touched lists hold the output test's Eq. 5 of the carried
+        #: bubbles (see ``settle``), for the next step; else they are zero.
+        self._held = False
         self._flag0 = np.zeros(0, np.int8)
 
     # -- scratch -------------------------------------------------------------------------------
@@ -492,8 +496,17 @@ class LagrangianBubbleModel:
             self._flag0 = np.zeros(n, np.int8)
         return self._flag0[:n]
 
+    def _drop_held(self) -> None:
+        """Zero the estimate and marks that the output test left for the next step."""
+        if self._held:
+            k.reset(self._touched, self._part_lo, self._n_touched, self._a, self._mark, False)
+            self._held = False
+
     def _particle_scratch(self, n: int) -> None:
-        """Estimate, marks, counts and touched lists for ``n`` particles, all zero."""
+        """Estimate, marks, counts and touched lists for ``n`` particles, all zero (or, with a
+        held estimate, as the output test left them: same particles)."""
+        if self._held:
+            return
         if self._a.shape[0] < n:
             self._a = np.zeros(n)
             self._mark = np.zeros(n, bool)
@@ -593,7 +606,9 @@ class LagrangianBubbleModel:
 
     def _estimate(self, b0: int, b1: int) -> None:
         """Eq. 5 over bubbles ``b0..b1`` into the estimate (``lagrangian_kernels.estimate``)."""
-        k.estimate(b0, b1, self._status, self.small.bubble_volume, self._cap, self._pair_n,
+        # the one-pass kernel gives the same sums and lists; the split one pays off on threads
+        fn = k.estimate_serial if numba.get_num_threads() == 1 else k.estimate
+        fn(b0, b1, self._status, self.small.bubble_volume, self._cap, self._pair_n,
                    self._pair_i, self._pair_w, self._a, self._mark, self._touched,
                    self._part_lo, self._n_touched)  # fmt: skip
 
@@ -618,10 +633,15 @@ class LagrangianBubbleModel:
         nb, skin, status = self._begin_scan(seg, s)
         carry, self._carry = self._carry, None
         reused = carry is not None and carry[0] is seg.a and carry[1] is b and carry[2] == nb
-        if not (reused and s == 0.0 and seg.identity):
+        reused = reused and s == 0.0 and seg.identity
+        held = reused and self._held
+        if not held:
+            self._drop_held()
+        if not reused:
             self._scan(seg, s, 0, nb, skin)
         # else: the output test of the previous frame scanned these bubbles at these particle
-        # positions (bit-identical blends at s = 1 and s = 0), with the same particle indices
+        # positions (bit-identical blends at s = 1 and s = 0), with the same particle indices,
+        # and (held) summed their Eq. 5 from the same volumes in the same order
         ok1, ok2 = s < 0.5, s >= 0.5
         a, mark, cnt = self._a, self._mark, self._cnt
         # step 1: region test and n_i
@@ -629,7 +649,10 @@ class LagrangianBubbleModel:
                                      seg.alpha_a, seg.alpha_b, seg.cga, seg.cgb, p.theta1,
                                      p.theta2, cnt)  # fmt: skip
         # step 2: Eq. 5
-        self._estimate(0, nb)
+        if held:
+            self._held = False  # the estimate is this step's from here on
+        else:
+            self._estimate(0, nb)
         # step 3: Eq. 6
         gone_volume = k.volume_change(nb, self._near, status, b.bubble_volume, s, seg.alpha_a,
                                       seg.alpha_b, seg.vol_a, seg.vol_b, a, cnt)  # fmt: skip
@@ -722,24 +745,30 @@ class LagrangianBubbleModel:
         k.reset_counts(nb, self._near, cnt)
         self._estimate(0, nb)
         res, gas = self._residual(seg, s)
-        k.reset(self._touched, self._part_lo, self._n_touched, a, mark, False)
         # The next frame's first step (s = 0) may reuse this scan: same bubbles, same particle
         # positions and indices. Not with "sph" velocity, whose sums follow the pair order,
-        # which depends on the buckets.
+        # which depends on the buckets. It then also starts from this Eq. 5 (held), which it
+        # would sum again from the same pairs and volumes in the same order.
         reuse = self.reuse_scan and seg.identity and (s == 1.0 or seg.a is seg.b)
         reuse = reuse and p.velocity != LagrangianVelocity.SPH
         if reuse:
             k.compact_pairs(nb, status, self._cap, self._pair_n, self._pair_i, self._pair_w,
                             self._near, self._near_d2)  # fmt: skip
+        else:
+            k.reset(self._touched, self._part_lo, self._n_touched, a, mark, False)
         b.n = int(k.compact(nb, status, b.bubble_id, b.bubble_x, b.bubble_v, b.bubble_volume,
                             b.bubble_birth))  # fmt: skip
         self._carry = (seg.b, b, b.n) if reuse else None
+        self._held = reuse
         counts.deleted_region += gone
         return res, gas
 
     def segment(self, a: _FrameData, b: _FrameData) -> _Segment:
         """The particles between two frames (``a is b`` at the first frame)."""
         seg = _Segment(a, b, self)
+        carry = self._carry
+        if not (seg.identity and carry is not None and carry[0] is seg.a and seg.n == self._n_u):
+            self._drop_held()  # the next step cannot take the held estimate
         self._particle_scratch(seg.n)
         return seg
 
@@ -799,6 +828,7 @@ class LagrangianBubbleModel:
         self._medium_birth = np.asarray(arrays["medium_birth"], np.float64)
         self.rng.bit_generator.state = meta["rng"]
         self.min_volume = None if meta["min_volume"] is None else float(meta["min_volume"])
+        self._drop_held()
         self._carry = None
 
 

@@ -609,6 +609,33 @@ def estimate(b0, b1, status, volume, cap, pair_n, pair_i, pair_w, a, mark, touch
 
 
 @njit(cache=True)
+def estimate_serial(b0, b1, status, volume, cap, pair_n, pair_i, pair_w, a, mark, touched,
+                    part_lo, n_touched):  # fmt: skip
+    """:func:`estimate` in one pass over the pairs, for one thread: the same sums in the same
+    order and the same touched lists (each particle goes to the list of its range), bit for bit.
+
+    :func:`estimate` reads every pair once per particle range; on one thread that is
+    ``ESTIMATE_PARTS`` times the reading for nothing.
+    """
+    n_parts = part_lo.shape[0] - 1
+    for b in range(b0, b1):
+        if status[b] != ALIVE:
+            continue
+        vb = volume[b]
+        p0 = b * cap
+        for q in range(p0, p0 + pair_n[b]):
+            i = pair_i[q]
+            a[i] += vb * pair_w[q]
+            if not mark[i]:
+                mark[i] = True
+                p = 0
+                while p < n_parts - 1 and i >= part_lo[p + 1]:
+                    p += 1
+                touched[part_lo[p] + n_touched[p]] = i
+                n_touched[p] += 1
+
+
+@njit(cache=True)
 def volume_change(nb, near, status, volume, s, alpha_a, alpha_b, vol_a, vol_b, a, cnt):
     """Eq. 6: ``V_b += (alphabar_i - a_i) V_i / n_i`` for each live bubble with nearest particle i.
 
