@@ -30,8 +30,8 @@ def dambreak_params(particle_radius: float = 0.0125) -> SphParams:
     by (0, 1.5, 0), i.e. ``[-2, 2] x [0, 3] x [-0.75, 0.75]`` m, closed on all sides; the fluid
     block is ``[-0.5, 0.5]^3`` translated by (-1.45, 0.05, 0), i.e. ``[-1.95, -0.95] x
     [0.05, 1.05] x [-0.5, 0.5]`` m (a 1 m water cube); gravity (0, -9.81, 0) m/s^2, density
-    1000 kg/m^3, "standard" viscosity 0.01, max time step 0.005 s, DFSPH tolerances 0.05 % (density)
-    and 0.1 % (divergence). SPlisHSPlasH fills the block
+    1000 kg/m^3, "standard" viscosity 0.01, max time step 0.005 s, DFSPH (``simulationMethod`` 4)
+    with tolerances 0.05 % (density) and 0.1 % (divergence). SPlisHSPlasH fills the block
     with particle centres at least one radius inside it (39^3 = 59,319 particles at radius
     0.0125 m, its spacing 2r); the block here is shrunk by one radius on each side to give the
     same count. The air phase is present only so that the cache has a gas phase; it holds no
@@ -57,6 +57,7 @@ def dambreak_params(particle_radius: float = 0.0125) -> SphParams:
         sound_speed=round(10.0 * math.sqrt(2 * 9.81 * height), 1),
         escape=EscapeParams(enabled=False),
         cfl=0.4,
+        pressure="dfsph",
         max_dt=0.005,
         density_error=5e-4,  # the scene's "maxError": 0.05 (per cent)
         divergence_error=1e-3,  # "maxErrorV": 0.1
