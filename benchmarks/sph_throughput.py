@@ -19,8 +19,9 @@ start and end.
 SPlisHSPlasH runs in a subprocess (``benchmarks/splishsplash_dambreak.py``: ``LD_PRELOAD`` for
 the wheel, ``runSimulation()`` with a per-step callback). It needs the ``bench`` extra
 (``pip install -e '.[bench]'``); ``--ours-only`` skips it.
-``--pressure dfsph`` runs ours with its DFSPH pressure solver (``SphParams.pressure``; the
-default is that of ``dambreak_params``); ``steps_per_sim_second`` is in ``ours_extra``.
+Ours runs the pressure solver of ``dambreak_params`` (DFSPH, as the scene file; the same
+tolerances); ``--pressure wcsph`` runs the weakly compressible one instead
+(``SphParams.pressure``); ``steps_per_sim_second`` is in ``ours_extra``.
 
 Target: ``speed_ratio`` at least 1.0 (SPlisHSPlasH DFSPH took about 41 s per simulated second on
 two cores here). The last line is ``speed_ratio=<their wall per simulated second / ours>``.
