@@ -1,9 +1,10 @@
-"""DFSPH against solids: a fast jet stays out of a thin plate."""
+"""DFSPH: the wall sums far from and near the walls, a fast jet stays out of a thin plate."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from vfbubbles import sph
 from vfbubbles.sphsolver import (
     DomainParams,
     EscapeParams,
@@ -45,3 +46,28 @@ def test_dfsph_a_fast_jet_does_not_pass_a_thin_solid_plate():
     solver.advance(0.3, on_step=on_step)
     assert solver.particle_x[:, 2].min() < 0.2  # the water went round the plate, down
     assert not crossed
+
+
+def test_wall_sums_skip_the_fluid_far_from_walls_and_match_brute_force():
+    r, n = 0.01, 9
+    side = 2 * r * n
+    p = SphParams(
+        phases=PhaseParams(("water", "air"), (1000.0, 1.2), "air"),
+        particle_radius=r,
+        domain=DomainParams(lo=(0, 0, 0), hi=(side, side, 2 * side)),
+        fluid_blocks=(FluidBlock(lo=(0, 0, 0), hi=(side, side, side), alpha=(1.0, 0.0)),),
+        escape=EscapeParams(enabled=False),
+        pressure="dfsph",
+    )
+    solver = SphSolver(p)
+    solver._dfsph_neighbours()
+    x, xb, h = solver.particle_x, solver.boundary_x, solver.h
+    db = np.linalg.norm(x[:, None] - xb[None], axis=-1)
+    gb_ref = solver.vk * sph.kernel_gradient(x[:, None] - xb[None], h).sum(1)
+    far = (db >= h).all(axis=1)
+    assert far.sum() > 20 and (~far).sum() > 20  # both branches of the wall walk
+    np.testing.assert_allclose(solver.particle_gb, gb_ref, rtol=1e-9, atol=1e-9 * abs(gb_ref).max())
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    n_ref = solver.vk * (sph.kernel(d, h).sum(1) + sph.kernel(db, h).sum(1))
+    np.testing.assert_allclose(solver.particle_n, n_ref, rtol=1e-12)
+    assert (solver.particle_gb[far] == 0).all()

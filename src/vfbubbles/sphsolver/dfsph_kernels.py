@@ -30,9 +30,10 @@ from .rowgrid import column_range
 
 @njit(cache=True, inline="always")
 def _boundary_sums(kind, h, q0, q1, q2, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts,
-                   b_volume):  # fmt: skip
+                   b_volume, b_near):  # fmt: skip
     """``sum_b psi_b W_ib / sigma`` (kernel shape only), ``sum_b psi_b grad_i W_ib`` and the
-    number of boundary particles within ``h`` of the point ``q`` (slab-grid walk)."""
+    number of boundary particles within ``h`` of the point ``q`` (slab-grid walk; none where
+    ``b_near``, ``RowGrid.reach_mask``, says the cell has no boundary particle near it)."""
     h2 = h * h
     inv_h = 1.0 / h
     sgd = sigma(kind, h) * inv_h
@@ -41,6 +42,11 @@ def _boundary_sums(kind, h, q0, q1, q2, b_origin, b_cs, b_slab, b_dims, b_cell_s
     b2 = 0.0
     sb = 0.0
     cnt = 0
+    cx = min(max(sph.cell_coord(q0, b_origin[0], 1.0 / b_cs), 0), b_near.shape[0] - 1)
+    cy = min(max(sph.cell_coord(q1, b_origin[1], 1.0 / b_cs), 0), b_near.shape[1] - 1)
+    cz = min(max(sph.cell_coord(q2, b_origin[2], 1.0 / b_cs), 0), b_near.shape[2] - 1)
+    if b_near[cx, cy, cz] == 0:  # most of the fluid: far from every wall
+        return sb, b0, b1, b2, cnt
     rp = h * (1.0 + sph.SLACK) + sph.SLACK * b_cs
     inv_c = 1.0 / b_cs
     x0, x1 = sph.axis_range(q0, rp, b_origin[0], inv_c, b_dims[0])
@@ -74,13 +80,14 @@ def _boundary_sums(kind, h, q0, q1, q2, b_origin, b_cs, b_slab, b_dims, b_cell_s
 @njit(cache=True, parallel=True)
 def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, dims, cell_start,
                      order, pts, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts, b_volume,
-                     cap, block_lo, block_bot, block_top, acc, pair_j, pair_grad, particle_m,
+                     b_near, cap, block_lo, block_bot, block_top, acc, pair_j, pair_grad, particle_m,
                      particle_gsum, particle_gb, particle_factor, particle_count, particle_n,
                      particle_inv_n):  # fmt: skip
     """The neighbour search, number density and DFSPH factor in one pass over slab grids
     (``rowgrid.RowGrid``: cell edge ``cs``, slab thickness ``slab``) of the fluid (``order``
     maps its sorted points ``pts`` to particles, ``particle_rank`` back) and the boundary
-    (``b_volume``: the boundary volumes in its sorted order).
+    (``b_volume``: the boundary volumes in its sorted order; ``b_near``: its
+    ``RowGrid.reach_mask``).
 
     Each pair of fluid particles within ``h`` of each other is found and stored once, by the
     one earlier in the grid's order (in a column, only the sorted points after the particle's
@@ -187,7 +194,8 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
         cnt = int(_gather(acc, block_bot, block_top, i, 5) + 0.5)
         sb, b0, b1, b2, bc = _boundary_sums(kind, h, particle_x[i, 0], particle_x[i, 1],
                                             particle_x[i, 2], b_origin, b_cs, b_slab, b_dims,
-                                            b_cell_start, b_pts, b_volume)  # fmt: skip
+                                            b_cell_start, b_pts, b_volume,
+                                            b_near)  # fmt: skip
         particle_gb[i, 0] = b0
         particle_gb[i, 1] = b1
         particle_gb[i, 2] = b2

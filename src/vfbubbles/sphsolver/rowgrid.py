@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
+from scipy import ndimage
 
 from .. import sph
 
@@ -85,6 +86,13 @@ class RowGrid:
         sorted_pts = np.empty_like(points)
         sph.gather_rows(points, order, sorted_pts)
         return cls(origin, cs, dims, cell_start, order, sorted_pts, int(sub))
+
+    def reach_mask(self) -> np.ndarray:
+        """Cells (edge ``cell_size``; (nx, ny, nz) uint8) holding a point or next to one: a
+        query of radius at most ``cell_size`` from any other cell finds nothing."""
+        nx, ny, nzc = int(self.dims[0]), int(self.dims[1]), int(self.dims[2]) // self.sub
+        counts = np.diff(self.cell_start).reshape(nx, ny, nzc, self.sub).sum(axis=3)
+        return ndimage.binary_dilation(counts > 0, np.ones((3, 3, 3), bool)).astype(np.uint8)
 
     @property
     def slab(self) -> float:

@@ -157,6 +157,7 @@ class SphSolver:
         if p.pressure == "dfsph":  # the fused DFSPH pass walks a slab grid of the walls
             self.boundary_rows = RowGrid.build(self.boundary_x, self.h)
             self.boundary_rows_volume = self.boundary_volume[self.boundary_rows.order].copy()
+            self.boundary_rows_near = self.boundary_rows.reach_mask()
             self._pair_cap = DFSPH_PAIR_CAP
 
     def _init_fluid(self) -> None:
@@ -312,7 +313,8 @@ class SphSolver:
             D.dfsph_neighbours(self.kind, self.h, self.vk, self.particle_x, rank, grid.origin,
                                grid.cell_size, grid.slab, grid.dims, grid.cell_start, grid.order,
                                grid.points, b.origin, b.cell_size, b.slab, b.dims, b.cell_start,
-                               b.points, self.boundary_rows_volume, cap, self.block_lo,
+                               b.points, self.boundary_rows_volume, self.boundary_rows_near,
+                               cap, self.block_lo,
                                self.block_bot, self.block_top, self.particle_acc, self.pair_j,
                                self.pair_grad, self.particle_m, self.particle_gsum,
                                self.particle_gb, self.particle_factor, self.particle_count,
@@ -547,15 +549,23 @@ class SphSolver:
         # the slip term's acceleration Du/Dt, averaged over the fraction step: the velocity change
         # since the last fraction update (the acoustic steps' accelerations are noisy)
         np.subtract(self.particle_v, self.particle_v_mix, out=self.particle_a_mix)
-        self.particle_a_mix /= dt
-        self.particle_v_mix[:] = self.particle_v
+        if d.accel_time > dt:
+            # low-passed further: particle_v_mix is an exponential average of the velocity with
+            # time constant accel_time, and (v - v_mix) w / dt its lagged derivative (exact for
+            # a constant acceleration)
+            w = dt / d.accel_time
+            self.particle_a_mix *= w / dt
+            self.particle_v_mix += dt * self.particle_a_mix
+        else:
+            self.particle_a_mix /= dt
+            self.particle_v_mix[:] = self.particle_v
         if d.tau_pressure > 0:  # the pressure term as drift velocities (slip is a pair term)
             self._drift(0.0, self.particle_drift)
         else:
             self.particle_drift[:] = 0.0
-        args = (self.kind, self.h, self.vk, dt, d.diffusion, d.tau, self.phase_density,
-                self.gravity, self.particle_x, self.particle_alpha, self.particle_drift,
-                self.particle_a_mix, self.offsets, self.nbr)  # fmt: skip
+        args = (self.kind, self.h, self.vk, dt, d.diffusion, d.tau, self.ig, d.hindrance,
+                self.phase_density, self.gravity, self.particle_x, self.particle_alpha,
+                self.particle_drift, self.particle_a_mix, self.offsets, self.nbr)  # fmt: skip
         K.fraction_outflow(*args, self.particle_flux, self.particle_sum, self.particle_limit)
         K.fraction_update(*args, self.particle_limit, self.particle_flux, self.particle_sum,
                           self.particle_alpha_new)  # fmt: skip
@@ -683,23 +693,52 @@ class SphSolver:
 
     def frame(self) -> ParticleFrame:
         """The current state as a ``ParticleFrame`` (fluid particles only, in id order)."""
-        order = np.argsort(self.particle_id, kind="stable")
-        ig = self.ig
-        v = self.particle_v[order]
-        drift = np.zeros_like(self.particle_drift)
+        order = self._id_order()
+        v = self.particle_v[order]  # the gathers below are new arrays: the frame owns them
         if self._lists_valid and self.n_particles and self._mixed():
+            drift = self._frame_drift()
             self._drift(self.params.drift.tau, drift)  # slip and pressure terms, for output
+            v_gas = v + drift[order, self.ig, :]
+        else:
+            v_gas = v + 0.0  # v plus a zero drift, as a new array
         return ParticleFrame(
             time=float(self.time),
-            particle_id=self.particle_id[order].copy(),
-            particle_x=self.particle_x[order].copy(),
-            particle_v=v.copy(),
-            particle_alpha=self.particle_alpha[order].copy(),
+            particle_id=self.particle_id[order],
+            particle_x=self.particle_x[order],
+            particle_v=v,
+            particle_alpha=self.particle_alpha[order],
             particle_mass=self.v0 * self.particle_rest_density[order],
-            particle_rest_density=self.particle_rest_density[order].copy(),
+            particle_rest_density=self.particle_rest_density[order],
             smoothing_length=float(self.h),
-            particle_v_gas=v + drift[order, ig, :],
+            particle_v_gas=v_gas,
         )
+
+    def _id_order(self) -> np.ndarray:
+        """``argsort(particle_id)``: the last call's while it still sorts the ids.
+
+        A coupled run builds a frame every step; the id order only changes where particles are
+        re-ordered, emitted or removed, and checking it is a gather where sorting is a sort.
+        Ids are unique, so any order that sorts them is the stable argsort.
+        """
+        order = getattr(self, "_frame_order", None)
+        ids = self.particle_id
+        if order is not None and order.shape == ids.shape:
+            g = ids[order]
+            if bool(np.all(g[1:] > g[:-1])):
+                return order
+        order = np.argsort(ids, kind="stable")
+        self._frame_order = order
+        return order
+
+    def _frame_drift(self) -> np.ndarray:
+        """Zeroed scratch like ``particle_drift`` for the output drift (kept between frames)."""
+        buf = getattr(self, "_frame_drift_buf", None)
+        if buf is None or buf.shape != self.particle_drift.shape:
+            buf = np.zeros_like(self.particle_drift)
+            self._frame_drift_buf = buf
+        else:
+            buf.fill(0.0)
+        return buf
 
     # -- checkpoint ----------------------------------------------------------------------------
 
