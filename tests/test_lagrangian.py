@@ -633,3 +633,40 @@ def test_output_does_not_depend_on_the_number_of_threads():
         assert a.stats == b.stats
         for name in a.bubbles:
             np.testing.assert_array_equal(a.bubbles[name], b.bubbles[name])
+
+
+@pytest.mark.parametrize("churn", [False, True])
+@pytest.mark.parametrize("skin", [0.15, 0.01, 1.0])
+def test_candidate_lists_give_the_bucket_scans_output(churn, skin, monkeypatch):
+    """Bubbles scanned from candidate lists kept over steps and frames (made again as bubbles
+    and particles move, from the buckets where even a new list is too short) give the output
+    of scanning the buckets every time, bit for bit."""
+    from vfbubbles import lagrangian
+
+    monkeypatch.setattr(lagrangian, "LIST_SKIN", skin)
+    frames = random_sequence(5, n_frames=6, churn=churn, shuffle=False)
+    p = LagrangianParams(substeps=4, min_volume=0.0)
+    buckets = LagrangianBubbleModel(PHASES, p)
+    buckets.use_lists = False
+    want = run(frames, p, model=buckets)
+    lists = LagrangianBubbleModel(PHASES, p)
+    got = run(frames, p, model=lists)
+    assert lists._lst_small is lists.small and buckets._lst_small is None
+    assert sum(r.stats["n_small"] for r in got) > 100
+    for a, b in zip(want, got, strict=True):
+        assert a.stats == b.stats
+        for name in a.bubbles:
+            np.testing.assert_array_equal(a.bubbles[name], b.bubbles[name])
+
+
+def test_dilate_rows_is_a_max_filter():
+    rng = np.random.default_rng(4)
+    nx, ny = 5, 7
+    shift = rng.uniform(size=nx * ny)
+    for w in (0, 1, 3, 9):
+        out = np.empty(nx * ny)
+        k.dilate_rows(shift, nx, ny, w, out)
+        g = shift.reshape(nx, ny)
+        want = [g[max(i - w, 0) : i + w + 1, max(j - w, 0) : j + w + 1].max()
+                for i in range(nx) for j in range(ny)]  # fmt: skip
+        np.testing.assert_array_equal(out, want)

@@ -100,6 +100,10 @@ _SKIN_FRACTION = 0.25
 #: Particle index ranges that Eq. 5 is summed over in parallel (``lagrangian_kernels.estimate``).
 ESTIMATE_PARTS = 2
 
+#: Skin of the bubbles' candidate lists (``lagrangian_kernels.scan_lists``) as a fraction of h:
+#: a list serves until its bubble and the particles together moved this far.
+LIST_SKIN = 0.15
+
 
 class LagrangianVelocity(StrEnum):
     """Which velocity advects the small bubbles (step 5)."""
@@ -477,6 +481,23 @@ class LagrangianBubbleModel:
         #: The estimate, marks and touched lists hold the output test's Eq. 5 of the carried
         #: bubbles (see ``settle``), for the next step; else they are zero.
         self._held = False
+        #: Scan from per-bubble candidate lists kept between steps (``_scan``); not with "sph"
+        #: velocity, whose sums follow the pair order.
+        self.use_lists = True
+        self._lcap = 96  # particles per list, grown when a list has more
+        self._new_lists(0, self._lcap)
+        self._slot = np.zeros(0, np.int64)  # list slot of each bubble
+        self._free = np.zeros(0, np.int64)  # free slots (a stack)
+        self._n_free = 0
+        self._n_slotted = 0  # bubbles 0..n_slotted have slots
+        self._lst_small: SmallBubbles | None = None  # the bubbles the slots belong to
+        self._lst_seg: _Segment | None = None  # the segment whose particle indices they use
+        self._lst_ref = np.zeros((0, 3))  # reference particle positions, m
+        self._lst_grid: tuple = ()  # the reference positions bucketed (see _positions)
+        self._lst_stale = False  # take new reference positions at the next scan
+        self._xs_key: tuple | None = None  # (segment, s) of _xs
+        self._xs = np.zeros((0, 3))
+        self._shift = np.zeros(0)  # per z-row of the buckets (lagrangian_kernels.row_shift)
         self._flag0 = np.zeros(0, np.int8)
 
     # -- scratch -------------------------------------------------------------------------------
@@ -590,19 +611,148 @@ class LagrangianBubbleModel:
     # -- one secondary step --------------------------------------------------------------------
 
     def _scan(self, seg: _Segment, s: float, b0: int, b1: int, skin: float) -> None:
-        """Scan bubbles ``b0..b1`` at ``s`` (``lagrangian_kernels.scan``), growing the pair slots
-        and scanning again where a bubble has more pairs than slots."""
+        """Scan bubbles ``b0..b1`` at ``s`` (``lagrangian_kernels.scan``, or ``scan_lists``
+        where the bubbles keep candidate lists), growing the pair slots and scanning again where
+        a bubble has more pairs than slots."""
         b = self.small
         h = seg.h(s)
+        lists = self.use_lists and self.params.velocity != LagrangianVelocity.SPH
+        if lists:
+            xs, shift = self._positions(seg, s)
+            self._slots_for(b1)
         while True:
-            k.scan(b0, b1, b.bubble_x, s, h, skin, seg.row_skin, self.kernel, seg.origin, seg.cs,
-                   seg.dims, seg.cell_start, seg.sxa, seg.sxb, seg.sflag, seg.check_flags,
-                   seg.order, s < 0.5, s >= 0.5, self._cap, self._pair_i, self._pair_w,
-                   self._pair_n, self._near, self._near_d2)  # fmt: skip
+            if lists:
+                radius = h + LIST_SKIN * seg.h_max
+                g = self._lst_grid
+                expired = k.scan_lists(b0, b1, b.bubble_x, s, h, skin, seg.row_skin, self.kernel,
+                                       seg.origin, seg.cs, seg.dims, seg.cell_start, seg.sxa,
+                                       seg.sxb, seg.sflag, seg.check_flags, seg.order, s < 0.5,
+                                       s >= 0.5, self._cap, self._pair_i, self._pair_w,
+                                       self._pair_n, self._near, self._near_d2, xs, seg.flag,
+                                       shift, radius, *g, self._slot, self._lcap, self._lst_i,
+                                       self._lst_n, self._lst_x, self._lst_r)  # fmt: skip
+                # many lists expired: the particles left their reference positions behind, so
+                # the next scan takes new ones (and makes every list again)
+                if expired > max(64, (b1 - b0) // 4):
+                    self._lst_stale = True
+                longest = int(self._lst_n[self._slot[b0:b1]].max()) if b1 > b0 else 0
+                if longest > self._lcap:  # room for every list, all made again
+                    self._new_lists(self._lst_n.shape[0], int(longest * 1.25) + 8)
+            else:
+                k.scan(b0, b1, b.bubble_x, s, h, skin, seg.row_skin, self.kernel, seg.origin,
+                       seg.cs, seg.dims, seg.cell_start, seg.sxa, seg.sxb, seg.sflag,
+                       seg.check_flags, seg.order, s < 0.5, s >= 0.5, self._cap, self._pair_i,
+                       self._pair_w, self._pair_n, self._near, self._near_d2)  # fmt: skip
             most = int(self._pair_n[b0:b1].max()) if b1 > b0 else 0
             if most <= self._cap:
                 return
             self._ensure_pairs(b.capacity, int(most * 1.25) + 8, b0)
+
+    # -- candidate lists -----------------------------------------------------------------------
+
+    def _positions(self, seg: _Segment, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The particles at ``s`` and, per z-row of the buckets, how far they are from their
+        reference positions (``lagrangian_kernels.row_shift``).
+
+        The lists index the particles of a segment; the next segment keeps the indices (and the
+        lists) where both are identities and it starts at the frame the other ended at. Else,
+        or when many lists expired, the reference becomes the current positions, bucketed, and
+        every list is made again.
+        """
+        if self._xs_key == (seg, s):
+            return self._xs, self._shift
+        n = seg.n
+        xs = self._buf("xs", (n, 3), np.float64)
+        k.blend_positions(seg.xa, seg.xb, s, xs)
+        old = self._lst_seg
+        same = old is seg or (old is not None and old.identity and seg.identity and seg.a is old.b)
+        n_rows = int(seg.dims[0] * seg.dims[1])
+        shift = self._buf("row_shift", n_rows, np.float64)
+        if same and not self._lst_stale:
+            rows = self._buf("rows", n_rows, np.float64)
+            k.row_shift(seg.cell_start, seg.order, xs, self._lst_ref, n_rows, int(seg.dims[2]),
+                        rows)  # fmt: skip
+            # the rows a scan walks: its reach (h plus the buckets' skin, with slack) in cells
+            reach = seg.h(s) + seg.buckets(s)
+            w = math.ceil(reach * (1.0 + 1e-6) / seg.cs) + 1
+            k.dilate_rows(rows, int(seg.dims[0]), int(seg.dims[1]), w, shift)
+        else:
+            self._lst_ref = ref = xs.copy()
+            self._lst_stale = False
+            shift[:] = 0.0
+            if self._lst_n.shape[0]:
+                self._lst_n[:] = -1
+            lo, hi = (ref.min(axis=0), ref.max(axis=0)) if n else (np.zeros(3), np.zeros(3))
+            radius = seg.h_max * (1.0 + LIST_SKIN)
+            origin, cs, dims = sph.layout_from_bounds(lo, hi, n, radius * self.cell_factor)
+            cell_start = np.empty(int(np.prod(dims)) + 1, np.int64)
+            order = np.empty(n, np.int64)
+            gx = np.empty((n, 3))
+            k.bucket_moving(ref, ref, seg.flag, 0.0, 0.0, 0.0, origin, cs, dims,
+                            np.empty(n, np.int64), cell_start, order, gx, np.empty((n, 3)),
+                            np.empty(n, np.int8), False,
+                            np.empty(int(dims[0] * dims[1])))  # fmt: skip
+            self._lst_grid = (origin, cs, dims, cell_start, gx, order)
+        self._lst_seg = seg
+        self._xs_key, self._xs, self._shift = (seg, s), xs, shift
+        return xs, shift
+
+    def _new_lists(self, n_slots: int, lcap: int) -> None:
+        """Room for ``n_slots`` lists of ``lcap`` particles (slot numbers kept), all empty."""
+        self._lcap = lcap
+        self._lst_i = np.empty(n_slots * lcap, np.int32)
+        self._lst_n = np.full(n_slots, -1, np.int64)
+        self._lst_x = np.zeros((n_slots, 3))
+        self._lst_r = np.zeros(n_slots)
+
+    def _slots_for(self, n: int) -> None:
+        """A list slot for each of the first ``n`` bubbles; new slots hold no list.
+
+        Slots follow the bubbles through ``compact`` (``_compact``); a new set of bubbles
+        (another ``SmallBubbles``) starts over.
+        """
+        if self._lst_small is not self.small:
+            self._lst_small = self.small
+            self._n_slotted = 0
+            self._n_free = 0
+            self._new_lists(0, self._lcap)
+        have = self._n_slotted
+        if n <= have:
+            return
+        need = n - have
+        if self._n_free < need:  # more slots: the new ones go on the free stack
+            old = self._lst_n.shape[0]
+            size = max(old + need - self._n_free, int(1.5 * old), 1024)
+            lst = (self._lst_i, self._lst_n, self._lst_x, self._lst_r)
+            self._new_lists(size, self._lcap)
+            self._lst_i[: old * self._lcap] = lst[0]
+            for new, prev in zip((self._lst_n, self._lst_x, self._lst_r), lst[1:], strict=True):
+                new[:old] = prev
+            free = np.empty(size, np.int64)
+            free[: self._n_free] = self._free[: self._n_free]
+            free[self._n_free : self._n_free + size - old] = np.arange(size - 1, old - 1, -1)
+            self._free, self._n_free = free, self._n_free + size - old
+        if self._slot.shape[0] < n:
+            slot = np.empty(max(n, int(1.5 * self._slot.shape[0]), 1024), np.int64)
+            slot[:have] = self._slot[:have]
+            self._slot = slot
+        top = self._n_free
+        taken = self._free[top - need : top]
+        self._slot[have:n] = taken
+        self._lst_n[taken] = -1
+        self._n_free = top - need
+        self._n_slotted = n
+
+    def _compact(self, n: int, status: np.ndarray) -> None:
+        """``compact`` the first ``n`` bubbles, their list slots with them."""
+        b = self.small
+        if self._lst_small is b and self._n_slotted == n:
+            self._n_free = int(k.compact_slots(n, status, self._slot, self._free, self._n_free))
+        else:
+            self._lst_small = None  # the slots no longer follow the bubbles: start over
+        b.n = int(k.compact(n, status, b.bubble_id, b.bubble_x, b.bubble_v, b.bubble_volume,
+                            b.bubble_birth))  # fmt: skip
+        self._n_slotted = b.n
 
     def _estimate(self, b0: int, b1: int) -> None:
         """Eq. 5 over bubbles ``b0..b1`` into the estimate (``lagrangian_kernels.estimate``)."""
@@ -614,9 +764,9 @@ class LagrangianBubbleModel:
 
     def _residual(self, seg: _Segment, s: float) -> tuple[float, float]:
         p = self.params
-        res, gas = k.residual(seg.cand, seg.n_cand, self._touched, self._part_lo, self._n_touched,
-                              s, s < 0.5, s >= 0.5, seg.flag, seg.alpha_a, seg.alpha_b, seg.cga,
-                              seg.cgb, seg.vol_a, seg.vol_b, p.theta1, p.theta2, self._a)  # fmt: skip
+        res, gas = k.residual(seg.cand, seg.n_cand, self._mark, s, s < 0.5, s >= 0.5, seg.flag,
+                              seg.alpha_a, seg.alpha_b, seg.cga, seg.cgb, seg.vol_a, seg.vol_b,
+                              p.theta1, p.theta2, self._a)  # fmt: skip
         return float(res), float(gas)
 
     def step(
@@ -711,8 +861,7 @@ class LagrangianBubbleModel:
             k.advect(n_all, self._near, status, s, seg.ua, seg.ub, float(dt), sph_mode, self._cap,
                      self._pair_n, self._pair_i, self._pair_w, seg.vol_a, seg.vol_b, b.bubble_x,
                      b.bubble_v)  # fmt: skip
-        b.n = int(k.compact(n_all, status, b.bubble_id, b.bubble_x, b.bubble_v, b.bubble_volume,
-                            b.bubble_birth))  # fmt: skip
+        self._compact(n_all, status)
         counts.eq1_residual = max(counts.eq1_residual, res)
         if view is not None:
             view.eq1_residual = res
@@ -756,8 +905,7 @@ class LagrangianBubbleModel:
                             self._near, self._near_d2)  # fmt: skip
         else:
             k.reset(self._touched, self._part_lo, self._n_touched, a, mark, False)
-        b.n = int(k.compact(nb, status, b.bubble_id, b.bubble_x, b.bubble_v, b.bubble_volume,
-                            b.bubble_birth))  # fmt: skip
+        self._compact(nb, status)
         self._carry = (seg.b, b, b.n) if reuse else None
         self._held = reuse
         counts.deleted_region += gone
@@ -830,6 +978,7 @@ class LagrangianBubbleModel:
         self.min_volume = None if meta["min_volume"] is None else float(meta["min_volume"])
         self._drop_held()
         self._carry = None
+        self._lst_small = None
 
 
 def resolve_velocity(params: LagrangianParams, frame: ParticleFrame, where: str) -> bool:

@@ -537,6 +537,209 @@ def scan(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_start, s
         near_d2[b] = best
 
 
+@njit(cache=True, parallel=True)
+def blend_positions(xa, xb, s, out):
+    """``out = (1 - s) xa + s xb``, (n, 3) m: the positions the scans compute, as they do."""
+    r = 1.0 - s
+    for i in prange(xa.shape[0]):
+        for c in range(3):
+            out[i, c] = r * xa[i, c] + s * xb[i, c]
+
+
+@njit(cache=True, parallel=True)
+def row_shift(cell_start, order, x, ref, n_rows, nz, out):
+    """Per z-row of cells of the buckets: the farthest any of its particles is from its reference
+    position, ``max |x_i - ref_i|``, (n_rows,) m."""
+    for row in prange(n_rows):
+        d2 = 0.0
+        for k in range(cell_start[row * nz], cell_start[(row + 1) * nz]):
+            i = order[k]
+            d0 = x[i, 0] - ref[i, 0]
+            d1 = x[i, 1] - ref[i, 1]
+            d2_ = x[i, 2] - ref[i, 2]
+            d2 = max(d2, d0 * d0 + d1 * d1 + d2_ * d2_)
+        out[row] = math.sqrt(d2)
+
+
+@njit(cache=True)
+def dilate_rows(shift, nx, ny, w, out):
+    """``out[ix, iy] = max shift[jx, jy]`` over ``|jx - ix| <= w``, ``|jy - iy| <= w`` (z-rows
+    ``ix * ny + iy``): with ``w`` at least one more than the reach in cells, a query in the
+    column of row ``r`` walks no row beyond ``out[r]``'s."""
+    tmp = np.empty(nx * ny)
+    for ix in range(nx):
+        for iy in range(ny):
+            m = 0.0
+            for jy in range(max(iy - w, 0), min(iy + w, ny - 1) + 1):
+                m = max(m, shift[ix * ny + jy])
+            tmp[ix * ny + iy] = m
+    for ix in range(nx):
+        for iy in range(ny):
+            m = 0.0
+            for jx in range(max(ix - w, 0), min(ix + w, nx - 1) + 1):
+                m = max(m, tmp[jx * ny + iy])
+            out[ix * ny + iy] = m
+
+
+@njit(cache=True, inline="always")
+def _collect_one(q0, q1, q2, radius, origin, cs, dims, cell_start, px, order, lst_i, base, lcap):
+    """Every particle (present or not) whose position in the bucketed ``px`` (a grid of fixed
+    points, ``sph.CellGrid`` layout) is nearer than ``radius`` to a query, in bucket order, to
+    ``lst_i[base:]`` (the first ``lcap``). Returns how many there are."""
+    inv = 1.0 / cs
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    reach = radius * (1.0 + SLACK) + SLACK * cs
+    reach2 = reach * reach
+    rad2 = radius * radius
+    x0, x1 = axis_range(q0, reach, ox, inv, nx)
+    y0, y1 = axis_range(q1, reach, oy, inv, ny)
+    m = 0
+    for ix in range(x0, x1 + 1):
+        gx = axis_gap(q0, ox + ix * cs, ox + (ix + 1) * cs)
+        for iy in range(y0, y1 + 1):
+            gy = axis_gap(q1, oy + iy * cs, oy + (iy + 1) * cs)
+            if gx * gx + gy * gy > reach2:
+                continue
+            z0, z1 = axis_range(q2, reach, oz, inv, nz)
+            row = (ix * ny + iy) * nz
+            for k in range(cell_start[row + z0], cell_start[row + z1 + 1]):
+                dx = px[k, 0] - q0
+                dy = px[k, 1] - q1
+                dz = px[k, 2] - q2
+                if dx * dx + dy * dy + dz * dz < rad2:
+                    if m < lcap:
+                        lst_i[base + m] = order[k]
+                    m += 1
+    return m
+
+
+@njit(cache=True, parallel=True)
+def scan_lists(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_start, sxa, sxb,
+               sflag, check_flags, order, ok1, ok2, cap, pair_i, pair_w, pair_n, near, near_d2,
+               xs, flag, shift, radius, g_origin, g_cs, g_dims, g_start, g_x, g_order, slot, lcap,
+               lst_i, lst_n, lst_x, lst_r):  # fmt: skip
+    """:func:`scan` from per-bubble candidate lists (Verlet lists), kept between steps.
+
+    The lists are made on fixed reference positions of the particles (a generation): bubble
+    ``b``'s list (slot ``slot[b]``) holds every particle whose reference position was nearer
+    than ``lst_r`` to the bubble's position ``lst_x`` when it was made. A particle within ``h``
+    of the bubble now is at most ``h + |x_b - lst_x| + d`` from ``lst_x`` by reference, ``d``
+    its distance from its reference position, which :func:`row_shift` bounds by z-row and
+    :func:`dilate_rows` over the rows that :func:`scan` walks from the bubble's row (``shift``).
+    So while
+    ``h + |x_b - lst_x| + d < lst_r`` (with a hair of slack for rounding) the list holds every
+    particle within ``h``; else (or ``lst_n < 0``) it is made again, radius ``radius``, from the
+    reference grid ``g_*``, and where even a new list is too short (``d`` near the skin) or
+    longer than ``lcap`` (``lst_n > lcap``; the caller grows ``lcap``) the bubble is scanned from
+    the buckets as :func:`scan` does. The pairs and the nearest particle are those of
+    :func:`scan`, bit for bit, the pairs in list order (not bucket order); where no present
+    particle is within ``h`` the nearest comes from :func:`nearest_moving`.
+
+    Args:
+        b0, ..., near_d2: As :func:`scan`.
+        xs: Particle positions at ``s`` (:func:`blend_positions`), (n, 3) m.
+        flag: Presence flags by particle, (n,) int8 (read with ``check_flags``).
+        shift: Per z-row of the buckets, the farthest a particle of the rows that a query in it
+            walks is from its reference position (:func:`row_shift`, :func:`dilate_rows`),
+            (nx * ny,) m.
+        radius: Radius of the lists made now, m (``h`` plus a skin).
+        g_origin, g_cs, g_dims, g_start, g_x, g_order: The reference positions bucketed
+            (``sph`` layout; ``g_x`` in bucket order).
+        slot: List slot of each bubble, (>= b1,) int64.
+        lcap: Particles per list.
+        lst_i, lst_n, lst_x, lst_r: The lists by slot: particles (slots * lcap,) int32, length
+            (-1: none), bubble position (slots, 3) m and radius m when made; updated.
+
+    Returns:
+        How many lists that were kept had to be made again or could not serve.
+    """
+    reach = h + skin
+    h2 = h * h
+    inv_h = 1.0 / h
+    sigma = _sigma(kind, h)
+    inv_cs = 1.0 / cs
+    nx, ny = dims[0], dims[1]
+    expired = 0
+    for b in prange(b0, b1):
+        q0, q1, q2 = bx[b, 0], bx[b, 1], bx[b, 2]
+        sl = slot[b]
+        base = sl * lcap
+        cx = min(max(cell_coord(q0, origin[0], inv_cs), 0), nx - 1)
+        cy = min(max(cell_coord(q1, origin[1], inv_cs), 0), ny - 1)
+        d = shift[cx * ny + cy]
+        n_l = lst_n[sl]
+        if n_l >= 0 and n_l <= lcap:
+            e0 = q0 - lst_x[sl, 0]
+            e1 = q1 - lst_x[sl, 1]
+            e2 = q2 - lst_x[sl, 2]
+            moved = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            if not ((h + moved + d) * (1.0 + 1e-9) < lst_r[sl]):
+                n_l = -1
+                expired += 1
+        else:
+            n_l = -1
+        if n_l < 0:
+            n_l = _collect_one(q0, q1, q2, radius, g_origin, g_cs, g_dims, g_start, g_x, g_order,
+                               lst_i, base, lcap)  # fmt: skip
+            lst_n[sl] = n_l
+            lst_x[sl, 0], lst_x[sl, 1], lst_x[sl, 2] = q0, q1, q2
+            lst_r[sl] = radius
+            if not ((h + d) * (1.0 + 1e-9) < radius):
+                n_l = lcap + 1  # the particles moved too far for any list: from the buckets
+        if n_l > lcap:
+            m, bi, best = _scan_one(q0, q1, q2, reach, row_skin, origin, cs, dims, cell_start,
+                                    False, s, h, kind, sxa, sxb, sflag, check_flags, order, ok1,
+                                    ok2, pair_i, pair_w, b * cap, cap)  # fmt: skip
+        else:
+            m = 0
+            best = np.inf
+            bi = -1
+            p0 = b * cap
+            for t in range(base, base + n_l):
+                i = lst_i[t]
+                if check_flags and not _present(flag[i], ok1, ok2):
+                    continue
+                dx = xs[i, 0] - q0
+                dy = xs[i, 1] - q1
+                dz = xs[i, 2] - q2
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 < best or (d2 == best and i < bi):
+                    best = d2
+                    bi = i
+                if d2 < h2:
+                    if m < cap:
+                        pair_i[p0 + m] = i
+                        pair_w[p0 + m] = _w_q(kind, math.sqrt(d2) * inv_h, sigma)
+                    m += 1
+        if bi < 0 or best >= h2:
+            bi, best = nearest_moving(q0, q1, q2, s, skin, origin, cs, dims, cell_start, sxa, sxb,
+                                      sflag, check_flags, order, ok1, ok2)  # fmt: skip
+        pair_n[b] = m
+        near[b] = bi
+        near_d2[b] = best
+    return expired
+
+
+@njit(cache=True)
+def compact_slots(n, status, slot, free, n_free):
+    """Move the list slots of the bubbles with status 0 down as :func:`compact` moves the
+    bubbles and put the others' on the free stack (run it before :func:`compact`).
+
+    Returns:
+        The new size of the free stack.
+    """
+    m = 0
+    for b in range(n):
+        if status[b] != ALIVE:
+            free[n_free] = slot[b]
+            n_free += 1
+        else:
+            slot[m] = slot[b]
+            m += 1
+    return n_free
+
+
 @njit(cache=True)
 def region_check(nb, near, near_d2, h, status, s, alpha_a, alpha_b, cga, cgb, theta1, theta2,
                  cnt):  # fmt: skip
@@ -738,14 +941,14 @@ def place_spawned(n0, m, spawn_i, spawn_v, s, xa, xb, offset, use_offset, next_i
 
 
 @njit(cache=True)
-def residual(cand, n_cand, touched, part_lo, n_touched, s, ok1, ok2, flag, alpha_a, alpha_b, cga,
-             cgb, vol_a, vol_b, theta1, theta2, a):  # fmt: skip
+def residual(cand, n_cand, mark, s, ok1, ok2, flag, alpha_a, alpha_b, cga, cgb, vol_a, vol_b,
+             theta1, theta2, a):  # fmt: skip
     """Eq. 1 residual ``sum_i |alphabar_i - a_i| V_i / sum_i alphabar_i V_i`` over the present
     small-region particles.
 
-    Every particle with gas is a candidate and every particle with ``a_i > 0`` is touched, so
-    the sums run over the candidates (gas present) and the touched particles without gas, in
-    list order (:func:`estimate`).
+    Every particle with gas is a candidate and every particle with ``a_i > 0`` is touched
+    (marked), so the sums run over the candidates (gas present) and then the marked particles
+    without gas, both in index order (not the touched lists' order, which follows the pairs').
 
     Returns:
         ``(residual, gas)``: the residual (0 where there is no gas) and ``sum alphabar_i V_i``
@@ -764,14 +967,13 @@ def residual(cand, n_cand, touched, part_lo, n_touched, s, ok1, ok2, flag, alpha
             vi = r * vol_a[i] + s * vol_b[i]
             num += abs(ag - a[i]) * vi
             den += ag * vi
-    for p in range(part_lo.shape[0] - 1):
-        lo = part_lo[p]
-        for t in range(lo, lo + n_touched[p]):
-            i = touched[t]
-            ag = r * alpha_a[i] + s * alpha_b[i]
-            cg = r * cga[i] + s * cgb[i]
-            if ag == 0.0 and _is_small(ag, cg, theta1, theta2):
-                num += a[i] * (r * vol_a[i] + s * vol_b[i])
+    for i in range(alpha_a.shape[0]):
+        if not mark[i]:
+            continue
+        ag = r * alpha_a[i] + s * alpha_b[i]
+        cg = r * cga[i] + s * cgb[i]
+        if ag == 0.0 and _is_small(ag, cg, theta1, theta2):
+            num += a[i] * (r * vol_a[i] + s * vol_b[i])
     return (num / den if den > 0.0 else 0.0), den
 
 
