@@ -1,4 +1,5 @@
-"""DFSPH: the wall sums far from and near the walls, a fast jet stays out of a thin plate."""
+"""DFSPH: the wall sums far from and near the walls and the first divergence source against
+brute force, a fast jet stays out of a thin plate."""
 
 from __future__ import annotations
 
@@ -60,6 +61,8 @@ def test_wall_sums_skip_the_fluid_far_from_walls_and_match_brute_force():
         pressure="dfsph",
     )
     solver = SphSolver(p)
+    v = np.random.default_rng(5).normal(0, 0.1, solver.particle_v.shape)
+    solver.particle_v[:] = v
     solver._dfsph_neighbours()
     x, xb, h = solver.particle_x, solver.boundary_x, solver.h
     db = np.linalg.norm(x[:, None] - xb[None], axis=-1)
@@ -71,3 +74,10 @@ def test_wall_sums_skip_the_fluid_far_from_walls_and_match_brute_force():
     n_ref = solver.vk * (sph.kernel(d, h).sum(1) + sph.kernel(db, h).sum(1))
     np.testing.assert_allclose(solver.particle_n, n_ref, rtol=1e-12)
     assert (solver.particle_gb[far] == 0).all()
+    # Dn/Dt from the same pass: the divergence solve's first source
+    v = solver.particle_v  # re-ordered with the particles
+    g = solver.vk * sph.kernel_gradient(x[:, None] - x[None], h)
+    div_ref = (g * (v[:, None] - v[None])).sum((1, 2)) + (gb_ref * v).sum(1)
+    np.testing.assert_allclose(
+        solver.particle_div, div_ref, rtol=1e-9, atol=1e-9 * abs(div_ref).max()
+    )

@@ -82,7 +82,7 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
                      order, pts, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts, b_volume,
                      b_near, cap, block_lo, block_bot, block_top, acc, pair_j, pair_grad, particle_m,
                      particle_gsum, particle_gb, particle_factor, particle_count, particle_n,
-                     particle_inv_n):  # fmt: skip
+                     particle_inv_n, particle_v, particle_div):  # fmt: skip
     """The neighbour search, number density and DFSPH factor in one pass over slab grids
     (``rowgrid.RowGrid``: cell edge ``cs``, slab thickness ``slab``) of the fluid (``order``
     maps its sorted points ``pts`` to particles, ``particle_rank`` back) and the boundary
@@ -96,14 +96,15 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
     them gives each pair's share to both particles (``g_ji = -g_ij``). A particle with more than
     ``cap`` pairs reports its full count in ``particle_m`` (the caller grows ``cap`` and
     repeats). The particles are taken in fixed blocks (``block_lo``, (B + 1,)); the other
-    end's shares go to the block's accumulator ``acc[b]`` ((B, n, >= 6) scratch, all zero
+    end's shares go to the block's accumulator ``acc[b]`` ((B, n, >= 7) scratch, all zero
     between kernels: each reader clears what it read), and the range of particles each block
     touched is written to ``block_bot``, ``block_top`` (B,) for the kernels of the step.
 
     Also ``G_i`` (particle_gsum), ``sum_b psi_b grad_i W_ib`` (particle_gb), the DFSPH factor
     ``1 / (|G_i|^2 + sum_j |g_ij|^2)``, the neighbour count (fluid and boundary), the relative
-    number density ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (particle_n; self included) and
-    ``1 / n_i``.
+    number density ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (particle_n; self included),
+    ``1 / n_i`` and, from the velocities ``particle_v``, its rate of change ``Dn_i/Dt`` of the
+    module docstring (particle_div, (n,) 1/s: the divergence solve's first source).
     """
     h2 = h * h
     inv_h = 1.0 / h
@@ -116,6 +117,7 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
         top = block_lo[b + 1] - 1
         for i in range(block_lo[b], block_lo[b + 1]):
             q0, q1, q2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
+            vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
             ki = particle_rank[i]
             m = 0
             base = i * cap
@@ -146,6 +148,7 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
             g1 = 0.0
             g2 = 0.0
             sq = 0.0
+            dv = 0.0
             for t in range(base, base + min(m, cap)):
                 k = pair_j[t]
                 dx = q0 - pts[k, 0]
@@ -175,6 +178,10 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
                 acc[b, j, 3] -= a2
                 acc[b, j, 4] += a2s
                 acc[b, j, 5] += 1.0
+                c = a0 * (vi0 - particle_v[j, 0]) + a1 * (vi1 - particle_v[j, 1])
+                c += a2 * (vi2 - particle_v[j, 2])
+                dv += c
+                acc[b, j, 6] += c
                 bot = min(bot, j)
                 top = max(top, j)
             acc[b, i, 0] += s
@@ -183,6 +190,7 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
             acc[b, i, 3] += g2
             acc[b, i, 4] += sq
             acc[b, i, 5] += m
+            acc[b, i, 6] += dv
         block_bot[b] = bot
         block_top[b] = top
     for i in prange(particle_x.shape[0]):
@@ -192,6 +200,7 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
         g2 = _gather(acc, block_bot, block_top, i, 3)
         sq = _gather(acc, block_bot, block_top, i, 4)
         cnt = int(_gather(acc, block_bot, block_top, i, 5) + 0.5)
+        dv = _gather(acc, block_bot, block_top, i, 6)
         sb, b0, b1, b2, bc = _boundary_sums(kind, h, particle_x[i, 0], particle_x[i, 1],
                                             particle_x[i, 2], b_origin, b_cs, b_slab, b_dims,
                                             b_cell_start, b_pts, b_volume,
@@ -211,6 +220,7 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
         n = sg * (v0 * s + sb)
         particle_n[i] = n
         particle_inv_n[i] = 1.0 / n
+        particle_div[i] = dv + b0 * particle_v[i, 0] + b1 * particle_v[i, 1] + b2 * particle_v[i, 2]
 
 
 @njit(cache=True)

@@ -230,7 +230,8 @@ class SphSolver:
             self.particle_kappa_ws_v = np.zeros(n)
             # the pair loops' accumulators (zero between kernels) and the particle range that
             # each block of particles reaches through its pairs (set by the neighbour pass)
-            self.particle_acc = np.zeros((DFSPH_BLOCKS, n, 6))
+            self.particle_acc = np.zeros((DFSPH_BLOCKS, n, 7))
+            self.particle_div = np.zeros(n)
             self.block_lo = (np.arange(DFSPH_BLOCKS + 1, dtype=np.int64) * n) // DFSPH_BLOCKS
             self.block_bot = self.block_lo[:-1].copy()
             self.block_top = self.block_lo[1:] - 1
@@ -318,7 +319,8 @@ class SphSolver:
                                self.block_bot, self.block_top, self.particle_acc, self.pair_j,
                                self.pair_grad, self.particle_m, self.particle_gsum,
                                self.particle_gb, self.particle_factor, self.particle_count,
-                               self.particle_n, self.particle_inv_n)  # fmt: skip
+                               self.particle_n, self.particle_inv_n, self.particle_v,
+                               self.particle_div)  # fmt: skip
             most = int(self.particle_m.max()) if n else 0
             if most <= cap:
                 break
@@ -501,8 +503,13 @@ class SphSolver:
         ws = self.particle_kappa_ws if density else self.particle_kappa_ws_v
         scale = dt * dt if density else dt
         # warm start (SPlisHSPlasH's): half the last step's kappa where the source is positive
-        D.dfsph_source(density, dt, DFSPH_MIN_NEIGHBOURS, *args)
-        np.multiply(ws, (0.5 / scale) * (kappa > 0.0), out=kappa)
+        if density:
+            D.dfsph_source(density, dt, DFSPH_MIN_NEIGHBOURS, *args)
+            positive = kappa > 0.0
+        else:  # the neighbour pass had the velocities of the divergence solve's first source
+            positive = (self.particle_div > 0.0) & (self.particle_factor > 0.0)
+            positive &= self.particle_count >= DFSPH_MIN_NEIGHBOURS
+        np.multiply(ws, (0.5 / scale) * positive, out=kappa)
         total = kappa.copy()
         D.dfsph_update(*uargs)
         err = D.dfsph_source(density, dt, DFSPH_MIN_NEIGHBOURS, *args) / n
