@@ -134,6 +134,7 @@ class SphSolver:
         self.gas_escaped_m3 = 0.0
         self.nozzle_owed = np.zeros(len(p.nozzles))
         self._rebuilds = DFSPH_REORDER_EVERY  # list rebuilds since the last re-ordering
+        self._csr_valid = False  # DFSPH: whether offsets/nbr match the pair rows
         self._init_boundary()
         self._init_fluid()
         self.gas_initial_m3 = self.gas_volume_m3()
