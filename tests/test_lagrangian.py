@@ -659,14 +659,15 @@ def test_candidate_lists_give_the_bucket_scans_output(churn, skin, monkeypatch):
             np.testing.assert_array_equal(a.bubbles[name], b.bubbles[name])
 
 
-def test_dilate_rows_is_a_max_filter():
+def test_dilate_cells_is_a_max_filter():
     rng = np.random.default_rng(4)
-    nx, ny = 5, 7
-    shift = rng.uniform(size=nx * ny)
+    nx, ny, nz = 5, 7, 4
+    shift = rng.uniform(size=nx * ny * nz)
+    g = shift.reshape(nx, ny, nz)
     for w in (0, 1, 3, 9):
-        out = np.empty(nx * ny)
-        k.dilate_rows(shift, nx, ny, w, out)
-        g = shift.reshape(nx, ny)
-        want = [g[max(i - w, 0) : i + w + 1, max(j - w, 0) : j + w + 1].max()
-                for i in range(nx) for j in range(ny)]  # fmt: skip
+        out = np.empty(nx * ny * nz)
+        k.dilate_cells(shift, nx, ny, nz, w, out)
+        want = [g[max(i - w, 0) : i + w + 1, max(j - w, 0) : j + w + 1,
+                  max(m - w, 0) : m + w + 1].max()
+                for i in range(nx) for j in range(ny) for m in range(nz)]  # fmt: skip
         np.testing.assert_array_equal(out, want)

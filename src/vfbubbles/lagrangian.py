@@ -55,9 +55,13 @@ mid-frame positions, with the largest distance any particle of a z-row of cells 
 (``lagrangian_kernels``), so every substep's neighbour search is exact without rebuilding the
 buckets; fast flows rebuild them more often. Each step scans every bubble once: its nearest
 particle and the kernel weights of the particles within ``h``, which serve both evaluations of
-Eq. 5 (bubbles do not move between them) and the ``"sph"`` velocity. A frame's first step reuses
-the scan of the previous frame's output test when that is bit-identical (same particle order in
-both frames; not with ``"sph"`` velocity, whose sums follow the scan order).
+Eq. 5 (bubbles do not move between them) and the ``"sph"`` velocity. The scan reads each bubble's
+candidate list (a Verlet list: the particles within ``h (1 + LIST_SKIN)`` of it on reference
+positions, kept over steps and frames while the particles keep their indices) where that still
+holds every particle within ``h``, else the buckets (not with ``"sph"`` velocity, whose sums
+follow the pair order). A frame's first step reuses the scan and the Eq. 5 sums of the previous
+frame's output test when that is bit-identical (same particle order in both frames; not with
+``"sph"`` velocity).
 """
 
 from __future__ import annotations
@@ -497,7 +501,7 @@ class LagrangianBubbleModel:
         self._lst_stale = False  # take new reference positions at the next scan
         self._xs_key: tuple | None = None  # (segment, s) of _xs
         self._xs = np.zeros((0, 3))
-        self._shift = np.zeros(0)  # per z-row of the buckets (lagrangian_kernels.row_shift)
+        self._shift = np.zeros(0)  # per cell of the buckets (lagrangian_kernels.cell_shift)
         self._flag0 = np.zeros(0, np.int8)
 
     # -- scratch -------------------------------------------------------------------------------
@@ -651,8 +655,9 @@ class LagrangianBubbleModel:
     # -- candidate lists -----------------------------------------------------------------------
 
     def _positions(self, seg: _Segment, s: float) -> tuple[np.ndarray, np.ndarray]:
-        """The particles at ``s`` and, per z-row of the buckets, how far they are from their
-        reference positions (``lagrangian_kernels.row_shift``).
+        """The particles at ``s`` and, per cell of the buckets, how far they (and those of the
+        cells a scan from there walks) are from their reference positions
+        (``lagrangian_kernels.cell_shift``, ``dilate_cells``).
 
         The lists index the particles of a segment; the next segment keeps the indices (and the
         lists) where both are identities and it starts at the frame the other ended at. Else,
@@ -666,16 +671,16 @@ class LagrangianBubbleModel:
         k.blend_positions(seg.xa, seg.xb, s, xs)
         old = self._lst_seg
         same = old is seg or (old is not None and old.identity and seg.identity and seg.a is old.b)
-        n_rows = int(seg.dims[0] * seg.dims[1])
-        shift = self._buf("row_shift", n_rows, np.float64)
+        n_cells = int(np.prod(seg.dims))
+        shift = self._buf("shift", n_cells, np.float64)
         if same and not self._lst_stale:
-            rows = self._buf("rows", n_rows, np.float64)
-            k.row_shift(seg.cell_start, seg.order, xs, self._lst_ref, n_rows, int(seg.dims[2]),
-                        rows)  # fmt: skip
-            # the rows a scan walks: its reach (h plus the buckets' skin, with slack) in cells
+            cells = self._buf("cells", n_cells, np.float64)
+            k.cell_shift(seg.cell_start, seg.order, xs, self._lst_ref, cells)
+            # the cells a scan walks: its reach (h plus the buckets' skin, with slack) in cells
             reach = seg.h(s) + seg.buckets(s)
             w = math.ceil(reach * (1.0 + 1e-6) / seg.cs) + 1
-            k.dilate_rows(rows, int(seg.dims[0]), int(seg.dims[1]), w, shift)
+            nx, ny, nz = (int(d) for d in seg.dims)
+            k.dilate_cells(cells, nx, ny, nz, w, shift)
         else:
             self._lst_ref = ref = xs.copy()
             self._lst_stale = False

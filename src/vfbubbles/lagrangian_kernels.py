@@ -27,7 +27,8 @@ One secondary step (``lagrangian.LagrangianBubbleModel.step``):
 
 1. :func:`scan` (parallel): for each bubble the nearest present particle and the kernel weights
    ``W(x_i - x_b, h)`` of every particle within ``h`` (the "pairs"); bubbles do not move until the
-   advection, so the pairs serve both evaluations of Eq. 5;
+   advection, so the pairs serve both evaluations of Eq. 5. :func:`scan_lists` finds the same
+   from per-bubble candidate lists kept between steps;
 2. :func:`region_check` (step 1), :func:`estimate` (Eq. 5, parallel over particle ranges),
    :func:`volume_change` (Eq. 6), :func:`estimate` again and :func:`spawn_decisions` (Eqs. 7
    and 8), serial in a fixed order where they are not split by particle;
@@ -547,38 +548,49 @@ def blend_positions(xa, xb, s, out):
 
 
 @njit(cache=True, parallel=True)
-def row_shift(cell_start, order, x, ref, n_rows, nz, out):
-    """Per z-row of cells of the buckets: the farthest any of its particles is from its reference
-    position, ``max |x_i - ref_i|``, (n_rows,) m."""
-    for row in prange(n_rows):
+def cell_shift(cell_start, order, x, ref, out):
+    """Per cell of the buckets: the farthest any of its particles is from its reference position,
+    ``max |x_i - ref_i|``, (n_cells,) m."""
+    for c in prange(out.shape[0]):
         d2 = 0.0
-        for k in range(cell_start[row * nz], cell_start[(row + 1) * nz]):
+        for k in range(cell_start[c], cell_start[c + 1]):
             i = order[k]
             d0 = x[i, 0] - ref[i, 0]
             d1 = x[i, 1] - ref[i, 1]
             d2_ = x[i, 2] - ref[i, 2]
             d2 = max(d2, d0 * d0 + d1 * d1 + d2_ * d2_)
-        out[row] = math.sqrt(d2)
+        out[c] = math.sqrt(d2)
 
 
 @njit(cache=True)
-def dilate_rows(shift, nx, ny, w, out):
-    """``out[ix, iy] = max shift[jx, jy]`` over ``|jx - ix| <= w``, ``|jy - iy| <= w`` (z-rows
-    ``ix * ny + iy``): with ``w`` at least one more than the reach in cells, a query in the
-    column of row ``r`` walks no row beyond ``out[r]``'s."""
-    tmp = np.empty(nx * ny)
+def dilate_cells(shift, nx, ny, nz, w, out):
+    """``out[c] = max shift[c']`` over the cells ``c'`` within ``w`` cells of ``c`` along every
+    axis (``(ix * ny + iy) * nz + iz``): with ``w`` at least one more than a scan's reach in
+    cells, a query in cell ``c`` walks no particle of a cell beyond ``out[c]``'s."""
+    a = np.empty(nx * ny * nz)
     for ix in range(nx):
         for iy in range(ny):
-            m = 0.0
-            for jy in range(max(iy - w, 0), min(iy + w, ny - 1) + 1):
-                m = max(m, shift[ix * ny + jy])
-            tmp[ix * ny + iy] = m
+            row = (ix * ny + iy) * nz
+            for iz in range(nz):
+                m = 0.0
+                for jz in range(max(iz - w, 0), min(iz + w, nz - 1) + 1):
+                    m = max(m, shift[row + jz])
+                a[row + iz] = m
     for ix in range(nx):
         for iy in range(ny):
-            m = 0.0
-            for jx in range(max(ix - w, 0), min(ix + w, nx - 1) + 1):
-                m = max(m, tmp[jx * ny + iy])
-            out[ix * ny + iy] = m
+            for iz in range(nz):
+                m = 0.0
+                for jy in range(max(iy - w, 0), min(iy + w, ny - 1) + 1):
+                    m = max(m, a[(ix * ny + jy) * nz + iz])
+                out[(ix * ny + iy) * nz + iz] = m
+    for ix in range(nx):
+        for iy in range(ny):
+            for iz in range(nz):
+                m = 0.0
+                for jx in range(max(ix - w, 0), min(ix + w, nx - 1) + 1):
+                    m = max(m, out[(jx * ny + iy) * nz + iz])
+                a[(ix * ny + iy) * nz + iz] = m
+    out[:] = a
 
 
 @njit(cache=True, inline="always")
@@ -625,8 +637,8 @@ def scan_lists(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_st
     ``b``'s list (slot ``slot[b]``) holds every particle whose reference position was nearer
     than ``lst_r`` to the bubble's position ``lst_x`` when it was made. A particle within ``h``
     of the bubble now is at most ``h + |x_b - lst_x| + d`` from ``lst_x`` by reference, ``d``
-    its distance from its reference position, which :func:`row_shift` bounds by z-row and
-    :func:`dilate_rows` over the rows that :func:`scan` walks from the bubble's row (``shift``).
+    its distance from its reference position, which :func:`cell_shift` bounds by cell and
+    :func:`dilate_cells` over the cells that :func:`scan` walks from the bubble's (``shift``).
     So while
     ``h + |x_b - lst_x| + d < lst_r`` (with a hair of slack for rounding) the list holds every
     particle within ``h``; else (or ``lst_n < 0``) it is made again, radius ``radius``, from the
@@ -640,9 +652,9 @@ def scan_lists(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_st
         b0, ..., near_d2: As :func:`scan`.
         xs: Particle positions at ``s`` (:func:`blend_positions`), (n, 3) m.
         flag: Presence flags by particle, (n,) int8 (read with ``check_flags``).
-        shift: Per z-row of the buckets, the farthest a particle of the rows that a query in it
-            walks is from its reference position (:func:`row_shift`, :func:`dilate_rows`),
-            (nx * ny,) m.
+        shift: Per cell of the buckets, the farthest a particle of the cells that a query in it
+            walks is from its reference position (:func:`cell_shift`, :func:`dilate_cells`),
+            (n_cells,) m.
         radius: Radius of the lists made now, m (``h`` plus a skin).
         g_origin, g_cs, g_dims, g_start, g_x, g_order: The reference positions bucketed
             (``sph`` layout; ``g_x`` in bucket order).
@@ -659,7 +671,7 @@ def scan_lists(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_st
     inv_h = 1.0 / h
     sigma = _sigma(kind, h)
     inv_cs = 1.0 / cs
-    nx, ny = dims[0], dims[1]
+    nx, ny, nz = dims[0], dims[1], dims[2]
     expired = 0
     for b in prange(b0, b1):
         q0, q1, q2 = bx[b, 0], bx[b, 1], bx[b, 2]
@@ -667,7 +679,8 @@ def scan_lists(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_st
         base = sl * lcap
         cx = min(max(cell_coord(q0, origin[0], inv_cs), 0), nx - 1)
         cy = min(max(cell_coord(q1, origin[1], inv_cs), 0), ny - 1)
-        d = shift[cx * ny + cy]
+        cz = min(max(cell_coord(q2, origin[2], inv_cs), 0), nz - 1)
+        d = shift[(cx * ny + cy) * nz + cz]
         n_l = lst_n[sl]
         if n_l >= 0 and n_l <= lcap:
             e0 = q0 - lst_x[sl, 0]
