@@ -162,6 +162,7 @@ def test_scan_matches_brute_force(seed, s, kernel):
     model.small.bubble_x[:nb] = bx
     model.small.bubble_volume[:nb] = 1e-9
     model._cap = 4  # small slots: the overflow and rescan path runs too
+    model.list_min_bubbles = 0 if seed % 2 else 10**9  # candidate lists or the buckets
     model._bubble_scratch(nb)
     skin = seg.buckets(s)
     model._scan(seg, s, 0, nb, skin)
@@ -650,6 +651,7 @@ def test_candidate_lists_give_the_bucket_scans_output(churn, skin, monkeypatch):
     buckets.use_lists = False
     want = run(frames, p, model=buckets)
     lists = LagrangianBubbleModel(PHASES, p)
+    lists.list_min_bubbles = 0
     got = run(frames, p, model=lists)
     assert lists._lst_small is lists.small and buckets._lst_small is None
     assert sum(r.stats["n_small"] for r in got) > 100

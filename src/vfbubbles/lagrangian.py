@@ -108,6 +108,9 @@ ESTIMATE_PARTS = 2
 #: a list serves until its bubble and the particles together moved this far.
 LIST_SKIN = 0.15
 
+#: Scans of fewer bubbles than this read the buckets, not the candidate lists.
+LIST_MIN_BUBBLES = 256
+
 
 class LagrangianVelocity(StrEnum):
     """Which velocity advects the small bubbles (step 5)."""
@@ -488,6 +491,8 @@ class LagrangianBubbleModel:
         #: Scan from per-bubble candidate lists kept between steps (``_scan``); not with "sph"
         #: velocity, whose sums follow the pair order.
         self.use_lists = True
+        #: Scans of fewer bubbles read the buckets (``LIST_MIN_BUBBLES``).
+        self.list_min_bubbles = LIST_MIN_BUBBLES
         self._lcap = 96  # particles per list, grown when a list has more
         self._new_lists(0, self._lcap)
         self._slot = np.zeros(0, np.int64)  # list slot of each bubble
@@ -622,8 +627,12 @@ class LagrangianBubbleModel:
         h = seg.h(s)
         lists = self.use_lists and self.params.velocity != LagrangianVelocity.SPH
         if lists:
-            xs, shift = self._positions(seg, s)
             self._slots_for(b1)
+            # a few bubbles (those just spawned, which have no lists yet) are scanned from the
+            # buckets: the particles' shifts cost more than the lists would save
+            lists = b1 - b0 >= self.list_min_bubbles
+        if lists:
+            xs, shift = self._positions(seg, s)
         while True:
             if lists:
                 radius = h + LIST_SKIN * seg.h_max
@@ -667,8 +676,12 @@ class LagrangianBubbleModel:
         if self._xs_key == (seg, s):
             return self._xs, self._shift
         n = seg.n
-        xs = self._buf("xs", (n, 3), np.float64)
-        k.blend_positions(seg.xa, seg.xb, s, xs)
+        if s == 0.0 or s == 1.0:
+            # (1 - s) xa + s xb is xa or xb but for the sign of a zero: the same distances
+            xs = seg.xa if s == 0.0 else seg.xb
+        else:
+            xs = self._buf("xs", (n, 3), np.float64)
+            k.blend_positions(seg.xa, seg.xb, s, xs)
         old = self._lst_seg
         same = old is seg or (old is not None and old.identity and seg.identity and seg.a is old.b)
         n_cells = int(np.prod(seg.dims))
