@@ -19,7 +19,8 @@ wrapped around ``SphSolver`` methods in this process only, per coupled primary s
   coupled run builds it), counted on the bubble side.
 
 Stored frames, cache writes and checkpoints are not counted. A short run of the same scene into
-another temporary cache warms numba first (untimed). On a machine shared with other jobs the
+another temporary cache warms numba first (untimed; its bubble scans all take the candidate
+lists, so that those kernels compile there too). On a machine shared with other jobs the
 totals swing with its load (numba's parallel kernels wait for descheduled threads; the bubble
 model's many small kernels suffer most), so ratios of the medians and 10th percentiles of the
 per-step times are printed too, with the load average (they miss the primary's occasional
@@ -37,6 +38,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from vfbubbles import lagrangian
 from vfbubbles.coupled import CoupledBubbles
 from vfbubbles.frames import ParticleFrame
 from vfbubbles.scene import Scene, load_scene
@@ -161,7 +163,13 @@ def main() -> None:
     load0 = _loadavg()
     with tempfile.TemporaryDirectory(prefix="soap_overhead_") as tmp:
         warm = min(args.warm_frames, n_frames)
-        run(scene, warm, 0.0, Path(tmp) / "warm.zarr")  # numba compilation, untimed
+        # numba compilation, untimed; every bubble scan there takes the candidate lists, so
+        # that their kernels compile too (the short warm-up has too few bubbles for them)
+        lagrangian.LIST_MIN_BUBBLES, min_bubbles = 0, lagrangian.LIST_MIN_BUBBLES
+        try:
+            run(scene, warm, 0.0, Path(tmp) / "warm.zarr")
+        finally:
+            lagrangian.LIST_MIN_BUBBLES = min_bubbles
         coupler, wall, summary = run(scene, n_frames, args.start, Path(tmp) / "flow.zarr")
     steps = len(coupler.model_s)
     if not steps:
