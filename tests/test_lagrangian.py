@@ -661,6 +661,51 @@ def test_candidate_lists_give_the_bucket_scans_output(churn, skin, monkeypatch):
             np.testing.assert_array_equal(a.bubbles[name], b.bubbles[name])
 
 
+@pytest.mark.parametrize("skin", [0.15, 0.01])
+def test_candidate_lists_keep_over_particles_entering(skin, monkeypatch):
+    """Particles entering at the end of a frame (as the SPH solver's, in id order) keep the
+    lists of the others; the output is the bucket scans', bit for bit."""
+    from vfbubbles import lagrangian
+
+    monkeypatch.setattr(lagrangian, "LIST_SKIN", skin)
+    base = random_sequence(6, n_frames=7, churn=False, shuffle=False)
+    rng = np.random.default_rng(1)
+    frames, new_x, new_ids = [], np.zeros((0, 3)), np.zeros(0, np.int64)
+    for i, f in base:
+        if i >= 2:  # a few more every frame from the third on, near the gas
+            m = int(rng.integers(1, 4))
+            new_x = np.concatenate([new_x, rng.uniform(0.02, 0.05, (m, 3))])
+            new_ids = np.concatenate([new_ids, 10**6 + new_ids.size + np.arange(m)])
+        n = new_ids.size
+        frames.append((i, frame_from(f.time, np.concatenate([f.particle_id, new_ids]),
+                                     np.concatenate([f.particle_x, new_x]),
+                                     np.concatenate([f.particle_v, np.zeros((n, 3))]),
+                                     np.concatenate([f.particle_alpha[:, 1], np.full(n, 0.05)]),
+                                     np.concatenate([f.particle_v_gas, np.zeros((n, 3))]))))  # fmt: skip
+    p = LagrangianParams(substeps=1, min_volume=0.0)
+    buckets = LagrangianBubbleModel(PHASES, p)
+    buckets.use_lists = False
+    want = run(frames, p, model=buckets)
+    lists = LagrangianBubbleModel(PHASES, p)
+    lists.list_min_bubbles = 0
+    kept = []
+    real = lists._positions
+
+    def positions(seg, s):
+        grid = lists._lst_grid
+        out = real(seg, s)
+        kept.append(lists._lst_grid is grid)
+        return out
+
+    lists._positions = positions
+    got = run(frames, p, model=lists)
+    assert sum(kept) > len(kept) // 2  # the lists mostly carried on
+    for a, b in zip(want, got, strict=True):
+        assert a.stats == b.stats
+        for name in a.bubbles:
+            np.testing.assert_array_equal(a.bubbles[name], b.bubbles[name])
+
+
 def test_dilate_cells_is_a_max_filter():
     rng = np.random.default_rng(4)
     nx, ny, nz = 5, 7, 4

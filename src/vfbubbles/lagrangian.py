@@ -356,6 +356,17 @@ class _Segment:
         self.n_blocks = int(min(p.substeps, max(1, math.ceil(need))))
         self._block = -1
         self._first_bounds = (lo, hi)
+        self._keeps_order: bool | None = None
+
+    def keeps_order(self) -> bool:
+        """Whether B's particles are the union's in the union's order (no particle left): the
+        next segment's indices are then this one's."""
+        if self._keeps_order is None:
+            b = self.b.ids
+            self._keeps_order = self.identity or (
+                b.shape[0] == self.n and bool(np.array_equal(self.ids, b))
+            )
+        return self._keeps_order
 
     def h(self, s: float) -> float:
         """Kernel support radius at ``s``, m (linear in time)."""
@@ -668,10 +679,11 @@ class LagrangianBubbleModel:
         cells a scan from there walks) are from their reference positions
         (``lagrangian_kernels.cell_shift``, ``dilate_cells``).
 
-        The lists index the particles of a segment; the next segment keeps the indices (and the
-        lists) where both are identities and it starts at the frame the other ended at. Else,
-        or when many lists expired, the reference becomes the current positions, bucketed, and
-        every list is made again.
+        The lists index the particles of a segment; the next segment (starting at the frame the
+        other ended at) keeps the indices, and the lists, where no particle left in between
+        (``_Segment.keeps_order``; those that entered come last). Else, or when many lists
+        expired, the reference becomes the current positions, bucketed, and every list is made
+        again.
         """
         if self._xs_key == (seg, s):
             return self._xs, self._shift
@@ -683,10 +695,16 @@ class LagrangianBubbleModel:
             xs = self._buf("xs", (n, 3), np.float64)
             k.blend_positions(seg.xa, seg.xb, s, xs)
         old = self._lst_seg
-        same = old is seg or (old is not None and old.identity and seg.identity and seg.a is old.b)
+        same = old is seg or (old is not None and seg.a is old.b and old.keeps_order())
         n_cells = int(np.prod(seg.dims))
         shift = self._buf("shift", n_cells, np.float64)
         if same and not self._lst_stale:
+            if self._lst_ref.shape[0] < n:
+                # particles that entered since the reference (only in B, at the end): on no
+                # list, so infinitely far from a reference position; the scan takes the
+                # buckets wherever they are near
+                extra = np.full((n - self._lst_ref.shape[0], 3), np.inf)
+                self._lst_ref = np.concatenate([self._lst_ref, extra])
             cells = self._buf("cells", n_cells, np.float64)
             k.cell_shift(seg.cell_start, seg.order, xs, self._lst_ref, cells)
             # the cells a scan walks: its reach (h plus the buckets' skin, with slack) in cells
