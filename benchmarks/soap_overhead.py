@@ -19,10 +19,10 @@ wrapped around ``SphSolver`` methods in this process only, per coupled primary s
   coupled run builds it), counted on the bubble side.
 
 Stored frames, cache writes and checkpoints are not counted. A short run of the same scene into
-another temporary cache warms numba first (untimed; its bubble scans all take the candidate
-lists, so that those kernels compile there too). On a machine shared with other jobs the
-totals swing with its load (numba's parallel kernels wait for descheduled threads; the bubble
-model's many small kernels suffer most), so ratios of the medians and 10th percentiles of the
+another temporary cache warms numba first (untimed; twice, the second time with every bubble
+scan on the candidate lists, so that those kernels compile there too). On a machine shared with
+other jobs the totals swing with its load (numba's parallel kernels wait for descheduled
+threads; the bubble model's many small kernels suffer most), so ratios of the medians and 10th percentiles of the
 per-step times are printed too, with the load average (they miss the primary's occasional
 neighbour-list rebuilds, so the totals are the measure on a quiet machine); ``--threads 1``
 avoids the waits. The last line is
@@ -163,13 +163,17 @@ def main() -> None:
     load0 = _loadavg()
     with tempfile.TemporaryDirectory(prefix="soap_overhead_") as tmp:
         warm = min(args.warm_frames, n_frames)
-        # numba compilation, untimed; every bubble scan there takes the candidate lists, so
-        # that their kernels compile too (the short warm-up has too few bubbles for them)
-        lagrangian.LIST_MIN_BUBBLES, min_bubbles = 0, lagrangian.LIST_MIN_BUBBLES
-        try:
-            run(scene, warm, 0.0, Path(tmp) / "warm.zarr")
-        finally:
-            lagrangian.LIST_MIN_BUBBLES = min_bubbles
+        # numba compilation, untimed: once as the timed run scans and once with every bubble
+        # scan on the candidate lists, so that their kernels compile too (the short warm-up
+        # has too few bubbles for them)
+        run(scene, warm, 0.0, Path(tmp) / "warm.zarr")
+        min_bubbles = getattr(lagrangian, "LIST_MIN_BUBBLES", None)  # None: a model without lists
+        if min_bubbles is not None:
+            lagrangian.LIST_MIN_BUBBLES = 0
+            try:
+                run(scene, warm, 0.0, Path(tmp) / "warm.zarr")
+            finally:
+                lagrangian.LIST_MIN_BUBBLES = min_bubbles
         coupler, wall, summary = run(scene, n_frames, args.start, Path(tmp) / "flow.zarr")
     steps = len(coupler.model_s)
     if not steps:
