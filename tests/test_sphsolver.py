@@ -492,3 +492,115 @@ def test_dfsph_simulate_resumes_identically(tmp_path):
     g3 = FrameCache.open(tmp_path / "b").frame(3)
     for name in ("particle_id", "particle_x", "particle_v", "particle_alpha"):
         np.testing.assert_array_equal(getattr(f3, name), getattr(g3, name))
+
+
+# -- hindered slip and the filtered slip acceleration ---------------------------------------------
+
+
+def _lattice_pocket(n=5, s=0.01):
+    """A cubic lattice of water with one pure-gas particle in its centre (index returned)."""
+    g = np.arange(n) * s
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3).astype(np.float64)
+    alpha = np.tile([1.0, 0.0], (x.shape[0], 1))
+    c = int(np.argmin(np.linalg.norm(x - x.mean(0), axis=1)))
+    alpha[c] = [0.0, 1.0]
+    return x, alpha, c
+
+
+def _fraction_step(x, alpha, hindrance, dt, h):
+    """One limited fraction update by slip only (no drift velocities, no diffusion)."""
+    n = x.shape[0]
+    v0 = (0.5 * h) ** 3
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    rows = [np.flatnonzero(d[i] < h) for i in range(n)]
+    off = np.concatenate([[0], np.cumsum([r.size for r in rows])]).astype(np.int64)
+    nbr = np.concatenate(rows).astype(np.int64)
+    rho = np.array([1000.0, 1.2])
+    args = (0, h, v0, dt, 0.0, 2e-5, 1, hindrance, rho, np.array([0.0, 0.0, -9.81]), x, alpha,
+            np.zeros((n, 2, 3)), np.zeros((n, 3)), off, nbr)  # fmt: skip
+    flux, tmp, lim, new = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2))
+    K.fraction_outflow(*args, flux, tmp, lim)
+    K.fraction_update(*args, lim, flux, tmp, new)
+    return new, v0
+
+
+@pytest.mark.parametrize("hindrance", [0.0, 2.0, 4.0])
+def test_hindered_slip_keeps_a_gas_pocket_and_conserves_each_phase(hindrance):
+    h = 0.02
+    x, alpha, c = _lattice_pocket(s=0.5 * h)
+    new, _ = _fraction_step(x, alpha, hindrance, 1e-4, h)
+    ref, _ = _fraction_step(x, alpha, 0.0, 1e-4, h)
+    # each phase's volume is conserved exactly, fractions stay in [0, 1] and sum to 1
+    np.testing.assert_allclose(new.sum(0), alpha.sum(0), rtol=1e-13, atol=1e-13)
+    assert new.min() >= 0.0 and new.max() <= 1.0
+    np.testing.assert_allclose(new.sum(1), 1.0, atol=1e-14)
+    # the gas leaves the pocket only upwards, (1 - 1/2)^n as fast as unhindered (every pair of
+    # the pure-gas particle with pure water has the mean gas fraction 1/2)
+    lost, lost_ref = 1.0 - new[c, 1], 1.0 - ref[c, 1]
+    assert lost_ref > 0.0
+    assert lost == pytest.approx(0.5**hindrance * lost_ref, rel=1e-12)
+    got = new[:, 1] > 0
+    got[c] = False
+    assert (x[got, 2] > x[c, 2]).all()
+    # dilute gas slips almost unhindered: (1 - 0.005)^n of the unhindered transfer
+    dil = np.tile([0.99, 0.01], (x.shape[0], 1))
+    dil[: x.shape[0] // 2] = [1.0, 0.0]
+    a, _ = _fraction_step(x, dil, hindrance, 1e-4, h)
+    b, _ = _fraction_step(x, dil, 0.0, 1e-4, h)
+    moved, moved_ref = np.abs(a - dil)[:, 1].sum(), np.abs(b - dil)[:, 1].sum()
+    assert moved == pytest.approx(moved_ref, rel=4 * hindrance * 0.01 + 1e-12)
+
+
+def test_slip_acceleration_filter_is_exact_for_constant_acceleration_and_damps_ringing():
+    def run(accel_time, velocity, steps, dt):
+        p = tank(n=(3, 3, 3), drift=DriftParams(tau=2e-5, accel_time=accel_time))
+        s = SphSolver(p)
+        s._ensure_neighbours()
+        s.particle_v_mix[:] = velocity(0.0)
+        out = []
+        for k in range(1, steps + 1):
+            s.particle_v[:] = velocity(k * dt)
+            s._mixture(dt)
+            out.append(s.particle_a_mix[0, 2])
+        return np.array(out)
+
+    dt = 1e-3
+    ramp = run(0.02, lambda t: np.array([0.0, 0.0, -3.0 * t]), 400, dt)
+    assert ramp[-1] == pytest.approx(-3.0, rel=1e-6)  # a constant acceleration passes
+    assert ramp[0] == pytest.approx(-3.0 * dt / 0.02, rel=1e-9)  # with a lag of accel_time
+
+    # a 10 m/s^2 ringing at a 4 ms period (acoustic noise): damped by about 2 pi T / P
+    def ring(t):
+        return np.array([0.0, 0.0, 10.0 * 4e-3 / (2 * math.pi) * math.sin(2 * math.pi * t / 4e-3)])
+
+    raw = run(0.0, ring, 400, dt)
+    filt = run(0.02, ring, 400, dt)
+    assert np.abs(raw[200:]).max() > 5.0
+    assert np.abs(filt[200:]).max() < 0.1 * np.abs(raw[200:]).max()
+    # accel_time 0 (the default): the plain velocity change over the step
+    np.testing.assert_allclose(raw[0], (ring(dt)[2] - ring(0.0)[2]) / dt, rtol=1e-12)
+
+
+def test_hindered_filtered_injection_conserves_gas_and_escapes():
+    p = tank(
+        phases=PhaseParams(("water", "air"), (1000.0, 1.0), "air"),
+        n=(6, 6, 5),
+        top=2.5,
+        nozzles=(Nozzle(position=(0.06, 0.06, 0.0), radius=0.02, gas_rate=2e-4, speed=0.3),),
+        drift=DriftParams(tau=2e-5, diffusion=0.0, max_speed=0.5, hindrance=4.0, accel_time=0.02),
+        escape=EscapeParams(enabled=True, alpha=0.4, surface_density=0.85),
+        gas_stiffness=0.05,
+        viscosity=0.005,
+    )
+    solver = SphSolver(p)
+    liquid0 = solver.phase_volumes_m3()[0]
+    solver.advance(1.5)
+    balance = solver.gas_injected_m3 - solver.gas_volume_m3() - solver.gas_escaped_m3
+    assert abs(balance) <= 1e-12 * solver.gas_injected_m3
+    assert solver.gas_escaped_m3 > 0.2 * solver.gas_injected_m3  # the gas rose and left
+    assert solver.phase_volumes_m3()[0] == pytest.approx(liquid0, rel=1e-12)
+    a = solver.particle_alpha
+    assert a.min() >= 0.0 and a.max() <= 1.0
+    np.testing.assert_allclose(a.sum(1), 1.0, atol=1e-12)
+    assert np.isfinite(solver.particle_x).all()
+    assert np.linalg.norm(solver.particle_v, axis=1).max() < 5

@@ -374,8 +374,8 @@ def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density,
 
 
 @njit(cache=True, inline="always")
-def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, phase_density, gravity, particle_x,
-                 particle_alpha, particle_drift, particle_a, i, j, out):  # fmt: skip
+def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, phase_density, gravity,
+                 particle_x, particle_alpha, particle_drift, particle_a, i, j, out):  # fmt: skip
     """Volume of each phase k moving from particle i to j in ``dt`` (before limiting) into
     ``out`` (K,) m^3; returns False when j is outside the support.
 
@@ -387,7 +387,11 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, phase_density, gravity, partic
       acceleration; k moves from i to j in exchange for l where ``w_kl`` points from i to j:
       ``2 dt V0^2 sum_l [alpha_ki alpha_lj (w_kl . grad_i W_ij)^+
       - alpha_kj alpha_li (w_kl . grad_j W_ji)^+]`` (first-order upwind; the factor 2 makes the
-      transport speed ``w`` to first order, as half the neighbours lie upwind);
+      transport speed ``w`` to first order, as half the neighbours lie upwind); ``w_kl`` is
+      hindered by the pair's mean gas fraction, ``(1 - alphabar_g,ij)^hindrance`` (Richardson
+      and Zaki 1954: a swarm slips slower than one bubble; where the gas is resolved, a
+      gas-rich particle rises by its own buoyancy instead of handing its gas to the liquid
+      above it);
     - pressure drift: ``dt V0^2 (alpha_ki u_ki + alpha_kj u_kj) . grad_i W_ij`` with the drift
       velocities ``u`` of :func:`drift_velocities` (the SPH divergence of ``alpha_k u_k``,
       Ren et al. 2014, Eq. 9, in conservative pair form);
@@ -410,6 +414,8 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, phase_density, gravity, partic
     g1 = gravity[1] - 0.5 * (particle_a[i, 1] + particle_a[j, 1])
     g2 = gravity[2] - 0.5 * (particle_a[i, 2] + particle_a[j, 2])
     sg = (g0 * dx + g1 * dy + g2 * dz) * f
+    if hindrance > 0.0:  # symmetric in i and j, so the pair fluxes stay antisymmetric
+        sg *= (1.0 - 0.5 * (particle_alpha[i, ig] + particle_alpha[j, ig])) ** hindrance
     nk = particle_alpha.shape[1]
     for k in range(nk):
         ai = particle_alpha[i, k]
@@ -432,9 +438,9 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, phase_density, gravity, partic
 
 
 @njit(cache=True, parallel=True)
-def fraction_outflow(kind, h, v0, dt, diff, tau, phase_density, gravity, particle_x,
-                     particle_alpha, particle_drift, particle_a, offsets, nbr, particle_flux,
-                     particle_sum, particle_limit):  # fmt: skip
+def fraction_outflow(kind, h, v0, dt, diff, tau, ig, hindrance, phase_density, gravity,
+                     particle_x, particle_alpha, particle_drift, particle_a, offsets, nbr,
+                     particle_flux, particle_sum, particle_limit):  # fmt: skip
     """Flux limiter: ``lambda_i = min(1, min_k V0 alpha_ki / O_ik)`` with ``O_ik`` the summed
     outgoing raw fluxes of phase k; scaling a pair's fluxes by ``min(lambda_i, lambda_j)`` keeps
     every fraction >= 0 (and the phase fluxes of a pair summing to zero).
@@ -454,8 +460,9 @@ def fraction_outflow(kind, h, v0, dt, diff, tau, phase_density, gravity, particl
             j = nbr[kk]
             if j == i:
                 continue
-            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, phase_density, gravity, particle_x,
-                            particle_alpha, particle_drift, particle_a, i, j, fl):  # fmt: skip
+            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, phase_density,
+                            gravity, particle_x, particle_alpha, particle_drift, particle_a, i,
+                            j, fl):  # fmt: skip
                 for k in range(nk):
                     if fl[k] > 0.0:
                         out[k] += fl[k]
@@ -467,9 +474,9 @@ def fraction_outflow(kind, h, v0, dt, diff, tau, phase_density, gravity, particl
 
 
 @njit(cache=True, parallel=True)
-def fraction_update(kind, h, v0, dt, diff, tau, phase_density, gravity, particle_x,
-                    particle_alpha, particle_drift, particle_a, offsets, nbr, particle_limit,
-                    particle_flux, particle_sum, particle_alpha_new):  # fmt: skip
+def fraction_update(kind, h, v0, dt, diff, tau, ig, hindrance, phase_density, gravity,
+                    particle_x, particle_alpha, particle_drift, particle_a, offsets, nbr,
+                    particle_limit, particle_flux, particle_sum, particle_alpha_new):  # fmt: skip
     """``alpha_ki' = alpha_ki - (1 / V0) sum_j min(lambda_i, lambda_j) F_ij,k`` (limited pair
     fluxes of :func:`_pair_fluxes`); round-off below 0 is clipped and rows renormalised."""
     nk = particle_alpha.shape[1]
@@ -483,8 +490,9 @@ def fraction_update(kind, h, v0, dt, diff, tau, phase_density, gravity, particle
             j = nbr[kk]
             if j == i:
                 continue
-            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, phase_density, gravity, particle_x,
-                            particle_alpha, particle_drift, particle_a, i, j, fl):  # fmt: skip
+            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, phase_density,
+                            gravity, particle_x, particle_alpha, particle_drift, particle_a, i,
+                            j, fl):  # fmt: skip
                 lam = min(particle_limit[i], particle_limit[j])
                 for k in range(nk):
                     d[k] += lam * fl[k]

@@ -165,12 +165,27 @@ class DriftParams:
         tau_pressure: Coefficient of the pressure term ``-tau_p p grad alpha_k``, m^3 s/kg, >= 0.
         diffusion: Diffusion coefficient of the fractions, m^2/s, >= 0.
         max_speed: Cap on each phase's drift speed, m/s, > 0.
+        accel_time: Time constant of the low-pass filter on the acceleration ``a = Du/Dt`` of
+            the slip term, s, >= 0 (0: the velocity change over the last fraction step,
+            unfiltered). The weakly compressible pressure makes ``Du/Dt`` ring at the acoustic
+            period ``h / c`` with amplitudes near ``g``; unfiltered, ``g - a`` then points in
+            random directions and the slip spreads the gas like a diffusion, sideways and down.
+            A filter many acoustic periods long but short against the flow's own times
+            (``soap``: 0.05 s, 70 acoustic periods) keeps the flow's accelerations.
+        hindrance: Exponent ``n`` of the hindered slip ``w (1 - alpha_g)^n`` (Richardson and
+            Zaki 1954; ``alpha_g`` the mean gas fraction of the two particles exchanging volume),
+            1, >= 0 (0: unhindered). The slip model is for gas dispersed below the particle
+            size; a particle rich in gas is a resolved bubble that rises by its own buoyancy, and
+            unhindered slip would instead hand its gas to the liquid above it, spreading every
+            bubble thin over its neighbours.
     """
 
     tau: float = field(default=2e-5, metadata=_check(_nonneg))
     tau_pressure: float = field(default=0.0, metadata=_check(_nonneg))
     diffusion: float = field(default=1e-4, metadata=_check(_nonneg))
     max_speed: float = field(default=1.0, metadata=_check(_positive))
+    accel_time: float = field(default=0.0, metadata=_check(_nonneg))
+    hindrance: float = field(default=0.0, metadata=_check(_nonneg))
 
 
 @dataclass(frozen=True)
