@@ -18,10 +18,13 @@ One step (weakly compressible SPH, symplectic Euler, adaptive time step):
 
 With ``SphParams.pressure = "dfsph"`` the step is divergence-free SPH instead (Bender and
 Koschier 2015, as SPlisHSPlasH's ``TimeStepDFSPH``; :meth:`SphSolver._step_dfsph`,
-``dfsph_kernels``): number density and DFSPH factor, a divergence solve, the non-pressure
+``dfsph_kernels``): one neighbour pass (each pair found and stored once, on a slab grid,
+``rowgrid``) with the number density and DFSPH factor, a divergence solve, the non-pressure
 accelerations (viscosity, gravity), a step limited by the largest speed only
 (``cfl 2r / v_max``, no sound speed), a constant-density solve, then steps 5 to 7 as above.
-Both solves are Jacobi iterations with SPlisHSPlasH's defaults and warm start; mixtures keep
+Both solves are Jacobi iterations with SPlisHSPlasH's iteration bounds and warm start, to
+``SphParams.density_error`` and ``divergence_error``; the pair loops sum by fixed blocks of
+particles (``DFSPH_BLOCKS``), so no two threads write one place; mixtures keep
 the number-density formulation (the density ratio is ``n_i``, so every particle is held at its
 rest volume; the pressure velocity change ignores the particles' different rest densities).
 
