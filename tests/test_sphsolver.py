@@ -343,7 +343,8 @@ def test_simulate_writes_frames_resumes_identically_and_calls_on_step(tmp_path):
 
     simulate_sph(p, tmp_path / "b", n_frames=2, fps=50.0)
     resumed = simulate_sph(p, tmp_path / "b", n_frames=4, fps=50.0, resume=True)
-    assert resumed["resumed_from"] == 1
+    assert resumed["resumed_from"] == 2  # the first frame computed by this call
+    assert (tmp_path / ".state" / "b.sphsolver.npz").exists()  # beside the cache, as the grid's
     g3 = FrameCache.open(tmp_path / "b").frame(3)
     for name in ("particle_id", "particle_x", "particle_v", "particle_alpha", "particle_mass"):
         np.testing.assert_array_equal(getattr(f3, name), getattr(g3, name))

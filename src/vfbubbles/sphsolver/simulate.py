@@ -15,8 +15,12 @@ from ..phases import Phases
 from .params import SphParams
 from .solver import SphSolver
 
-#: Name of the solver checkpoint inside the cache directory.
-CHECKPOINT = "sphsolver_state.npz"
+
+def checkpoint_path(out: str | os.PathLike) -> Path:
+    """Where ``simulate_sph`` keeps the solver state of the cache at ``out`` (beside it, as the
+    grid solver's: ``<out parent>/.state/<out name>.sphsolver.npz``)."""
+    out = Path(out)
+    return out.parent / ".state" / f"{out.name}.sphsolver.npz"
 
 
 def phases_of(params: SphParams) -> Phases:
@@ -34,7 +38,8 @@ def domain_grid(params: SphParams) -> UniformGrid:
 
 
 def _save_checkpoint(path: Path, solver: SphSolver, index: int, digest: str) -> None:
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     with open(tmp, "wb") as f:
         np.savez(f, **solver.state(), frame_index=np.array(index), digest=np.array(digest))
     os.replace(tmp, path)
@@ -63,7 +68,7 @@ def simulate_sph(
     """Simulate and write frames ``0 .. n_frames - 1`` (frame i at ``t = i / fps``) to ``out``.
 
     Frame 0 is the initial state. After each frame the solver state is checkpointed atomically
-    (``out/sphsolver_state.npz``, temp file then ``os.replace``); with ``resume`` and identical
+    (:func:`checkpoint_path`, temp file then ``os.replace``); with ``resume`` and identical
     params the run continues after the last checkpointed frame, giving the same frames as an
     uninterrupted run. Without ``resume`` an existing cache at ``out`` is replaced.
 
@@ -79,7 +84,8 @@ def simulate_sph(
     Returns:
         Summary: ``frames``, ``steps``, ``sim_time_s``, ``wall_s``, ``n_particles``,
         ``gas_injected_m3`` (nozzles), ``gas_produced_m3`` (reactions), ``gas_escaped_m3``,
-        ``gas_in_particles_m3``, ``gas_balance_rel_error`` and ``resumed_from``.
+        ``gas_in_particles_m3``, ``gas_balance_rel_error`` and ``resumed_from`` (the first
+        frame computed by this call when resuming, else 0; as the grid solver's).
     """
     if n_frames < 1:
         raise ValueError(f"n_frames = {n_frames}: expected >= 1")
@@ -93,10 +99,9 @@ def simulate_sph(
         "params_digest": digest,
         "fps": float(fps),
     }
-    ckpt = out / CHECKPOINT
+    ckpt = checkpoint_path(out)
     solver = SphSolver(params)
     start = 0
-    resumed_from = None
     state = _load_checkpoint(ckpt, digest) if resume else None
     writer = CacheWriter(out, kind="particles", phases=phases_of(params), grid=domain_grid(params),
                          attrs=attrs, overwrite=state is None)  # fmt: skip
@@ -106,7 +111,6 @@ def simulate_sph(
         if state is not None:
             solver.load_state(state)
             start = int(state["frame_index"]) + 1
-            resumed_from = start - 1
             steps0 = solver.n_steps
         else:
             writer.write(0, solver.frame())
@@ -140,5 +144,5 @@ def simulate_sph(
         "gas_escaped_m3": solver.gas_escaped_m3,
         "gas_in_particles_m3": held,
         "gas_balance_rel_error": err,
-        "resumed_from": resumed_from,
+        "resumed_from": start if resume else 0,
     }
