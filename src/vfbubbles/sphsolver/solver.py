@@ -368,15 +368,18 @@ class SphSolver:
         present = self.particle_alpha.max(axis=0) > 0
         return int(present.sum()) > 1
 
-    def _time_step(self) -> float:
+    def _time_step(self, sound: bool = True) -> float:
+        """The adaptive step (module docstring): the CFL limit on the flow speed plus, with
+        ``sound`` (WCSPH), the largest sound speed present; force and viscosity limits."""
         p = self.params
         s = p.spacing
         dt = p.max_dt
         if self.n_particles:
-            c = math.sqrt(float(self.particle_c2.max()))
+            c = math.sqrt(float(self.particle_c2.max())) if sound else 0.0
             v = math.sqrt(float(np.einsum("ij,ij->i", self.particle_v, self.particle_v).max()))
             a = math.sqrt(float(np.einsum("ij,ij->i", self.particle_a, self.particle_a).max()))
-            dt = min(dt, p.cfl * s / (c + v))
+            if c + v > 0:
+                dt = min(dt, p.cfl * s / (c + v))
             if a > 0:
                 dt = min(dt, 0.25 * math.sqrt(s / a))
         hh = 0.5 * self.h
@@ -401,12 +404,7 @@ class SphSolver:
         self._ensure_neighbours()
         h, v0 = self.h, self.vk
         if self.n_particles:
-            K.density_pressure(self.kind, h, v0, self.particle_x, self.offsets, self.nbr,
-                               self.boundary_x, self.boffsets, self.bnbr, self.boundary_volume,
-                               self.particle_stiffness, GAMMA, self.particle_rest_density,
-                               self.particle_n, self.particle_p, self.particle_normal,
-                               self.particle_c2, self.particle_inertia, self.particle_pn2,
-                               self.particle_inv_n, self._mixed())  # fmt: skip
+            self._density_pressure(self._mixed())
         dt = self._time_step()
         if dt_cap is not None:
             dt = min(dt, dt_cap)
@@ -418,6 +416,15 @@ class SphSolver:
                             self.boffsets, self.bnbr, self.boundary_volume,
                             self.particle_a)  # fmt: skip
         return self._finish_step(dt, dt_cap, self.particle_a)
+
+    def _density_pressure(self, mixed: bool) -> None:
+        """``kernels.density_pressure`` on the CSR lists of the current step."""
+        K.density_pressure(self.kind, self.h, self.vk, self.particle_x, self.offsets, self.nbr,
+                           self.boundary_x, self.boffsets, self.bnbr, self.boundary_volume,
+                           self.particle_stiffness, GAMMA, self.particle_rest_density,
+                           self.particle_n, self.particle_p, self.particle_normal,
+                           self.particle_c2, self.particle_inertia, self.particle_pn2,
+                           self.particle_inv_n, mixed)  # fmt: skip
 
     def _finish_step(self, dt: float, dt_cap: float | None, accel: np.ndarray) -> float:
         """The end of a step after the pressure solve, for both solvers: the mixture on its own
@@ -453,18 +460,13 @@ class SphSolver:
         mixture, reactions; ``x += dt v``; escape, emission."""
         p = self.params
         self._ensure_neighbours()
-        h, v0 = self.h, self.vk
+        h = self.h
         n = self.n_particles
         if n:
             mixed = self._mixed()
             if mixed:  # the smoothed-mixture inertia and the normals need the CSR lists
                 self._neighbour_lists()
-                K.density_pressure(self.kind, h, v0, self.particle_x, self.offsets, self.nbr,
-                                   self.boundary_x, self.boffsets, self.bnbr,
-                                   self.boundary_volume, self.particle_stiffness, GAMMA,
-                                   self.particle_rest_density, self.particle_n, self.particle_p,
-                                   self.particle_normal, self.particle_c2, self.particle_inertia,
-                                   self.particle_pn2, self.particle_inv_n, mixed)  # fmt: skip
+                self._density_pressure(mixed)
             else:  # one phase: inertia is the rest density, no normals (no escape)
                 self.particle_inertia[:] = self.particle_rest_density
                 self.particle_normal[:] = 0.0
@@ -477,7 +479,7 @@ class SphSolver:
                                         self.pair_grad, self.block_lo, self.block_bot,
                                         self.block_top, self.particle_acc,
                                         self.particle_a)  # fmt: skip
-        dt = self._time_step_dfsph()
+        dt = self._time_step(sound=False)
         if dt_cap is not None:
             dt = min(dt, dt_cap)
         if n:
@@ -527,22 +529,6 @@ class SphSolver:
         if density:
             self.particle_kappa_sum[:] = total
         return it
-
-    def _time_step_dfsph(self) -> float:
-        p = self.params
-        s = p.spacing
-        dt = p.max_dt
-        if self.n_particles:
-            v = math.sqrt(float(np.einsum("ij,ij->i", self.particle_v, self.particle_v).max()))
-            a = math.sqrt(float(np.einsum("ij,ij->i", self.particle_a, self.particle_a).max()))
-            if v > 0:
-                dt = min(dt, p.cfl * s / v)
-            if a > 0:
-                dt = min(dt, 0.25 * math.sqrt(s / a))
-        hh = 0.5 * self.h
-        if p.viscosity > 0:
-            dt = min(dt, 0.125 * hh * hh / p.viscosity)
-        return max(dt, p.min_dt)
 
     def _mixture_dt(self) -> float:
         """Longest fraction-transport step: ``0.2 * 2r / (2 max_speed)`` (drift Courant number)
