@@ -25,7 +25,7 @@ from numba import njit, prange
 
 from .. import sph
 from .kernels import shape_dw, shape_w, sigma
-from .rowgrid import column_range
+from .rowgrid import column_span, walk_bounds
 
 
 @njit(cache=True, inline="always")
@@ -47,20 +47,12 @@ def _boundary_sums(kind, h, q0, q1, q2, b_origin, b_cs, b_slab, b_dims, b_cell_s
     cz = min(max(sph.cell_coord(q2, b_origin[2], 1.0 / b_cs), 0), b_near.shape[2] - 1)
     if b_near[cx, cy, cz] == 0:  # most of the fluid: far from every wall
         return sb, b0, b1, b2, cnt
-    rp = h * (1.0 + sph.SLACK) + sph.SLACK * b_cs
-    inv_c = 1.0 / b_cs
-    x0, x1 = sph.axis_range(q0, rp, b_origin[0], inv_c, b_dims[0])
-    y0, y1 = sph.axis_range(q1, rp, b_origin[1], inv_c, b_dims[1])
+    rp, x0, x1, y0, y1 = walk_bounds(q0, q1, h, b_origin, b_cs, b_dims)
     for ix in range(x0, x1 + 1):
-        gx = sph.axis_gap(q0, b_origin[0] + ix * b_cs, b_origin[0] + (ix + 1) * b_cs)
         for iy in range(y0, y1 + 1):
-            gy = sph.axis_gap(q1, b_origin[1] + iy * b_cs, b_origin[1] + (iy + 1) * b_cs)
-            lo, hi = column_range(q2, rp * rp - gx * gx - gy * gy, b_origin[2], 1.0 / b_slab,
-                                  b_dims[2])  # fmt: skip
-            if lo > hi:
-                continue
-            row = (ix * b_dims[1] + iy) * b_dims[2]
-            for k in range(b_cell_start[row + lo], b_cell_start[row + hi + 1]):
+            k0, k1 = column_span(q0, q1, q2, rp, ix, iy, b_origin, b_cs, b_slab, b_dims,
+                                 b_cell_start)  # fmt: skip
+            for k in range(k0, k1):
                 dx = q0 - b_pts[k, 0]
                 dy = q1 - b_pts[k, 1]
                 dz = q2 - b_pts[k, 2]
@@ -121,22 +113,14 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
             ki = particle_rank[i]
             m = 0
             base = i * cap
-            rp = h * (1.0 + sph.SLACK) + sph.SLACK * cs
-            inv_c = 1.0 / cs
-            x0, x1 = sph.axis_range(q0, rp, origin[0], inv_c, dims[0])
-            y0, y1 = sph.axis_range(q1, rp, origin[1], inv_c, dims[1])
+            rp, x0, x1, y0, y1 = walk_bounds(q0, q1, h, origin, cs, dims)
             for ix in range(x0, x1 + 1):
-                gx = sph.axis_gap(q0, origin[0] + ix * cs, origin[0] + (ix + 1) * cs)
                 for iy in range(y0, y1 + 1):
-                    gy = sph.axis_gap(q1, origin[1] + iy * cs, origin[1] + (iy + 1) * cs)
-                    lo, hi = column_range(q2, rp * rp - gx * gx - gy * gy, origin[2],
-                                          1.0 / slab, dims[2])  # fmt: skip
-                    if lo > hi:
-                        continue
-                    row = (ix * dims[1] + iy) * dims[2]
+                    k0, k1 = column_span(q0, q1, q2, rp, ix, iy, origin, cs, slab, dims,
+                                         cell_start)  # fmt: skip
                     # hits first, without branches (a mispredicted one per candidate costs
                     # more than the arithmetic); past ``cap`` they overwrite the last slot
-                    for k in range(max(cell_start[row + lo], ki + 1), cell_start[row + hi + 1]):
+                    for k in range(max(k0, ki + 1), k1):
                         dx = q0 - pts[k, 0]
                         dy = q1 - pts[k, 1]
                         dz = q2 - pts[k, 2]

@@ -47,6 +47,30 @@ def column_range(q2, rem, oz, inv_slab, nzs):
     return lo, hi
 
 
+@njit(cache=True, inline="always")
+def walk_bounds(q0, q1, r, origin, cs, dims):
+    """Pruning reach and the ``[x0, x1] x [y0, y1]`` columns a query of radius ``r`` walks:
+    ``(rp, x0, x1, y0, y1)``."""
+    rp = r * (1.0 + sph.SLACK) + sph.SLACK * cs
+    inv_c = 1.0 / cs
+    x0, x1 = sph.axis_range(q0, rp, origin[0], inv_c, dims[0])
+    y0, y1 = sph.axis_range(q1, rp, origin[1], inv_c, dims[1])
+    return rp, x0, x1, y0, y1
+
+
+@njit(cache=True, inline="always")
+def column_span(q0, q1, q2, rp, ix, iy, origin, cs, slab, dims, cell_start):
+    """The sorted points ``[k0, k1)`` of column ``(ix, iy)`` in the slabs within reach ``rp`` of
+    the query (``k0 >= k1``: none)."""
+    gx = sph.axis_gap(q0, origin[0] + ix * cs, origin[0] + (ix + 1) * cs)
+    gy = sph.axis_gap(q1, origin[1] + iy * cs, origin[1] + (iy + 1) * cs)
+    lo, hi = column_range(q2, rp * rp - gx * gx - gy * gy, origin[2], 1.0 / slab, dims[2])
+    if lo > hi:
+        return 0, 0
+    row = (ix * dims[1] + iy) * dims[2]
+    return cell_start[row + lo], cell_start[row + hi + 1]
+
+
 @dataclass
 class RowGrid:
     """Points bucketed by slab (see the module docstring).
