@@ -427,6 +427,18 @@ def layout_from_bounds(
         cs *= max(1.01, (total / max_cells) ** (1.0 / 3.0))
 
 
+def bucket(points: np.ndarray, cell: np.ndarray, n_cells: int):
+    """Points sorted by their cell (stable counting sort): ``(cell_start, order, sorted)``,
+    the points of cell ``c`` being ``order[cell_start[c]:cell_start[c + 1]]`` and
+    ``sorted[k] = points[order[k]]`` ((n_cells + 1,) int64, (n,) int64, (n, 3) m)."""
+    cell_start = np.empty(n_cells + 1, np.int64)
+    order = np.empty(points.shape[0], np.int64)
+    counting_sort(cell, n_cells, cell_start, order)
+    sorted_pts = np.empty_like(points)
+    gather_rows(points, order, sorted_pts)
+    return cell_start, order, sorted_pts
+
+
 @dataclass
 class CellGrid:
     """Points bucketed in a uniform grid of cubic cells (see the module docstring).
@@ -453,16 +465,9 @@ class CellGrid:
         """Bucket ``points`` ((n, 3) m) in cells of edge ``cell_size`` (see :func:`grid_layout`)."""
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         origin, cs, dims = grid_layout(points, cell_size, max_cells)
-        n = points.shape[0]
-        cell = np.empty(n, np.int64)
+        cell = np.empty(points.shape[0], np.int64)
         assign_cells(points, origin, 1.0 / cs, dims, cell)
-        n_cells = int(np.prod(dims))
-        cell_start = np.empty(n_cells + 1, np.int64)
-        order = np.empty(n, np.int64)
-        counting_sort(cell, n_cells, cell_start, order)
-        sorted_pts = np.empty_like(points)
-        gather_rows(points, order, sorted_pts)
-        return cls(origin, cs, dims, cell_start, order, sorted_pts)
+        return cls(origin, cs, dims, *bucket(points, cell, int(np.prod(dims))))
 
     @property
     def n_points(self) -> int:

@@ -98,18 +98,11 @@ class RowGrid:
     def build(cls, points: np.ndarray, cell_size: float, sub: int = SUB) -> RowGrid:
         """Bucket ``points`` ((n, 3) m) in slabs of cells of edge ``cell_size`` (at least)."""
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
-        n = points.shape[0]
         origin, cs, cdims = sph.grid_layout(points, cell_size)
         dims = np.array([cdims[0], cdims[1], cdims[2] * sub], dtype=np.int64)
-        cell = np.empty(n, np.int64)
+        cell = np.empty(points.shape[0], np.int64)
         assign_slabs(points, origin, 1.0 / cs, sub / cs, dims, dims[2], cell)
-        n_cells = int(np.prod(dims))
-        cell_start = np.empty(n_cells + 1, np.int64)
-        order = np.empty(n, np.int64)
-        sph.counting_sort(cell, n_cells, cell_start, order)
-        sorted_pts = np.empty_like(points)
-        sph.gather_rows(points, order, sorted_pts)
-        return cls(origin, cs, dims, cell_start, order, sorted_pts, int(sub))
+        return cls(origin, cs, dims, *sph.bucket(points, cell, int(np.prod(dims))), int(sub))
 
     def reach_mask(self) -> np.ndarray:
         """Cells (edge ``cell_size``; (nx, ny, nz) uint8) holding a point or next to one: a
