@@ -42,6 +42,7 @@ import math
 
 import numpy as np
 from numba import njit, prange
+from scipy import ndimage
 
 from .sph import SLACK, WENDLAND2, axis_gap, axis_range, cell_coord, counting_sort
 
@@ -562,35 +563,13 @@ def cell_shift(cell_start, order, x, ref, out):
         out[c] = math.sqrt(d2)
 
 
-@njit(cache=True)
 def dilate_cells(shift, nx, ny, nz, w, out):
     """``out[c] = max shift[c']`` over the cells ``c'`` within ``w`` cells of ``c`` along every
     axis (``(ix * ny + iy) * nz + iz``): with ``w`` at least one more than a scan's reach in
-    cells, a query in cell ``c`` walks no particle of a cell beyond ``out[c]``'s."""
-    a = np.empty(nx * ny * nz)
-    for ix in range(nx):
-        for iy in range(ny):
-            row = (ix * ny + iy) * nz
-            for iz in range(nz):
-                m = 0.0
-                for jz in range(max(iz - w, 0), min(iz + w, nz - 1) + 1):
-                    m = max(m, shift[row + jz])
-                a[row + iz] = m
-    for ix in range(nx):
-        for iy in range(ny):
-            for iz in range(nz):
-                m = 0.0
-                for jy in range(max(iy - w, 0), min(iy + w, ny - 1) + 1):
-                    m = max(m, a[(ix * ny + jy) * nz + iz])
-                out[(ix * ny + iy) * nz + iz] = m
-    for ix in range(nx):
-        for iy in range(ny):
-            for iz in range(nz):
-                m = 0.0
-                for jx in range(max(ix - w, 0), min(ix + w, nx - 1) + 1):
-                    m = max(m, out[(jx * ny + iy) * nz + iz])
-                a[(ix * ny + iy) * nz + iz] = m
-    out[:] = a
+    cells, a query in cell ``c`` walks no particle of a cell beyond ``out[c]``'s. scipy's
+    separable max filter (the window clipped at the grid's faces), not a numba kernel."""
+    g = ndimage.maximum_filter(shift.reshape(nx, ny, nz), size=2 * w + 1, mode="nearest")
+    out[:] = g.reshape(-1)
 
 
 @njit(cache=True, inline="always")
