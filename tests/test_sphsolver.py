@@ -181,7 +181,7 @@ def test_drift_velocities_point_gas_up_and_balance_volume():
     nbr = np.array([0, 1, 2])
     K.drift_velocities(0, 0.1, 1e-6, 1e-5, 0.0, 10.0, np.array([0, 0, -9.81]),
                        np.asarray(phases.rest_density), x, alpha, rho, np.ones(3), np.zeros(3),
-                       np.zeros((3, 3)), off, nbr, np.zeros((3, 2, 3)), drift)  # fmt: skip
+                       np.zeros((3, 3)), off, nbr, False, np.zeros((3, 2, 3)), drift)  # fmt: skip
     assert drift[0, 1, 2] > 0 and drift[0, 0, 2] < 0  # gas up, water down
     assert np.allclose(alpha[1][:, None] * drift[1], 0.0)  # a pure particle has no phase flux
     np.testing.assert_allclose(np.einsum("ik,ikc->ic", alpha, drift), 0.0, atol=1e-15)
@@ -189,6 +189,41 @@ def test_drift_velocities_point_gas_up_and_balance_volume():
     assert abs(drift[0, 1, 2] - drift[0, 0, 2]) == pytest.approx(
         1e-5 * (1000 - 1.2) * 9.81, rel=0.05
     )
+
+
+def test_drift_velocities_reuse_their_fraction_gradients():
+    # the pressure term's gradients kept from one call serve the next: same drifts, and the
+    # neighbour lists are not read (empty lists here)
+    rng = np.random.default_rng(3)
+    n = 60
+    x = rng.random((n, 3)) * 0.05
+    alpha = np.empty((n, 2))
+    alpha[:, 1] = rng.random(n) * 0.5
+    alpha[:, 0] = 1.0 - alpha[:, 1]
+    dens = np.array([1000.0, 1.2])
+    rho = alpha @ dens
+    p = rng.random(n) * 2000.0 - 200.0  # some negative: no pressure term there
+    acc = rng.normal(size=(n, 3))
+    off = np.arange(n + 1, dtype=np.int64) * n
+    nbr = np.tile(np.arange(n, dtype=np.int64), n)
+    args = (0, 0.02, 1e-6, 1e-5, 1e-6, 10.0, np.array([0, 0, -9.81]), dens, x, alpha, rho,
+            np.full(n, 1.0), p, acc)  # fmt: skip
+    grad = np.zeros((n, 2, 3))
+    fresh, again = np.zeros((n, 2, 3)), np.zeros((n, 2, 3))
+    K.drift_velocities(*args, off, nbr, False, grad, fresh)
+    assert np.abs(grad).max() > 0  # the pressure term is there
+    K.drift_velocities(*args, np.zeros(n + 1, np.int64), np.zeros(0, np.int64), True, grad, again)
+    np.testing.assert_array_equal(again, fresh)
+
+
+def test_solver_forgets_fraction_gradients_when_particles_move_in_memory():
+    p = tank(n=(4, 4, 4), alpha=(0.9, 0.1))
+    solver = SphSolver(p)
+    solver.advance(0.01)
+    solver.frame()
+    assert solver._grad_ready
+    solver._permute(np.arange(solver.n_particles)[::-1])
+    assert not solver._grad_ready
 
 
 # -- sources, escape, conservation ---------------------------------------------------------------

@@ -285,7 +285,7 @@ def mixture_rest_density(particle_alpha, phase_density, particle_rest_density):
 @njit(cache=True, parallel=True)
 def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density, particle_x,
                      particle_alpha, particle_rest_density, particle_n, particle_p, particle_a,
-                     offsets, nbr, particle_grad, particle_drift):  # fmt: skip
+                     offsets, nbr, grad_ready, particle_grad, particle_drift):  # fmt: skip
     """Drift velocity of each phase relative to the particle (volume-averaged) velocity, m/s.
 
     Ren et al. (2014), Eq. 7, slip and pressure terms (diffusion is a separate flux, see
@@ -301,7 +301,11 @@ def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density,
 
     Args:
         particle_a: Acceleration ``Du/Dt`` of the last step, (n, 3) m/s^2.
-        particle_grad: Scratch, (n, K, 3) 1/m.
+        grad_ready: True to take the corrected fraction gradients already in ``particle_grad``
+            (a call of this kernel since the particles last moved in memory) instead of
+            walking the neighbours again.
+        particle_grad: The corrected ``grad alpha_k - sum_k' c_k' grad alpha_k'`` where
+            ``p_i > 0``, zero elsewhere: output, or input with ``grad_ready``; (n, K, 3) 1/m.
         particle_drift: Output, (n, K, 3) m/s.
     """
     nk = particle_alpha.shape[1]
@@ -315,8 +319,9 @@ def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density,
         ga1 = gravity[1] - particle_a[i, 1]
         ga2 = gravity[2] - particle_a[i, 2]
         grad = particle_grad[i]
-        grad[:, :] = 0.0
-        if tau_p > 0.0 and particle_p[i] > 0.0:
+        if not grad_ready:
+            grad[:, :] = 0.0
+        if tau_p > 0.0 and particle_p[i] > 0.0 and not grad_ready:
             xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
             for kk in range(offsets[i], offsets[i + 1]):
                 j = nbr[kk]
@@ -345,7 +350,7 @@ def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density,
                 grad[k, 0] -= cg0
                 grad[k, 1] -= cg1
                 grad[k, 2] -= cg2
-        pp = tau_p * particle_p[i]
+        pp = tau_p * particle_p[i] if particle_p[i] > 0.0 else 0.0
         m0 = 0.0
         m1 = 0.0
         m2 = 0.0

@@ -215,6 +215,7 @@ class SphSolver:
         self.particle_limit = np.ones(n)
         self.particle_alpha_new = np.empty((n, nk))
         self.particle_grad = np.empty((n, nk, 3))
+        self._grad_ready = False  # particle_grad holds a drift_velocities call's gradients
         self.particle_a_mix = np.zeros((n, 3))
         self.particle_flux = np.empty((n, nk))
         self.particle_sum = np.empty((n, nk))
@@ -568,16 +569,24 @@ class SphSolver:
                           self.particle_alpha_new)  # fmt: skip
         self.particle_alpha, self.particle_alpha_new = self.particle_alpha_new, self.particle_alpha
 
-    def _drift(self, tau: float, out: np.ndarray) -> None:
+    def _drift(self, tau: float, out: np.ndarray, reuse_grad: bool = False) -> None:
         """Drift velocities (``kernels.drift_velocities``) with slip coefficient ``tau`` into
-        ``out`` (n, K, 3) m/s; needs the neighbour lists of the current step."""
+        ``out`` (n, K, 3) m/s; needs the neighbour lists of the current step.
+
+        With ``reuse_grad``, the fraction gradients of the last call are taken when the
+        particles have not moved in memory since (the pressure term is ``tau_pressure p grad
+        alpha``, a small correction to the slip: a gradient one fraction step old is as good).
+        """
         d = self.params.drift
-        self._neighbour_lists()
+        ready = reuse_grad and self._grad_ready
+        if not ready:
+            self._neighbour_lists()
         K.drift_velocities(self.kind, self.h, self.vk, tau, d.tau_pressure, d.max_speed,
                            self.gravity, self.phase_density, self.particle_x, self.particle_alpha,
                            self.particle_rest_density, self.particle_n, self.particle_p,
-                           self.particle_a_mix, self.offsets, self.nbr, self.particle_grad,
-                           out)  # fmt: skip
+                           self.particle_a_mix, self.offsets, self.nbr, ready,
+                           self.particle_grad, out)  # fmt: skip
+        self._grad_ready = True
 
     def _react(self, dt: float) -> None:
         p = self.params
@@ -694,7 +703,8 @@ class SphSolver:
         v = self.particle_v[order]  # the gathers below are new arrays: the frame owns them
         if self._lists_valid and self.n_particles and self._mixed():
             drift = self._frame_drift()
-            self._drift(self.params.drift.tau, drift)  # slip and pressure terms, for output
+            # slip and pressure terms, for output; the gradients of the last fraction step
+            self._drift(self.params.drift.tau, drift, reuse_grad=True)
             v_gas = v + drift[order, self.ig, :]
         else:
             v_gas = v + 0.0  # v plus a zero drift, as a new array
