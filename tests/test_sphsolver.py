@@ -175,13 +175,10 @@ def test_drift_velocities_point_gas_up_and_balance_volume():
     phases = PhaseParams(("water", "air"), (1000.0, 1.2), "air")
     alpha = np.array([[0.8, 0.2], [1.0, 0.0], [0.3, 0.7]])
     rho = alpha @ np.array([1000.0, 1.2])
-    x = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])
     drift = np.zeros((3, 2, 3))
-    off = np.array([0, 1, 2, 3])
-    nbr = np.array([0, 1, 2])
-    K.drift_velocities(0, 0.1, 1e-6, 1e-5, 0.0, 10.0, np.array([0, 0, -9.81]),
-                       np.asarray(phases.rest_density), x, alpha, rho, np.ones(3), np.zeros(3),
-                       np.zeros((3, 3)), off, nbr, False, np.zeros((3, 2, 3)), drift)  # fmt: skip
+    K.drift_velocities(1e-5, 0.0, 10.0, np.array([0, 0, -9.81]), np.asarray(phases.rest_density),
+                       alpha, rho, np.zeros(3), np.zeros((3, 3)), np.zeros((3, 2, 3)),
+                       drift)  # fmt: skip
     assert drift[0, 1, 2] > 0 and drift[0, 0, 2] < 0  # gas up, water down
     assert np.allclose(alpha[1][:, None] * drift[1], 0.0)  # a pure particle has no phase flux
     np.testing.assert_allclose(np.einsum("ik,ikc->ic", alpha, drift), 0.0, atol=1e-15)
@@ -191,39 +188,48 @@ def test_drift_velocities_point_gas_up_and_balance_volume():
     )
 
 
-def test_drift_velocities_reuse_their_fraction_gradients():
-    # the pressure term's gradients kept from one call serve the next: same drifts, and the
-    # neighbour lists are not read (empty lists here)
+def test_fraction_gradients_and_pressure_drift_against_numpy():
     rng = np.random.default_rng(3)
-    n = 60
+    n, h = 60, 0.02
     x = rng.random((n, 3)) * 0.05
     alpha = np.empty((n, 2))
     alpha[:, 1] = rng.random(n) * 0.5
     alpha[:, 0] = 1.0 - alpha[:, 1]
     dens = np.array([1000.0, 1.2])
     rho = alpha @ dens
-    p = rng.random(n) * 2000.0 - 200.0  # some negative: no pressure term there
-    acc = rng.normal(size=(n, 3))
+    num = 1.0 + 0.1 * rng.random(n)
     off = np.arange(n + 1, dtype=np.int64) * n
     nbr = np.tile(np.arange(n, dtype=np.int64), n)
-    args = (0, 0.02, 1e-6, 1e-5, 1e-6, 10.0, np.array([0, 0, -9.81]), dens, x, alpha, rho,
-            np.full(n, 1.0), p, acc)  # fmt: skip
     grad = np.zeros((n, 2, 3))
-    fresh, again = np.zeros((n, 2, 3)), np.zeros((n, 2, 3))
-    K.drift_velocities(*args, off, nbr, False, grad, fresh)
-    assert np.abs(grad).max() > 0  # the pressure term is there
-    K.drift_velocities(*args, np.zeros(n + 1, np.int64), np.zeros(0, np.int64), True, grad, again)
-    np.testing.assert_array_equal(again, fresh)
+    K.fraction_gradients(0, h, 1e-6, x, alpha, num, off, nbr, grad)
+    d = x[:, None, :] - x[None, :, :]
+    r = np.linalg.norm(d, axis=-1)
+    dw = np.array([[sph.kernel_dw(0, rr, h) if 0 < rr < h else 0.0 for rr in row] for row in r])
+    f = np.divide(1e-6 / num[None, :] * dw, r, out=np.zeros_like(r), where=r > 0)
+    ref = np.einsum("ijk,ij,ijc->ikc", alpha[None, :, :] - alpha[:, None, :], f, d)
+    np.testing.assert_allclose(grad, ref, rtol=1e-10, atol=1e-12)
+    assert np.abs(grad).max() > 0
+    # the pressure term: -tau_p p (grad alpha_k - sum c_k grad alpha_k), only where p > 0
+    p = rng.random(n) * 2000.0 - 200.0
+    drift = np.zeros((n, 2, 3))
+    K.drift_velocities(0.0, 1e-6, 10.0, np.zeros(3), dens, alpha, rho, p, np.zeros((n, 3)),
+                       grad, drift)  # fmt: skip
+    c = alpha * dens / rho[:, None]
+    u = -1e-6 * np.maximum(p, 0)[:, None, None] * (grad - np.einsum("ik,ikc->ic", c, grad)[:, None])
+    u -= np.einsum("ik,ikc->ic", alpha, u)[:, None, :]
+    np.testing.assert_allclose(drift, u, rtol=1e-10, atol=1e-15)
 
 
-def test_solver_forgets_fraction_gradients_when_particles_move_in_memory():
-    p = tank(n=(4, 4, 4), alpha=(0.9, 0.1))
+def test_solver_keeps_fraction_gradients_with_their_particles():
+    p = tank(n=(4, 4, 4), alpha=(0.9, 0.1), drift=DriftParams(tau_pressure=1e-9))
     solver = SphSolver(p)
     solver.advance(0.01)
     solver.frame()
     assert solver._grad_ready
-    solver._permute(np.arange(solver.n_particles)[::-1])
-    assert not solver._grad_ready
+    grad = solver.particle_galpha.copy()
+    order = np.arange(solver.n_particles)[::-1]
+    solver._permute(order)
+    np.testing.assert_array_equal(solver.particle_galpha, grad[order])
 
 
 # -- sources, escape, conservation ---------------------------------------------------------------
@@ -552,12 +558,52 @@ def _fraction_step(x, alpha, hindrance, dt, h):
     off = np.concatenate([[0], np.cumsum([r.size for r in rows])]).astype(np.int64)
     nbr = np.concatenate(rows).astype(np.int64)
     rho = np.array([1000.0, 1.2])
-    args = (0, h, v0, dt, 0.0, 2e-5, 1, hindrance, rho, np.array([0.0, 0.0, -9.81]), x, alpha,
-            np.zeros((n, 2, 3)), np.zeros((n, 3)), off, nbr)  # fmt: skip
+    args = (0, h, v0, dt, 0.0, 2e-5, 1, hindrance, False, rho, np.array([0.0, 0.0, -9.81]), x,
+            alpha, np.zeros((n, 2, 3)), np.zeros((n, 2, 3)), np.zeros((n, 3)), off,
+            nbr)  # fmt: skip
     flux, tmp, lim, new = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2))
     K.fraction_outflow(*args, flux, tmp, lim)
     K.fraction_update(*args, lim, flux, tmp, new)
     return new, v0
+
+
+def test_muscl_slip_carries_a_gas_layer_up_with_less_numerical_spread():
+    # a layer of dispersed gas two spacings thick rising through still water at the slip speed
+    # w = tau (rho_w - rho_g) g: both schemes conserve it and keep fractions bounded; the
+    # first-order upwind flux smears it (numerical diffusion ~ w h), MUSCL far less
+    s, nz = 0.02, 20
+    hi = (4 * s, 4 * s, nz * s)
+    blocks = (
+        FluidBlock(lo=(0, 0, 0), hi=(hi[0], hi[1], 6 * s), alpha=(1.0, 0.0)),
+        FluidBlock(lo=(0, 0, 6 * s), hi=(hi[0], hi[1], 8 * s), alpha=(0.98, 0.02)),
+        FluidBlock(lo=(0, 0, 8 * s), hi=hi, alpha=(1.0, 0.0)),
+    )
+    t, tau = 0.3, 1e-5
+    rise, spread = {}, {}
+    for scheme in ("upwind", "muscl"):
+        drift = DriftParams(tau=tau, diffusion=0.0, max_speed=0.5, slip_scheme=scheme)
+        p = tank(n=(4, 4, nz), blocks=blocks, top=1.2, escape=EscapeParams(enabled=False),
+                 drift=drift)  # fmt: skip
+        solver = SphSolver(p)
+        gas0 = solver.gas_volume_m3()
+
+        def moments(sol=solver):
+            ag, z = sol.particle_alpha[:, 1], sol.particle_x[:, 2]
+            m = np.sum(ag * z) / np.sum(ag)
+            return m, np.sum(ag * (z - m) ** 2) / np.sum(ag)
+
+        m0, var0 = moments()
+        solver.advance(t)
+        m1, var1 = moments()
+        a = solver.particle_alpha
+        assert solver.gas_volume_m3() == pytest.approx(gas0, rel=1e-12)
+        assert a.min() >= 0.0 and a.max() <= 1.0
+        np.testing.assert_allclose(a.sum(1), 1.0, atol=1e-12)
+        rise[scheme], spread[scheme] = m1 - m0, var1 - var0
+    w = tau * (1000.0 - 1.2) * 9.81
+    for scheme in rise:
+        assert 0.7 * w * t < rise[scheme] < 1.1 * w * t
+    assert 0 < spread["muscl"] < 0.8 * spread["upwind"]
 
 
 @pytest.mark.parametrize("hindrance", [0.0, 2.0, 4.0])

@@ -283,33 +283,62 @@ def mixture_rest_density(particle_alpha, phase_density, particle_rest_density):
 
 
 @njit(cache=True, parallel=True)
-def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density, particle_x,
-                     particle_alpha, particle_rest_density, particle_n, particle_p, particle_a,
-                     offsets, nbr, grad_ready, particle_grad, particle_drift):  # fmt: skip
+def fraction_gradients(kind, h, v0, particle_x, particle_alpha, particle_n, offsets, nbr,
+                       particle_galpha):  # fmt: skip
+    """SPH gradient of every phase's volume fraction,
+    ``grad alpha_ki = sum_j (V0 / n_j) (alpha_kj - alpha_ki) grad_i W_ij``.
+
+    Args:
+        particle_n: Number density relative to the lattice's, (n,) 1.
+        offsets, nbr: CSR neighbour lists (self included, skipped).
+        particle_galpha: Output, (n, K, 3) 1/m.
+    """
+    nk = particle_alpha.shape[1]
+    for i in prange(particle_x.shape[0]):
+        grad = particle_galpha[i]
+        grad[:, :] = 0.0
+        xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
+        for kk in range(offsets[i], offsets[i + 1]):
+            j = nbr[kk]
+            dx = xi0 - particle_x[j, 0]
+            dy = xi1 - particle_x[j, 1]
+            dz = xi2 - particle_x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 >= h * h or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            f = v0 / particle_n[j] * kernel_dw(kind, r, h) / r
+            for k in range(nk):
+                da = particle_alpha[j, k] - particle_alpha[i, k]
+                grad[k, 0] += da * f * dx
+                grad[k, 1] += da * f * dy
+                grad[k, 2] += da * f * dz
+
+
+@njit(cache=True, parallel=True)
+def drift_velocities(tau, tau_p, max_speed, gravity, phase_density, particle_alpha,
+                     particle_rest_density, particle_p, particle_a, particle_galpha,
+                     particle_drift):  # fmt: skip
     """Drift velocity of each phase relative to the particle (volume-averaged) velocity, m/s.
 
     Ren et al. (2014), Eq. 7, slip and pressure terms (diffusion is a separate flux, see
     :func:`fraction_fluxes`):
     ``u_k = tau (rho_k - sum_k' c_k' rho_k') (g - a_i) - tau_p p_i (grad alpha_k
     - sum_k' c_k' grad alpha_k')``, with mass fractions ``c_k = alpha_k rho_k / rho0_i`` and the
-    fraction gradient ``grad alpha_k = sum_j (V0 / n_j) (alpha_kj - alpha_ki) grad_i W_ij``. (With
-    phase pressures ``p_k = alpha_k p``, the ``alpha_k grad p`` part of Ren's pressure term is the
-    mixture's pressure gradient ``rho0 (g - a)`` already in the slip term; ``p grad alpha_k``
-    remains.) Each ``|u_k|`` is capped at ``max_speed``; then the volume average is removed,
-    ``u'_k = u_k - sum_k' alpha_k' u_k'``, so the phase volume fluxes of a particle sum to zero and
-    fractions keep summing to one at fixed particle volume.
+    fraction gradients of :func:`fraction_gradients`; the pressure term only where ``p_i > 0``.
+    (With phase pressures ``p_k = alpha_k p``, the ``alpha_k grad p`` part of Ren's pressure
+    term is the mixture's pressure gradient ``rho0 (g - a)`` already in the slip term;
+    ``p grad alpha_k`` remains.) Each ``|u_k|`` is capped at ``max_speed``; then the volume
+    average is removed, ``u'_k = u_k - sum_k' alpha_k' u_k'``, so the phase volume fluxes of a
+    particle sum to zero and fractions keep summing to one at fixed particle volume.
 
     Args:
         particle_a: Acceleration ``Du/Dt`` of the last step, (n, 3) m/s^2.
-        grad_ready: True to take the corrected fraction gradients already in ``particle_grad``
-            (a call of this kernel since the particles last moved in memory) instead of
-            walking the neighbours again.
-        particle_grad: The corrected ``grad alpha_k - sum_k' c_k' grad alpha_k'`` where
-            ``p_i > 0``, zero elsewhere: output, or input with ``grad_ready``; (n, K, 3) 1/m.
+        particle_galpha: ``grad alpha_k``, (n, K, 3) 1/m; not read when ``tau_p == 0``.
         particle_drift: Output, (n, K, 3) m/s.
     """
     nk = particle_alpha.shape[1]
-    for i in prange(particle_x.shape[0]):
+    for i in prange(particle_alpha.shape[0]):
         rho_m = particle_rest_density[i]
         rho_c = 0.0
         for k in range(nk):
@@ -318,47 +347,29 @@ def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density,
         ga0 = gravity[0] - particle_a[i, 0]
         ga1 = gravity[1] - particle_a[i, 1]
         ga2 = gravity[2] - particle_a[i, 2]
-        grad = particle_grad[i]
-        if not grad_ready:
-            grad[:, :] = 0.0
-        if tau_p > 0.0 and particle_p[i] > 0.0 and not grad_ready:
-            xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
-            for kk in range(offsets[i], offsets[i + 1]):
-                j = nbr[kk]
-                dx = xi0 - particle_x[j, 0]
-                dy = xi1 - particle_x[j, 1]
-                dz = xi2 - particle_x[j, 2]
-                r2 = dx * dx + dy * dy + dz * dz
-                if r2 >= h * h or r2 == 0.0:
-                    continue
-                r = math.sqrt(r2)
-                f = v0 / particle_n[j] * kernel_dw(kind, r, h) / r
-                for k in range(nk):
-                    da = particle_alpha[j, k] - particle_alpha[i, k]
-                    grad[k, 0] += da * f * dx
-                    grad[k, 1] += da * f * dy
-                    grad[k, 2] += da * f * dz
-            cg0 = 0.0
-            cg1 = 0.0
-            cg2 = 0.0
+        grad = particle_galpha[i]
+        pp = tau_p * particle_p[i] if tau_p > 0.0 and particle_p[i] > 0.0 else 0.0
+        cg0 = 0.0
+        cg1 = 0.0
+        cg2 = 0.0
+        if pp > 0.0:
             for k in range(nk):
                 ck = particle_alpha[i, k] * phase_density[k] / rho_m
                 cg0 += ck * grad[k, 0]
                 cg1 += ck * grad[k, 1]
                 cg2 += ck * grad[k, 2]
-            for k in range(nk):
-                grad[k, 0] -= cg0
-                grad[k, 1] -= cg1
-                grad[k, 2] -= cg2
-        pp = tau_p * particle_p[i] if particle_p[i] > 0.0 else 0.0
         m0 = 0.0
         m1 = 0.0
         m2 = 0.0
         for k in range(nk):
             s = tau * (phase_density[k] - rho_c)
-            u0 = s * ga0 - pp * grad[k, 0]
-            u1 = s * ga1 - pp * grad[k, 1]
-            u2 = s * ga2 - pp * grad[k, 2]
+            u0 = s * ga0
+            u1 = s * ga1
+            u2 = s * ga2
+            if pp > 0.0:
+                u0 -= pp * (grad[k, 0] - cg0)
+                u1 -= pp * (grad[k, 1] - cg1)
+                u2 -= pp * (grad[k, 2] - cg2)
             sp = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
             if sp > max_speed:
                 f = max_speed / sp
@@ -379,8 +390,30 @@ def drift_velocities(kind, h, v0, tau, tau_p, max_speed, gravity, phase_density,
 
 
 @njit(cache=True, inline="always")
-def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, phase_density, gravity,
-                 particle_x, particle_alpha, particle_drift, particle_a, i, j, out):  # fmt: skip
+def _face(muscl, particle_alpha, particle_galpha, k, i, j, rx, ry, rz):
+    """Phase ``k``'s fraction that particle ``i`` gives a pair flux toward ``j`` (``r = x_j -
+    x_i``): ``alpha_ki`` (upwind), or with ``muscl`` its linear reconstruction at the pair's
+    midpoint, ``alpha_ki + phi(q) d / 2`` with ``d = alpha_kj - alpha_ki``, the upwind-side
+    difference ``e = 2 grad alpha_ki . r - d``, ``q = e / d`` and the monotonized-central
+    limiter ``phi(q) = max(0, min(2q, (1 + q) / 2, 2))`` (van Leer 1977): second order where
+    the fraction is smooth, first order at its extrema, and always between ``alpha_ki`` and
+    ``alpha_kj``, so no new extremum."""
+    a = particle_alpha[i, k]
+    if not muscl:
+        return a
+    d = particle_alpha[j, k] - a
+    g = particle_galpha[i, k]
+    e = 2.0 * (g[0] * rx + g[1] * ry + g[2] * rz) - d
+    if d * e <= 0.0:
+        return a
+    q = e / d
+    return a + 0.5 * min(2.0 * q, 0.5 * (1.0 + q), 2.0) * d
+
+
+@njit(cache=True, inline="always")
+def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, muscl, phase_density, gravity,
+                 particle_x, particle_alpha, particle_galpha, particle_drift, particle_a, i, j,
+                 out):  # fmt: skip
     """Volume of each phase k moving from particle i to j in ``dt`` (before limiting) into
     ``out`` (K,) m^3; returns False when j is outside the support.
 
@@ -391,7 +424,8 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, phase_density, 
       relative to phase l with ``w_kl = tau (rho_k - rho_l) (g - a_ij)``, ``a_ij`` the pair's mean
       acceleration; k moves from i to j in exchange for l where ``w_kl`` points from i to j:
       ``2 dt V0^2 sum_l [alpha_ki alpha_lj (w_kl . grad_i W_ij)^+
-      - alpha_kj alpha_li (w_kl . grad_j W_ji)^+]`` (first-order upwind; the factor 2 makes the
+      - alpha_kj alpha_li (w_kl . grad_j W_ji)^+]`` (first-order upwind, or with ``muscl`` each
+      side's fractions reconstructed to the midpoint, :func:`_face`; the factor 2 makes the
       transport speed ``w`` to first order, as half the neighbours lie upwind); ``w_kl`` is
       hindered by the pair's mean gas fraction, ``(1 - alphabar_g,ij)^hindrance`` (Richardson
       and Zaki 1954: a swarm slips slower than one bubble; where the gas is resolved, a
@@ -434,18 +468,22 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, phase_density, 
                 if m == k:
                     continue
                 w = tau * (phase_density[k] - phase_density[m]) * sg
-                if w > 0.0:
-                    slip += ai * particle_alpha[j, m] * w
+                if w > 0.0:  # k from i to j, m back
+                    slip += (_face(muscl, particle_alpha, particle_galpha, k, i, j, -dx, -dy, -dz)
+                             * _face(muscl, particle_alpha, particle_galpha, m, j, i, dx, dy, dz)
+                             * w)  # fmt: skip
                 else:
-                    slip += aj * particle_alpha[i, m] * w
+                    slip += (_face(muscl, particle_alpha, particle_galpha, k, j, i, dx, dy, dz)
+                             * _face(muscl, particle_alpha, particle_galpha, m, i, j, -dx, -dy, -dz)
+                             * w)  # fmt: skip
         out[k] = cd * ((j0 * dx + j1 * dy + j2 * dz) * f + cdiff * (ai - aj) + 2.0 * slip)
     return True
 
 
 @njit(cache=True, parallel=True)
-def fraction_outflow(kind, h, v0, dt, diff, tau, ig, hindrance, phase_density, gravity,
-                     particle_x, particle_alpha, particle_drift, particle_a, offsets, nbr,
-                     particle_flux, particle_sum, particle_limit):  # fmt: skip
+def fraction_outflow(kind, h, v0, dt, diff, tau, ig, hindrance, muscl, phase_density, gravity,
+                     particle_x, particle_alpha, particle_galpha, particle_drift, particle_a,
+                     offsets, nbr, particle_flux, particle_sum, particle_limit):  # fmt: skip
     """Flux limiter: ``lambda_i = min(1, min_k V0 alpha_ki / O_ik)`` with ``O_ik`` the summed
     outgoing raw fluxes of phase k; scaling a pair's fluxes by ``min(lambda_i, lambda_j)`` keeps
     every fraction >= 0 (and the phase fluxes of a pair summing to zero).
@@ -465,9 +503,9 @@ def fraction_outflow(kind, h, v0, dt, diff, tau, ig, hindrance, phase_density, g
             j = nbr[kk]
             if j == i:
                 continue
-            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, phase_density,
-                            gravity, particle_x, particle_alpha, particle_drift, particle_a, i,
-                            j, fl):  # fmt: skip
+            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, muscl,
+                            phase_density, gravity, particle_x, particle_alpha, particle_galpha,
+                            particle_drift, particle_a, i, j, fl):  # fmt: skip
                 for k in range(nk):
                     if fl[k] > 0.0:
                         out[k] += fl[k]
@@ -479,9 +517,10 @@ def fraction_outflow(kind, h, v0, dt, diff, tau, ig, hindrance, phase_density, g
 
 
 @njit(cache=True, parallel=True)
-def fraction_update(kind, h, v0, dt, diff, tau, ig, hindrance, phase_density, gravity,
-                    particle_x, particle_alpha, particle_drift, particle_a, offsets, nbr,
-                    particle_limit, particle_flux, particle_sum, particle_alpha_new):  # fmt: skip
+def fraction_update(kind, h, v0, dt, diff, tau, ig, hindrance, muscl, phase_density, gravity,
+                    particle_x, particle_alpha, particle_galpha, particle_drift, particle_a,
+                    offsets, nbr, particle_limit, particle_flux, particle_sum,
+                    particle_alpha_new):  # fmt: skip
     """``alpha_ki' = alpha_ki - (1 / V0) sum_j min(lambda_i, lambda_j) F_ij,k`` (limited pair
     fluxes of :func:`_pair_fluxes`); round-off below 0 is clipped and rows renormalised."""
     nk = particle_alpha.shape[1]
@@ -495,9 +534,9 @@ def fraction_update(kind, h, v0, dt, diff, tau, ig, hindrance, phase_density, gr
             j = nbr[kk]
             if j == i:
                 continue
-            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, phase_density,
-                            gravity, particle_x, particle_alpha, particle_drift, particle_a, i,
-                            j, fl):  # fmt: skip
+            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, muscl,
+                            phase_density, gravity, particle_x, particle_alpha, particle_galpha,
+                            particle_drift, particle_a, i, j, fl):  # fmt: skip
                 lam = min(particle_limit[i], particle_limit[j])
                 for k in range(nk):
                     d[k] += lam * fl[k]

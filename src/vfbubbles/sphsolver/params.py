@@ -23,6 +23,8 @@ WALLS = ("x-", "x+", "y-", "y+", "z-", "z+")
 KERNEL_NAMES = ("cubic", "wendland2")
 #: Pressure solvers of ``SphParams.pressure``.
 PRESSURE_SOLVERS = ("wcsph", "dfsph")
+#: Reconstructions of the slip flux, ``DriftParams.slip_scheme``.
+SLIP_SCHEMES = ("upwind", "muscl")
 
 
 def _positive(v: float) -> str | None:
@@ -178,6 +180,15 @@ class DriftParams:
             size; a particle rich in gas is a resolved bubble that rises by its own buoyancy, and
             unhindered slip would instead hand its gas to the liquid above it, spreading every
             bubble thin over its neighbours.
+        slip_scheme: The fractions that the slip flux of a pair carries: ``"upwind"`` (each
+            particle's own, first order: a numerical diffusion of about ``w h``, which at the
+            soap scene's 0.2 m/s slip spreads the gas over most of the tank in a second) or
+            ``"muscl"`` (each particle's fraction reconstructed linearly to the pair's midpoint
+            from its SPH gradient, with the monotonized-central limiter against the pair's
+            difference: second order where the fractions are smooth, never beyond the two
+            particles' values). On ``soap`` (preview, 1.16 s) MUSCL leaves a quarter as many
+            particles holding dispersed gas (``alpha_g`` 8e-4 to 0.1) as upwind, with as many
+            gas-rich ones (0.1 to 0.99).
     """
 
     tau: float = field(default=2e-5, metadata=_check(_nonneg))
@@ -186,6 +197,10 @@ class DriftParams:
     max_speed: float = field(default=1.0, metadata=_check(_positive))
     accel_time: float = field(default=0.0, metadata=_check(_nonneg))
     hindrance: float = field(default=0.0, metadata=_check(_nonneg))
+    slip_scheme: str = field(
+        default="upwind",
+        metadata=_check(lambda v: None if v in SLIP_SCHEMES else f"one of {list(SLIP_SCHEMES)}"),
+    )
 
 
 @dataclass(frozen=True)

@@ -214,8 +214,8 @@ class SphSolver:
         self.particle_drift = np.zeros((n, nk, 3))
         self.particle_limit = np.ones(n)
         self.particle_alpha_new = np.empty((n, nk))
-        self.particle_grad = np.empty((n, nk, 3))
-        self._grad_ready = False  # particle_grad holds a drift_velocities call's gradients
+        self.particle_galpha = np.zeros((n, nk, 3))
+        self._grad_ready = False  # particle_galpha holds the fraction gradients of these particles
         self.particle_a_mix = np.zeros((n, 3))
         self.particle_flux = np.empty((n, nk))
         self.particle_sum = np.empty((n, nk))
@@ -261,10 +261,19 @@ class SphSolver:
         warm = None
         if self.params.pressure == "dfsph":
             warm = (self.particle_kappa_ws[order], self.particle_kappa_ws_v[order])
+        grad = self.particle_galpha[order] if self._grad_ready else None
         self._alloc_scratch()
         if warm is not None:
             self.particle_kappa_ws, self.particle_kappa_ws_v = warm
+        self._keep_gradients(grad)
         self._update_rest_density()
+
+    def _keep_gradients(self, grad: np.ndarray | None) -> None:
+        """Put back the fraction gradients of the particles, re-ordered or thinned as they were
+        (None: there were none)."""
+        if grad is not None:
+            self.particle_galpha = np.ascontiguousarray(grad)
+            self._grad_ready = True
 
     def _ensure_neighbours(self) -> None:
         if self.params.pressure == "dfsph":
@@ -557,36 +566,44 @@ class SphSolver:
         else:
             self.particle_a_mix /= dt
             self.particle_v_mix[:] = self.particle_v
+        muscl = d.slip_scheme == "muscl"
+        if d.tau_pressure > 0 or muscl:
+            self._fraction_gradients()
         if d.tau_pressure > 0:  # the pressure term as drift velocities (slip is a pair term)
-            self._drift(0.0, self.particle_drift)
+            self._drift(0.0, self.particle_drift, reuse_grad=True)
         else:
             self.particle_drift[:] = 0.0
-        args = (self.kind, self.h, self.vk, dt, d.diffusion, d.tau, self.ig, d.hindrance,
+        args = (self.kind, self.h, self.vk, dt, d.diffusion, d.tau, self.ig, d.hindrance, muscl,
                 self.phase_density, self.gravity, self.particle_x, self.particle_alpha,
-                self.particle_drift, self.particle_a_mix, self.offsets, self.nbr)  # fmt: skip
+                self.particle_galpha, self.particle_drift, self.particle_a_mix, self.offsets,
+                self.nbr)  # fmt: skip
         K.fraction_outflow(*args, self.particle_flux, self.particle_sum, self.particle_limit)
         K.fraction_update(*args, self.particle_limit, self.particle_flux, self.particle_sum,
                           self.particle_alpha_new)  # fmt: skip
         self.particle_alpha, self.particle_alpha_new = self.particle_alpha_new, self.particle_alpha
 
+    def _fraction_gradients(self) -> None:
+        """``kernels.fraction_gradients`` into ``particle_galpha`` (current neighbour lists)."""
+        self._neighbour_lists()
+        K.fraction_gradients(self.kind, self.h, self.vk, self.particle_x, self.particle_alpha,
+                             self.particle_n, self.offsets, self.nbr,
+                             self.particle_galpha)  # fmt: skip
+        self._grad_ready = True
+
     def _drift(self, tau: float, out: np.ndarray, reuse_grad: bool = False) -> None:
         """Drift velocities (``kernels.drift_velocities``) with slip coefficient ``tau`` into
-        ``out`` (n, K, 3) m/s; needs the neighbour lists of the current step.
+        ``out`` (n, K, 3) m/s.
 
-        With ``reuse_grad``, the fraction gradients of the last call are taken when the
-        particles have not moved in memory since (the pressure term is ``tau_pressure p grad
-        alpha``, a small correction to the slip: a gradient one fraction step old is as good).
+        With ``reuse_grad``, the pressure term takes the fraction gradients of the last fraction
+        step where they are kept (``tau_pressure p grad alpha`` is a small correction to the
+        slip: a gradient one fraction step old is as good); else they are made afresh.
         """
         d = self.params.drift
-        ready = reuse_grad and self._grad_ready
-        if not ready:
-            self._neighbour_lists()
-        K.drift_velocities(self.kind, self.h, self.vk, tau, d.tau_pressure, d.max_speed,
-                           self.gravity, self.phase_density, self.particle_x, self.particle_alpha,
-                           self.particle_rest_density, self.particle_n, self.particle_p,
-                           self.particle_a_mix, self.offsets, self.nbr, ready,
-                           self.particle_grad, out)  # fmt: skip
-        self._grad_ready = True
+        if d.tau_pressure > 0 and not (reuse_grad and self._grad_ready):
+            self._fraction_gradients()
+        K.drift_velocities(tau, d.tau_pressure, d.max_speed, self.gravity, self.phase_density,
+                           self.particle_alpha, self.particle_rest_density, self.particle_p,
+                           self.particle_a_mix, self.particle_galpha, out)  # fmt: skip
 
     def _react(self, dt: float) -> None:
         p = self.params
@@ -610,7 +627,9 @@ class SphSolver:
         for name in ("particle_x", "particle_v", "particle_a", "particle_alpha", "particle_id",
                      "particle_drift", "particle_v_mix"):  # fmt: skip
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[mask]))
+        grad = self.particle_galpha[mask] if self._grad_ready else None
         self._alloc_scratch()
+        self._keep_gradients(grad)
         self._update_rest_density()
         self._lists_valid = False
 
@@ -756,6 +775,8 @@ class SphSolver:
             st["particle_kappa_ws"] = self.particle_kappa_ws
             st["particle_kappa_ws_v"] = self.particle_kappa_ws_v
             st["dfsph_rebuilds"] = np.array(self._rebuilds, dtype=np.int64)
+        if self._grad_ready:  # the frames' gas velocities read them (``frame``)
+            st["particle_galpha"] = self.particle_galpha
         return st
 
     def _state(self) -> dict:
@@ -794,5 +815,7 @@ class SphSolver:
             self.particle_kappa_ws = np.array(st["particle_kappa_ws"], dtype=np.float64)
             self.particle_kappa_ws_v = np.array(st["particle_kappa_ws_v"], dtype=np.float64)
             self._rebuilds = int(st["dfsph_rebuilds"])
+        if "particle_galpha" in st:
+            self._keep_gradients(np.array(st["particle_galpha"], dtype=np.float64))
         self._update_rest_density()
         self._lists_valid = False
