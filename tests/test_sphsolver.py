@@ -603,7 +603,7 @@ def test_muscl_slip_carries_a_gas_layer_up_with_less_numerical_spread():
     w = tau * (1000.0 - 1.2) * 9.81
     for scheme in rise:
         assert 0.7 * w * t < rise[scheme] < 1.1 * w * t
-    assert 0 < spread["muscl"] < 0.8 * spread["upwind"]
+    assert 0 < spread["muscl"] < 0.65 * spread["upwind"]  # 0.53 measured
 
 
 @pytest.mark.parametrize("hindrance", [0.0, 2.0, 4.0])
