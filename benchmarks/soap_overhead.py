@@ -25,8 +25,15 @@ other jobs the totals swing with its load (numba's parallel kernels wait for des
 threads; the bubble model's many small kernels suffer most), so ratios of the medians and 10th percentiles of the
 per-step times are printed too, with the load average (they miss the primary's occasional
 neighbour-list rebuilds, so the totals are the measure on a quiet machine); ``--threads 1``
-avoids the waits. The last line is
-``overhead_percent=<(bubble model + coupling frames) / primary * 100>`` over the timed steps.
+avoids the waits.
+
+The same run is then made again with the bubble model at the paper's rate, the scene's
+``[bubbles] substeps`` (8) steps a frame (``simulate_sph(on_step_interval=...)``, as
+``vfbubbles simulate --coupled --coupled-steps 8``): the weakly compressible solver takes about
+250 steps a frame at preview size, so one bubble step per primary step is some 30 times the
+paper's coupling. Printed as ``overhead_percent_8_steps_a_frame=``. The last line is the
+every-step figure, ``overhead_percent=<(bubble model + coupling frames) / primary * 100>`` over
+the timed steps (primary: every solver step ending after ``--start``).
 """
 
 from __future__ import annotations
@@ -57,6 +64,9 @@ class Timers:
         self.last_step_s = 0.0
         self.last_frame_s = 0.0
         self.n_steps = 0
+        self.since: float | None = None  # count primary time of the steps that end after this
+        self.primary_s = 0.0
+        self.primary_steps = 0
         timers = self
 
         def step(solver, *args, **kwargs):
@@ -66,6 +76,9 @@ class Timers:
             finally:
                 timers.last_step_s = time.perf_counter() - t0
                 timers.n_steps += 1
+                if timers.since is not None and solver.time >= timers.since - 1e-12:
+                    timers.primary_s += timers.last_step_s
+                    timers.primary_steps += 1
 
         def frame(solver, *args, **kwargs):
             t0 = time.perf_counter()
@@ -104,21 +117,28 @@ class Coupler:
         self.n_particles.append(frame.n_particles)
 
 
-def run(scene: Scene, n_frames: int, start: float, cache: Path) -> tuple[Coupler, float, dict]:
-    """``simulate_sph`` of the scene with the coupled bubble model from ``start`` s on."""
+def run(scene: Scene, n_frames: int, start: float, cache: Path,
+        steps_per_frame: int | None = None) -> tuple[Coupler, float, dict]:  # fmt: skip
+    """``simulate_sph`` of the scene with the coupled bubble model from ``start`` s on, at
+    every primary step or ``steps_per_frame`` times a frame."""
     from vfbubbles import sphsolver
     from vfbubbles.sphsolver.simulate import phases_of
 
     params = scene.solver_params
     timers = Timers()
+    timers.since = start
+    interval = 1.0 / (scene.fps * steps_per_frame) if steps_per_frame else 0.0
     try:
         coupler = Coupler(phases_of(params), scene.bubble_params, timers, start)
         t0 = time.perf_counter()
-        summary = sphsolver.simulate_sph(params, cache, n_frames, scene.fps, on_step=coupler)
+        summary = sphsolver.simulate_sph(params, cache, n_frames, scene.fps, on_step=coupler,
+                                         on_step_interval=interval)  # fmt: skip
         wall = time.perf_counter() - t0
     finally:
         timers.restore()
     summary["primary_steps_all"] = timers.n_steps
+    summary["primary_s"] = timers.primary_s
+    summary["primary_steps"] = timers.primary_steps
     return coupler, wall, summary
 
 
@@ -175,10 +195,13 @@ def main() -> None:
             finally:
                 lagrangian.LIST_MIN_BUBBLES = min_bubbles
         coupler, wall, summary = run(scene, n_frames, args.start, Path(tmp) / "flow.zarr")
+        rate = scene.bubble_params.substeps
+        paper, _, paper_summary = run(scene, n_frames, args.start, Path(tmp) / "flow8.zarr",
+                                      steps_per_frame=rate)  # fmt: skip
     steps = len(coupler.model_s)
     if not steps:
         raise SystemExit("no primary step after --start")
-    primary, model, frames = sum(coupler.primary_s), sum(coupler.model_s), sum(coupler.frame_s)
+    primary, model, frames = summary["primary_s"], sum(coupler.model_s), sum(coupler.frame_s)
     last = coupler.stats[-1]
     n = coupler.n_particles
     print(f"scene={args.scene.name} solver_params_digest={scene.solver_params.digest()[:12]} "
@@ -205,6 +228,15 @@ def main() -> None:
     print(f"wall_s={wall:.3f} timed: primary_s={primary:.3f} bubble_model_s={model:.3f} "
           f"coupling_frames_s={frames:.3f}")  # fmt: skip
     print(f"bubble_model_only_percent={model / primary * 100:.2f}")
+    p_model, p_frames = sum(paper.model_s), sum(paper.frame_s)
+    p_primary = paper_summary["primary_s"]
+    last8 = paper.stats[-1]
+    print(f"at the paper's rate, {rate} bubble steps a frame (the scene's [bubbles] substeps): "
+          f"bubble_steps={len(paper.model_s)} primary_steps={paper_summary['primary_steps']} "
+          f"primary_s={p_primary:.3f} bubble_model_s={p_model:.3f} "
+          f"coupling_frames_s={p_frames:.3f} n_small_last={last8['n_small']} "
+          f"n_medium_last={last8['n_medium']}")  # fmt: skip
+    print(f"overhead_percent_{rate}_steps_a_frame={(p_model + p_frames) / p_primary * 100:.2f}")
     print(f"overhead_percent={(model + frames) / primary * 100:.2f}")
 
 

@@ -44,6 +44,18 @@ def test_coupled_soap_writes_every_output(tmp_path):
     assert s.seconds["bubbles (in the loop)"] > 0
 
 
+def test_coupled_steps_per_frame(tmp_path):
+    # the paper's coupling: a fixed number of bubble steps a frame, not one per solver step
+    out = tmp_path / "run"
+    s = run_scene(tiny_soap(tmp_path), out, frames=2, pictures=False, coupled=True,
+                  coupled_steps=8)  # fmt: skip
+    assert [int(r["frame"]) for r in StatsCsv.read(out / "stats.csv")] == [0, 1]
+    assert json.loads((out / "run.json").read_text())["coupled_steps_per_frame"] == 8
+    assert s.primary["steps"] > 8  # many solver steps, 8 bubble steps
+    with pytest.raises(ValueError, match="steps per frame"):
+        run_scene(tiny_soap(tmp_path), tmp_path / "z", frames=2, coupled=True, coupled_steps=0)
+
+
 def test_coupled_needs_sph_and_no_resume(tmp_path):
     with pytest.raises(ValueError, match="coupled mode needs an SPH scene"):
         run_scene(load_scene("pipe"), tmp_path / "p", frames=2, coupled=True)

@@ -391,6 +391,23 @@ def test_simulate_writes_frames_resumes_identically_and_calls_on_step(tmp_path):
         np.testing.assert_array_equal(getattr(f3, name), getattr(g3, name))
 
 
+def test_on_step_interval_calls_on_a_grid_and_at_every_frame(tmp_path):
+    # 4 calls a frame, the last on the frame's time; the primary is the same as without calls
+    p = small_injection()
+    seen = []
+    simulate_sph(p, tmp_path / "a", n_frames=3, fps=50.0, on_step=seen.append,
+                 on_step_interval=1.0 / 200.0)  # fmt: skip
+    times = np.array([f.time for f in seen])
+    assert len(times) == 8 and np.all(np.diff(times) > 0)
+    np.testing.assert_allclose(times[[3, 7]], [1 / 50, 2 / 50], atol=1e-12)
+    # each call is the first step past its multiple of the interval
+    grid = np.arange(1, 9) / 200.0
+    assert np.all(times >= grid - 1e-12) and np.all(times < grid + p.max_dt)
+    simulate_sph(p, tmp_path / "b", n_frames=3, fps=50.0)
+    fa, fb = FrameCache.open(tmp_path / "a").frame(2), FrameCache.open(tmp_path / "b").frame(2)
+    np.testing.assert_array_equal(fa.particle_x, fb.particle_x)
+
+
 # -- DFSPH pressure solver ------------------------------------------------------------------------
 
 

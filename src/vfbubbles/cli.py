@@ -219,6 +219,9 @@ def _scene_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true", help="continue an interrupted run into OUT")
     p.add_argument("--coupled", action="store_true",
                    help="SPH scenes: run the bubble model inside the primary loop, at every solver step")  # fmt: skip
+    p.add_argument("--coupled-steps", type=int, metavar="N",
+                   help="with --coupled: N bubble steps a frame (the paper: 8) instead of one per "
+                        "solver step")  # fmt: skip
 
 
 def _overrides(args) -> dict:
@@ -438,7 +441,8 @@ def cmd_simulate(args) -> int:
     scene = _with_overrides(load_scene(args.scene, args.quality), args)
     s = run_scene(scene, args.out, frames=args.frames, bubbles=not args.no_bubbles,
                   pictures=not args.no_pictures, resume=args.resume,
-                  progress=_stage_bars(args.quiet), coupled=args.coupled)  # fmt: skip
+                  progress=_stage_bars(args.quiet), coupled=args.coupled,
+                  coupled_steps=args.coupled_steps)  # fmt: skip
     if not args.quiet:
         print("\n".join(_scene_summary(s, t0)))
     return 0

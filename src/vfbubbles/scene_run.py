@@ -89,9 +89,12 @@ def simulate_primary(
 
 def simulate_coupled(
     scene: Scene, out: Path, flow: Path, frames: int | None = None,
-    progress: Progress | None = None,
+    progress: Progress | None = None, steps_per_frame: int | None = None,
 ) -> tuple[dict, list[dict], float]:  # fmt: skip
-    """The SPH scene with the Lagrangian bubble model inside the loop, at every primary step.
+    """The SPH scene with the Lagrangian bubble model inside the loop, at every primary step
+    (or ``steps_per_frame`` times a frame: after the first primary step past each
+    ``1 / (fps steps_per_frame)`` s, the paper's 8 a frame being far fewer than the weakly
+    compressible solver's steps).
 
     Writes the flow cache ``flow`` and, at every stored frame, ``OUT/bubbles/`` and a
     ``stats.csv`` row, as the offline run does (``run.json`` says ``"coupled": true``).
@@ -106,6 +109,9 @@ def simulate_coupled(
 
     if scene.solver is not SolverKind.SPH:
         raise ValueError(f"{scene.name}: coupled mode needs an SPH scene, not {scene.solver}")
+    if steps_per_frame is not None and steps_per_frame < 1:
+        raise ValueError(f"coupled steps per frame = {steps_per_frame}: expected >= 1")
+    interval = 1.0 / (scene.fps * steps_per_frame) if steps_per_frame else 0.0
     mod = scene.solver_module()
     n = scene.frames if frames is None else frames
     from .sphsolver.simulate import phases_of
@@ -129,11 +135,12 @@ def simulate_coupled(
             keep(result, round(f))
 
     run = {"vfbubbles": __version__, "model": "lagrangian", "coupled": True,
+           "coupled_steps_per_frame": steps_per_frame,
            "source": str(flow.resolve()), "params": scene.bubble_params.to_dict(),
            "scene": scene.name, "quality": str(scene.quality)}  # fmt: skip
     atomic_write_bytes(out / "run.json", (json.dumps(run, indent=2) + "\n").encode())
     primary = mod.simulate_sph(scene.solver_params, flow, n, scene.fps, progress=progress,
-                               on_step=on_step)  # fmt: skip
+                               on_step=on_step, on_step_interval=interval)  # fmt: skip
     return primary, stats.rows, model.seconds
 
 
@@ -159,6 +166,7 @@ def run_scene(
     resume: bool = False,
     progress: Callable[[str], Progress | None] | None = None,
     coupled: bool = False,
+    coupled_steps: int | None = None,
 ) -> SceneRunSummary:
     """Run a scene end to end.
 
@@ -173,6 +181,8 @@ def run_scene(
             ``(done, total)`` callback or None.
         coupled: SPH scenes: run the bubble model inside the primary loop, one secondary step
             per primary step (:func:`simulate_coupled`), instead of afterwards on the frames.
+        coupled_steps: With ``coupled``: secondary steps per frame instead of one per primary
+            step (the paper: 8).
 
     Returns:
         A ``SceneRunSummary``.
@@ -190,7 +200,7 @@ def run_scene(
                              "no --resume or --no-bubbles with it")  # fmt: skip
         summary.primary, summary.stats, bubble_s = _stage(
             "simulate", progress, summary.seconds,
-            lambda bar: simulate_coupled(scene, out, flow, frames, bar))  # fmt: skip
+            lambda bar: simulate_coupled(scene, out, flow, frames, bar, coupled_steps))  # fmt: skip
         summary.seconds["bubbles (in the loop)"] = bubble_s
         summary.seconds["simulate"] -= bubble_s
         summary.written["flow"] = flow

@@ -64,6 +64,7 @@ def simulate_sph(
     progress: Callable[[int, int], None] | None = None,
     resume: bool = False,
     on_step: Callable[[ParticleFrame], None] | None = None,
+    on_step_interval: float = 0.0,
 ) -> dict:
     """Simulate and write frames ``0 .. n_frames - 1`` (frame i at ``t = i / fps``) to ``out``.
 
@@ -80,6 +81,8 @@ def simulate_sph(
         progress: Optional ``progress(frames_done, n_frames)``.
         resume: Continue an interrupted run.
         on_step: Optional ``on_step(frame)`` after every solver step (coupled mode).
+        on_step_interval: Call ``on_step`` only after the first step past each multiple of this
+            many seconds and at every stored frame (``SphSolver.advance``); 0: every step, s.
 
     Returns:
         Summary: ``frames``, ``steps``, ``sim_time_s``, ``wall_s``, ``n_particles``,
@@ -120,7 +123,7 @@ def simulate_sph(
             progress(start, n_frames)
         for i in range(start, n_frames):
             solver.invalidate_neighbours()  # frame boundaries rebuild lists, as a resumed run
-            solver.advance(i / fps, on_step=on_step)
+            solver.advance(i / fps, on_step=on_step, interval=on_step_interval)
             writer.write(i, solver.frame())
             _save_checkpoint(ckpt, solver, i, digest)
             if progress is not None:

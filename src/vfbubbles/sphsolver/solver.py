@@ -692,22 +692,32 @@ class SphSolver:
             self._update_rest_density()
             self._lists_valid = False
 
-    def advance(self, t_end: float, on_step=None) -> int:
+    def advance(self, t_end: float, on_step=None, interval: float = 0.0) -> int:
         """Step until ``time >= t_end`` (the last step is shortened to land on it).
 
         Args:
             t_end: Target time, s.
-            on_step: Optional ``on_step(frame: ParticleFrame)`` called after every step.
+            on_step: Optional ``on_step(frame: ParticleFrame)`` called after steps.
+            interval: With ``on_step``: 0 calls it after every step; else after the first step
+                past each multiple of ``interval`` s and after the step that lands on
+                ``t_end`` (for ``t_end`` a multiple of ``interval``, exactly
+                ``(t_end - time) / interval`` calls), s.
 
         Returns:
             Number of steps taken.
         """
         taken = 0
+        due = (math.floor(self.time / interval + 1e-9) + 1) * interval if interval > 0 else 0.0
         while self.time < t_end - 1e-12:
             self.step(dt_cap=t_end - self.time)
             taken += 1
-            if on_step is not None:
-                on_step(self.frame())
+            if on_step is None:
+                continue
+            if interval > 0:
+                if self.time < due - 1e-12 and self.time < t_end - 1e-12:
+                    continue
+                due = (math.floor(self.time / interval + 1e-9) + 1) * interval
+            on_step(self.frame())
         return taken
 
     def invalidate_neighbours(self) -> None:
