@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import os
@@ -33,7 +32,14 @@ from .eulerian import (
 )
 from .frames import FrameError
 from .readers import open_source
-from .writers import StatsCsv, atomic_write_bytes, frame_name, write_bubbles_ply
+from .writers import (
+    StatsCsv,
+    atomic_write_bytes,
+    atomic_write_npz,
+    frame_name,
+    read_npz,
+    write_bubbles_ply,
+)
 
 log = logging.getLogger("vfbubbles")
 
@@ -319,16 +325,13 @@ def _remove_stale(out: Path, picked: list[int]) -> None:
 def _save_checkpoint(path: Path, run: dict, runner, index: int, rows) -> None:
     arrays, state = runner.state()
     meta = {"run": run, "frame": index, "state": state, "rows": rows}
-    buf = io.BytesIO()
-    np.savez(buf, meta=np.array(json.dumps(meta)), **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_npz(path, {"meta": np.array(json.dumps(meta)), **arrays})
 
 
 def _load_checkpoint(path: Path, run: dict, runner) -> tuple[int, list[dict]]:
     try:
-        with np.load(path) as z:
-            meta = json.loads(str(z["meta"]))
-            arrays = {name: z[name] for name in z.files if name != "meta"}
+        arrays = read_npz(path)
+        meta = json.loads(str(arrays.pop("meta")))
         same = meta["run"] == json.loads(json.dumps(run))
         frame, state, rows = int(meta["frame"]), meta["state"], meta["rows"]
     except (OSError, ValueError, KeyError, TypeError) as e:

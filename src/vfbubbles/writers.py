@@ -58,6 +58,22 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
+def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez`` of ``arrays`` written atomically (:func:`atomic_write_bytes`): a killed run
+    leaves the old file or the new one, never a partial one (no fsync: it guards against power
+    loss only, and costs more than a frame's steps)."""
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Every array of an ``.npz`` file, read into memory (``OSError``/``ValueError`` when it is
+    missing or unreadable)."""
+    with np.load(path) as z:
+        return {name: z[name] for name in z.files}
+
+
 def sphere_radius(volume: np.ndarray) -> np.ndarray:
     """Radius of a sphere of the given volume, ``(3 V / (4 pi))^(1/3)``."""
     return np.cbrt(3.0 * np.asarray(volume) / (4.0 * np.pi))

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cache import CacheWriter, is_cache
+from ..writers import atomic_write_npz, read_npz
 from .params import GridSolverParams
 from .solver import GridSolver
 
@@ -50,18 +51,12 @@ def _identity(params: GridSolverParams, fps: float, steps_per_frame: int) -> str
 
 
 def _save_checkpoint(path: Path, solver: GridSolver, index: int, ident: str, summary) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     arrays = solver.state()
     arrays["frame_index"] = np.array(index)
     arrays["identity"] = np.array(ident)
     for key in SUMMARY_KEYS:
         arrays[f"summary_{key}"] = np.asarray(summary[key], dtype=np.float64)
-    with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
-    # The rename is atomic: a killed run leaves the old or the new checkpoint, never a partial
-    # one (no fsync: it guards against power loss only, and costs more than a frame's steps).
-    os.replace(tmp, path)
+    atomic_write_npz(path, arrays)
 
 
 def simulate_grid(
@@ -126,8 +121,7 @@ def simulate_grid(
                 raise ValueError(
                     f"{out}: cannot resume: no solver checkpoint {ckpt} (run without resume)"
                 )
-            with np.load(ckpt) as z:
-                state = {name: z[name] for name in z.files}
+            state = read_npz(ckpt)
             if str(state["identity"]) != ident:
                 raise ValueError(
                     f"{out}: cannot resume: checkpoint {ckpt} was written with other parameters, "

@@ -12,6 +12,7 @@ import numpy as np
 from ..cache import CacheWriter
 from ..frames import ParticleFrame, UniformGrid
 from ..phases import Phases
+from ..writers import atomic_write_npz, read_npz
 from .params import SphParams
 from .solver import SphSolver
 
@@ -38,17 +39,13 @@ def domain_grid(params: SphParams) -> UniformGrid:
 
 
 def _save_checkpoint(path: Path, solver: SphSolver, index: int, digest: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        np.savez(f, **solver.state(), frame_index=np.array(index), digest=np.array(digest))
-    os.replace(tmp, path)
+    atomic_write_npz(path, {**solver.state(), "frame_index": np.array(index),
+                            "digest": np.array(digest)})  # fmt: skip
 
 
 def _load_checkpoint(path: Path, digest: str) -> dict | None:
     try:
-        with np.load(path) as z:
-            st = {k: z[k] for k in z.files}
+        st = read_npz(path)
     except (OSError, ValueError):
         return None
     if str(st.get("digest")) != digest:
