@@ -226,10 +226,15 @@ def test_solver_keeps_fraction_gradients_with_their_particles():
     solver.advance(0.01)
     solver.frame()
     assert solver._grad_ready
-    grad = solver.particle_galpha.copy()
+    grad, acc = solver.particle_galpha.copy(), solver.particle_a_mix.copy()
+    assert np.abs(acc).max() > 0
     order = np.arange(solver.n_particles)[::-1]
     solver._permute(order)
     np.testing.assert_array_equal(solver.particle_galpha, grad[order])
+    np.testing.assert_array_equal(solver.particle_a_mix, acc[order])
+    keep = np.arange(solver.n_particles) % 3 > 0
+    solver._keep(keep)
+    np.testing.assert_array_equal(solver.particle_galpha, grad[order][keep])
 
 
 # -- sources, escape, conservation ---------------------------------------------------------------

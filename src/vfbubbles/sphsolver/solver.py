@@ -261,19 +261,27 @@ class SphSolver:
         warm = None
         if self.params.pressure == "dfsph":
             warm = (self.particle_kappa_ws[order], self.particle_kappa_ws_v[order])
-        grad = self.particle_galpha[order] if self._grad_ready else None
+        kept = self._fraction_step_fields(lambda a: a[order])
         self._alloc_scratch()
         if warm is not None:
             self.particle_kappa_ws, self.particle_kappa_ws_v = warm
-        self._keep_gradients(grad)
+        self._restore_fraction_step_fields(kept)
         self._update_rest_density()
 
-    def _keep_gradients(self, grad: np.ndarray | None) -> None:
-        """Put back the fraction gradients of the particles, re-ordered or thinned as they were
-        (None: there were none)."""
-        if grad is not None:
-            self.particle_galpha = np.ascontiguousarray(grad)
-            self._grad_ready = True
+    def _fraction_step_fields(self, remap) -> dict:
+        """What the last fraction step left that a frame's gas velocity reads (the filtered
+        slip acceleration and, where made, the fraction gradients), ``remap``-ped as the
+        particles are being re-ordered, thinned or extended."""
+        kept = {"particle_a_mix": remap(self.particle_a_mix)}
+        if self._grad_ready:
+            kept["particle_galpha"] = remap(self.particle_galpha)
+        return kept
+
+    def _restore_fraction_step_fields(self, kept: dict) -> None:
+        """Put back :meth:`_fraction_step_fields` after ``_alloc_scratch``."""
+        for name, value in kept.items():
+            setattr(self, name, np.ascontiguousarray(value))
+        self._grad_ready = "particle_galpha" in kept
 
     def _ensure_neighbours(self) -> None:
         if self.params.pressure == "dfsph":
@@ -627,9 +635,9 @@ class SphSolver:
         for name in ("particle_x", "particle_v", "particle_a", "particle_alpha", "particle_id",
                      "particle_drift", "particle_v_mix"):  # fmt: skip
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[mask]))
-        grad = self.particle_galpha[mask] if self._grad_ready else None
+        kept = self._fraction_step_fields(lambda a: a[mask])
         self._alloc_scratch()
-        self._keep_gradients(grad)
+        self._restore_fraction_step_fields(kept)
         self._update_rest_density()
         self._lists_valid = False
 
@@ -688,7 +696,13 @@ class SphSolver:
             self.particle_id = np.concatenate([self.particle_id, ids])
             self.particle_drift = np.concatenate([self.particle_drift, np.zeros((m, nk, 3))])
             self.particle_v_mix = np.concatenate([self.particle_v_mix, np.asarray(new_v)])
+            # new particles: no slip acceleration or fraction gradients until the next fraction
+            # step
+            kept = self._fraction_step_fields(
+                lambda a: np.concatenate([a, np.zeros((m, *a.shape[1:]))])
+            )
             self._alloc_scratch()
+            self._restore_fraction_step_fields(kept)
             self._update_rest_density()
             self._lists_valid = False
 
@@ -730,7 +744,10 @@ class SphSolver:
         """The current state as a ``ParticleFrame`` (fluid particles only, in id order)."""
         order = self._id_order()
         v = self.particle_v[order]  # the gathers below are new arrays: the frame owns them
-        if self._lists_valid and self.n_particles and self._mixed():
+        # the drift is pointwise but for the pressure term's gradients, which need the
+        # neighbour lists unless the last fraction step's are kept
+        needs_lists = self.params.drift.tau_pressure > 0 and not self._grad_ready
+        if (self._lists_valid or not needs_lists) and self.n_particles and self._mixed():
             drift = self._frame_drift()
             # slip and pressure terms, for output; the gradients of the last fraction step
             self._drift(self.params.drift.tau, drift, reuse_grad=True)
@@ -826,6 +843,7 @@ class SphSolver:
             self.particle_kappa_ws_v = np.array(st["particle_kappa_ws_v"], dtype=np.float64)
             self._rebuilds = int(st["dfsph_rebuilds"])
         if "particle_galpha" in st:
-            self._keep_gradients(np.array(st["particle_galpha"], dtype=np.float64))
+            self.particle_galpha = np.array(st["particle_galpha"], dtype=np.float64)
+            self._grad_ready = True
         self._update_rest_density()
         self._lists_valid = False
