@@ -188,6 +188,17 @@ def test_drift_velocities_point_gas_up_and_balance_volume():
     )
 
 
+def test_phases_present_counts_every_phase_with_some_fraction():
+    a = np.zeros((10, 3))
+    a[:, 0] = 1.0
+    assert K.phases_present(a) == 1
+    a[7, 2] = 0.5
+    assert K.phases_present(a) == 2
+    a[9, 1] = 1e-300
+    assert K.phases_present(a) == 3 == int((a.max(axis=0) > 0).sum())
+    assert K.phases_present(np.zeros((0, 2))) == 0
+
+
 def test_fraction_gradients_and_pressure_drift_against_numpy():
     rng = np.random.default_rng(3)
     n, h = 60, 0.02

@@ -272,6 +272,23 @@ def max_displacement2(particle_x, particle_x_ref):
 
 
 @njit(cache=True)
+def phases_present(particle_alpha):
+    """How many phases have a fraction above 0 in some particle (a loop that stops once every
+    phase is seen, where NumPy's ``alpha.max(axis=0)`` walks the (n, K) rows slowly)."""
+    n, nk = particle_alpha.shape
+    seen = np.zeros(nk, dtype=np.bool_)
+    count = 0
+    for i in range(n):
+        for k in range(nk):
+            if not seen[k] and particle_alpha[i, k] > 0.0:
+                seen[k] = True
+                count += 1
+        if count == nk:
+            break
+    return count
+
+
+@njit(cache=True)
 def mixture_rest_density(particle_alpha, phase_density, particle_rest_density):
     """``rho0_i = sum_k alpha_ki rho_k`` (Ren et al. 2014, Eq. 3), kg/m^3."""
     n, nk = particle_alpha.shape

@@ -383,8 +383,7 @@ class SphSolver:
         """Whether more than one phase is present (else the mixture terms vanish)."""
         if self.n_particles == 0:
             return False
-        present = self.particle_alpha.max(axis=0) > 0
-        return int(present.sum()) > 1
+        return K.phases_present(self.particle_alpha) > 1
 
     def _time_step(self, sound: bool = True) -> float:
         """The adaptive step (module docstring): the CFL limit on the flow speed plus, with
