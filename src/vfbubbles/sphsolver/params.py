@@ -187,8 +187,10 @@ class DriftParams:
             from its SPH gradient, with the monotonized-central limiter against the pair's
             difference: second order where the fractions are smooth, never beyond the two
             particles' values). On ``soap`` (preview, 1.16 s) MUSCL leaves a quarter as many
-            particles holding dispersed gas (``alpha_g`` 8e-4 to 0.1) as upwind, with as many
-            gas-rich ones (0.1 to 0.99).
+            particles holding dispersed gas (``alpha_g`` 8e-4 to 0.1) as upwind, but the gas
+            stays in the gas-rich particles, which rise by their own buoyancy far slower than
+            the slip would carry it (2-3 cm/s), so half of it piles up on the floor; the scene
+            keeps upwind.
     """
 
     tau: float = field(default=2e-5, metadata=_check(_nonneg))
