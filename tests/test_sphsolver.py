@@ -407,6 +407,27 @@ def test_simulate_writes_frames_resumes_identically_and_calls_on_step(tmp_path):
         np.testing.assert_array_equal(getattr(f3, name), getattr(g3, name))
 
 
+def test_resume_refuses_a_checkpoint_that_does_not_fit(tmp_path):
+    p = small_injection()
+    out = tmp_path / "c"
+    simulate_sph(p, out, n_frames=2, fps=50.0)
+    attrs = FrameCache.open(out).attrs
+    other = dataclasses.replace(p, viscosity=p.viscosity * 2)
+    with pytest.raises(ValueError, match="other solver parameters"):
+        simulate_sph(other, out, n_frames=3, fps=50.0, resume=True)
+    assert FrameCache.open(out).attrs == attrs  # the cache is left as it was
+    ckpt = tmp_path / ".state" / "c.sphsolver.npz"
+    ckpt.write_bytes(b"not an npz")
+    with pytest.raises(ValueError, match="unreadable solver checkpoint"):
+        simulate_sph(p, out, n_frames=3, fps=50.0, resume=True)
+    ckpt.unlink()
+    with pytest.raises(ValueError, match="no solver checkpoint"):
+        simulate_sph(p, out, n_frames=3, fps=50.0, resume=True)
+    # resume of a run that never started is a fresh run
+    fresh = simulate_sph(p, tmp_path / "new", n_frames=2, fps=50.0, resume=True)
+    assert fresh["frames"] == 2 and list(FrameCache.open(tmp_path / "new").indices) == [0, 1]
+
+
 def test_on_step_interval_calls_on_a_grid_and_at_every_frame(tmp_path):
     # 4 calls a frame, the last on the frame's time; the primary is the same as without calls
     p = small_injection()

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cache import CacheWriter
+from ..cache import CacheWriter, FrameCache, is_cache
 from ..frames import ParticleFrame, UniformGrid
 from ..phases import Phases
 from ..writers import atomic_write_npz, read_npz
@@ -43,13 +43,30 @@ def _save_checkpoint(path: Path, solver: SphSolver, index: int, digest: str) -> 
                             "digest": np.array(digest)})  # fmt: skip
 
 
-def _load_checkpoint(path: Path, digest: str) -> dict | None:
+def _resume_state(out: Path, path: Path, digest: str, done: np.ndarray) -> dict:
+    """The checkpoint to continue the cache at ``out`` (holding frames ``done``) from; a clear
+    ``ValueError`` where there is none that fits."""
+    if not path.is_file():
+        raise ValueError(f"{out}: cannot resume: no solver checkpoint {path} (run without resume)")
     try:
         st = read_npz(path)
-    except (OSError, ValueError):
-        return None
+    except (OSError, ValueError) as e:
+        raise ValueError(
+            f"{out}: cannot resume: unreadable solver checkpoint {path} ({e}); run without resume"
+        ) from None
     if str(st.get("digest")) != digest:
-        return None
+        raise ValueError(
+            f"{out}: cannot resume: checkpoint {path} was written with other solver parameters "
+            "(run without resume)"
+        )
+    at = int(st["frame_index"])
+    # a run killed between writing a frame and its checkpoint leaves the checkpoint one frame
+    # behind: continue from the checkpoint (the frame is rewritten identically)
+    if list(done[: at + 1]) != list(range(at + 1)):
+        raise ValueError(
+            f"{out}: cannot resume: checkpoint is at frame {at}, the cache holds frames "
+            f"{list(done)[:3]}..{int(done.max())} (run without resume)"
+        )
     return st
 
 
@@ -102,9 +119,17 @@ def simulate_sph(
     ckpt = checkpoint_path(out)
     solver = SphSolver(params)
     start = 0
-    state = _load_checkpoint(ckpt, digest) if resume else None
-    writer = CacheWriter(out, kind="particles", phases=phases_of(params), grid=domain_grid(params),
-                         attrs=attrs, overwrite=state is None)  # fmt: skip
+    state = None
+    kw = {"kind": "particles", "phases": phases_of(params), "grid": domain_grid(params),
+          "attrs": attrs}  # fmt: skip
+    if resume and is_cache(out):
+        # the checkpoint is checked before the writer opens the cache (and merges its attrs)
+        done = FrameCache.open(out).indices
+        if len(done):
+            state = _resume_state(out, ckpt, digest, np.asarray(done))
+        writer = CacheWriter(out, **kw)
+    else:
+        writer = CacheWriter(out, **kw, overwrite=True)
     t0 = _time.perf_counter()
     steps0 = 0
     try:
