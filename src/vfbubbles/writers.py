@@ -74,6 +74,37 @@ def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
         return {name: z[name] for name in z.files}
 
 
+def resume_checkpoint(
+    out: Path, path: Path, key: str, expected: str, done: np.ndarray, mismatch: str
+) -> dict[str, np.ndarray]:
+    """The solver checkpoint ``path`` to continue the cache at ``out`` (holding the frames
+    ``done``) from, checked: it exists and reads, its ``key`` array is ``expected`` and it stands
+    at a frame the cache holds with every frame before it (a run killed between writing a frame
+    and its checkpoint leaves the checkpoint one frame behind: the frame is rewritten
+    identically). Else a ``ValueError`` that says which, ``mismatch`` naming what a wrong
+    ``key`` means (e.g. ``"other solver parameters"``)."""
+    if not path.is_file():
+        raise ValueError(f"{out}: cannot resume: no solver checkpoint {path} (run without resume)")
+    try:
+        st = read_npz(path)
+    except (OSError, ValueError) as e:
+        raise ValueError(
+            f"{out}: cannot resume: unreadable solver checkpoint {path} ({e}); run without resume"
+        ) from None
+    if str(st.get(key)) != expected:
+        raise ValueError(
+            f"{out}: cannot resume: checkpoint {path} was written with {mismatch} "
+            "(run without resume)"
+        )
+    at = int(st["frame_index"])
+    if list(done[: at + 1]) != list(range(at + 1)):
+        raise ValueError(
+            f"{out}: cannot resume: checkpoint is at frame {at}, the cache holds frames "
+            f"{list(done)[:3]}..{int(done.max())} (run without resume)"
+        )
+    return st
+
+
 def sphere_radius(volume: np.ndarray) -> np.ndarray:
     """Radius of a sphere of the given volume, ``(3 V / (4 pi))^(1/3)``."""
     return np.cbrt(3.0 * np.asarray(volume) / (4.0 * np.pi))

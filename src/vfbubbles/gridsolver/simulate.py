@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cache import CacheWriter, is_cache
-from ..writers import atomic_write_npz, read_npz
+from ..writers import atomic_write_npz, resume_checkpoint
 from .params import GridSolverParams
 from .solver import GridSolver
 
@@ -116,25 +116,15 @@ def simulate_grid(
         writer = CacheWriter(out, kind="grid", phases=solver.phases, grid=solver.grid, attrs=attrs)
         done = writer.indices
         if len(done):
-            last = int(done.max())
-            if not ckpt.is_file():
-                raise ValueError(
-                    f"{out}: cannot resume: no solver checkpoint {ckpt} (run without resume)"
-                )
-            state = read_npz(ckpt)
-            if str(state["identity"]) != ident:
-                raise ValueError(
-                    f"{out}: cannot resume: checkpoint {ckpt} was written with other parameters, "
-                    "fps or steps per frame (run without resume)"
-                )
+            state = resume_checkpoint(
+                out,
+                ckpt,
+                "identity",
+                ident,
+                np.asarray(done),
+                "other parameters, fps or steps per frame",
+            )
             at = int(state["frame_index"])
-            # A run killed between writing a frame and its checkpoint leaves the checkpoint one
-            # frame behind: continue from the checkpoint (the frame is rewritten identically).
-            if at > last or list(done[: at + 1]) != list(range(at + 1)):
-                raise ValueError(
-                    f"{out}: cannot resume: checkpoint is at frame {at}, the cache holds "
-                    f"frames {list(done)[:3]}..{last} (run without resume)"
-                )
             solver.load_state(state)
             summary = {key: state[f"summary_{key}"].tolist() for key in SUMMARY_KEYS}
             for key in ("steps", "cg_iterations"):

@@ -12,7 +12,7 @@ import numpy as np
 from ..cache import CacheWriter, FrameCache, is_cache
 from ..frames import ParticleFrame, UniformGrid
 from ..phases import Phases
-from ..writers import atomic_write_npz, read_npz
+from ..writers import atomic_write_npz, resume_checkpoint
 from .params import SphParams
 from .solver import SphSolver
 
@@ -41,33 +41,6 @@ def domain_grid(params: SphParams) -> UniformGrid:
 def _save_checkpoint(path: Path, solver: SphSolver, index: int, digest: str) -> None:
     atomic_write_npz(path, {**solver.state(), "frame_index": np.array(index),
                             "digest": np.array(digest)})  # fmt: skip
-
-
-def _resume_state(out: Path, path: Path, digest: str, done: np.ndarray) -> dict:
-    """The checkpoint to continue the cache at ``out`` (holding frames ``done``) from; a clear
-    ``ValueError`` where there is none that fits."""
-    if not path.is_file():
-        raise ValueError(f"{out}: cannot resume: no solver checkpoint {path} (run without resume)")
-    try:
-        st = read_npz(path)
-    except (OSError, ValueError) as e:
-        raise ValueError(
-            f"{out}: cannot resume: unreadable solver checkpoint {path} ({e}); run without resume"
-        ) from None
-    if str(st.get("digest")) != digest:
-        raise ValueError(
-            f"{out}: cannot resume: checkpoint {path} was written with other solver parameters "
-            "(run without resume)"
-        )
-    at = int(st["frame_index"])
-    # a run killed between writing a frame and its checkpoint leaves the checkpoint one frame
-    # behind: continue from the checkpoint (the frame is rewritten identically)
-    if list(done[: at + 1]) != list(range(at + 1)):
-        raise ValueError(
-            f"{out}: cannot resume: checkpoint is at frame {at}, the cache holds frames "
-            f"{list(done)[:3]}..{int(done.max())} (run without resume)"
-        )
-    return st
 
 
 def simulate_sph(
@@ -126,7 +99,9 @@ def simulate_sph(
         # the checkpoint is checked before the writer opens the cache (and merges its attrs)
         done = FrameCache.open(out).indices
         if len(done):
-            state = _resume_state(out, ckpt, digest, np.asarray(done))
+            state = resume_checkpoint(
+                out, ckpt, "digest", digest, np.asarray(done), "other solver parameters"
+            )
         writer = CacheWriter(out, **kw)
     else:
         writer = CacheWriter(out, **kw, overwrite=True)
