@@ -364,6 +364,7 @@ def test_dambreak_matches_splishsplash_particle_count():
         ),
         ({"phases": {"gas": "steam"}}, "phases.gas"),
         ({"escape": {"enabled": 1}}, "escape.enabled"),
+        ({"gas_viscosity": 1.5}, "gas_viscosity"),
         ({"reactions": [{"a": "water", "b": "water"}]}, "reactions[0].b"),
     ],
 )
@@ -603,18 +604,20 @@ def _lattice_pocket(n=5, s=0.01):
     return x, alpha, c
 
 
-def _fraction_step(x, alpha, hindrance, dt, h):
-    """One limited fraction update by slip only (no drift velocities, no diffusion)."""
+def _fraction_step(x, alpha, hindrance, dt, h, hold=None):
+    """One limited fraction update by slip only (no drift velocities, no diffusion), hindered by
+    ``hold`` (default: the particles' own gas fractions)."""
     n = x.shape[0]
+    hold = np.ascontiguousarray(alpha[:, 1]) if hold is None else hold
     v0 = (0.5 * h) ** 3
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)
     rows = [np.flatnonzero(d[i] < h) for i in range(n)]
     off = np.concatenate([[0], np.cumsum([r.size for r in rows])]).astype(np.int64)
     nbr = np.concatenate(rows).astype(np.int64)
     rho = np.array([1000.0, 1.2])
-    args = (0, h, v0, dt, 0.0, 2e-5, 1, hindrance, False, rho, np.array([0.0, 0.0, -9.81]), x,
-            alpha, np.zeros((n, 2, 3)), np.zeros((n, 2, 3)), np.zeros((n, 3)), off,
-            nbr)  # fmt: skip
+    args = (0, h, v0, dt, 0.0, 2e-5, hindrance, False, rho, np.array([0.0, 0.0, -9.81]), x,
+            alpha, np.zeros((n, 2, 3)), np.zeros((n, 2, 3)), np.zeros((n, 3)),
+            hold, off, nbr)  # fmt: skip
     flux, tmp, lim, new = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2))
     K.fraction_outflow(*args, flux, tmp, lim)
     K.fraction_update(*args, lim, flux, tmp, new)
@@ -687,6 +690,44 @@ def test_hindered_slip_keeps_a_gas_pocket_and_conserves_each_phase(hindrance):
     assert moved == pytest.approx(moved_ref, rel=4 * hindrance * 0.01 + 1e-12)
 
 
+def test_kernel_hindrance_lets_an_unresolved_pocket_slip_and_keeps_a_resolved_one():
+    h = 0.02
+    x, alpha, c = _lattice_pocket(n=7, s=0.5 * h)
+    n = x.shape[0]
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    off = np.arange(n + 1, dtype=np.int64) * n
+    nbr = np.tile(np.arange(n, dtype=np.int64), n)
+
+    w = sph.kernel(d, h)
+    v0 = 1.0 / w.sum(1).max()  # number density 1 in the lattice's middle
+    nd = v0 * w.sum(1)
+
+    def smoothed(a):
+        out = np.empty(n)
+        K.smoothed_gas_fraction(0, h, v0, 1, x, a, nd, off, nbr, out)
+        ref = np.minimum(v0 * (w * a[None, :, 1]).sum(1) / nd, 1.0)
+        np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-15)
+        return out
+
+    # one gas particle among water: its smoothed fraction is the self weight, W(0) / sum_j W_ij
+    hold = smoothed(alpha)
+    assert 0.2 < hold[c] < 0.4  # 0.32 (cubic, h = two spacings)
+    own, _ = _fraction_step(x, alpha, 2.0, 1e-4, h)
+    kern, _ = _fraction_step(x, alpha, 2.0, 1e-4, h, hold)
+    np.testing.assert_allclose(kern.sum(0), alpha.sum(0), rtol=1e-13)
+    assert 1.0 - kern[c, 1] > 2.0 * (1.0 - own[c, 1])  # it slips far less hindered (2.7x)
+    # a 3 x 3 x 3 pocket (the kernel's width): its core is gas at the kernel's resolution
+    core = np.all(np.abs(x - x[c]) < 1.1 * 0.5 * h, axis=1)
+    pocket = np.where(core[:, None], [0.0, 1.0], [1.0, 0.0])
+    hold = smoothed(pocket)
+    assert hold[c] > 0.6 and hold[core].min() > 0.3
+    kern, _ = _fraction_step(x, pocket, 2.0, 1e-4, h, hold)
+    own, _ = _fraction_step(x, pocket, 2.0, 1e-4, h)
+    top = core & (x[:, 2] > x[c, 2] + 0.1 * h)
+    # its top layer hands gas to the water above about as slowly as with the own fractions
+    assert (1.0 - kern[top, 1]).sum() < 1.6 * (1.0 - own[top, 1]).sum()  # 1.48x
+
+
 def test_slip_acceleration_filter_is_exact_for_constant_acceleration_and_damps_ringing():
     def run(accel_time, velocity, steps, dt):
         p = tank(n=(3, 3, 3), drift=DriftParams(tau=2e-5, accel_time=accel_time))
@@ -740,3 +781,45 @@ def test_hindered_filtered_injection_conserves_gas_and_escapes():
     np.testing.assert_allclose(a.sum(1), 1.0, atol=1e-12)
     assert np.isfinite(solver.particle_x).all()
     assert np.linalg.norm(solver.particle_v, axis=1).max() < 5
+
+
+# -- viscosity of a mixture ---------------------------------------------------------------------
+
+
+def test_mixture_viscosity_is_the_pairs_harmonic_mean_against_numpy():
+    """``kernels.accelerations``' viscosity with a viscosity per particle (pressure and gravity
+    off) against the brute-force sum ``10 V0 sum_j nu_ij (v_ij . x_ij) / (n_j (r^2 + 0.01 h^2))
+    grad W_ij``, ``nu_ij`` the harmonic mean; a particle of zero viscosity feels none."""
+    rng = np.random.default_rng(5)
+    n, h, v0 = 40, 0.02, 1e-6
+    x = rng.uniform(0.0, 2.0 * h, (n, 3))
+    v = rng.normal(0.0, 0.1, (n, 3))
+    nu = rng.choice([1e-3, 4e-4, 0.0], n)
+    inv_n = rng.uniform(0.8, 1.2, n)
+    kind = sph.kernel_code("cubic")
+    offsets = np.arange(n + 1, dtype=np.int64) * n
+    nbr = np.tile(np.arange(n, dtype=np.int64), n)
+    none = np.zeros(n + 1, dtype=np.int64)
+    a = np.empty((n, 3))
+    rho = np.full(n, 1000.0)
+    K.accelerations(kind, h, v0, nu, np.zeros(3), x, v, np.zeros(n), inv_n, rho, rho,
+                    offsets, nbr, np.zeros((0, 3)), none, np.zeros(0, dtype=np.int64),
+                    np.zeros(0), a)  # fmt: skip
+    xij = x[:, None] - x[None]
+    vij = v[:, None] - v[None]
+    s = nu[:, None] + nu[None]
+    nuij = np.divide(2 * nu[:, None] * nu[None], s, out=np.zeros((n, n)), where=s > 0)
+    r2 = (xij**2).sum(-1)
+    f = nuij * (vij * xij).sum(-1) * inv_n[None] / (r2 + 0.01 * h * h)
+    ref = 10 * v0 * (f[..., None] * sph.kernel_gradient(xij, h)).sum(1)
+    np.testing.assert_allclose(a, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
+    assert np.abs(ref).max() > 0 and np.all(a[nu == 0.0] == 0.0)
+
+
+def test_gas_viscosity_sets_the_mixture_viscosity_of_each_particle():
+    p = tank(n=(4, 4, 4), viscosity=1e-3, gas_viscosity=0.1)
+    solver = SphSolver(p)
+    solver.particle_alpha[:8] = [0.4, 0.6]
+    solver._update_rest_density()
+    np.testing.assert_allclose(solver.particle_nu[:8], 1e-3 * (1 - 0.6 * 0.9))
+    np.testing.assert_allclose(solver.particle_nu[8:], 1e-3)

@@ -334,12 +334,13 @@ def dfsph_update(dt, lo, hi, particle_x, pair_start, particle_m, pair_j, pair_gr
 
 
 @njit(cache=True, parallel=True)
-def nonpressure_accelerations(h, nu, gravity, particle_x, particle_v, particle_inv_n,
+def nonpressure_accelerations(h, particle_nu, gravity, particle_x, particle_v, particle_inv_n,
                               particle_rest_density, particle_inertia, pair_start, particle_m,
                               pair_j, pair_grad, block_lo, block_bot, block_top, acc,
                               particle_a):  # fmt: skip
     """Viscosity and gravity accelerations, m/s^2, as in ``kernels.accelerations`` without the
-    pressure (viscosity ``10 nu sum_j (v_ij . x_ij) / (n_j (|x_ij|^2 + 0.01 h^2)) g_ij``;
+    pressure (viscosity ``10 sum_j nu_ij (v_ij . x_ij) / (n_j (|x_ij|^2 + 0.01 h^2)) g_ij``, the
+    pair viscosity the harmonic mean of ``particle_nu``;
     weight ``g rho0_i / rhobar_i``), on the stored half pairs (j gets ``-(v_ij . x_ij) /
     (n_i (...)) g_ij``), summed by blocks as in :func:`dfsph_source`."""
     eps = 0.01 * h * h
@@ -349,6 +350,7 @@ def nonpressure_accelerations(h, nu, gravity, particle_x, particle_v, particle_i
             xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
             vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
             ini = particle_inv_n[i]
+            nui = particle_nu[i]
             av0 = 0.0
             av1 = 0.0
             av2 = 0.0
@@ -359,7 +361,11 @@ def nonpressure_accelerations(h, nu, gravity, particle_x, particle_v, particle_i
                 dz = xi2 - particle_x[j, 2]
                 vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
                 vd += (vi2 - particle_v[j, 2]) * dz
-                vf = vd / (dx * dx + dy * dy + dz * dz + eps)
+                nuj = particle_nu[j]
+                nuij = nui
+                if nuj != nui:
+                    nuij = 2.0 * nui * nuj / (nui + nuj) if nui + nuj > 0.0 else 0.0
+                vf = nuij * vd / (dx * dx + dy * dy + dz * dz + eps)
                 g0, g1, g2 = pair_grad[k, 0], pair_grad[k, 1], pair_grad[k, 2]
                 fi = vf * particle_inv_n[j]
                 av0 += fi * g0
@@ -372,7 +378,7 @@ def nonpressure_accelerations(h, nu, gravity, particle_x, particle_v, particle_i
             acc[b, i, 0] += av0
             acc[b, i, 1] += av1
             acc[b, i, 2] += av2
-    cv = 10.0 * nu
+    cv = 10.0
     for i in prange(particle_x.shape[0]):
         gw = particle_rest_density[i] / particle_inertia[i]
         for c in range(3):

@@ -154,9 +154,9 @@ def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets
 
 
 @njit(cache=True, parallel=True)
-def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_pn2, particle_inv_n,
-                  particle_rest_density, particle_inertia, offsets, nbr, boundary_x, boffsets,
-                  bnbr, boundary_volume, particle_a):  # fmt: skip
+def accelerations(kind, h, v0, particle_nu, gravity, particle_x, particle_v, particle_pn2,
+                  particle_inv_n, particle_rest_density, particle_inertia, offsets, nbr,
+                  boundary_x, boffsets, bnbr, boundary_volume, particle_a):  # fmt: skip
     """Pressure, viscosity and gravity accelerations, m/s^2.
 
     Forces on the particle's mass ``V0 rho0_i`` (weight ``V0 rho0_i g``) accelerate its inertial
@@ -170,7 +170,13 @@ def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_pn2
     ``m_i a_i = V0 rho0_i a_i``, so momentum is conserved between fluid particles.
 
     Viscosity (Monaghan 2005 / the "standard" viscosity of SPlisHSPlasH, kinematic ``nu``):
-    ``a_i^v = 2 (d + 2) nu sum_j (V0 / n_j) (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) grad_i W_ij``.
+    ``a_i^v = 2 (d + 2) sum_j nu_ij (V0 / n_j) (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) grad_i W_ij``
+    with the pair viscosity the harmonic mean ``nu_ij = 2 nu_i nu_j / (nu_i + nu_j)`` of the
+    particles' mixture viscosities (Hu and Adams 2006: the interface between a viscous and a
+    nearly inviscid phase is as slippery as the inviscid one; ``nu_ij = nu`` for one phase).
+
+    Args:
+        particle_nu: ``nu_i``, (n,) m^2/s.
     """
     eps = 0.01 * h * h
     h2 = h * h
@@ -180,6 +186,7 @@ def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_pn2
         xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
         vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
         pi_ = particle_pn2[i]
+        nui = particle_nu[i]
         ap0 = 0.0
         ap1 = 0.0
         ap2 = 0.0
@@ -202,7 +209,11 @@ def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_pn2
             ap2 += pf * dz
             vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
             vd += (vi2 - particle_v[j, 2]) * dz
-            vf = vd * particle_inv_n[j] / (r2 + eps) * f
+            nuj = particle_nu[j]
+            nuij = nui
+            if nuj != nui:
+                nuij = 2.0 * nui * nuj / (nui + nuj) if nui + nuj > 0.0 else 0.0
+            vf = nuij * vd * particle_inv_n[j] / (r2 + eps) * f
             av0 += vf * dx
             av1 += vf * dy
             av2 += vf * dz
@@ -230,7 +241,7 @@ def accelerations(kind, h, v0, nu, gravity, particle_x, particle_v, particle_pn2
         inv_rho = 1.0 / rhobar
         gw = particle_rest_density[i] * inv_rho
         cp = inv_rho * sgd
-        cv = 10.0 * nu * v0 * sgd
+        cv = 10.0 * v0 * sgd
         particle_a[i, 0] = gw * gravity[0] - cp * (v0 * ap0 + ab0) + cv * av0
         particle_a[i, 1] = gw * gravity[1] - cp * (v0 * ap1 + ab1) + cv * av1
         particle_a[i, 2] = gw * gravity[2] - cp * (v0 * ap2 + ab2) + cv * av2
@@ -286,6 +297,37 @@ def phases_present(particle_alpha):
         if count == nk:
             break
     return count
+
+
+@njit(cache=True, parallel=True)
+def smoothed_gas_fraction(kind, h, v0, ig, particle_x, particle_alpha, particle_n, offsets, nbr,
+                          particle_hold):  # fmt: skip
+    """Kernel-smoothed gas fraction ``alphatilde_g,i = (V0 sum_j alpha_g,j W_ij) / n_i`` (self
+    included; ``n_i`` the number density with the walls, :func:`density_pressure`, so a wall
+    counts as no gas and empty space above a free surface does not dilute): the gas fraction at
+    the kernel's resolution, high only inside a gas region about a kernel wide (a resolved
+    bubble, foam), low at a lone gas-rich particle among liquid or in a film along a wall.
+
+    Args:
+        ig: Index of the gas phase.
+        particle_n: Number density relative to the lattice's, (n,) 1.
+        particle_hold: Output, (n,) 1.
+    """
+    h2 = h * h
+    inv_h = 1.0 / h
+    c = v0 * sigma(kind, h)
+    for i in prange(particle_x.shape[0]):
+        xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
+        sa = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = nbr[k]
+            dx = xi0 - particle_x[j, 0]
+            dy = xi1 - particle_x[j, 1]
+            dz = xi2 - particle_x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < h2:
+                sa += shape_w(kind, math.sqrt(r2) * inv_h) * particle_alpha[j, ig]
+        particle_hold[i] = min(c * sa / particle_n[i], 1.0)
 
 
 @njit(cache=True)
@@ -428,9 +470,9 @@ def _face(muscl, particle_alpha, particle_galpha, k, i, j, rx, ry, rz):
 
 
 @njit(cache=True, inline="always")
-def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, muscl, phase_density, gravity,
-                 particle_x, particle_alpha, particle_galpha, particle_drift, particle_a, i, j,
-                 out):  # fmt: skip
+def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, hindrance, muscl, phase_density, gravity,
+                 particle_x, particle_alpha, particle_galpha, particle_drift, particle_a,
+                 particle_hold, i, j, out):  # fmt: skip
     """Volume of each phase k moving from particle i to j in ``dt`` (before limiting) into
     ``out`` (K,) m^3; returns False when j is outside the support.
 
@@ -444,10 +486,11 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, muscl, phase_de
       - alpha_kj alpha_li (w_kl . grad_j W_ji)^+]`` (first-order upwind, or with ``muscl`` each
       side's fractions reconstructed to the midpoint, :func:`_face`; the factor 2 makes the
       transport speed ``w`` to first order, as half the neighbours lie upwind); ``w_kl`` is
-      hindered by the pair's mean gas fraction, ``(1 - alphabar_g,ij)^hindrance`` (Richardson
-      and Zaki 1954: a swarm slips slower than one bubble; where the gas is resolved, a
-      gas-rich particle rises by its own buoyancy instead of handing its gas to the liquid
-      above it);
+      hindered by the pair's mean ``particle_hold`` (a gas fraction: the particles' own or
+      kernel-smoothed, :func:`smoothed_gas_fraction`), ``(1 - holdbar_ij)^hindrance``
+      (Richardson and Zaki 1954: a swarm slips slower than one bubble; where the gas is
+      resolved, a gas-rich region rises by its own buoyancy instead of handing its gas to the
+      liquid above it);
     - pressure drift: ``dt V0^2 (alpha_ki u_ki + alpha_kj u_kj) . grad_i W_ij`` with the drift
       velocities ``u`` of :func:`drift_velocities` (the SPH divergence of ``alpha_k u_k``,
       Ren et al. 2014, Eq. 9, in conservative pair form);
@@ -471,7 +514,7 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, muscl, phase_de
     g2 = gravity[2] - 0.5 * (particle_a[i, 2] + particle_a[j, 2])
     sg = (g0 * dx + g1 * dy + g2 * dz) * f
     if hindrance > 0.0:  # symmetric in i and j, so the pair fluxes stay antisymmetric
-        sg *= (1.0 - 0.5 * (particle_alpha[i, ig] + particle_alpha[j, ig])) ** hindrance
+        sg *= (1.0 - 0.5 * (particle_hold[i] + particle_hold[j])) ** hindrance
     nk = particle_alpha.shape[1]
     for k in range(nk):
         ai = particle_alpha[i, k]
@@ -498,9 +541,10 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, muscl, phase_de
 
 
 @njit(cache=True, parallel=True)
-def fraction_outflow(kind, h, v0, dt, diff, tau, ig, hindrance, muscl, phase_density, gravity,
+def fraction_outflow(kind, h, v0, dt, diff, tau, hindrance, muscl, phase_density, gravity,
                      particle_x, particle_alpha, particle_galpha, particle_drift, particle_a,
-                     offsets, nbr, particle_flux, particle_sum, particle_limit):  # fmt: skip
+                     particle_hold, offsets, nbr, particle_flux, particle_sum,
+                     particle_limit):  # fmt: skip
     """Flux limiter: ``lambda_i = min(1, min_k V0 alpha_ki / O_ik)`` with ``O_ik`` the summed
     outgoing raw fluxes of phase k; scaling a pair's fluxes by ``min(lambda_i, lambda_j)`` keeps
     every fraction >= 0 (and the phase fluxes of a pair summing to zero).
@@ -520,9 +564,9 @@ def fraction_outflow(kind, h, v0, dt, diff, tau, ig, hindrance, muscl, phase_den
             j = nbr[kk]
             if j == i:
                 continue
-            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, muscl,
-                            phase_density, gravity, particle_x, particle_alpha, particle_galpha,
-                            particle_drift, particle_a, i, j, fl):  # fmt: skip
+            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, hindrance, muscl, phase_density,
+                            gravity, particle_x, particle_alpha, particle_galpha, particle_drift,
+                            particle_a, particle_hold, i, j, fl):  # fmt: skip
                 for k in range(nk):
                     if fl[k] > 0.0:
                         out[k] += fl[k]
@@ -534,9 +578,9 @@ def fraction_outflow(kind, h, v0, dt, diff, tau, ig, hindrance, muscl, phase_den
 
 
 @njit(cache=True, parallel=True)
-def fraction_update(kind, h, v0, dt, diff, tau, ig, hindrance, muscl, phase_density, gravity,
+def fraction_update(kind, h, v0, dt, diff, tau, hindrance, muscl, phase_density, gravity,
                     particle_x, particle_alpha, particle_galpha, particle_drift, particle_a,
-                    offsets, nbr, particle_limit, particle_flux, particle_sum,
+                    particle_hold, offsets, nbr, particle_limit, particle_flux, particle_sum,
                     particle_alpha_new):  # fmt: skip
     """``alpha_ki' = alpha_ki - (1 / V0) sum_j min(lambda_i, lambda_j) F_ij,k`` (limited pair
     fluxes of :func:`_pair_fluxes`); round-off below 0 is clipped and rows renormalised."""
@@ -551,9 +595,9 @@ def fraction_update(kind, h, v0, dt, diff, tau, ig, hindrance, muscl, phase_dens
             j = nbr[kk]
             if j == i:
                 continue
-            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, ig, hindrance, muscl,
-                            phase_density, gravity, particle_x, particle_alpha, particle_galpha,
-                            particle_drift, particle_a, i, j, fl):  # fmt: skip
+            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, hindrance, muscl, phase_density,
+                            gravity, particle_x, particle_alpha, particle_galpha, particle_drift,
+                            particle_a, particle_hold, i, j, fl):  # fmt: skip
                 lam = min(particle_limit[i], particle_limit[j])
                 for k in range(nk):
                     d[k] += lam * fl[k]

@@ -25,6 +25,7 @@ KERNEL_NAMES = ("cubic", "wendland2")
 PRESSURE_SOLVERS = ("wcsph", "dfsph")
 #: Reconstructions of the slip flux, ``DriftParams.slip_scheme``.
 SLIP_SCHEMES = ("upwind", "muscl")
+HINDERED_BY = ("particle", "kernel")
 
 
 def _positive(v: float) -> str | None:
@@ -191,6 +192,14 @@ class DriftParams:
             stays in the gas-rich particles, which rise by their own buoyancy far slower than
             the slip would carry it (2-3 cm/s), so half of it piles up on the floor; the scene
             keeps upwind.
+        hindered_by: The gas fraction that hinders a pair's slip: ``"particle"`` (the two
+            particles' own) or ``"kernel"`` (their kernel-smoothed ones,
+            ``kernels.smoothed_gas_fraction``). A gas pocket narrower than the kernel (one or
+            two spacings) cannot rise by its own buoyancy in SPH: in a 16 x 16 x 16 tank a
+            2 x 2 x 2-particle pocket rises at 3 cm/s whatever the viscosity, a 4 x 4 x 4 one
+            at 25 cm/s, as a real 2 cm bubble. With ``"kernel"`` such a pocket is hindered only
+            as much as its smoothed fraction says (a gas particle among liquid: ~0.1), so its
+            gas slips up as dispersed gas, while a resolved pocket or foam layer keeps its gas.
     """
 
     tau: float = field(default=2e-5, metadata=_check(_nonneg))
@@ -202,6 +211,10 @@ class DriftParams:
     slip_scheme: str = field(
         default="upwind",
         metadata=_check(lambda v: None if v in SLIP_SCHEMES else f"one of {list(SLIP_SCHEMES)}"),
+    )
+    hindered_by: str = field(
+        default="particle",
+        metadata=_check(lambda v: None if v in HINDERED_BY else f"one of {list(HINDERED_BY)}"),
     )
 
 
@@ -247,6 +260,9 @@ class SphParams:
         sound_speed: Numerical sound speed of the densest phase, m/s (~10 x the largest speed).
         gas_stiffness: Volumetric stiffness of the gas relative to the liquids, in (0, 1] (1: gas
             as incompressible as the liquid; smaller: a compressible gas and larger time steps).
+        gas_viscosity: Kinematic viscosity of the gas relative to ``viscosity``, in [0, 1]; a
+            particle's is the fraction-weighted mixture ``nu_i = nu (1 - alpha_g,i (1 -
+            gas_viscosity))`` and a pair's the harmonic mean (1: one viscosity for all).
         cfl: Courant factor of the adaptive step, (0, 1].
         pressure: Pressure solver: ``"wcsph"`` (weakly compressible, Tait equation of state; the
             step is limited by the sound speed, ``dt <= cfl 2r / (c + v_max)``) or ``"dfsph"``
@@ -282,6 +298,7 @@ class SphParams:
     gravity: Vec3 = field(default=(0.0, 0.0, -9.81), metadata=_check(_finite))
     sound_speed: float = field(default=40.0, metadata=_check(_positive))
     gas_stiffness: float = field(default=1.0, metadata=_check(_open_fraction))
+    gas_viscosity: float = field(default=1.0, metadata=_check(_fraction))
     cfl: float = field(default=0.4, metadata=_check(_open_fraction))
     pressure: str = field(
         default="wcsph",

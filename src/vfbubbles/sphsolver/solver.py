@@ -204,6 +204,8 @@ class SphSolver:
         nk = len(self.params.phases.names)
         self.particle_rest_density = np.empty(n)
         self.particle_stiffness = np.empty(n)
+        self.particle_nu = np.empty(n)
+        self.particle_hold = np.zeros(n)
         self.particle_n = np.ones(n)
         self.particle_p = np.zeros(n)
         self.particle_normal = np.zeros((n, 3))
@@ -246,6 +248,8 @@ class SphSolver:
         b = self.params.sound_speed**2 * self.rho_ref
         ag = self.particle_alpha[:, self.ig]
         self.particle_stiffness[:] = b * (1.0 - ag * (1.0 - self.params.gas_stiffness))
+        nu = self.params.viscosity
+        self.particle_nu[:] = nu * (1.0 - ag * (1.0 - self.params.gas_viscosity))
 
     # -- neighbours ----------------------------------------------------------------------------
 
@@ -426,7 +430,7 @@ class SphSolver:
         if dt_cap is not None:
             dt = min(dt, dt_cap)
         if self.n_particles:
-            K.accelerations(self.kind, h, v0, p.viscosity, self.gravity, self.particle_x,
+            K.accelerations(self.kind, h, v0, self.particle_nu, self.gravity, self.particle_x,
                             self.particle_v, self.particle_pn2, self.particle_inv_n,
                             self.particle_rest_density, self.particle_inertia, self.offsets,
                             self.nbr, self.boundary_x,
@@ -489,7 +493,7 @@ class SphSolver:
                 self.particle_normal[:] = 0.0
             it_v = self._dfsph_solve(False, self._dt_last, DFSPH_MIN_ITER_V, DFSPH_MAX_ITER_V,
                                      p.divergence_error / self._dt_last)  # fmt: skip
-            D.nonpressure_accelerations(h, p.viscosity, self.gravity, self.particle_x,
+            D.nonpressure_accelerations(h, self.particle_nu, self.gravity, self.particle_x,
                                         self.particle_v, self.particle_inv_n,
                                         self.particle_rest_density, self.particle_inertia,
                                         self.pair_start, self.particle_m, self.pair_j,
@@ -580,10 +584,17 @@ class SphSolver:
             self._drift(0.0, self.particle_drift, reuse_grad=True)
         else:
             self.particle_drift[:] = 0.0
-        args = (self.kind, self.h, self.vk, dt, d.diffusion, d.tau, self.ig, d.hindrance, muscl,
+        hold = self.particle_hold
+        if d.hindered_by == "kernel":
+            K.smoothed_gas_fraction(self.kind, self.h, self.vk, self.ig, self.particle_x,
+                                    self.particle_alpha, self.particle_n, self.offsets, self.nbr,
+                                    hold)  # fmt: skip
+        else:
+            hold[:] = self.particle_alpha[:, self.ig]
+        args = (self.kind, self.h, self.vk, dt, d.diffusion, d.tau, d.hindrance, muscl,
                 self.phase_density, self.gravity, self.particle_x, self.particle_alpha,
-                self.particle_galpha, self.particle_drift, self.particle_a_mix, self.offsets,
-                self.nbr)  # fmt: skip
+                self.particle_galpha, self.particle_drift, self.particle_a_mix, hold,
+                self.offsets, self.nbr)  # fmt: skip
         K.fraction_outflow(*args, self.particle_flux, self.particle_sum, self.particle_limit)
         K.fraction_update(*args, self.particle_limit, self.particle_flux, self.particle_sum,
                           self.particle_alpha_new)  # fmt: skip
