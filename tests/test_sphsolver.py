@@ -386,8 +386,11 @@ def small_injection() -> SphParams:
     )  # fmt: skip
 
 
-def test_simulate_writes_frames_resumes_identically_and_calls_on_step(tmp_path):
+@pytest.mark.parametrize("settled", [False, True])
+def test_simulate_writes_frames_resumes_identically_and_calls_on_step(tmp_path, settled):
     p = small_injection()
+    if settled:  # the settled start is in the checkpoint: a resumed run does not settle again
+        p = dataclasses.replace(p, lattice_jitter=0.2, settle_time=0.02)
     seen = []
     summary = simulate_sph(p, tmp_path / "a", n_frames=4, fps=50.0, on_step=seen.append)
     cache = FrameCache.open(tmp_path / "a")
@@ -823,3 +826,38 @@ def test_gas_viscosity_sets_the_mixture_viscosity_of_each_particle():
     solver._update_rest_density()
     np.testing.assert_allclose(solver.particle_nu[:8], 1e-3 * (1 - 0.6 * 0.9))
     np.testing.assert_allclose(solver.particle_nu[8:], 1e-3)
+
+
+def _rise_of_a_small_pocket(jitter: float) -> float:
+    """Rise in 0.25 s of the gas of the 8 particles nearest a point two spacings above the floor
+    of a settled tank (a 1 cm pocket, one kernel wide, held in its particles: no slip)."""
+    p = tank(r=0.0025, n=(12, 12, 12), viscosity=5e-4, gas_stiffness=0.02, sound_speed=14.0,
+             lattice_jitter=jitter, settle_time=0.2, drift=DriftParams(tau=0.0, diffusion=0.0),
+             escape=EscapeParams(enabled=False), seed=2)  # fmt: skip
+    solver = SphSolver(p)  # settled, at rest at t = 0
+    assert solver.time == 0.0 and solver.n_steps == 0 and not solver.particle_v.any()
+    c = 6 * p.spacing
+    near = np.argsort(np.linalg.norm(solver.particle_x - [c, c, 2.5 * p.spacing], axis=1))[:8]
+    solver.particle_alpha[near] = [0.0, 1.0]
+    solver._update_rest_density()
+
+    def z_gas():
+        a = solver.particle_alpha[:, 1]
+        return np.sum(a * solver.particle_x[:, 2]) / np.sum(a)
+
+    z0 = z_gas()
+    solver.advance(0.25)
+    return z_gas() - z0
+
+
+def test_a_small_gas_pocket_rises_in_a_jittered_fluid_and_crawls_in_a_cubic_lattice():
+    p = tank(n=(4, 4, 4), lattice_jitter=0.2, seed=4)
+    assert SphSolver(dataclasses.replace(p, settle_time=0.05)).particle_n.max() < 1.01
+    x0 = SphSolver(dataclasses.replace(p, lattice_jitter=0.0)).particle_x
+    x = SphSolver(p).particle_x
+    np.testing.assert_array_equal(x, SphSolver(p).particle_x)  # the seed decides
+    assert np.std(x - x0) == pytest.approx(0.2 * p.spacing, rel=0.25)
+    # the lattice is a crystal the pocket hardly passes; the jittered fluid, settled, lets it rise
+    # about as a 1 cm bubble at this viscosity
+    crawl, rise = _rise_of_a_small_pocket(0.0), _rise_of_a_small_pocket(0.3)
+    assert crawl < 0.015 and rise > 0.025 and rise > 2.5 * crawl, (crawl, rise)

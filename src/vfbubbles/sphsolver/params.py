@@ -263,6 +263,15 @@ class SphParams:
         gas_viscosity: Kinematic viscosity of the gas relative to ``viscosity``, in [0, 1]; a
             particle's is the fraction-weighted mixture ``nu_i = nu (1 - alpha_g,i (1 -
             gas_viscosity))`` and a pair's the harmonic mean (1: one viscosity for all).
+        lattice_jitter: Standard deviation of a random displacement of every initial fluid
+            particle, in spacings, in [0, 0.5] (0: the cubic lattice of the fluid blocks). A
+            cubic lattice under pressure is a crystal whose particles cannot pass each other:
+            in it a 2 x 2 x 2-particle gas pocket rises at 3 cm/s whatever the viscosity; in the
+            same tank jittered by 0.3 and settled it rises at 10-13 cm/s. A jittered fluid is
+            not at rest: give it a ``settle_time``.
+        settle_time: Solver time the initial fluid settles for before t = 0
+            (``SphSolver.settle``: no sources, escape or drift, velocities damped with a 0.02 s
+            time constant, then the clock starts at rest), s, >= 0.
         cfl: Courant factor of the adaptive step, (0, 1].
         pressure: Pressure solver: ``"wcsph"`` (weakly compressible, Tait equation of state; the
             step is limited by the sound speed, ``dt <= cfl 2r / (c + v_max)``) or ``"dfsph"``
@@ -299,6 +308,10 @@ class SphParams:
     sound_speed: float = field(default=40.0, metadata=_check(_positive))
     gas_stiffness: float = field(default=1.0, metadata=_check(_open_fraction))
     gas_viscosity: float = field(default=1.0, metadata=_check(_fraction))
+    lattice_jitter: float = field(
+        default=0.0, metadata=_check(lambda v: None if 0 <= v <= 0.5 else "a number in [0, 0.5]")
+    )
+    settle_time: float = field(default=0.0, metadata=_check(_nonneg))
     cfl: float = field(default=0.4, metadata=_check(_open_fraction))
     pressure: str = field(
         default="wcsph",

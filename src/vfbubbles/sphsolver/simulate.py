@@ -90,7 +90,6 @@ def simulate_sph(
         "fps": float(fps),
     }
     ckpt = checkpoint_path(out)
-    solver = SphSolver(params)
     start = 0
     state = None
     kw = {"kind": "particles", "phases": phases_of(params), "grid": domain_grid(params),
@@ -102,6 +101,8 @@ def simulate_sph(
             state = resume_checkpoint(
                 out, ckpt, "digest", digest, np.asarray(done), "other solver parameters"
             )
+    solver = SphSolver(params, settle=state is None)  # a resumed run loads its settled state
+    if resume and is_cache(out):
         writer = CacheWriter(out, **kw)
     else:
         writer = CacheWriter(out, **kw, overwrite=True)

@@ -35,6 +35,7 @@ Every fluid particle has the same volume ``V0 = (2r)^3``; its mass is ``V0 rho0_
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numba
@@ -58,6 +59,8 @@ EMIT_CANDIDATES = 16
 #: Fewer fluid particles than this run the kernels on one thread.
 PARALLEL_MIN = 16000
 EMIT_MIN_GAP = 0.5
+#: Time constant of the velocity damping while the initial fluid settles (``settle``), s.
+SETTLE_DAMPING_TIME = 0.02
 #: DFSPH solver settings (SPlisHSPlasH's defaults; the tolerances are ``SphParams``): iteration
 #: bounds, and the fewest neighbours of a particle that takes part in the divergence solve.
 DFSPH_MIN_ITER = 2
@@ -108,7 +111,7 @@ class SphSolver:
         boundary_x: (m, 3) m.  boundary_volume: (m,) m^3.
     """
 
-    def __init__(self, params: SphParams) -> None:
+    def __init__(self, params: SphParams, settle: bool = True) -> None:
         validate(params)
         self.params = params
         p = params
@@ -145,6 +148,8 @@ class SphSolver:
         self._mix_dt = 0.0
         #: Iterations of the last DFSPH constant-density and divergence solves.
         self.dfsph_iterations = (0, 0)
+        if settle and p.settle_time > 0:
+            self.settle(p.settle_time)
 
     # -- setup ---------------------------------------------------------------------------------
 
@@ -187,7 +192,13 @@ class SphSolver:
             last = np.zeros(x.shape[0], dtype=bool)
             last[x.shape[0] - 1 - last_rev] = True
             keep &= last
-        self.particle_x = np.ascontiguousarray(x[keep])
+        x = x[keep]
+        if p.lattice_jitter > 0 and x.shape[0]:
+            # a perfect cubic lattice is a crystal: under hydrostatic pressure its particles
+            # cannot pass each other, so a gas pocket narrower than the kernel stays stuck
+            x = x + self.rng.normal(0.0, p.lattice_jitter * s, x.shape)
+            x = np.clip(x, self.clamp_lo, self.clamp_hi)
+        self.particle_x = np.ascontiguousarray(x)
         self.particle_alpha = np.ascontiguousarray(alpha[keep])
         n = self.particle_x.shape[0]
         self.particle_id = np.arange(n, dtype=np.int64)
@@ -715,6 +726,39 @@ class SphSolver:
             self._restore_fraction_step_fields(kept)
             self._update_rest_density()
             self._lists_valid = False
+
+    def settle(self, duration: float, damping_time: float = SETTLE_DAMPING_TIME) -> int:
+        """Relax the initial fluid (e.g. a jittered lattice) before the run starts.
+
+        Steps the solver for ``duration`` s without nozzles, reactions, escape or drift, its
+        velocities damped by ``exp(-dt / damping_time)`` every step, then starts the clock
+        again: time 0, no steps, the fluid at rest where it settled.
+
+        Returns:
+            Number of settling steps.
+        """
+        p = self.params
+        drift = dataclasses.replace(p.drift, tau=0.0, tau_pressure=0.0, diffusion=0.0)
+        escape = dataclasses.replace(p.escape, enabled=False)
+        self.params = dataclasses.replace(p, nozzles=(), reactions=(), drift=drift, escape=escape)
+        steps = 0
+        try:
+            while self.time < duration - 1e-12:
+                dt = self.step(dt_cap=duration - self.time)
+                self.particle_v *= math.exp(-dt / damping_time)
+                steps += 1
+        finally:
+            self.params = p
+        self.time = 0.0
+        self.n_steps = 0
+        self.particle_v[:] = 0.0
+        self.particle_v_mix[:] = 0.0
+        self.particle_a[:] = 0.0
+        self._mix_dt = 0.0
+        self._dt_last = p.max_dt
+        self._grad_ready = False
+        self.invalidate_neighbours()
+        return steps
 
     def advance(self, t_end: float, on_step=None, interval: float = 0.0) -> int:
         """Step until ``time >= t_end`` (the last step is shortened to land on it).
