@@ -346,10 +346,12 @@ def test_simulate_writes_a_grid_cache_and_resumes_identically(tmp_path):
         a, b = cache.frame(i), part.frame(i)
         for name in ("cell_alpha_g", "cell_u_liquid", "cell_u_gas"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), (i, name)
-    # resuming with other parameters is refused
+    # resuming with other parameters is refused, and the cache is left as it was
     other = params_from_dict(_deep_merge(_small_scene(), {"numerics": {"cfl": 0.4}}), "other")
+    attrs = FrameCache.open(tmp_path / "part.zarr").attrs
     with pytest.raises(ValueError, match="other parameters"):
         simulate_grid(other, tmp_path / "part.zarr", 8, 25.0, 2, resume=True)
+    assert FrameCache.open(tmp_path / "part.zarr").attrs == attrs
 
 
 def test_a_bubbling_column_keeps_its_liquid_and_a_sharp_surface():

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cache import CacheWriter, is_cache
+from ..cache import CacheWriter, FrameCache, is_cache
 from ..writers import atomic_write_npz, resume_checkpoint
 from .params import GridSolverParams
 from .solver import GridSolver
@@ -113,8 +113,8 @@ def simulate_grid(
     summary: dict[str, list] = {key: [] for key in SUMMARY_KEYS}
     first = 0
     if resume and is_cache(out):
-        writer = CacheWriter(out, kind="grid", phases=solver.phases, grid=solver.grid, attrs=attrs)
-        done = writer.indices
+        # the checkpoint is checked before the writer opens the cache (and merges its attrs)
+        done = FrameCache.open(out).indices
         if len(done):
             state = resume_checkpoint(
                 out,
@@ -130,6 +130,7 @@ def simulate_grid(
             for key in ("steps", "cg_iterations"):
                 summary[key] = [int(v) for v in summary[key]]
             first = at + 1
+        writer = CacheWriter(out, kind="grid", phases=solver.phases, grid=solver.grid, attrs=attrs)
     else:
         writer = CacheWriter(
             out, kind="grid", phases=solver.phases, grid=solver.grid, attrs=attrs, overwrite=True
