@@ -774,8 +774,11 @@ class SphSolver:
         Returns:
             Number of steps taken.
         """
+        def next_due() -> float:  # the first multiple of interval after the current time
+            return (math.floor(self.time / interval + 1e-9) + 1) * interval
+
         taken = 0
-        due = (math.floor(self.time / interval + 1e-9) + 1) * interval if interval > 0 else 0.0
+        due = next_due() if interval > 0 else 0.0
         while self.time < t_end - 1e-12:
             self.step(dt_cap=t_end - self.time)
             taken += 1
@@ -784,7 +787,7 @@ class SphSolver:
             if interval > 0:
                 if self.time < due - 1e-12 and self.time < t_end - 1e-12:
                     continue
-                due = (math.floor(self.time / interval + 1e-9) + 1) * interval
+                due = next_due()
             on_step(self.frame())
         return taken
 
