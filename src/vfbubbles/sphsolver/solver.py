@@ -774,6 +774,7 @@ class SphSolver:
         Returns:
             Number of steps taken.
         """
+
         def next_due() -> float:  # the first multiple of interval after the current time
             return (math.floor(self.time / interval + 1e-9) + 1) * interval
 
