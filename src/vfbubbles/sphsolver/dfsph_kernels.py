@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit, prange
 
 from .. import sph
-from .kernels import shape_dw, shape_w, sigma
+from .kernels import pair_viscosity, shape_dw, shape_w, sigma
 from .rowgrid import column_span, walk_bounds
 
 
@@ -340,7 +340,7 @@ def nonpressure_accelerations(h, particle_nu, gravity, particle_x, particle_v, p
                               particle_a):  # fmt: skip
     """Viscosity and gravity accelerations, m/s^2, as in ``kernels.accelerations`` without the
     pressure (viscosity ``10 sum_j nu_ij (v_ij . x_ij) / (n_j (|x_ij|^2 + 0.01 h^2)) g_ij``, the
-    pair viscosity the harmonic mean of ``particle_nu``;
+    pair viscosity ``kernels.pair_viscosity`` of ``particle_nu``;
     weight ``g rho0_i / rhobar_i``), on the stored half pairs (j gets ``-(v_ij . x_ij) /
     (n_i (...)) g_ij``), summed by blocks as in :func:`dfsph_source`."""
     eps = 0.01 * h * h
@@ -361,11 +361,7 @@ def nonpressure_accelerations(h, particle_nu, gravity, particle_x, particle_v, p
                 dz = xi2 - particle_x[j, 2]
                 vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
                 vd += (vi2 - particle_v[j, 2]) * dz
-                nuj = particle_nu[j]
-                nuij = nui
-                if nuj != nui:
-                    nuij = 2.0 * nui * nuj / (nui + nuj) if nui + nuj > 0.0 else 0.0
-                vf = nuij * vd / (dx * dx + dy * dy + dz * dz + eps)
+                vf = pair_viscosity(nui, particle_nu[j]) * vd / (dx * dx + dy * dy + dz * dz + eps)
                 g0, g1, g2 = pair_grad[k, 0], pair_grad[k, 1], pair_grad[k, 2]
                 fi = vf * particle_inv_n[j]
                 av0 += fi * g0

@@ -75,6 +75,16 @@ def build_neighbours(queries, r, origin, cs, dims, cell_start, order, pts):
     return offsets, nbr
 
 
+@njit(cache=True, inline="always")
+def pair_viscosity(nui, nuj):
+    """Viscosity of a pair, the harmonic mean ``2 nu_i nu_j / (nu_i + nu_j)`` (Hu and Adams
+    2006), exactly ``nu_i`` where both are equal; 0 where both are 0."""
+    if nuj == nui:
+        return nui
+    s = nui + nuj
+    return 2.0 * nui * nuj / s if s > 0.0 else 0.0
+
+
 @njit(cache=True, parallel=True)
 def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets, bnbr,
                      boundary_volume, particle_stiffness, gamma, particle_rest_density,
@@ -171,8 +181,8 @@ def accelerations(kind, h, v0, particle_nu, gravity, particle_x, particle_v, par
 
     Viscosity (Monaghan 2005 / the "standard" viscosity of SPlisHSPlasH, kinematic ``nu``):
     ``a_i^v = 2 (d + 2) sum_j nu_ij (V0 / n_j) (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) grad_i W_ij``
-    with the pair viscosity the harmonic mean ``nu_ij = 2 nu_i nu_j / (nu_i + nu_j)`` of the
-    particles' mixture viscosities (Hu and Adams 2006: the interface between a viscous and a
+    with the pair viscosity :func:`pair_viscosity`, the harmonic mean of the particles' mixture
+    viscosities (Hu and Adams 2006: the interface between a viscous and a
     nearly inviscid phase is as slippery as the inviscid one; ``nu_ij = nu`` for one phase).
 
     Args:
@@ -209,11 +219,7 @@ def accelerations(kind, h, v0, particle_nu, gravity, particle_x, particle_v, par
             ap2 += pf * dz
             vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
             vd += (vi2 - particle_v[j, 2]) * dz
-            nuj = particle_nu[j]
-            nuij = nui
-            if nuj != nui:
-                nuij = 2.0 * nui * nuj / (nui + nuj) if nui + nuj > 0.0 else 0.0
-            vf = nuij * vd * particle_inv_n[j] / (r2 + eps) * f
+            vf = pair_viscosity(nui, particle_nu[j]) * vd * particle_inv_n[j] / (r2 + eps) * f
             av0 += vf * dx
             av1 += vf * dy
             av2 += vf * dz

@@ -190,15 +190,15 @@ class DriftParams:
             particles' values). On ``soap`` (preview, 1.16 s) MUSCL leaves a quarter as many
             particles holding dispersed gas (``alpha_g`` 8e-4 to 0.1) as upwind, but the gas
             stays in the gas-rich particles, which rise by their own buoyancy far slower than
-            the slip would carry it (2-3 cm/s), so half of it piles up on the floor; the scene
-            keeps upwind.
+            the slip would carry it (2-3 cm/s), so half of it piles up on the floor (``soap``
+            uses MUSCL with ``hindered_by = "kernel"`` and its nozzle off the floor).
         hindered_by: The gas fraction that hinders a pair's slip: ``"particle"`` (the two
             particles' own) or ``"kernel"`` (their kernel-smoothed ones,
             ``kernels.smoothed_gas_fraction``). A gas pocket narrower than the kernel (one or
             two spacings) cannot rise by its own buoyancy in SPH: in a 16 x 16 x 16 tank a
             2 x 2 x 2-particle pocket rises at 3 cm/s whatever the viscosity, a 4 x 4 x 4 one
             at 25 cm/s, as a real 2 cm bubble. With ``"kernel"`` such a pocket is hindered only
-            as much as its smoothed fraction says (a gas particle among liquid: ~0.1), so its
+            as much as its smoothed fraction says (a gas particle among liquid: 0.32), so its
             gas slips up as dispersed gas, while a resolved pocket or foam layer keeps its gas.
     """
 

@@ -94,7 +94,8 @@ def simulate_sph(
     state = None
     kw = {"kind": "particles", "phases": phases_of(params), "grid": domain_grid(params),
           "attrs": attrs}  # fmt: skip
-    if resume and is_cache(out):
+    resuming = resume and is_cache(out)
+    if resuming:
         # the checkpoint is checked before the writer opens the cache (and merges its attrs)
         done = FrameCache.open(out).indices
         if len(done):
@@ -102,7 +103,7 @@ def simulate_sph(
                 out, ckpt, "digest", digest, np.asarray(done), "other solver parameters"
             )
     solver = SphSolver(params, settle=state is None)  # a resumed run loads its settled state
-    if resume and is_cache(out):
+    if resuming:
         writer = CacheWriter(out, **kw)
     else:
         writer = CacheWriter(out, **kw, overwrite=True)
