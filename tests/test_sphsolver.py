@@ -761,6 +761,39 @@ def test_slip_acceleration_filter_is_exact_for_constant_acceleration_and_damps_r
     np.testing.assert_allclose(raw[0], (ring(dt)[2] - ring(0.0)[2]) / dt, rtol=1e-12)
 
 
+@pytest.mark.parametrize("layer, escapes", [(2, True), (1, False)])
+def test_escape_needs_the_free_surface_above_not_a_gas_pocket(layer, escapes):
+    """``kernels.escape`` on a 3 x 3 x 3 block whose every particle has a low number density and
+    an upward normal (as the bottom of a gas pocket has): the gas-rich particle at the centre of
+    the top layer escapes (its liquid swapped into its neighbours' gas, phase by phase); the same
+    particle one layer down, with a particle above it, does not."""
+    g = np.stack(np.meshgrid(*(np.arange(3.0),) * 3, indexing="ij"), -1).reshape(-1, 3)
+    h = 1.5
+    target = int(np.flatnonzero((g == (1.0, 1.0, layer)).all(1))[0])
+    alpha = np.tile([0.5, 0.5], (len(g), 1))  # (liquid, gas)
+    alpha[target] = (0.1, 0.9)
+    d2 = ((g[:, None] - g[None]) ** 2).sum(-1)
+    nbr_rows = [np.flatnonzero(row < h * h) for row in d2]
+    offsets = np.concatenate([[0], np.cumsum([len(r) for r in nbr_rows])]).astype(np.int64)
+    nbr = np.concatenate(nbr_rows).astype(np.int64)
+    n = np.full(len(g), 0.5)
+    normal = np.tile([0.0, 0.0, 1.0], (len(g), 1))
+    flag = np.zeros(len(g), np.uint8)
+    before = alpha.sum(0)
+    count = K.escape(1, np.array([0.0, 0.0, 1.0]), 0.8, 0.8, h, g, alpha, n, normal, offsets,
+                     nbr, flag)  # fmt: skip
+    assert count == int(escapes)
+    assert flag.sum() == count and flag[target] == count
+    if escapes:
+        np.testing.assert_allclose(alpha[target], (0.0, 1.0))
+        kept = flag == 0
+        np.testing.assert_allclose(alpha[kept].sum(0)[0], before[0], rtol=1e-12)  # no liquid lost
+        np.testing.assert_allclose(alpha[kept].sum(0)[1], before[1] - 1.0, rtol=1e-12)
+    else:
+        np.testing.assert_array_equal(alpha.sum(0), before)
+    np.testing.assert_allclose(alpha.sum(1), 1.0, atol=1e-12)
+
+
 def test_hindered_filtered_injection_conserves_gas_and_escapes():
     p = tank(
         phases=PhaseParams(("water", "air"), (1000.0, 1.0), "air"),

@@ -637,17 +637,29 @@ def react(dt, ia, ib, ig, ip, rate, gas_share, particle_alpha, particle_gas_made
         particle_gas_made[i] = g
 
 
+#: A fluid neighbour within the support inside the upward cone of this half-angle (cosine)
+#: covers a particle: it is not at the free surface.
+SURFACE_CONE_COS = math.cos(math.radians(45.0))
+
+
 @njit(cache=True)
-def escape(ig, up, alpha_min, surface_n, particle_alpha, particle_n, particle_normal, offsets,
-           nbr, particle_escaped):  # fmt: skip
+def escape(ig, up, alpha_min, surface_n, h, particle_x, particle_alpha, particle_n,
+           particle_normal, offsets, nbr, particle_escaped):  # fmt: skip
     """Mark free-surface particles whose gas escapes; swap their liquid into gassy neighbours.
 
-    A particle i escapes when ``n_i < surface_n``, its outward normal points up
-    (``s_i . up > 0``) and ``alpha_gi >= alpha_min``. Its liquid volume ``V0 (1 - alpha_gi)`` is
-    first exchanged with gas of its neighbours (in neighbour order, each giving at most its gas),
-    phase by phase in the proportions of i's liquid, so liquid volumes are unchanged; the particle
-    then holds only gas and is removed. Without enough gas around it stays. Serial: neighbours
-    are changed.
+    A particle i escapes when it is at the free surface and ``alpha_gi >= alpha_min``. At the
+    free surface: ``n_i < surface_n``, its outward normal points up (``s_i . up > 0``) and no
+    fluid particle j within ``h`` lies above it, ``x_ji . up > SURFACE_CONE_COS |x_ji|``
+    (without that last test the bottom of a gas pocket, thin and with liquid below, passes as a
+    surface: in the soap scene half the injected gas left at the nozzle). Its liquid volume
+    ``V0 (1 - alpha_gi)`` is first exchanged with gas of its neighbours (in neighbour order, each
+    giving at most its gas), phase by phase in the proportions of i's liquid, so liquid volumes
+    are unchanged; the particle then holds only gas and is removed. Without enough gas around it
+    stays. Serial: neighbours are changed.
+
+    Args:
+        h: Kernel support radius, m.
+        particle_x: Positions, (n, 3) m.
 
     Returns:
         Number of escaping particles (marked 1 in ``particle_escaped``, (n,) uint8).
@@ -663,6 +675,23 @@ def escape(ig, up, alpha_min, surface_n, particle_alpha, particle_n, particle_no
         nrm = particle_normal[i, 0] * up[0] + particle_normal[i, 1] * up[1]
         nrm += particle_normal[i, 2] * up[2]
         if nrm <= 0.0:
+            continue
+        covered = False
+        for kk in range(offsets[i], offsets[i + 1]):
+            j = nbr[kk]
+            if j == i:
+                continue
+            d0 = particle_x[j, 0] - particle_x[i, 0]
+            d1 = particle_x[j, 1] - particle_x[i, 1]
+            d2 = particle_x[j, 2] - particle_x[i, 2]
+            r2 = d0 * d0 + d1 * d1 + d2 * d2
+            if r2 >= h * h:
+                continue
+            rise = d0 * up[0] + d1 * up[1] + d2 * up[2]
+            if rise > 0.0 and rise * rise > SURFACE_CONE_COS * SURFACE_CONE_COS * r2:
+                covered = True
+                break
+        if covered:
             continue
         need = 1.0 - ag
         avail = 0.0

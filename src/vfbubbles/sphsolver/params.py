@@ -223,9 +223,11 @@ class EscapeParams:
     """Gas escaping at the free surface.
 
     A fluid particle escapes (is removed, its volume counted as escaped gas) when it is at the
-    free surface (kernel-sum number density below ``surface_density`` of the rest value, and its
-    colour gradient pointing against gravity) and its gas fraction is at least ``alpha``; its
-    liquid is first swapped with gas of its neighbours so that no liquid is lost.
+    free surface (kernel-sum number density below ``surface_density`` of the rest value, its
+    colour gradient pointing against gravity, and no fluid particle above it within the kernel
+    support, in a cone of 45 degrees about the upward direction: the bottom of a gas pocket inside
+    the liquid is not a surface) and its gas fraction is at least ``alpha``; its liquid is first
+    swapped with gas of its neighbours so that no liquid is lost.
 
     Attributes:
         enabled: Whether gas escapes.

@@ -645,9 +645,9 @@ class SphSolver:
     def _escape(self) -> None:
         e = self.params.escape
         self._neighbour_lists()
-        count = K.escape(self.ig, self.up, e.alpha, e.surface_density, self.particle_alpha,
-                         self.particle_n, self.particle_normal, self.offsets, self.nbr,
-                         self.particle_flag)  # fmt: skip
+        count = K.escape(self.ig, self.up, e.alpha, e.surface_density, self.h, self.particle_x,
+                         self.particle_alpha, self.particle_n, self.particle_normal, self.offsets,
+                         self.nbr, self.particle_flag)  # fmt: skip
         if count:
             self.gas_escaped_m3 += self.v0 * count
             self._keep(self.particle_flag == 0)
