@@ -37,6 +37,14 @@ class ConfigError(ValueError):
     """A wrong config file: the message names the file, the key and what was expected."""
 
 
+def has_type(value, want: type) -> bool:
+    """Whether a TOML value is of the type a key wants: an int serves for a float, a bool only for
+    a bool (Python's ``bool`` is an ``int``)."""
+    if isinstance(value, bool):
+        return want is bool
+    return isinstance(value, want) or (want is float and isinstance(value, int))
+
+
 def load_params(path: str | os.PathLike, overrides: dict | None = None, model: str = "eulerian"):
     """Parameters from a TOML file, then ``overrides`` (e.g. command-line options) on top.
 
@@ -81,8 +89,7 @@ def params_from_dict(
         if key not in known:
             raise ConfigError(f"{where}: unknown key {key!r}; expected one of {sorted(known)}")
         want = _TYPES[key]
-        ok = isinstance(value, want) or (want is float and isinstance(value, int))
-        if isinstance(value, bool) or not ok:
+        if not has_type(value, want):
             raise ConfigError(
                 f"{where}: {key} = {value!r} is a {type(value).__name__}, expected {want.__name__}"
             )

@@ -31,7 +31,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError
+from .config import ConfigError, has_type
 from .config import params_from_dict as bubble_params_from_dict
 
 
@@ -165,8 +165,7 @@ def _typed(where: str, table: dict, spec: dict[str, type]) -> dict:
         if key not in spec:
             raise SceneError(f"{where}.{key}: unknown key; expected one of {sorted(spec)}")
         want = spec[key]
-        ok = isinstance(value, want) or (want is float and isinstance(value, int))
-        if (isinstance(value, bool) and want is not bool) or not ok:
+        if not has_type(value, want):
             raise SceneError(
                 f"{where}.{key} = {value!r} is a {type(value).__name__}, expected {want.__name__}"
             )
