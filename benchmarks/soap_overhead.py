@@ -30,7 +30,7 @@ avoids the waits.
 The same run is then made again with the bubble model at the paper's rate, the scene's
 ``[bubbles] substeps`` (8) steps a frame (``simulate_sph(on_step_interval=...)``, as
 ``vfbubbles simulate --coupled --coupled-steps 8``): the weakly compressible solver takes about
-250 steps a frame at preview size, so one bubble step per primary step is some 30 times the
+220 to 270 steps a frame at preview size, so one bubble step per primary step is some 30 times the
 paper's coupling. Printed as ``overhead_percent_8_steps_a_frame=``. The last line is the
 every-step figure, ``overhead_percent=<(bubble model + coupling frames) / primary * 100>`` over
 the timed steps (primary: every solver step ending after ``--start``).
