@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vfbubbles.sphsolver import SphSolver, dambreak_params
+from vfbubbles.solvers.sph import SphSolver, dambreak_params
 
 MARTIN_MOYCE_T = np.array(
     [0.41, 0.84, 1.19, 1.43, 1.63, 1.83, 1.98, 2.20, 2.32, 2.51, 2.65, 2.81, 2.98]

@@ -21,7 +21,7 @@ import statistics
 import time
 
 from vfbubbles import EulerianBubbleModel, EulerianParams, run_eulerian
-from vfbubbles.synthetic import swirl_frame, swirl_grid
+from vfbubbles.solvers.synthetic import swirl_frame, swirl_grid
 
 PAPER_MS = 33.0
 PAPER_BUBBLES = 139_000

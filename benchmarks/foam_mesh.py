@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from vfbubbles.foam import foam_mesh
+from vfbubbles.geometry.foam import foam_mesh
 
 
 def make_bubbles(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -22,9 +22,13 @@ import time
 
 import numpy as np
 
-from vfbubbles.frames import ParticleFrame
-from vfbubbles.lagrangian import LagrangianBubbleModel, LagrangianParams, run_lagrangian
-from vfbubbles.phases import Phases
+from vfbubbles.core.frames import ParticleFrame
+from vfbubbles.core.phases import Phases
+from vfbubbles.models.lagrangian.model import (
+    LagrangianBubbleModel,
+    LagrangianParams,
+    run_lagrangian,
+)
 
 PAPER_MS = 56.0
 PHASES = Phases.two_phase("water", "air", 1000.0, 1.2)

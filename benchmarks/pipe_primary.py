@@ -32,7 +32,7 @@ from importlib import resources
 import numba
 
 from vfbubbles import EulerianParams, run_eulerian
-from vfbubbles.gridsolver import GridSolver, params_from_dict
+from vfbubbles.solvers.grid import GridSolver, params_from_dict
 
 FPS = 25.0
 
@@ -42,7 +42,9 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=25, help="frames before timing (default 25)")
     ap.add_argument("--frames", type=int, default=20, help="frames timed (default 20)")
     args = ap.parse_args()
-    scene = tomllib.loads(resources.files("vfbubbles.scenes").joinpath("pipe.toml").read_text())
+    scene = tomllib.loads(
+        resources.files("vfbubbles.workflow.scenes").joinpath("pipe.toml").read_text()
+    )
     params = params_from_dict(scene["solver"], "pipe.toml [solver]")
     steps_per_frame = int(scene["scene"]["steps_per_frame"])
     bubble_params = EulerianParams(**scene.get("bubbles", {}))

@@ -45,10 +45,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from vfbubbles import lagrangian
-from vfbubbles.coupled import CoupledBubbles
-from vfbubbles.frames import ParticleFrame
-from vfbubbles.scene import Scene, load_scene
+from vfbubbles.core.frames import ParticleFrame
+from vfbubbles.models.coupled import CoupledBubbles
+from vfbubbles.models.lagrangian import model as lagrangian
+from vfbubbles.workflow.scene import Scene, load_scene
 
 SCENE = Path(__file__).resolve().parents[1] / "src" / "vfbubbles" / "scenes" / "soap.toml"
 
@@ -57,7 +57,7 @@ class Timers:
     """Wall-clock timers around ``SphSolver.step`` and ``SphSolver.frame`` (this process only)."""
 
     def __init__(self) -> None:
-        from vfbubbles.sphsolver import SphSolver
+        from vfbubbles.solvers.sph import SphSolver
 
         self.cls = SphSolver
         self.orig_step, self.orig_frame = SphSolver.step, SphSolver.frame
@@ -121,8 +121,8 @@ def run(scene: Scene, n_frames: int, start: float, cache: Path,
         steps_per_frame: int | None = None) -> tuple[Coupler, float, dict]:  # fmt: skip
     """``simulate_sph`` of the scene with the coupled bubble model from ``start`` s on, at
     every primary step or ``steps_per_frame`` times a frame."""
-    from vfbubbles import sphsolver
-    from vfbubbles.sphsolver.simulate import phases_of
+    from vfbubbles.solvers import sph as sphsolver
+    from vfbubbles.solvers.sph.simulate import phases_of
 
     params = scene.solver_params
     timers = Timers()

@@ -103,7 +103,7 @@ def run_ours(seconds: float, radius: float, warm_seconds: float, threads: int | 
 
     import numba
 
-    from vfbubbles.sphsolver import SphSolver, dambreak_params
+    from vfbubbles.solvers.sph import SphSolver, dambreak_params
 
     if threads is not None:
         numba.set_num_threads(int(threads))

@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vfbubbles.cache import FrameCache
-from vfbubbles.gridsolver import params_from_dict, simulate_grid
-from vfbubbles.readers import open_source
+from vfbubbles.io.cache import FrameCache
+from vfbubbles.io.readers import open_source
+from vfbubbles.solvers.grid import params_from_dict, simulate_grid
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 CASE = SHARED / "data" / "openfoam" / "bubbleColumn2D"
@@ -86,7 +86,9 @@ def main() -> None:
     args = ap.parse_args()
     if not CASE.is_dir():
         raise SystemExit(f"OpenFOAM case not found: {CASE}")
-    scene = tomllib.loads(resources.files("vfbubbles.scenes").joinpath("column.toml").read_text())
+    scene = tomllib.loads(
+        resources.files("vfbubbles.workflow.scenes").joinpath("column.toml").read_text()
+    )
     params = params_from_dict(scene["solver"], "column.toml [solver]")
     fps = 2.0  # OpenFOAM's writeInterval 0.5 s
     n_frames = round(T_END * fps) + 1

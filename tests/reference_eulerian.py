@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vfbubbles.categories import BubbleKind, categorize
+from vfbubbles.core.categories import BubbleKind, categorize
 
 
 def cell_index(x: np.ndarray, origin, dx, shape) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vfbubbles.foam import clip_mesh_by_plane, icosphere, touching_pairs
+from vfbubbles.geometry.foam import clip_mesh_by_plane, icosphere, touching_pairs
 
 
 def reference_pieces(

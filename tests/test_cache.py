@@ -15,14 +15,14 @@ import numpy as np
 import pytest
 import zarr
 
-from vfbubbles.cache import (
+from vfbubbles.core.frames import Boundary, FrameError, GridFrame, ParticleFrame, UniformGrid
+from vfbubbles.core.phases import Phases
+from vfbubbles.io.cache import (
     CacheWriter,
     FrameCache,
     _chunk_shape,
     is_cache,
 )
-from vfbubbles.frames import Boundary, FrameError, GridFrame, ParticleFrame, UniformGrid
-from vfbubbles.phases import Phases
 
 PHASES = Phases.two_phase()
 GRID = UniformGrid(
@@ -213,7 +213,7 @@ def test_large_arrays_are_chunked() -> None:
 
 def test_chunked_frame_round_trip(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # Small chunks so that this small frame spans many chunk files, edge chunks included.
-    monkeypatch.setattr("vfbubbles.cache._CHUNK_BYTES", 64)
+    monkeypatch.setattr("vfbubbles.io.cache._CHUNK_BYTES", 64)
     frame = grid_frame(9, 0.0)
     # All-False chunks equal zarr's fill value, which zarr skips writing by default; they must
     # still be stored, or the reader's missing-chunk check would reject this frame.
@@ -258,9 +258,9 @@ def test_killed_writer_leaves_finished_frames_and_no_partial_frame(tmp_path: Pat
     script = textwrap.dedent(
         f"""
         import os, numpy as np, zarr
-        from vfbubbles import cache
-        from vfbubbles.frames import GridFrame, UniformGrid
-        from vfbubbles.phases import Phases
+        from vfbubbles.io import cache
+        from vfbubbles.core.frames import GridFrame, UniformGrid
+        from vfbubbles.core.phases import Phases
         grid = UniformGrid.from_dict({GRID.to_dict()!r})
         w = cache.CacheWriter({str(root)!r}, kind="grid", phases=Phases.two_phase(), grid=grid)
         s = grid.shape
@@ -408,7 +408,7 @@ def test_writer_refuses_foreign_paths(tmp_path: Path) -> None:
 def test_corrupt_chunk_gives_frame_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, damage: str, field: str
 ) -> None:
-    monkeypatch.setattr("vfbubbles.cache._CHUNK_BYTES", 48)  # several chunks per field
+    monkeypatch.setattr("vfbubbles.io.cache._CHUNK_BYTES", 48)  # several chunks per field
     root = tmp_path / "run"
     with grid_writer(root) as w:
         w.write(2, grid_frame(2, 2.0))

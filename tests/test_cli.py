@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vfbubbles import GridFrame, Phases, UniformGrid, pipeline
-from vfbubbles.cache import CacheWriter, FrameCache
+from vfbubbles import GridFrame, Phases, UniformGrid
 from vfbubbles.cli import main
-from vfbubbles.writers import StatsCsv, read_bubbles_ply
+from vfbubbles.io.cache import CacheWriter, FrameCache
+from vfbubbles.io.ply import StatsCsv, read_bubbles_ply
+from vfbubbles.workflow import pipeline
 
 N_FRAMES = 5
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from test_lagrangian import PHASES, random_sequence
-from vfbubbles.coupled import CoupledBubbles
-from vfbubbles.frames import FrameError
-from vfbubbles.lagrangian import LagrangianParams, run_lagrangian
+from vfbubbles.core.frames import FrameError
+from vfbubbles.models.coupled import CoupledBubbles
+from vfbubbles.models.lagrangian.model import LagrangianParams, run_lagrangian
 
 
 @pytest.mark.parametrize("seed", [3, 11])

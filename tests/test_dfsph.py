@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from vfbubbles import sph
-from vfbubbles.sphsolver import (
+from vfbubbles.core import sph
+from vfbubbles.solvers.sph import (
     DomainParams,
     EscapeParams,
     FluidBlock,

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import reference_eulerian as ref
-from vfbubbles import eulerian_kernels as k
+from vfbubbles.models.eulerian import kernels as k
 
 seeds = st.integers(0, 2**32 - 1)
 

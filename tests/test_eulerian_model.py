@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 
 import reference_eulerian as ref
 from vfbubbles import BubbleKind, EulerianParams, FrameError, GridFrame, UniformGrid, run_eulerian
-from vfbubbles import eulerian_kernels as k
-from vfbubbles.phases import gas_mass_fraction_two_phase
-from vfbubbles.synthetic import swirl_frames, swirl_grid
+from vfbubbles.core.phases import gas_mass_fraction_two_phase
+from vfbubbles.models.eulerian import kernels as k
+from vfbubbles.solvers.synthetic import swirl_frames, swirl_grid
 
 
 def run(grid, frames, params, steps=None):

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import reference_foam as ref
-from vfbubbles import foam_kernels
-from vfbubbles.foam import (
+from vfbubbles.geometry import foam_kernels
+from vfbubbles.geometry.foam import (
     _mesh_range,
     foam_mesh,
     foam_selection,

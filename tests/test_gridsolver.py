@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from vfbubbles.cache import FrameCache
-from vfbubbles.gridsolver import (
+from vfbubbles.io.cache import FrameCache
+from vfbubbles.solvers.grid import (
     FluidParams,
     GridSolver,
     checkpoint_path,
@@ -19,7 +19,7 @@ from vfbubbles.gridsolver import (
     simulate_grid,
     terminal_velocity,
 )
-from vfbubbles.gridsolver import kernels as k
+from vfbubbles.solvers.grid import kernels as k
 
 WATER_AIR = {"liquid_density": 1000.0, "gas_density": 1.2, "liquid_viscosity": 1e-3}
 
@@ -35,7 +35,7 @@ def _deep_merge(base: dict, over: dict) -> dict:
 
 
 def _scene(name: str) -> dict:
-    text = resources.files("vfbubbles.scenes").joinpath(f"{name}.toml").read_text()
+    text = resources.files("vfbubbles.workflow.scenes").joinpath(f"{name}.toml").read_text()
     return tomllib.loads(text)
 
 

@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 
 import reference_lagrangian as ref
 from vfbubbles import BubbleKind, FrameError, ParticleFrame, Phases
-from vfbubbles import lagrangian_kernels as k
-from vfbubbles.eulerian import STATS_COLUMNS, StepCounts
-from vfbubbles.lagrangian import (
+from vfbubbles.models.eulerian.model import STATS_COLUMNS, StepCounts
+from vfbubbles.models.lagrangian import kernels as k
+from vfbubbles.models.lagrangian.model import (
     MEDIUM_ID_BIT,
     LagrangianBubbleModel,
     LagrangianParams,
@@ -642,7 +642,7 @@ def test_candidate_lists_give_the_bucket_scans_output(churn, skin, monkeypatch):
     """Bubbles scanned from candidate lists kept over steps and frames (made again as bubbles
     and particles move, from the buckets where even a new list is too short) give the output
     of scanning the buckets every time, bit for bit."""
-    from vfbubbles import lagrangian
+    from vfbubbles.models.lagrangian import model as lagrangian
 
     monkeypatch.setattr(lagrangian, "LIST_SKIN", skin)
     frames = random_sequence(5, n_frames=6, churn=churn, shuffle=False)
@@ -665,7 +665,7 @@ def test_candidate_lists_give_the_bucket_scans_output(churn, skin, monkeypatch):
 def test_candidate_lists_keep_over_particles_entering(skin, monkeypatch):
     """Particles entering at the end of a frame (as the SPH solver's, in id order) keep the
     lists of the others; the output is the bucket scans', bit for bit."""
-    from vfbubbles import lagrangian
+    from vfbubbles.models.lagrangian import model as lagrangian
 
     monkeypatch.setattr(lagrangian, "LIST_SKIN", skin)
     base = random_sequence(6, n_frames=7, churn=False, shuffle=False)

@@ -11,8 +11,8 @@ import pytest
 from foamlib import FoamFile
 
 from vfbubbles import EulerianParams, FrameError, run_eulerian
-from vfbubbles.readers.mesh import BoxMesh, Resampler, resample_grid
-from vfbubbles.readers.openfoam import OpenFOAMCase
+from vfbubbles.io.readers.mesh import BoxMesh, Resampler, resample_grid
+from vfbubbles.io.readers.openfoam import OpenFOAMCase
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "openfoam"
 CASES = ["bubbleColumn2D", "bubbleColumn3D"]
@@ -192,7 +192,7 @@ def test_non_box_mesh_is_refused_clearly(small_case):
 @needs_data
 def test_cli_on_an_openfoam_case_matches_the_api_and_info_describes_it(tmp_path, capsys):
     from vfbubbles.cli import main
-    from vfbubbles.pipeline import add_bubbles
+    from vfbubbles.workflow.pipeline import add_bubbles
 
     src = DATA / "bubbleColumn2D"
     assert main(["bubbles", str(src), "--out", str(tmp_path / "cli"), "--times", "5:7", "-q"]) == 0

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vfbubbles.cache import FrameCache
-from vfbubbles.outputs import write_surfaces
-from vfbubbles.surfaces import is_closed_manifold, liquid_surface, mesh_volume
-from vfbubbles.synthetic import write_swirl_cache
-from vfbubbles.writers import frame_name, read_mesh_ply, write_mesh_ply
+from vfbubbles.geometry.surfaces import is_closed_manifold, liquid_surface, mesh_volume
+from vfbubbles.io.cache import FrameCache
+from vfbubbles.io.ply import frame_name, read_mesh_ply, write_mesh_ply
+from vfbubbles.solvers.synthetic import write_swirl_cache
+from vfbubbles.workflow.outputs import write_surfaces
 
 
 def test_mesh_ply_round_trip_with_face_fields(tmp_path):
@@ -69,10 +69,10 @@ def test_surfaces_resume_keeps_files_and_fresh_run_drops_stale(swirl, tmp_path):
 
 
 def test_particle_surfaces_have_the_gas_pocket_as_a_cavity(tmp_path):
-    from vfbubbles.cache import CacheWriter
-    from vfbubbles.frames import ParticleFrame
-    from vfbubbles.phases import Phases
-    from vfbubbles.surfaces import face_components
+    from vfbubbles.core.frames import ParticleFrame
+    from vfbubbles.core.phases import Phases
+    from vfbubbles.geometry.surfaces import face_components
+    from vfbubbles.io.cache import CacheWriter
 
     phases = Phases.two_phase("water", "air", 1000.0, 1.2)
     dx = 0.01
@@ -105,8 +105,8 @@ def _bubbles(x, r, ids):
 
 
 def test_foam_is_the_bubbles_in_contact_at_the_free_surface(swirl, tmp_path):
-    from vfbubbles.outputs import write_foam
-    from vfbubbles.writers import write_bubbles_ply
+    from vfbubbles.io.ply import write_bubbles_ply
+    from vfbubbles.workflow.outputs import write_foam
 
     grid = swirl.grid
     top = grid.origin[2] + 0.9 * (grid.upper[2] - grid.origin[2])  # the swirl's free surface

@@ -8,7 +8,7 @@ import pyvista as pv
 from plyfile import PlyData, PlyElement
 
 from vfbubbles import FrameError
-from vfbubbles.readers.particles import ParticleFiles, is_particle_pattern
+from vfbubbles.io.readers.particles import ParticleFiles, is_particle_pattern
 
 DENS = {"water": 1000.0, "air": 1.2}
 
@@ -107,8 +107,8 @@ def test_cli_runs_the_lagrangian_model_on_particle_files_like_the_api(tmp_path, 
     import json
 
     from vfbubbles.cli import main
-    from vfbubbles.pipeline import add_bubbles
-    from vfbubbles.writers import read_bubbles_ply
+    from vfbubbles.io.ply import read_bubbles_ply
+    from vfbubbles.workflow.pipeline import add_bubbles
 
     rng = np.random.default_rng(5)
     g = np.stack(np.meshgrid(*[np.arange(8) * 0.01] * 3, indexing="ij"), -1).reshape(-1, 3)

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from vfbubbles import BubbleKind, Phases, categorize, mass_fractions, volume_fractions
-from vfbubbles.phases import gas_mass_fraction_two_phase, mixture_density
+from vfbubbles.core.phases import gas_mass_fraction_two_phase, mixture_density
 
 
 def random_alpha(seed: int, n: int, k: int) -> np.ndarray:

@@ -15,11 +15,12 @@ import pytest
 
 pytest.importorskip("pyvista")
 
-from vfbubbles import render, writers
-from vfbubbles.categories import BubbleKind
-from vfbubbles.frames import UniformGrid
-from vfbubbles.surfaces import liquid_surface, write_mesh_ply
-from vfbubbles.writers import frame_name, write_bubbles_ply
+from vfbubbles.core.categories import BubbleKind
+from vfbubbles.core.frames import UniformGrid
+from vfbubbles.geometry.surfaces import liquid_surface, write_mesh_ply
+from vfbubbles.io import ply as writers
+from vfbubbles.io.ply import frame_name, write_bubbles_ply
+from vfbubbles.viz import render
 
 #: a small tank, 0.2 x 0.2 x 0.3 m (z is the longest side: up)
 GRID = UniformGrid(origin=np.zeros(3), cell_size=np.full(3, 0.01), shape=(20, 20, 30))
@@ -282,7 +283,7 @@ def test_empty_frame_renders(tmp_path: Path) -> None:
 
 
 def test_foam_replaces_the_spheres_of_its_bubbles(tmp_path: Path) -> None:
-    from vfbubbles.foam import foam_mesh
+    from vfbubbles.geometry.foam import foam_mesh
 
     b = bubbles(
         [[0.1, 0.1, 0.2], [0.108, 0.1, 0.2], [0.05, 0.05, 0.25]], 5e-3, [1, 2, 0], ids=[9, 7, 8]
@@ -365,7 +366,7 @@ def test_obstacle_mesh_is_the_closed_boundary_of_the_solid_cells() -> None:
 
 
 def test_obstacles_and_domain_of_a_run(tmp_path: Path) -> None:
-    from vfbubbles.synthetic import write_swirl_cache
+    from vfbubbles.solvers.synthetic import write_swirl_cache
 
     out = tmp_path / "run"
     out.mkdir()
@@ -386,7 +387,7 @@ def test_bad_obstacles_argument() -> None:
 
 
 def test_video_of_rendered_frames(tmp_path: Path) -> None:
-    from vfbubbles.video import write_video
+    from vfbubbles.viz.video import write_video
 
     out = tmp_path / "run"
     write_out(out, {0: scattered_bubbles(5), 1: scattered_bubbles(5, seed=2)}, surface=False)

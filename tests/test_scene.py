@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from vfbubbles.eulerian import EulerianParams
-from vfbubbles.lagrangian import LagrangianParams
-from vfbubbles.scene import (
+from vfbubbles.models.eulerian.model import EulerianParams
+from vfbubbles.models.lagrangian.model import LagrangianParams
+from vfbubbles.workflow.scene import (
     Quality,
     SceneError,
     SolverKind,

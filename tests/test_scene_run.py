@@ -8,9 +8,9 @@ import tomllib
 import numpy as np
 import pytest
 
-from vfbubbles.scene import load_scene, scenes_dir
-from vfbubbles.scene_run import run_scene, up_axis
-from vfbubbles.writers import StatsCsv, read_bubbles_ply
+from vfbubbles.io.ply import StatsCsv, read_bubbles_ply
+from vfbubbles.workflow.scene import load_scene, scenes_dir
+from vfbubbles.workflow.scene_run import run_scene, up_axis
 
 
 def tiny_soap(tmp_path):

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 import reference_lagrangian as ref
-from vfbubbles import sph
+from vfbubbles.core import sph
 
 seeds = st.integers(0, 2**32 - 1)
 KERNELS = ["cubic", "wendland2"]

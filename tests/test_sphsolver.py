@@ -12,9 +12,9 @@ import tomllib
 import numpy as np
 import pytest
 
-from vfbubbles import sph
-from vfbubbles.cache import FrameCache
-from vfbubbles.sphsolver import (
+from vfbubbles.core import sph
+from vfbubbles.io.cache import FrameCache
+from vfbubbles.solvers.sph import (
     DomainParams,
     DriftParams,
     EscapeParams,
@@ -28,9 +28,9 @@ from vfbubbles.sphsolver import (
     params_from_dict,
     simulate_sph,
 )
-from vfbubbles.sphsolver import dfsph_kernels as D
-from vfbubbles.sphsolver import kernels as K
-from vfbubbles.sphsolver.scenes import SCENES, scene_path
+from vfbubbles.solvers.sph import dfsph_kernels as D
+from vfbubbles.solvers.sph import kernels as K
+from vfbubbles.solvers.sph.scenes import SCENES, scene_path
 
 
 def deep_merge(base: dict, over: dict) -> dict:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from plyfile import PlyData
 
-from vfbubbles.frames import FrameError, UniformGrid
-from vfbubbles.surfaces import (
+from vfbubbles.core.frames import FrameError, UniformGrid
+from vfbubbles.geometry.surfaces import (
     face_components,
     is_closed_manifold,
     liquid_surface,

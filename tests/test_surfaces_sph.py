@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vfbubbles.surfaces import face_components, is_closed_manifold, mesh_volume
-from vfbubbles.surfaces_sph import (
+from vfbubbles.geometry.surfaces import face_components, is_closed_manifold, mesh_volume
+from vfbubbles.geometry.surfaces_sph import (
     AnisotropicKernels,
     AnisotropicParams,
     anisotropic_kernels,
     colour_field,
     particle_surface,
 )
-from vfbubbles.surfaces_sph_kernels import splat_profile, sym_eigen3_many
+from vfbubbles.geometry.surfaces_sph_kernels import splat_profile, sym_eigen3_many
 
 S = 0.01  # particle spacing, m
 

@@ -10,12 +10,13 @@ import pytest
 from plyfile import PlyData, PlyElement, PlyParseError
 from pxr import Gf, Sdf, Usd, UsdGeom
 
-from vfbubbles import __version__, usd
-from vfbubbles.categories import BubbleKind
-from vfbubbles.foam import icosphere
-from vfbubbles.surfaces import write_mesh_ply
-from vfbubbles.usd import read_usd_bubbles, read_usd_mesh, write_usd
-from vfbubbles.writers import StatsCsv, frame_name, read_bubbles_ply, write_bubbles_ply
+from vfbubbles import __version__
+from vfbubbles.core.categories import BubbleKind
+from vfbubbles.geometry.foam import icosphere
+from vfbubbles.geometry.surfaces import write_mesh_ply
+from vfbubbles.io import usd
+from vfbubbles.io.ply import StatsCsv, frame_name, read_bubbles_ply, write_bubbles_ply
+from vfbubbles.io.usd import read_usd_bubbles, read_usd_mesh, write_usd
 
 FPS = 25.0
 FRAMES = (3, 4, 5, 6)  # not starting at 0: time codes are the frame indices

@@ -8,9 +8,9 @@ import imageio.v2 as iio
 import numpy as np
 import pytest
 
-from vfbubbles import video
-from vfbubbles.eulerian import STATS_COLUMNS
-from vfbubbles.writers import StatsCsv, frame_name, write_bubbles_ply
+from vfbubbles.io.ply import StatsCsv, frame_name, write_bubbles_ply
+from vfbubbles.models.eulerian.model import STATS_COLUMNS
+from vfbubbles.viz import video
 
 
 def bubbles(x, radius, kind) -> dict[str, np.ndarray]:

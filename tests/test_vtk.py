@@ -15,9 +15,9 @@ import pyvista as pv
 from foamlib import FoamFile
 
 from vfbubbles import FrameError
-from vfbubbles.readers import open_source
-from vfbubbles.readers.openfoam import OpenFOAMCase
-from vfbubbles.readers.vtk import VTKSeries
+from vfbubbles.io.readers import open_source
+from vfbubbles.io.readers.openfoam import OpenFOAMCase
+from vfbubbles.io.readers.vtk import VTKSeries
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "openfoam"
 needs_data = pytest.mark.skipif(

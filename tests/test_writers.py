@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from plyfile import PlyData
 
-from vfbubbles import writers
-from vfbubbles.writers import (
+from vfbubbles.io import ply as writers
+from vfbubbles.io.ply import (
     PLY_PROPERTIES,
     StatsCsv,
     atomic_write_bytes,

@@ -6,11 +6,20 @@ simulation", Computational Visual Media 1(2), 2015.
 
 __version__ = "0.1.0"
 
-from .categories import BubbleKind, categorize
-from .eulerian import EulerianBubbleModel, EulerianParams, VelocitySource, run_eulerian
-from .frames import Boundary, FrameError, GridFrame, ParticleFrame, UniformGrid
-from .lagrangian import LagrangianBubbleModel, LagrangianParams, run_lagrangian
-from .phases import Phases, mass_fractions, volume_fractions
+from vfbubbles.core.categories import BubbleKind, categorize
+from vfbubbles.core.frames import Boundary, FrameError, GridFrame, ParticleFrame, UniformGrid
+from vfbubbles.core.phases import Phases, mass_fractions, volume_fractions
+from vfbubbles.models.eulerian.model import (
+    EulerianBubbleModel,
+    EulerianParams,
+    VelocitySource,
+    run_eulerian,
+)
+from vfbubbles.models.lagrangian.model import (
+    LagrangianBubbleModel,
+    LagrangianParams,
+    run_lagrangian,
+)
 
 __all__ = [
     "Boundary",

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import __version__
+from vfbubbles import __version__
 
 log = logging.getLogger("vfbubbles")
 
@@ -259,8 +259,8 @@ class _Progress:
 
 
 def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None = None):
-    from .pipeline import add_bubbles, parse_slice, parse_time_range
-    from .readers import parse_densities, parse_faces, parse_map
+    from vfbubbles.io.readers import parse_densities, parse_faces, parse_map
+    from vfbubbles.workflow.pipeline import add_bubbles, parse_slice, parse_time_range
 
     # ``frames`` is the START:STOP text of 'bubbles'; 'demo' has an int --frames (a count) of its own
     frames = parse_slice(frames) if frames else None
@@ -280,8 +280,8 @@ def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None 
 
 
 def cmd_bubbles(args) -> int:
-    from .scene import Outputs
-    from .scene_run import timed_outputs
+    from vfbubbles.workflow.scene import Outputs
+    from vfbubbles.workflow.scene_run import timed_outputs
 
     outputs = Outputs(surfaces=not args.no_surfaces, surface_threshold=args.surface_threshold,
                       foam=not args.no_foam, usd=not args.no_usd)  # fmt: skip
@@ -300,7 +300,7 @@ def cmd_bubbles(args) -> int:
         up = args.up
         grid = s.source.grid
         if up is None:
-            from .video import AXIS_NAMES, view_axes
+            from vfbubbles.viz.video import AXIS_NAMES, view_axes
 
             up = "z" if grid is None else AXIS_NAMES[view_axes(None, grid.origin, grid.upper)[2]]
         written = timed_outputs(s.out, s.source, outputs, s.params.theta2, None, up, args.resume,
@@ -310,7 +310,7 @@ def cmd_bubbles(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .readers import describe, open_source, parse_densities, parse_faces, parse_map
+    from vfbubbles.io.readers import describe, open_source, parse_densities, parse_faces, parse_map
 
     src = open_source(
         args.source, gas=args.gas, cell_size=args.cell_size, field_map=parse_map(args.map),
@@ -324,7 +324,7 @@ def cmd_info(args) -> int:
 
 
 def cmd_synthetic(args) -> int:
-    from .synthetic import write_swirl_cache
+    from vfbubbles.solvers.synthetic import write_swirl_cache
 
     if args.frames < 1:
         raise ValueError(f"--frames {args.frames}: expected at least 1 frame")
@@ -352,7 +352,7 @@ def _triple(text: str, option: str) -> list[float]:
 def cmd_render(args) -> int:
     import json
 
-    from .scene_run import RENDER_JSON, render_outputs
+    from vfbubbles.workflow.scene_run import RENDER_JSON, render_outputs
 
     saved = args.out / RENDER_JSON
     camera = json.loads(saved.read_text()) if saved.exists() else {}
@@ -423,7 +423,7 @@ def _with_overrides(scene, args):
     """The scene with the bubble-model options of the command line on top of its [bubbles]."""
     import dataclasses
 
-    from .config import params_from_dict
+    from vfbubbles.workflow.config import params_from_dict
 
     given = {k: v for k, v in _overrides(args).items() if v is not None}
     if not given:
@@ -434,8 +434,8 @@ def _with_overrides(scene, args):
 
 
 def cmd_simulate(args) -> int:
-    from .scene import load_scene
-    from .scene_run import run_scene
+    from vfbubbles.workflow.scene import load_scene
+    from vfbubbles.workflow.scene_run import run_scene
 
     t0 = time.perf_counter()
     scene = _with_overrides(load_scene(args.scene, args.quality), args)
@@ -449,7 +449,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_scenes(args) -> int:
-    from .scene import SceneError, list_scenes, load_scene
+    from vfbubbles.workflow.scene import SceneError, list_scenes, load_scene
 
     rows = []
     for name in list_scenes():
@@ -466,7 +466,7 @@ def cmd_scenes(args) -> int:
 
 def default_scene() -> str | None:
     """The demo's scene: ``soap`` when the SPH solver is there, else ``pipe``, else None."""
-    from .scene import SceneError, list_scenes, load_scene
+    from vfbubbles.workflow.scene import SceneError, list_scenes, load_scene
 
     for name in ("soap", "pipe"):
         if name in list_scenes():
@@ -481,8 +481,8 @@ def default_scene() -> str | None:
 def cmd_demo(args) -> int:
     scene = args.scene or default_scene()
     if scene is not None:
-        from .scene import load_scene
-        from .scene_run import run_scene
+        from vfbubbles.workflow.scene import load_scene
+        from vfbubbles.workflow.scene_run import run_scene
 
         t0 = time.perf_counter()
         sc = _with_overrides(load_scene(scene, "preview"), args)
@@ -510,7 +510,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     level = logging.ERROR if args.quiet else logging.DEBUG if args.verbose else logging.INFO
     logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr, force=True)
-    from .frames import FrameError
+    from vfbubbles.core.frames import FrameError
 
     try:
         return COMMANDS[args.command](args)

@@ -1,0 +1,263 @@
+"""Liquid surfaces of grid data as triangle meshes (paper Sec. 3.1 / 4.2).
+
+Large (resolved) bubbles of a grid simulation are not turned into particles: they are part of the
+liquid surface, the iso-surface of the volume fraction. :func:`liquid_surface` extracts it with
+marching cubes as a closed, consistently oriented triangle mesh around the liquid, so a resolved
+bubble inside the liquid shows up as a cavity (an inner closed component whose normals point into
+the gas). The rest of the module measures such meshes and writes them as PLY.
+
+Threshold convention: the surface is the set where the cell-centred gas fraction ``alpha_g`` equals
+``threshold`` (by default 0.5); the liquid side is ``alpha_g < threshold``. Internally the liquid
+fraction ``1 - alpha_g`` is contoured at ``1 - threshold``, which is the same surface.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+
+import numpy as np
+from plyfile import PlyData, PlyElement
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from skimage.measure import marching_cubes
+
+from vfbubbles.core.frames import FrameError, UniformGrid
+from vfbubbles.io.ply import atomic_write_bytes
+
+
+def liquid_surface(
+    grid: UniformGrid,
+    alpha_g: np.ndarray,
+    threshold: float = 0.5,
+    solid: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The liquid surface ``alpha_g == threshold`` of a grid field, as a closed triangle mesh.
+
+    The cell-centred liquid fraction ``1 - alpha_g`` is padded with one layer of gas
+    (``alpha_g = 1``) on every side of the domain before marching cubes. Without the padding, liquid
+    touching the domain boundary would leave the mesh open there (marching cubes only sees the
+    field between cell centres); with it, the surface closes half a cell outside the last liquid
+    cell centre, i.e. on the domain boundary itself, and the mesh is a watertight surface around
+    the liquid. Gas bubbles inside the liquid become cavities: inner closed components whose normals
+    point into the gas, so they have negative signed volume.
+
+    Args:
+        grid: The grid the field lives on (cell centres ``origin + (i + 0.5) * cell_size``).
+        alpha_g: Gas volume fraction per cell, shape ``grid.shape``, in [0, 1].
+        threshold: Gas fraction on the surface, strictly between 0 and 1.
+        solid: Optional solid (obstacle) flag per cell, shape ``grid.shape``, bool. Solid cells hold
+            no liquid and are treated as gas, so the mesh bounds the liquid only, including where it
+            wets an obstacle.
+
+    Returns:
+        ``(vertices, faces)``: vertices in world coordinates, shape (m, 3), float64, m; triangles as
+        vertex indices, shape (k, 3), int64, wound counter-clockwise seen from the gas, so the
+        right-hand normal points from the liquid into the gas. Both are empty when the field has no
+        surface (no cell on the liquid side of the threshold).
+
+    Raises:
+        FrameError: on a wrong shape, non-finite values or a threshold outside (0, 1).
+    """
+    threshold = float(threshold)
+    if not 0.0 < threshold < 1.0:
+        raise FrameError(f"liquid_surface: threshold must be in (0, 1), got {threshold}")
+    a = np.asarray(alpha_g, dtype=np.float64)
+    if a.shape != grid.shape:
+        raise FrameError(f"liquid_surface: alpha_g has shape {a.shape}, expected {grid.shape}")
+    if not np.all(np.isfinite(a)):
+        raise FrameError("liquid_surface: alpha_g has non-finite values")
+    liquid = 1.0 - np.clip(a, 0.0, 1.0)
+    if solid is not None:
+        s = np.asarray(solid, dtype=bool)
+        if s.shape != grid.shape:
+            raise FrameError(f"liquid_surface: solid has shape {s.shape}, expected {grid.shape}")
+        liquid = np.where(s, 0.0, liquid)
+    level = 1.0 - threshold
+    empty = (np.zeros((0, 3), dtype=np.float64), np.zeros((0, 3), dtype=np.int64))
+    if not np.any(liquid > level):
+        return empty
+    padded = np.pad(liquid, 1, mode="constant", constant_values=0.0)  # a layer of gas outside
+    # Padded index p is grid cell p - 1, whose centre is origin + (p - 1 + 0.5) * cell_size.
+    return contour_outward(padded, level, grid.origin, grid.cell_size, index_offset=-0.5)
+
+
+def contour_outward(
+    field: np.ndarray,
+    level: float,
+    origin: np.ndarray,
+    cell_size: np.ndarray | float,
+    index_offset: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes (scikit-image) of a field that is high inside the liquid, normals outward.
+
+    The caller pads ``field`` so that its border samples are on the low (gas) side of ``level``;
+    the mesh is then closed. Sample ``p`` (index triple) lies at
+    ``origin + (p + index_offset) * cell_size``.
+
+    Args:
+        field: Samples, shape (nx, ny, nz), float32 or float64, high inside the liquid.
+        level: Iso value, within the range of ``field``.
+        origin: Reference position, (3,) m: sample (0, 0, 0) lies at
+            ``origin + index_offset * cell_size``.
+        cell_size: Sample spacing, scalar or (3,), m.
+        index_offset: Added to the sample indices before scaling (e.g. -0.5 for cell centres of a
+            grid padded by one layer).
+
+    Returns:
+        ``(vertices, faces)``: (m, 3) float64 m and (k, 3) int64, wound counter-clockwise seen
+        from the low side, so the right-hand normal points from the liquid into the gas; both empty
+        when nothing crosses ``level``.
+    """
+    empty = (np.zeros((0, 3), dtype=np.float64), np.zeros((0, 3), dtype=np.int64))
+    if not (np.max(field) > level > np.min(field)):
+        return empty
+    verts, faces, _, _ = marching_cubes(
+        field, level=level, spacing=(1.0, 1.0, 1.0), gradient_direction="descent"
+    )
+    if faces.shape[0] == 0:
+        return empty
+    vertices = origin + (verts.astype(np.float64) + index_offset) * cell_size
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    # skimage's winding with "descent" on a field that is high inside gives normals pointing into
+    # the high side; reverse it so normals point from the liquid (high) into the gas (low).
+    faces = faces[:, ::-1].copy()
+    return vertices, faces
+
+
+def _triangles(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    v = np.asarray(v, dtype=np.float64)
+    f = np.asarray(f, dtype=np.int64)
+    return v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+
+
+def mesh_area(v: np.ndarray, f: np.ndarray) -> float:
+    """Total area of a triangle mesh.
+
+    Args:
+        v: Vertices, shape (m, 3), m.
+        f: Triangles as vertex indices, shape (k, 3).
+
+    Returns:
+        The sum of the triangle areas, m^2.
+    """
+    if len(f) == 0:
+        return 0.0
+    a, b, c = _triangles(v, f)
+    return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
+
+
+def mesh_volume(v: np.ndarray, f: np.ndarray) -> float:
+    """Signed volume enclosed by a closed triangle mesh (divergence theorem).
+
+    ``V = sum over triangles of a . (b x c) / 6``: positive when the normals (right-hand rule on the
+    winding) point outward, negative for an inward-oriented component such as a cavity. For a mesh
+    of several closed components it is the sum of their signed volumes.
+
+    Args:
+        v: Vertices, shape (m, 3), m.
+        f: Triangles as vertex indices, shape (k, 3).
+
+    Returns:
+        The signed volume, m^3.
+    """
+    if len(f) == 0:
+        return 0.0
+    a, b, c = _triangles(v, f)
+    # Centre on the first vertex to reduce round-off far from the origin (the result is unchanged
+    # for a closed mesh).
+    o = a[0]
+    return float(np.einsum("ij,ij->i", a - o, np.cross(b - o, c - o)).sum() / 6.0)
+
+
+def _directed_edges(f: np.ndarray) -> np.ndarray:
+    f = np.asarray(f, dtype=np.int64)
+    return f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+
+
+def is_closed_manifold(f: np.ndarray) -> bool:
+    """Whether a triangle mesh is closed, edge-manifold and consistently oriented.
+
+    True when every edge is shared by exactly two triangles that traverse it in opposite
+    directions (and no triangle repeats a vertex). Pinched vertices (two sheets touching at a single
+    vertex) are not detected. A mesh without faces counts as closed.
+
+    Args:
+        f: Triangles as vertex indices, shape (k, 3).
+
+    Returns:
+        True for a closed, oriented, edge-manifold mesh.
+    """
+    f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
+    if f.shape[0] == 0:
+        return True
+    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])):
+        return False
+    e = _directed_edges(f)
+    uniq = np.unique(e, axis=0)
+    if uniq.shape[0] != e.shape[0]:  # a directed edge used twice: > 2 faces or flipped orientation
+        return False
+    rev = np.unique(e[:, ::-1], axis=0)
+    return bool(np.array_equal(uniq, rev))  # every edge also traversed the other way, once
+
+
+def face_components(f: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of a triangle mesh (faces sharing a vertex are connected).
+
+    Args:
+        f: Triangles as vertex indices, shape (k, 3).
+
+    Returns:
+        ``(n, labels)``: the number of components and the component of each face, shape (k,),
+        int64, in ``0 .. n - 1``.
+    """
+    f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
+    if f.shape[0] == 0:
+        return 0, np.zeros(0, dtype=np.int64)
+    e = _directed_edges(f)
+    m = int(f.max()) + 1
+    adj = coo_matrix((np.ones(e.shape[0]), (e[:, 0], e[:, 1])), shape=(m, m))
+    _, vlabel = connected_components(adj, directed=False)
+    # Relabel to the components actually used by faces (unused vertices form their own).
+    _, labels = np.unique(vlabel[f[:, 0]], return_inverse=True)
+    return int(labels.max()) + 1, labels.astype(np.int64)
+
+
+def mesh_ply_bytes(v: np.ndarray, f: np.ndarray) -> bytes:
+    """Binary little-endian PLY of a triangle mesh.
+
+    Args:
+        v: Vertices, shape (m, 3), m (stored as float32 ``x y z``).
+        f: Triangles as vertex indices, shape (k, 3) (stored as an int32 ``vertex_indices`` list).
+
+    Returns:
+        The PLY file's bytes.
+    """
+    v = np.asarray(v, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
+    if f.size and (f.min() < 0 or f.max() >= v.shape[0]):
+        raise ValueError(f"face indices must be in [0, {v.shape[0]}), got {f.min()}..{f.max()}")
+    vertex = np.empty(v.shape[0], dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    for a, name in enumerate("xyz"):
+        vertex[name] = v[:, a]
+    face = np.empty(f.shape[0], dtype=[("vertex_indices", "<i4", (3,))])
+    face["vertex_indices"] = f
+    buf = io.BytesIO()
+    PlyData(
+        [PlyElement.describe(vertex, "vertex"), PlyElement.describe(face, "face")],
+        text=False,
+        byte_order="<",
+        comments=["vfbubbles liquid surface", "units x:m y:m z:m"],
+    ).write(buf)
+    return buf.getvalue()
+
+
+def write_mesh_ply(path: str | os.PathLike, v: np.ndarray, f: np.ndarray) -> None:
+    """Write a triangle mesh as binary PLY, atomically (see :func:`mesh_ply_bytes`).
+
+    Args:
+        path: Destination file.
+        v: Vertices, shape (m, 3), m.
+        f: Triangles as vertex indices, shape (k, 3).
+    """
+    atomic_write_bytes(path, mesh_ply_bytes(v, f))

@@ -1,0 +1,167 @@
+"""Frame sequences from disk, whatever wrote them: the reader is chosen by what the path holds.
+
+Every source has the same face: ``kind`` (``"grid"``), ``grid``, ``phases``, ``indices``,
+``times``, ``len()`` and ``frame(index)``, which reads one frame lazily.
+
+| what the path is | reader |
+| --- | --- |
+| a vfbubbles frame cache (Zarr folder) | ``vfbubbles.cache.FrameCache`` |
+| an OpenFOAM case folder | ``vfbubbles.readers.openfoam.OpenFOAMCase`` (foamlib) |
+| a VTK or EnSight file: ``.pvd``, ``.vtu.series`` (any ``.series``), ``.vtu``, ``.vti``, ``.vtk``, ``.vtm``, ``.case``, ... | ``vfbubbles.readers.vtk.VTKSeries`` (pyvista) |
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from vfbubbles.core.frames import FrameError
+
+SOURCE_KINDS = (
+    "vfbubbles cache",
+    "OpenFOAM case",
+    "VTK or EnSight file (.pvd, .series, .vtu, .vti, .vtk, .vtm, .case)",
+)
+
+
+#: Names ``--map`` accepts for grid sources: what the bubble model needs from them.
+MAP_KEYS = ("alpha_g", "c_g", "u_liquid", "u_gas", "rho_gas", "rho_liquid", "solid")
+#: Names ``--map`` accepts for particle files (see ``readers.particles``).
+PARTICLE_MAP_KEYS = ("velocity", "velocity_gas", "alpha_g", "mass", "rest_density", "id", "h")
+
+
+def parse_map(text: str | None) -> dict[str, str] | None:
+    """``"alpha_g=alpha.air,u_liquid=U.water"`` -> ``{"alpha_g": "alpha.air", ...}``, checked."""
+    if not text:
+        return None
+    out: dict[str, str] = {}
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not key or not value:
+            raise ValueError(f"--map {text!r}: expected NAME=FIELD pairs separated by commas")
+        if key not in MAP_KEYS and key not in PARTICLE_MAP_KEYS:
+            raise ValueError(
+                f"--map: unknown name {key!r}; expected one of {list(MAP_KEYS)} (grid data) "
+                f"or {list(PARTICLE_MAP_KEYS)} (particle files)"
+            )
+        out[key] = value
+    return out
+
+
+def parse_densities(text: str | None) -> dict[str, float] | None:
+    """``"water=1000,air=1.2"`` -> ``{"water": 1000.0, "air": 1.2}`` (kg/m^3, > 0)."""
+    if not text:
+        return None
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        try:
+            rho = float(value)
+        except ValueError:
+            rho = -1.0
+        if not sep or not name.strip() or not rho > 0:
+            raise ValueError(
+                f"--densities {text!r}: expected NAME=KG_PER_M3 pairs, e.g. water=1000,air=1.2"
+            )
+        out[name.strip()] = rho
+    return out
+
+
+def parse_faces(text: str | None) -> list[str] | None:
+    """``"y-,y+"`` -> ``["y-", "y+"]``, checked against the face names."""
+    if not text:
+        return None
+    from vfbubbles.core.frames import FACES
+
+    faces = [f.strip() for f in text.split(",") if f.strip()]
+    bad = [f for f in faces if f not in FACES]
+    if bad:
+        raise ValueError(f"--open {text!r}: unknown faces {bad}; expected some of {list(FACES)}")
+    return faces
+
+
+def open_source(
+    path: str | os.PathLike,
+    gas: str | None = None,
+    cell_size: float | None = None,
+    field_map: dict[str, str] | None = None,
+    densities: dict[str, float] | None = None,
+    open_faces: list[str] | None = None,
+    smoothing_length: float | None = None,
+):
+    """Open a frame sequence for the bubble model.
+
+    Args:
+        path: A vfbubbles cache, an OpenFOAM case folder or a VTK or EnSight file.
+        gas: Name of the gas phase where the source has several candidates (OpenFOAM, VTK);
+            default: the lighter phase (VTK: a phase named like air or gas first).
+        field_map: For sources whose field names cannot be guessed (VTK, EnSight): which stored
+            field is each of ``MAP_KEYS``.
+        cell_size: Resample onto a uniform grid of this cell size (m) even when the mesh is
+            uniform; default: map a uniform mesh exactly, resample others at their smallest cell.
+        densities: Phase rest densities (name -> kg/m^3) for sources that do not carry them
+            (VTK, EnSight, particle files).
+        open_faces: Faces of the domain where bubbles leave (VTK and EnSight hold no boundary
+            types; OpenFOAM cases and our caches say it themselves).
+        smoothing_length: SPH kernel support radius (m) for particle files without an ``h`` field.
+
+    Raises:
+        FrameError: the path does not exist or is none of the kinds above.
+    """
+    from vfbubbles.io.cache import FrameCache, is_cache
+    from vfbubbles.io.readers.openfoam import OpenFOAMCase, is_openfoam_case
+    from vfbubbles.io.readers.particles import ParticleFiles, is_particle_pattern
+
+    if is_particle_pattern(str(path)) and not Path(path).exists():
+        return ParticleFiles(str(path), densities, gas=gas, field_map=field_map,
+                             smoothing_length=smoothing_length)  # fmt: skip
+    p = Path(path)
+    if not p.exists():
+        raise FrameError(f"{p}: no such file or directory")
+
+    def refuse(kind: str, **options) -> None:
+        for name, value in options.items():
+            if value is not None:
+                raise FrameError(f"{p}: --{name.replace('_', '-')} does not apply to {kind}")
+
+    if is_cache(p):
+        refuse("a vfbubbles cache (it holds its own grid, phases and boundaries)", gas=gas,
+               cell_size=cell_size, map=field_map, densities=densities, open=open_faces)  # fmt: skip
+        return FrameCache.open(p)
+    if is_openfoam_case(p):
+        refuse("an OpenFOAM case (fields are named by phase; densities and patches come from the case)",
+               map=field_map, densities=densities, open=open_faces)  # fmt: skip
+        return OpenFOAMCase(p, gas=gas, cell_size=cell_size)
+    from vfbubbles.io.readers.vtk import is_vtk_source
+
+    if is_vtk_source(p):
+        from vfbubbles.io.readers.vtk import VTKSeries
+
+        return VTKSeries(p, gas=gas, cell_size=cell_size, field_map=field_map, densities=densities,
+                         open_faces=open_faces)  # fmt: skip
+    raise FrameError(
+        f"{p}: not a frame sequence vfbubbles reads; expected one of: {', '.join(SOURCE_KINDS)}"
+    )
+
+
+def describe(source) -> list[tuple[str, str]]:
+    """(label, value) lines about a source, for ``vfbubbles info``."""
+    if hasattr(source, "describe"):
+        return source.describe()
+    g = source.grid
+    ph = source.phases
+    t = source.times
+    rho = ", ".join(f"{n} {r:.4g} kg/m3" for n, r in zip(ph.names, ph.rest_density, strict=True))
+    open_faces = [f for f, b in g.boundary.items() if b == "open"]
+    return [
+        ("source", f"vfbubbles frame cache {source.path}"),
+        (
+            "frames",
+            f"{source.kind}, {len(source)}: " + (f"{t[0]:g} .. {t[-1]:g} s" if len(t) else "none"),
+        ),
+        ("phases", f"{', '.join(ph.names)}; gas: {ph.gas_name}"),
+        ("densities", rho),
+        ("grid", f"{g.shape}, cells {g.cell_size.tolist()} m, origin {g.origin.tolist()} m"),
+        ("open faces", ", ".join(open_faces) or "none"),
+    ]

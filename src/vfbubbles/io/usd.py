@@ -1,0 +1,487 @@
+"""One USD stage for a whole run: ``OUT/scene.usdc`` (usd-core).
+
+:func:`write_usd` gathers the per-frame files of an output folder into a single binary USD
+stage that Blender, Houdini and usdview open as an animation:
+
+- ``/World`` (the default prim, an ``Xform``);
+- ``/World/Bubbles``: a ``UsdGeom.PointInstancer`` with one unit-sphere prototype per bubble kind
+  (``Prototypes/small``, ``medium``, ``large``, each with its own display colour and preview
+  material), and time-sampled ``positions`` (m), ``scales`` (the radius on all three axes, m),
+  ``velocities`` (m/s, which USD motion blur reads as units per second), ``ids`` (int64),
+  ``protoIndices`` (the bubble kind) and ``extent``;
+- ``/World/LiquidSurface`` and ``/World/Foam`` (only when their folders hold frames): triangle
+  ``UsdGeom.Mesh`` prims with time-sampled ``points``, ``faceVertexCounts``,
+  ``faceVertexIndices``, ``normals`` (area-weighted, per vertex) and ``extent``, subdivision
+  scheme ``none``, right-handed, each with a preview material; the foam also gets a uniform int
+  primvar ``bubble_id`` (the bubble owning each face) when its PLY files have that face
+  property. Their topology changes from frame to frame and they have no velocities, so they
+  carry ``motion:blurScale = 0`` (no motion blur).
+
+Bubble ids and order change between frames, so positions must not be interpolated between
+samples; USD's rule for point-based data with ``velocities`` does exactly that (a time between
+two samples takes the earlier sample's positions, moved by ``velocities`` times the elapsed
+seconds, ``timeCodesPerSecond`` converting), as ``PointInstancer.ComputeInstanceTransformsAtTime``
+and Hydra's motion blur apply it.
+
+Time codes are the frame indices, ``timeCodesPerSecond``/``framesPerSecond`` the frame rate,
+``metersPerUnit`` 1. A frame with no bubbles, or without a surface / foam file, gets empty arrays
+at its time code (and the empty extent), so nothing from a neighbouring frame shows through.
+The layer's ``customLayerData["vfbubbles"]`` records the package version, the output folder,
+the frame indices and their times (s), and ``run.json``'s model / source when present.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import re
+import secrets
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
+
+from vfbubbles import __version__
+from vfbubbles.core.categories import BubbleKind
+from vfbubbles.geometry.foam import icosphere
+from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply
+
+__all__ = ["read_usd_bubbles", "read_usd_mesh", "vertex_normals", "write_usd"]
+
+#: Display colour (linear RGB) of each bubble kind's prototype.
+KIND_COLORS = {
+    BubbleKind.SMALL: (0.55, 0.80, 1.00),
+    BubbleKind.MEDIUM: (0.20, 0.55, 0.95),
+    BubbleKind.LARGE: (0.05, 0.25, 0.75),
+}
+LIQUID_COLOR = (0.10, 0.35, 0.60)
+FOAM_COLOR = (0.92, 0.95, 0.97)
+
+BUBBLES_PATH = "/World/Bubbles"
+SURFACE_PATH = "/World/LiquidSurface"
+FOAM_PATH = "/World/Foam"
+
+#: Save the layer to disk after this many bubbles / mesh points have been added since the last
+#: save: the crate file then holds those samples and the memory they took is released.
+_FLUSH_ELEMENTS = 4_000_000
+
+_FRAME_RE = re.compile(r"^frame_(\d+)\.ply$")
+_FLT_MAX = float(np.finfo(np.float32).max)
+#: The extent of no points, as ``UsdGeom.PointBased.ComputeExtent`` gives it (min > max).
+_EMPTY_EXTENT = Vt.Vec3fArray([Gf.Vec3f(_FLT_MAX), Gf.Vec3f(-_FLT_MAX)])
+
+
+def _frames_in(folder: Path) -> dict[int, Path]:
+    """``{frame index: path}`` of the ``frame_NNNNNN.ply`` files in ``folder`` (empty if absent)."""
+    if not folder.is_dir():
+        return {}
+    found = {}
+    for p in folder.iterdir():
+        m = _FRAME_RE.match(p.name)
+        if m:
+            found[int(m.group(1))] = p
+    return found
+
+
+def _stats_times(path: Path) -> dict[int, float]:
+    """``{frame: time (s)}`` from ``stats.csv``'s ``frame`` and ``time`` columns, if readable."""
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        return {int(r["frame"]): float(r["time"]) for r in rows}
+    except (OSError, KeyError, ValueError, TypeError):
+        return {}
+
+
+def _ply_time(path: Path) -> float:
+    """The ``time`` comment of a bubble PLY header (nan when absent), without reading the data."""
+    with open(path, "rb") as f:
+        for raw in f:
+            line = raw.decode("ascii", "replace").strip()
+            if line.startswith("comment time "):
+                try:
+                    return float(line.split()[2])
+                except (IndexError, ValueError):
+                    return math.nan
+            if line == "end_header":
+                break
+    return math.nan
+
+
+def _frame_rate(indices: np.ndarray, times: np.ndarray) -> float | None:
+    """Frames per second from the spacing of the frame times: median of ``d index / d time``."""
+    ok = np.isfinite(times)
+    idx, t = indices[ok].astype(np.float64), times[ok]
+    if len(t) < 2:
+        return None
+    di, dt = np.diff(idx), np.diff(t)
+    good = (dt > 0) & (di > 0)
+    if not good.any():
+        return None
+    fps = float(np.median(di[good] / dt[good]))
+    # times written as decimals (1/30 s steps) give 29.999999999999996: snap what is that close
+    return float(round(fps)) if abs(fps - round(fps)) < 1e-6 * fps else fps
+
+
+def _extent(lo: np.ndarray, hi: np.ndarray) -> Vt.Vec3fArray:
+    return Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
+
+
+def _vec3f(a: np.ndarray) -> Vt.Vec3fArray:
+    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).reshape(-1, 3))
+
+
+def _int(a: np.ndarray) -> Vt.IntArray:
+    return Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32).reshape(-1))
+
+
+def _preview_material(stage: Usd.Stage, path: str, color, opacity: float, ior: float):
+    """A ``UsdPreviewSurface`` material (glossy, ``opacity``), read by Blender, Houdini, Hydra."""
+    mat = UsdShade.Material.Define(stage, path)
+    sh = UsdShade.Shader.Define(stage, f"{path}/PreviewSurface")
+    sh.CreateIdAttr("UsdPreviewSurface")
+    sh.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*color))
+    sh.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(0.05)
+    sh.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(opacity)
+    sh.CreateInput("ior", Sdf.ValueTypeNames.Float).Set(ior)
+    mat.CreateSurfaceOutput().ConnectToSource(sh.ConnectableAPI(), "surface")
+    return mat
+
+
+def _bind(prim: Usd.Prim, mat: UsdShade.Material) -> None:
+    UsdShade.MaterialBindingAPI.Apply(prim).Bind(mat)
+
+
+def _define_mesh(stage: Usd.Stage, path: str, color) -> UsdGeom.Mesh:
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
+    mesh.CreateDoubleSidedAttr(False)
+    mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+    mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(*color)]))
+    return mesh
+
+
+def _no_motion_blur(mesh: UsdGeom.Mesh) -> None:
+    """``motion:blurScale = 0``: the topology changes every frame and there are no velocities,
+    so interpolating points between frames for motion blur would be meaningless."""
+    UsdGeom.MotionAPI.Apply(mesh.GetPrim()).CreateMotionBlurScaleAttr(0.0)
+
+
+def vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals of a triangle mesh.
+
+    Args:
+        points: Vertices, (m, 3).
+        triangles: Vertex indices, (k, 3), counter-clockwise seen from outside (right-handed).
+
+    Returns:
+        (m, 3) float32 unit normals; zero for vertices on no (non-degenerate) triangle.
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    f = np.asarray(triangles, np.int64).reshape(-1, 3)
+    fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])  # |fn| = 2 * area
+    n = np.zeros_like(p)
+    for a in range(3):
+        n[:, a] = sum(np.bincount(f[:, c], fn[:, a], minlength=len(p)) for c in range(3))
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0).astype(np.float32)
+
+
+def _set_mesh(mesh: UsdGeom.Mesh, points, counts, indices, t: float) -> None:
+    mesh.GetPointsAttr().Set(_vec3f(points), t)
+    mesh.GetFaceVertexCountsAttr().Set(_int(counts), t)
+    mesh.GetFaceVertexIndicesAttr().Set(_int(indices), t)
+    ext = _extent(points.min(axis=0), points.max(axis=0)) if len(points) else _EMPTY_EXTENT
+    mesh.GetExtentAttr().Set(ext, t)
+    # smooth shading everywhere (renderers would otherwise facet a subdivision-free mesh)
+    tri = len(counts) == 0 or bool(np.all(np.asarray(counts) == 3))
+    normals = vertex_normals(points, indices) if tri else np.empty((0, 3), np.float32)
+    mesh.GetNormalsAttr().Set(_vec3f(normals), t)
+
+
+def _define_instancer(stage: Usd.Stage) -> UsdGeom.PointInstancer:
+    inst = UsdGeom.PointInstancer.Define(stage, BUBBLES_PATH)
+    UsdGeom.Scope.Define(stage, f"{BUBBLES_PATH}/Prototypes")
+    sphere_v, sphere_f = icosphere(3)
+    rel = inst.CreatePrototypesRel()
+    for kind in BubbleKind:  # target order = protoIndices = BubbleKind value
+        color = KIND_COLORS[kind]
+        proto = _define_mesh(stage, f"{BUBBLES_PATH}/Prototypes/{kind.label}", color)
+        proto.CreatePointsAttr(_vec3f(sphere_v))
+        proto.CreateFaceVertexCountsAttr(_int(np.full(len(sphere_f), 3)))
+        proto.CreateFaceVertexIndicesAttr(_int(sphere_f))
+        proto.CreateNormalsAttr(_vec3f(sphere_v))  # the unit sphere's normals are its points
+        proto.CreateExtentAttr(_extent(-np.ones(3), np.ones(3)))
+        mat = _preview_material(stage, f"/World/Looks/bubble_{kind.label}", color, 0.25, 1.0)
+        _bind(proto.GetPrim(), mat)
+        rel.AddTarget(proto.GetPath())
+    return inst
+
+
+def _set_bubbles(inst: UsdGeom.PointInstancer, cols: dict[str, np.ndarray] | None, t: float):
+    n = 0 if cols is None else len(cols["id"])
+    if n:
+        pos = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float32)
+        vel = np.stack([cols["vx"], cols["vy"], cols["vz"]], axis=1).astype(np.float32)
+        r = np.asarray(cols["radius"], np.float32)
+        scales = np.repeat(r[:, None], 3, axis=1)
+        ids = np.asarray(cols["id"], np.int64)
+        proto = np.asarray(cols["kind"], np.int32)
+        ext = _extent((pos - r[:, None]).min(axis=0), (pos + r[:, None]).max(axis=0))
+    else:
+        pos = vel = scales = np.empty((0, 3), np.float32)
+        ids = np.empty(0, np.int64)
+        proto = np.empty(0, np.int32)
+        ext = _EMPTY_EXTENT
+    inst.GetPositionsAttr().Set(_vec3f(pos), t)
+    inst.GetScalesAttr().Set(_vec3f(scales), t)
+    inst.GetVelocitiesAttr().Set(_vec3f(vel), t)
+    inst.GetIdsAttr().Set(Vt.Int64Array.FromNumpy(np.ascontiguousarray(ids)), t)
+    inst.GetProtoIndicesAttr().Set(_int(proto), t)
+    inst.GetExtentAttr().Set(ext, t)
+    return n
+
+
+def write_usd(
+    out_dir: str | os.PathLike,
+    fps: float | None = None,
+    up_axis: str = "Z",
+    path: str | os.PathLike | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Build one USD stage from a run's per-frame files and write it atomically.
+
+    Reads ``out_dir/bubbles/frame_NNNNNN.ply`` and, where present, ``surfaces/`` and ``foam/``
+    frames of the same name, and the frame times from ``stats.csv`` (else the bubble PLY
+    headers). Every frame index found in any of the three folders becomes a time code. The stage
+    is written to a temporary file in the destination folder (``.scene.<pid>.<random>.tmp.usdc``,
+    saved every few million elements so memory stays bounded) and renamed into place, so an
+    interrupted or failed write leaves any earlier stage untouched and no temporary file (short of
+    the process being killed). See the module docstring for the prims and attributes.
+
+    Args:
+        out_dir: The run's output folder.
+        fps: Frames per second, i.e. time codes per second (frame indices advance by this many
+            per simulated second). Default: from the spacing of the frame times, median of
+            ``d frame / d time``; 24 when fewer than two frames have a time.
+        up_axis: ``"Z"`` or ``"Y"``: the stage's up axis. Only declares how the simulation's
+            coordinates are meant; the data is not rotated.
+        path: Destination file; default ``out_dir/scene.usdc`` (``.usdc``, ``.usda`` or ``.usd``).
+        progress: Called after each frame with ``(done, total)``.
+
+    Returns:
+        The path of the stage written.
+
+    Raises:
+        FileNotFoundError: ``out_dir`` holds no ``frame_*.ply`` file in any of the three folders.
+        ValueError: Bad ``up_axis``, ``fps`` or file extension.
+    """
+    out = Path(out_dir)
+    dest = Path(path) if path is not None else out / "scene.usdc"
+    up = up_axis.upper()
+    if up not in ("Y", "Z"):
+        raise ValueError(f"up_axis must be 'Y' or 'Z', got {up_axis!r}")
+    if fps is not None and not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be positive, got {fps!r}")
+    if dest.suffix not in (".usdc", ".usda", ".usd"):
+        raise ValueError(f"{dest}: the stage must be a .usdc, .usda or .usd file")
+    bubbles = _frames_in(out / "bubbles")
+    surfaces = _frames_in(out / "surfaces")
+    foam = _frames_in(out / "foam")
+    frames = sorted(set(bubbles) | set(surfaces) | set(foam))
+    if not frames:
+        raise FileNotFoundError(f"{out}: no frame_*.ply in bubbles/, surfaces/ or foam/")
+    stats_times = _stats_times(out / "stats.csv")
+    times = np.array(
+        [
+            stats_times[i]
+            if i in stats_times
+            else (_ply_time(bubbles[i]) if i in bubbles else math.nan)
+            for i in frames
+        ],
+        dtype=np.float64,
+    )
+    if fps is None:
+        fps = _frame_rate(np.asarray(frames), times) or 24.0
+
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    # unique: a layer of a failed try may still be in USD's registry (held by a traceback)
+    tmp = dest.with_name(f".{dest.stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp{dest.suffix}")
+    stage = None
+    try:
+        stage = Usd.Stage.CreateNew(str(tmp))
+        _fill_stage(stage, out, frames, times, float(fps), up, bubbles, surfaces, foam, progress)
+        stage.GetRootLayer().Save()
+        stage = None  # release the layer (closing the file) before the rename
+        os.replace(tmp, dest)
+    except BaseException:
+        stage = None
+        tmp.unlink(missing_ok=True)
+        raise
+    return dest
+
+
+def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, progress) -> None:
+    """Author everything on ``stage`` (see the module docstring); saves the layer as it goes."""
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if up == "Z" else UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    stage.SetTimeCodesPerSecond(fps)
+    stage.SetFramesPerSecond(fps)
+    stage.SetStartTimeCode(frames[0])
+    stage.SetEndTimeCode(frames[-1])
+    world = UsdGeom.Xform.Define(stage, "/World")
+    stage.SetDefaultPrim(world.GetPrim())
+    info = {
+        "version": __version__,
+        "output": str(out.resolve()),
+        "frames": Vt.IntArray(list(frames)),
+        "times": Vt.DoubleArray([float(t) for t in times]),
+    }
+    try:
+        run = json.loads((out / "run.json").read_text())
+        info |= {k: str(run[k]) for k in ("model", "source", "velocity") if k in run}
+    except (OSError, ValueError):
+        pass
+    layer = stage.GetRootLayer()
+    layer.customLayerData = {"vfbubbles": info}
+    layer.comment = f"vfbubbles {__version__}: bubbles, liquid surface and foam of {out.name}"
+
+    UsdGeom.Scope.Define(stage, "/World/Looks")
+    inst = _define_instancer(stage) if bubbles else None
+    surf = _define_mesh(stage, SURFACE_PATH, LIQUID_COLOR) if surfaces else None
+    if surf is not None:
+        _no_motion_blur(surf)
+        _bind(
+            surf.GetPrim(), _preview_material(stage, "/World/Looks/liquid", LIQUID_COLOR, 0.4, 1.33)
+        )
+    fm = _define_mesh(stage, FOAM_PATH, FOAM_COLOR) if foam else None
+    foam_id = None
+    if fm is not None:
+        _no_motion_blur(fm)
+        _bind(fm.GetPrim(), _preview_material(stage, "/World/Looks/foam", FOAM_COLOR, 0.3, 1.33))
+        has_ids = any("bubble_id" in _face_props(p) for p in foam.values())
+        if has_ids:
+            foam_id = UsdGeom.PrimvarsAPI(fm).CreatePrimvar(
+                "bubble_id", Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.uniform
+            )
+
+    crate = Path(layer.realPath).suffix != ".usda"  # a text layer would be rewritten whole
+    pending = 0
+    for done, i in enumerate(frames, 1):
+        t = float(i)
+        if inst is not None:
+            cols = read_bubbles_ply(bubbles[i])[0] if i in bubbles else None
+            pending += _set_bubbles(inst, cols, t)
+        for mesh, files in ((surf, surfaces), (fm, foam)):
+            if mesh is None:
+                continue
+            if i in files:
+                pts, tris, props = read_mesh_ply(files[i])
+                counts, idx = np.full(len(tris), 3, np.int32), tris.reshape(-1)
+            else:
+                pts, counts, idx, props = np.empty((0, 3)), np.empty(0), np.empty(0), {}
+            _set_mesh(mesh, pts, counts, idx, t)
+            pending += len(pts) + len(idx)
+            if mesh is fm and foam_id is not None:
+                bid = props.get("bubble_id", np.full(len(counts), -1))
+                foam_id.Set(_int(bid), t)
+        if crate and pending >= _FLUSH_ELEMENTS:
+            layer.Save()  # the crate file now holds these samples; their memory goes
+            pending = 0
+        if progress:
+            progress(done, len(frames))
+
+
+def _face_props(path: Path) -> set[str]:
+    """Names of the face element's properties in a PLY header (empty when unreadable)."""
+    try:
+        with open(path, "rb") as f:
+            names, in_face = set(), False
+            for raw in f:
+                line = raw.decode("ascii", "replace").split()
+                if not line:
+                    continue
+                if line[0] == "element":
+                    in_face = line[1] == "face"
+                elif line[0] == "property" and in_face:
+                    names.add(line[-1])
+                elif line[0] == "end_header":
+                    break
+            return names
+    except OSError:
+        return set()
+
+
+def _open(stage: str | os.PathLike | Usd.Stage) -> Usd.Stage:
+    return stage if isinstance(stage, Usd.Stage) else Usd.Stage.Open(str(stage))
+
+
+def _array(value, dtype) -> np.ndarray:
+    return np.empty(0, dtype) if value is None else np.asarray(value, dtype=dtype)
+
+
+def read_usd_bubbles(stage: str | os.PathLike | Usd.Stage, time: float) -> dict[str, np.ndarray]:
+    """The bubbles of a stage written by :func:`write_usd` at one time code.
+
+    Args:
+        stage: The stage's file (``scene.usdc``), or the stage opened (cheaper for many times).
+        time: Time code, i.e. the frame index.
+
+    Returns:
+        ``positions`` (n, 3) float32 m, ``scales`` (n, 3) float32 m (the radius three times),
+        ``velocities`` (n, 3) float32 m/s, ``ids`` (n,) int64, ``proto_indices`` (n,) int32
+        (the ``BubbleKind`` value). Empty arrays when the stage has no bubbles then.
+    """
+    stage = _open(stage)  # held here: prims do not keep their stage alive
+    inst = UsdGeom.PointInstancer(stage.GetPrimAtPath(BUBBLES_PATH))
+    tc = Usd.TimeCode(time)
+
+    def get(name: str, dtype) -> np.ndarray:
+        return _array(inst.GetPrim().GetAttribute(name).Get(tc) if inst else None, dtype)
+
+    return {
+        "positions": get("positions", np.float32).reshape(-1, 3),
+        "scales": get("scales", np.float32).reshape(-1, 3),
+        "velocities": get("velocities", np.float32).reshape(-1, 3),
+        "ids": get("ids", np.int64),
+        "proto_indices": get("protoIndices", np.int32),
+    }
+
+
+def read_usd_mesh(
+    stage: str | os.PathLike | Usd.Stage, prim_path: str, time: float
+) -> dict[str, np.ndarray]:
+    """A mesh of a stage written by :func:`write_usd` at one time code.
+
+    Args:
+        stage: The stage's file (``scene.usdc``), or the stage opened.
+        prim_path: ``"/World/LiquidSurface"`` or ``"/World/Foam"``.
+        time: Time code, i.e. the frame index.
+
+    Returns:
+        ``points`` (m, 3) float32 m, ``normals`` (m, 3) float32, ``face_vertex_counts`` (k,)
+        int32, ``face_vertex_indices`` (sum counts,) int32, and ``bubble_id`` (k,) int32 when
+        the mesh has that primvar.
+
+    Raises:
+        KeyError: The stage has no mesh at ``prim_path``.
+    """
+    stage = _open(stage)  # held here: prims do not keep their stage alive
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath(prim_path))
+    if not mesh:
+        raise KeyError(f"{stage.GetRootLayer().identifier}: no mesh at {prim_path}")
+    tc = Usd.TimeCode(time)
+    res = {
+        "points": _array(mesh.GetPointsAttr().Get(tc), np.float32).reshape(-1, 3),
+        "normals": _array(mesh.GetNormalsAttr().Get(tc), np.float32).reshape(-1, 3),
+        "face_vertex_counts": _array(mesh.GetFaceVertexCountsAttr().Get(tc), np.int32),
+        "face_vertex_indices": _array(mesh.GetFaceVertexIndicesAttr().Get(tc), np.int32),
+    }
+    pv = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("bubble_id")
+    if pv and pv.HasValue():
+        res["bubble_id"] = _array(pv.Get(tc), np.int32)
+    return res

@@ -1,0 +1,582 @@
+"""The Eulerian bubble model (paper Sec. 4.2 and Algorithm 1) on grid frame sequences.
+
+Each substep, at time ``t`` with the stored fields interpolated linearly in time
+(``blend_fields``):
+
+1. Eq. 9 and deletion: every bubble's volume is scaled by ``1 + alpha_g(t) - alpha_g(t-1)``,
+   with ``alpha_g(t-1)`` the gas fraction its cell had at its previous correction
+   (``bubble_alpha_prev``); a bubble in a cell with ``c_g >= theta2`` or a solid cell is deleted
+   (``Removal.REGION``), one with volume <= 0 too (``Removal.VOLUME``);
+2. Eq. 10: per permitted cell ``dV = alpha_g V - sum_b V_b``; an excess is taken from the cell's
+   bubbles in equal shares (water filling where a bubble cannot give its share: it is deleted and
+   the others share the rest, so Eq. 1 holds exactly); a deficit of at least ``min_volume``
+   spawns one bubble at a uniformly random point of the cell, drawn from the model's one
+   generator in cell order;
+3. volumes are updated, deleted bubbles dropped, new ones added; ``eq1_residual`` is measured
+   here;
+4. ``advect``: bubbles move with the liquid or gas velocity, trilinearly interpolated (forward
+   Euler); walls hold them, a bubble that leaves through an open face is deleted and counted
+   (``Removal.OUTFLOW``), one whose step ends in a solid cell stays where it is.
+
+Implementation (``eulerian_kernels``; it changes nothing in the model): each correction works cell
+by cell on the bubbles grouped by a stable counting sort on the cell that the last advection
+recorded, so a cell's sum runs over its bubbles in their order in the arrays; a deleted bubble's
+slot is reused by a spawned one (both in cell order) or left as a hole, and at the end of every
+frame the holes are dropped and the bubbles ordered by cell, which keeps the arrays close to
+cell order (memory locality). Float sums never depend on how the work is split, so results do
+not depend on the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import asdict, dataclass, field
+from enum import IntEnum, StrEnum
+
+import numba
+import numpy as np
+
+from vfbubbles.core.frames import FrameError, GridFrame, UniformGrid
+from vfbubbles.models.bubbles import Bubbles
+from vfbubbles.models.eulerian import kernels as k
+
+
+class VelocitySource(StrEnum):
+    """Which velocity advects the bubbles."""
+
+    AUTO = "auto"  # the gas velocity where the data has one, else the liquid velocity
+    LIQUID = "liquid"
+    GAS = "gas"
+
+
+class Removal(IntEnum):
+    """Why a bubble was deleted (the integer is the kernels' status code)."""
+
+    VOLUME = k.DEL_VOLUME  # its volume reached zero (dissolved / absorbed)
+    REGION = k.DEL_REGION  # its cell has c_g >= theta2 (popped at the surface) or is solid
+    OUTFLOW = k.DEL_OUTFLOW  # it left the domain through an open face
+
+
+@dataclass(frozen=True)
+class EulerianParams:
+    """Parameters of the Eulerian bubble model (SI units).
+
+    Attributes:
+        theta1: Gas volume fraction below which bubbles are small, above which medium (Sec. 3.1).
+            0.3 is the middle of the paper's range [0.1, 0.5].
+        theta2: Gas mass fraction at and above which a cell is gas region / large bubble, where no
+            bubble may live. 0.1 (paper's range [0.05, 0.5]) is reached at ``alpha_g`` of about
+            0.99 for water and air, so bubbles live up to the free surface and pop there.
+        velocity: ``"auto"`` (gas velocity when the data has it, else liquid), ``"liquid"`` or
+            ``"gas"``. Bubbles are gas, so the gas velocity is the physical choice.
+        substeps: Secondary steps per stored frame. 5, as the paper's Fig. 6.
+        min_volume: Smallest bubble spawned, m^3. None means ``1e-4`` of the cell volume, a bubble
+            about 6% of a cell across, below what a renderer shows at the grid's resolution.
+            Smaller deficits are not spawned; they are not lost either: the deficit is recomputed
+            from the gas field every step, so it stays in its cell until it reaches ``min_volume``
+            and then one bubble carries all of it. Each permitted cell is thus short by less than
+            ``min_volume``, which bounds ``eq1_residual`` by ``min_volume * cells / gas volume``.
+            0 spawns every positive deficit and makes Eq. 1 hold to rounding.
+        seed: Seed of the one random generator behind every spawn position.
+    """
+
+    theta1: float = 0.3
+    theta2: float = 0.1
+    velocity: VelocitySource = VelocitySource.AUTO
+    substeps: int = 5
+    min_volume: float | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "velocity", _enum(VelocitySource, self.velocity, "velocity"))
+        check_model_params(self.theta1, self.theta2, self.substeps, self.min_volume)
+
+    def resolved_min_volume(self, grid: UniformGrid) -> float:
+        """``min_volume`` in m^3, with the default applied for ``grid``."""
+        return 1e-4 * grid.cell_volume if self.min_volume is None else float(self.min_volume)
+
+    def to_dict(self) -> dict:
+        """Plain form for metadata."""
+        d = asdict(self)
+        d["velocity"] = str(self.velocity)
+        return d
+
+
+def check_model_params(
+    theta1: float, theta2: float, substeps: int, min_volume: float | None
+) -> None:
+    """The checks both bubble models' parameters share (raises ``ValueError`` naming the field)."""
+    if not 0.0 < theta1 <= 1.0:
+        raise ValueError(f"theta1 = {theta1}: expected a gas volume fraction in (0, 1]")
+    if not 0.0 < theta2 <= 1.0:
+        raise ValueError(f"theta2 = {theta2}: expected a gas mass fraction in (0, 1]")
+    if int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"substeps = {substeps}: expected an integer >= 1")
+    if min_volume is not None and not (min_volume >= 0 and math.isfinite(min_volume)):
+        raise ValueError(f"min_volume = {min_volume}: expected a volume >= 0 m^3")
+
+
+def _enum(cls, value, name: str):
+    try:
+        return cls(value)
+    except ValueError:
+        raise ValueError(f"{name} = {value!r}: expected one of {[e.value for e in cls]}") from None
+
+
+@dataclass
+class CellFields:
+    """The grid fields at one substep time, flattened for the kernels.
+
+    Attributes:
+        time: s.
+        cell_alpha: Gas volume fraction, (n_cells,) float64.
+        cell_gas_volume: ``alpha_g V``, (n_cells,) float64, m^3.
+        cell_permitted: May hold bubbles: not solid and ``c_g < theta2``, (n_cells,) bool.
+        cell_kind: Category (``BubbleKind``), (n_cells,) int8.
+        cell_solid: Solid flag, (n_cells,) bool.
+        cell_u: Advecting velocity, (nx, ny, nz, 3) float64, m/s (a view of ``cell_u4``).
+        cell_u4: The same velocity padded to four columns, (n_cells, 4) float64, m/s, as the
+            advection kernel reads it.
+    """
+
+    time: float
+    cell_alpha: np.ndarray
+    cell_gas_volume: np.ndarray
+    cell_permitted: np.ndarray
+    cell_kind: np.ndarray
+    cell_solid: np.ndarray
+    cell_u: np.ndarray
+    cell_u4: np.ndarray
+
+
+def _flat(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1)
+
+
+def _flat_solid(f: GridFrame, n_cells: int) -> np.ndarray:
+    if f.cell_solid is None:
+        return np.zeros(n_cells, bool)
+    return np.ascontiguousarray(f.cell_solid, dtype=bool).reshape(-1)
+
+
+def blend_fields(
+    a: GridFrame, b: GridFrame, s: float, grid: UniformGrid, params: EulerianParams, use_gas: bool
+) -> CellFields:
+    """Fields at ``(1 - s) a + s b`` (linear in time); a cell solid in either frame is solid.
+
+    With ``s == 0`` the fields are those of ``a``. The categories are those of
+    ``categories.categorize`` on the blended ``alpha_g`` and ``c_g``.
+    """
+    n = grid.n_cells
+    s = float(s)
+    ua = a.cell_u_gas if use_gas else a.cell_u_liquid
+    ub = b.cell_u_gas if use_gas else b.cell_u_liquid
+    a_solid = _flat_solid(a, n)
+    a_u = _flat(ua).reshape(n, 3)
+    if s == 0.0:
+        b_alpha, b_c_g, b_solid, b_u = _flat(a.cell_alpha_g), _flat(a.cell_c_g), a_solid, a_u
+    else:
+        b_alpha, b_c_g, b_solid, b_u = (
+            _flat(b.cell_alpha_g), _flat(b.cell_c_g), _flat_solid(b, n), _flat(ub).reshape(n, 3)
+        )  # fmt: skip
+    u4 = np.empty((n, 4))
+    f = CellFields(
+        time=(1.0 - s) * a.time + s * b.time,
+        cell_alpha=np.empty(n),
+        cell_gas_volume=np.empty(n),
+        cell_permitted=np.empty(n, bool),
+        cell_kind=np.empty(n, np.int8),
+        cell_solid=np.empty(n, bool),
+        cell_u=u4[:, :3].reshape(*grid.shape, 3),
+        cell_u4=u4,
+    )
+    k.blend_fields(
+        s, _flat(a.cell_alpha_g), b_alpha, _flat(a.cell_c_g), b_c_g, a_solid, b_solid, a_u, b_u,
+        params.theta1, params.theta2, grid.cell_volume, f.cell_alpha, f.cell_gas_volume,
+        f.cell_kind, f.cell_permitted, f.cell_solid, u4,
+    )  # fmt: skip
+    return f
+
+
+@dataclass
+class StepCounts:
+    """What happened to the bubbles over some steps."""
+
+    spawned: int = 0
+    deleted_volume: int = 0
+    deleted_region: int = 0
+    deleted_outflow: int = 0
+    eq1_residual: float = 0.0  # worst residual right after a correction
+
+
+def eq1_residual(cell_bubble_volume: np.ndarray, fields: CellFields) -> float:
+    """``sum |sum_b V_b - alpha_g V| / sum alpha_g V`` over the cells that may hold bubbles."""
+    r, _ = k.eq1_residual(cell_bubble_volume, fields.cell_gas_volume, fields.cell_permitted)
+    return float(r)
+
+
+def _grown(a: np.ndarray, n: int) -> np.ndarray:
+    """``a`` if it holds at least ``n`` rows, else a new array with room to spare."""
+    if a.shape[0] >= n:
+        return a
+    return np.empty((max(n, int(1.5 * a.shape[0]) + 1), *a.shape[1:]), a.dtype)
+
+
+class EulerianBubbleModel:
+    """The secondary simulation of Sec. 4.2 on one grid. State: the bubbles and the random generator.
+
+    Use :meth:`correct` and :meth:`advect` directly for custom loops, or :func:`run_eulerian` for a
+    frame sequence.
+
+    Within a frame, deleted bubbles stay in the arrays as holes (status other than 0) until new
+    ones take their slots; :attr:`bubbles` and :func:`run_eulerian` drop the holes and order the
+    bubbles by cell (see ``eulerian_kernels``).
+    """
+
+    def __init__(self, grid: UniformGrid, params: EulerianParams) -> None:
+        self.grid = grid
+        self.params = params
+        # A floor of 1e-12 of a cell keeps rounding noise in dV from spawning bubbles.
+        self.min_volume = max(params.resolved_min_volume(grid), 1e-12 * grid.cell_volume)
+        self._bubbles = Bubbles.empty()
+        self._spare = Bubbles.empty()  # target of the per-frame sort, then swapped in
+        self._cells_valid = True  # bubble_cell holds the cell of every live bubble
+        self._runs_valid = False  # _perm and _cell_start are the cell runs of the live bubbles
+        self._counted: np.ndarray | None = None  # part bounds for which _part_count is valid
+        self._has_dead = False  # some bubble in the arrays has a status other than 0
+        self.rng = np.random.default_rng(params.seed)
+        self._origin = grid.origin.copy()
+        self._dx = grid.cell_size.copy()
+        self._inv_dx = 1.0 / grid.cell_size
+        self._shape = np.asarray(grid.shape, dtype=np.int64)
+        self._open = grid.open_faces
+        n_cells = grid.n_cells
+        threads = max(1, numba.get_num_threads())
+        # Work splits (the results do not depend on them): chunks of cells, parts of the arrays.
+        self._n_chunks = min(2 * threads, n_cells)
+        self._part_count = np.zeros((threads, n_cells), np.int32)
+        self._cell_start = np.zeros(n_cells + 1, np.int64)
+        self._perm = np.zeros(1024, np.int32)
+        self._holes = np.zeros(1024, np.int32)
+        self._scaled = np.zeros(1024)
+        self._work = np.zeros(1024)
+        self._uniform = np.zeros((1024, 3))
+        self._share = np.zeros(n_cells)
+        self._spawn = np.zeros(n_cells)
+        self._chunk_out = np.zeros((self._n_chunks, 3), np.int64)
+        self._cell_volume = np.zeros(n_cells)  # bubble volume per cell, as of the last sort
+        self._kind_counts = (0, 0)  # small, medium, as of the last sort
+        self._all_permitted = np.ones(n_cells, bool)
+
+    @property
+    def bubbles(self) -> Bubbles:
+        """The live bubbles.
+
+        Between frames (as :func:`run_eulerian` leaves the model) this is the model's own state.
+        Within a frame, after a :meth:`correct` or :meth:`advect` that deleted bubbles, it is a
+        copy without them (the model keeps their slots for reuse), so reading it never changes
+        what the model computes next. Fetch it again after stepping.
+        """
+        b = self._bubbles
+        if self._has_dead:
+            live = b.bubble_status[: b.n] == k.ALIVE
+            arrays = {name: a[live] for name, a in b.state_arrays().items()}
+            return Bubbles.from_state_arrays(arrays, b.next_id)
+        self._cells_valid = False  # the caller may move them
+        self._runs_valid = False
+        self._counted = None
+        return b
+
+    @bubbles.setter
+    def bubbles(self, b: Bubbles) -> None:
+        b.bubble_status[: b.n] = k.ALIVE
+        self._bubbles = b
+        self._cells_valid = False
+        self._runs_valid = False
+        self._counted = None
+        self._has_dead = False
+
+    def _parts(self, n: int) -> np.ndarray:
+        parts = self._part_count.shape[0]
+        return (n * np.arange(parts + 1)) // parts
+
+    def _runs(self, permitted: np.ndarray | None) -> tuple[int, int]:
+        """Bucket the live bubbles by cell (see ``bucket_by_cell``); ``(n_live, n_popped)``."""
+        b = self._bubbles
+        if not self._cells_valid:
+            k.locate(b.n, b.bubble_x, self._origin, self._inv_dx, self._shape, b.bubble_cell)
+            self._cells_valid = True
+            self._counted = None
+        self._perm = _grown(self._perm, b.n)
+        check = permitted is not None
+        counted = self._counted is not None
+        bounds = self._counted if counted else self._parts(b.n)
+        n_live, popped = k.bucket_by_cell(
+            bounds, counted, check, permitted if check else self._all_permitted, b.bubble_cell,
+            b.bubble_status, self._part_count, self._cell_start, self._perm,
+        )  # fmt: skip
+        self._counted = None
+        self._runs_valid = True
+        return int(n_live), int(popped)
+
+    def correct(self, f: CellFields, counts: StepCounts) -> np.ndarray:
+        """Eq. 9, deletion, Eq. 10 and spawning at the time of ``f``.
+
+        Returns:
+            The bubble volume per cell after the correction, (n_cells,) m^3.
+        """
+        if not self._runs_valid:
+            self._runs(None)
+        b = self._bubbles
+        n = b.n
+        n_live = int(self._cell_start[-1])
+        n_cells = self.grid.n_cells
+        n_chunks = self._n_chunks
+        targets = (n_live * np.arange(n_chunks + 1)) // n_chunks
+        chunk_cells = np.minimum(np.searchsorted(self._cell_start, targets), n_cells)
+        chunk_cells[0], chunk_cells[-1] = 0, n_cells
+        self._scaled = _grown(self._scaled, n_live)
+        self._work = _grown(self._work, n_live)
+        cell_after = np.empty(n_cells)
+        out = self._chunk_out
+        self._holes = _grown(self._holes, n_live)
+        k.correct_cells(
+            self._perm, self._cell_start, f.cell_alpha, f.cell_kind, f.cell_gas_volume,
+            f.cell_permitted, self.min_volume, chunk_cells, b.bubble_volume, b.bubble_alpha_prev,
+            b.bubble_kind, b.bubble_status, self._scaled, self._work, self._share, self._spawn,
+            cell_after, self._holes, out,
+        )  # fmt: skip
+        n_spawn, n_volume, n_region = (int(t) for t in out.sum(axis=0))
+        first = np.zeros(n_chunks, np.int64)
+        np.cumsum(out[:-1, 0], out=first[1:])
+        starts = self._cell_start[chunk_cells[:-1]]
+        holes = np.concatenate(
+            [self._holes[a : a + m] for a, m in zip(starts, out[:, 1] + out[:, 2], strict=True)]
+        )
+        n_new = max(0, n_spawn - holes.shape[0])
+        b.reserve(n + n_new)
+        self._uniform = _grown(self._uniform, n_spawn)
+        uniform = self._uniform[:n_spawn]
+        self.rng.random(out=uniform)  # the same numbers as rng.random((n_spawn, 3))
+        k.spawn(
+            n, holes, chunk_cells, first, self._spawn, uniform, self._origin, self._dx,
+            self._inv_dx, self._shape, f.cell_alpha, f.cell_kind, b.next_id, f.time, b.bubble_x,
+            b.bubble_v, b.bubble_volume, b.bubble_alpha_prev, b.bubble_id, b.bubble_birth,
+            b.bubble_kind, b.bubble_cell, b.bubble_status,
+        )  # fmt: skip
+        b.n = n + n_new
+        b.next_id += n_spawn
+        self._runs_valid = False
+        self._has_dead = self._has_dead or holes.shape[0] > n_spawn
+        residual, _ = k.eq1_residual(cell_after, f.cell_gas_volume, f.cell_permitted)
+        counts.spawned += n_spawn
+        counts.deleted_volume += n_volume
+        counts.deleted_region += n_region
+        counts.eq1_residual = max(counts.eq1_residual, float(residual))
+        return cell_after
+
+    def advect(self, f: CellFields, dt: float, counts: StepCounts, velocity: bool = True) -> None:
+        """Move the bubbles for ``dt`` seconds with the velocity of ``f``.
+
+        Args:
+            velocity: Whether to record the velocity each bubble moved with (``bubble_v``; else it
+                keeps its last value). :func:`run_eulerian` asks for it in the last substep of a
+                frame only, as only the written frames show it.
+        """
+        b = self._bubbles
+        bounds = self._parts(b.n)
+        out = int(
+            k.advect(
+                bounds, f.cell_u4, self._origin, self._inv_dx, self._shape, self._open,
+                f.cell_solid, float(dt), bool(velocity), b.bubble_x, b.bubble_v, b.bubble_cell,
+                b.bubble_status, self._part_count,
+            )
+        )  # fmt: skip
+        self._cells_valid = True  # every live bubble has its new cell
+        self._runs_valid = False
+        self._counted = bounds  # _part_count counts the bubbles per part and cell
+        self._has_dead = self._has_dead or out > 0
+        counts.deleted_outflow += out
+
+    def remove_forbidden(self, f: CellFields, counts: StepCounts) -> None:
+        """Delete bubbles that stand in cells of ``f`` that permit none (they popped)."""
+        counts.deleted_region += self._settle(f.cell_permitted)
+
+    def _settle(self, permitted: np.ndarray | None) -> int:
+        """Drop the holes and order the bubbles by cell (and, given ``permitted``, delete those in
+        cells where it is False). Sets the per-cell volume and the kind counts.
+
+        Returns:
+            The number of bubbles deleted by ``permitted``.
+        """
+        n_live, popped = self._runs(permitted)
+        b = self._bubbles
+        s = self._spare
+        if s.capacity < n_live:
+            s = Bubbles.empty(max(n_live, b.capacity))
+        n_small, n_medium = k.gather_sorted(
+            n_live, self._perm, self._cell_start,
+            b.bubble_x, b.bubble_v, b.bubble_volume, b.bubble_alpha_prev, b.bubble_id,
+            b.bubble_birth, b.bubble_kind, b.bubble_cell,
+            s.bubble_x, s.bubble_v, s.bubble_volume, s.bubble_alpha_prev, s.bubble_id,
+            s.bubble_birth, s.bubble_kind, s.bubble_cell, s.bubble_status, self._cell_volume,
+        )  # fmt: skip
+        s.n = n_live
+        s.next_id = b.next_id
+        self._bubbles, self._spare = s, b
+        self._has_dead = False
+        self._kind_counts = (int(n_small), int(n_medium))
+        return popped
+
+    def cell_bubble_volume(self) -> np.ndarray:
+        """Bubble volume per cell with the bubbles where they are now, (n_cells,) m^3."""
+        b = self._bubbles
+        return k.cell_bubble_volume(
+            b.n, b.bubble_x, b.bubble_volume, b.bubble_status, self._origin, self._inv_dx,
+            self._shape, self.grid.n_cells,
+        )  # fmt: skip
+
+
+@dataclass
+class FrameResult:
+    """The bubbles at one stored frame and the statistics of the steps that led to it.
+
+    Attributes:
+        index: Frame index in the source sequence.
+        time: s.
+        bubbles: Live bubbles: ``id, x, v, volume, kind, birth`` arrays (see ``Bubbles.view``);
+            views into the model's arrays, valid until the next frame is asked for, where
+            :func:`run_eulerian` was called with ``copy=False``.
+        stats: One ``stats.csv`` row (see ``STATS_COLUMNS``).
+    """
+
+    index: int
+    time: float
+    bubbles: dict[str, np.ndarray]
+    stats: dict[str, float | int] = field(default_factory=dict)
+
+
+STATS_COLUMNS = (
+    "frame", "time", "n_small", "n_medium", "bubble_volume", "gas_volume", "eq1_residual",
+    "eq1_residual_output", "spawned", "deleted_volume", "deleted_region", "deleted_outflow",
+)  # fmt: skip
+
+
+def resolve_velocity(params: EulerianParams, frame: GridFrame, where: str) -> bool:
+    """Whether the gas velocity advects the bubbles; raises when ``gas`` is asked but absent."""
+    has_gas = frame.cell_u_gas is not None
+    if params.velocity == VelocitySource.GAS and not has_gas:
+        raise FrameError(
+            f"{where}: velocity 'gas' was asked for but the data has no gas velocity "
+            "(field cell_u_gas); use velocity 'liquid' or 'auto'"
+        )
+    return params.velocity == VelocitySource.GAS or (
+        params.velocity == VelocitySource.AUTO and has_gas
+    )
+
+
+def run_eulerian(
+    grid: UniformGrid,
+    frames: Iterable[tuple[int, GridFrame]],
+    params: EulerianParams,
+    on_step: Callable[[CellFields, float], None] | None = None,
+    model: EulerianBubbleModel | None = None,
+    previous: tuple[int, GridFrame] | None = None,
+    copy: bool = True,
+) -> Iterator[FrameResult]:
+    """Run the model over a frame sequence, yielding the bubbles at every stored frame.
+
+    At the first frame the bubbles are spawned by one correction (no advection). Between frames
+    ``f - 1`` and ``f`` there are ``params.substeps`` substeps of ``(t_f - t_{f-1}) / substeps``,
+    each a correction at its start time followed by advection, so the bubbles are written where
+    the last advection left them, at ``t_f``; those that it carried into a cell of ``t_f`` that
+    permits no bubble are deleted first (counted in ``deleted_region``).
+
+    Args:
+        grid: The grid all frames live on.
+        frames: ``(index, frame)`` pairs in time order; read lazily.
+        params: Model parameters.
+        on_step: Called after every correction with ``(fields, eq1_residual)`` of that step.
+        model: A model to continue (resume); a new one when None.
+        previous: With ``model``: the frame the model's bubbles stand at (resume).
+        copy: Whether each ``FrameResult.bubbles`` holds copies. With False they are views into
+            the model's arrays, valid only until the next frame is asked for (for a caller that
+            writes each frame before going on); it saves a copy of every bubble per frame.
+
+    Yields:
+        A ``FrameResult`` per frame.
+    """
+    model = model or EulerianBubbleModel(grid, params)
+    use_gas: bool | None = None
+    prev = previous
+    prev_end: CellFields | None = None  # fields of prev at its own time, when computed here
+    for index, frame in frames:
+        if use_gas is None:
+            use_gas = resolve_velocity(params, frame, f"frame {index}")
+        elif use_gas and frame.cell_u_gas is None:
+            raise FrameError(f"frame {index}: field cell_u_gas is missing (earlier frames had it)")
+        counts = StepCounts()
+        if prev is None:
+            end = blend_fields(frame, frame, 0.0, grid, params, use_gas)
+            model.correct(end, counts)
+            if on_step:
+                on_step(end, counts.eq1_residual)
+            popped = model._settle(None)
+        else:
+            p_index, p_frame = prev
+            if not frame.time > p_frame.time:
+                raise FrameError(
+                    f"frame {index}: time {frame.time} s is not after frame {p_index} "
+                    f"({p_frame.time} s); frames must be in increasing time"
+                )
+            dt = (frame.time - p_frame.time) / params.substeps
+            for j in range(params.substeps):
+                if j == 0 and prev_end is not None:
+                    f = prev_end  # the blend at s = 0 is the previous frame's own fields
+                else:
+                    f = blend_fields(p_frame, frame, j / params.substeps, grid, params, use_gas)
+                step = StepCounts()
+                model.correct(f, step)
+                if on_step:
+                    on_step(f, step.eq1_residual)
+                model.advect(f, dt, step, velocity=j == params.substeps - 1)
+                _accumulate(counts, step)
+            end = blend_fields(frame, frame, 0.0, grid, params, use_gas)
+            # Bubbles that the last advection carried into the gas region or onto a solid pop now,
+            # as the next correction would delete them, so no written bubble stands where none may.
+            popped = model._settle(end.cell_permitted)
+        counts.deleted_region += popped
+        stats = _stats(index, model, end, counts)
+        yield FrameResult(index, frame.time, model._bubbles.view(copy), stats)
+        prev = (index, frame)
+        prev_end = end
+
+
+def _accumulate(total: StepCounts, step: StepCounts) -> None:
+    total.spawned += step.spawned
+    total.deleted_volume += step.deleted_volume
+    total.deleted_region += step.deleted_region
+    total.deleted_outflow += step.deleted_outflow
+    total.eq1_residual = max(total.eq1_residual, step.eq1_residual)
+
+
+def _stats(index: int, model: EulerianBubbleModel, f: CellFields, c: StepCounts) -> dict:
+    """The ``stats.csv`` row of a frame, right after ``model._settle``."""
+    b = model._bubbles
+    residual, gas = k.eq1_residual(model._cell_volume, f.cell_gas_volume, f.cell_permitted)
+    n_small, n_medium = model._kind_counts
+    return {
+        "frame": index,
+        "time": f.time,
+        "n_small": n_small,
+        "n_medium": n_medium,
+        "bubble_volume": float(b.bubble_volume[: b.n].sum()),
+        "gas_volume": float(gas),
+        "eq1_residual": c.eq1_residual,
+        "eq1_residual_output": float(residual),
+        "spawned": c.spawned,
+        "deleted_volume": c.deleted_volume,
+        "deleted_region": c.deleted_region,
+        "deleted_outflow": c.deleted_outflow,
+    }

@@ -1,0 +1,1074 @@
+"""Numba kernels of the Lagrangian bubble model (paper Sec. 4.1, Eqs. 5-8, Algorithm 1).
+
+Plain arrays in, plain arrays out; no I/O and no configuration inside. Each kernel has a plain-NumPy
+reference in ``tests/reference_lagrangian.py`` that the tests compare it against.
+
+Particles between two stored frames A and B (``vfbubbles.lagrangian`` builds these arrays) are the
+union of both frames' particles, matched by id, each with its two end states: position ``xa, xb``,
+advecting velocity ``ua, ub``, gas volume fraction ``alpha_a, alpha_b``, gas mass fraction
+``cg_a, cg_b`` and volume ``vol_a, vol_b`` (``V_i = m_i / rho0_i``). At blend weight ``s`` in
+[0, 1] every quantity is ``(1 - s) a + s b``, exact at both ends. ``flag`` says which frames hold
+the particle: 0 both, 1 only A (present while ``s < 1/2``), 2 only B (present from ``s >= 1/2``);
+kernels take the two presence tests as ``ok1 = s < 1/2`` and ``ok2 = s >= 1/2``.
+
+Neighbour search over moving particles: the particles are bucketed once (``sph.CellGrid`` layout)
+at their positions for a reference weight ``s0``; at another ``s`` no particle is farther than
+``skin`` from where it was bucketed (and no particle of z-row ``r`` of cells farther than
+``row_skin[r]``), so a search of radius ``h`` at ``s`` walks the cells of each row within
+``h + row_skin`` of the query and tests the true distance at ``s``. The buckets thus serve every
+substep of a frame unless particles move far (``lagrangian`` then rebuilds them more often), and
+slow regions are searched with a small skin however fast the flow is elsewhere.
+
+Bubble status codes: 0 alive, 1 deleted because its volume reached zero (Eq. 6), 2 deleted because
+its nearest particle is not in the small-bubble region (``alpha_g >= theta1`` or
+``c_g >= theta2``) or is at least ``h`` away (the bubble left the liquid).
+
+One secondary step (``lagrangian.LagrangianBubbleModel.step``):
+
+1. :func:`scan` (parallel): for each bubble the nearest present particle and the kernel weights
+   ``W(x_i - x_b, h)`` of every particle within ``h`` (the "pairs"); bubbles do not move until the
+   advection, so the pairs serve both evaluations of Eq. 5. :func:`scan_lists` finds the same
+   from per-bubble candidate lists kept between steps;
+2. :func:`region_check` (step 1), :func:`estimate` (Eq. 5, parallel over particle ranges),
+   :func:`volume_change` (Eq. 6), :func:`estimate` again and :func:`spawn_decisions` (Eqs. 7
+   and 8), serial in a fixed order where they are not split by particle;
+3. the spawned bubbles are scanned and added to the estimate, and :func:`residual` measures Eq. 1;
+4. :func:`advect` (parallel).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+from scipy import ndimage
+
+from vfbubbles.core.sph import SLACK, WENDLAND2, axis_gap, axis_range, cell_coord, counting_sort
+
+ALIVE = 0
+DEL_VOLUME = 1
+DEL_REGION = 2
+
+SMALL = 0  # BubbleKind values (categories.py), repeated here for the kernels
+MEDIUM = 1
+LARGE = 2
+
+BOTH = 0  # particle presence flags
+ONLY_A = 1
+ONLY_B = 2
+
+
+@njit(cache=True, inline="always")
+def _present(f, ok1, ok2):
+    """Whether a particle with presence flag ``f`` exists at the current weight."""
+    return f == BOTH or (f == ONLY_A and ok1) or (f == ONLY_B and ok2)
+
+
+@njit(cache=True, inline="always")
+def _is_small(ag, cg, theta1, theta2):
+    """Small-bubble region (Sec. 3.1, ``categories.categorize``): ``alpha_g < theta1``, ``c_g < theta2``."""
+    return ag < theta1 and cg < theta2
+
+
+@njit(cache=True, parallel=True)
+def frame_fractions(alpha, rest_density, gas, mass, rho0, theta1, theta2, alpha_g, c_g, volume,
+                    kind):  # fmt: skip
+    """Per-particle quantities of one frame.
+
+    ``alpha_g`` is the gas column of ``alpha``; ``c_g = alpha_g rho_g / sum_k alpha_k rho_k``
+    (``phases.mass_fractions``); ``V_i = m_i / rho0_i`` (Sec. 4.1); ``kind`` the category
+    (``categories.categorize``: large where ``c_g >= theta2``, else small where
+    ``alpha_g < theta1``, else medium).
+
+    Args:
+        alpha: Volume fractions, (n, K) float64.
+        rest_density: Phase rest densities, (K,) kg/m^3.
+        gas: Gas phase index.
+        mass: Particle mass, (n,) kg.
+        rho0: Particle rest density, (n,) kg/m^3.
+        theta1, theta2: Category thresholds.
+        alpha_g, c_g, volume, kind: Outputs, (n,) float64, float64, float64 (m^3), int8.
+    """
+    n, n_phases = alpha.shape
+    for i in prange(n):
+        mix = 0.0
+        for p in range(n_phases):
+            mix += alpha[i, p] * rest_density[p]
+        ag = alpha[i, gas]
+        cg = ag * rest_density[gas] / mix if mix > 0.0 else 0.0
+        alpha_g[i] = ag
+        c_g[i] = cg
+        volume[i] = mass[i] / rho0[i]
+        k = SMALL if ag < theta1 else MEDIUM
+        if cg >= theta2:
+            k = LARGE
+        kind[i] = k
+
+
+@njit(cache=True)
+def frame_gas(alpha_g, volume, kind):
+    """``sum alpha_g V`` over the small and medium particles of a frame, m^3 (the law's right side)."""
+    g = 0.0
+    for i in range(alpha_g.shape[0]):
+        if kind[i] != LARGE:
+            g += alpha_g[i] * volume[i]
+    return g
+
+
+@njit(cache=True)
+def match_ids(ids_a, ids_b, lo, size, b_of_a, a_of_b):
+    """Match two frames' particles by id through a lookup table over ``[lo, lo + size)``.
+
+    Args:
+        ids_a, ids_b: Particle ids of frames A and B, (na,) and (nb,) int64, within the range.
+        lo, size: The id range the table covers.
+        b_of_a: Output: index in B of each particle of A, -1 when B lacks it, (na,) int64.
+        a_of_b: Output: index in A of each particle of B, -1 when A lacks it, (nb,) int64.
+
+    Returns:
+        0, or 1 when an id repeats within A, 2 when within B.
+    """
+    table = np.full(size, -1, np.int64)
+    for i in range(ids_a.shape[0]):
+        k = ids_a[i] - lo
+        if table[k] >= 0:
+            return 1
+        table[k] = i
+        b_of_a[i] = -1
+    for j in range(ids_b.shape[0]):
+        k = ids_b[j] - lo
+        i = table[k]
+        a_of_b[j] = i
+        if i >= 0:
+            if b_of_a[i] >= 0:
+                return 2
+            b_of_a[i] = j
+    return 0
+
+
+@njit(cache=True, parallel=True)
+def build_union(a_idx, b_idx, span, xa, va, ua, alpha_a, cga, vola, xb, vb, ub, alpha_b, cgb,
+                volb, oxa, oxb, oua, oub, oalpha_a, oalpha_b, ocga, ocgb, ovola, ovolb,
+                flag):  # fmt: skip
+    """The union of two frames' particles with both end states (see the module docstring).
+
+    A particle only in A keeps its A state and moves on with its velocity ``va``:
+    ``xb = xa + span va``; one only in B has ``xa = xb - span vb``. ``va``/``vb`` are the
+    mixture velocities (for that extrapolation), ``ua``/``ub`` the advecting ones.
+
+    Args:
+        a_idx, b_idx: Index of each union particle in A and in B (-1: absent), (n_u,) int64.
+        span: ``t_B - t_A``, s.
+        xa, va, ua, alpha_a, cga, vola: Frame A's positions, mixture and advecting velocities,
+            ``alpha_g``, ``c_g`` and volumes.
+        xb, vb, ub, alpha_b, cgb, volb: The same for frame B.
+        oxa, ..., ovolb: Outputs, union end states, (n_u, 3) or (n_u,).
+        flag: Output presence flag, (n_u,) int8.
+    """
+    for u in prange(a_idx.shape[0]):
+        i = a_idx[u]
+        j = b_idx[u]
+        if i >= 0 and j >= 0:
+            flag[u] = BOTH
+            ia, ib = i, j
+        elif i >= 0:
+            flag[u] = ONLY_A
+            ia, ib = i, -1
+        else:
+            flag[u] = ONLY_B
+            ia, ib = -1, j
+        for c in range(3):
+            if ia >= 0 and ib >= 0:
+                oxa[u, c] = xa[ia, c]
+                oxb[u, c] = xb[ib, c]
+                oua[u, c] = ua[ia, c]
+                oub[u, c] = ub[ib, c]
+            elif ia >= 0:
+                oxa[u, c] = xa[ia, c]
+                oxb[u, c] = xa[ia, c] + span * va[ia, c]
+                oua[u, c] = ua[ia, c]
+                oub[u, c] = ua[ia, c]
+            else:
+                oxa[u, c] = xb[ib, c] - span * vb[ib, c]
+                oxb[u, c] = xb[ib, c]
+                oua[u, c] = ub[ib, c]
+                oub[u, c] = ub[ib, c]
+        if ia >= 0 and ib >= 0:
+            oalpha_a[u], oalpha_b[u] = alpha_a[ia], alpha_b[ib]
+            ocga[u], ocgb[u] = cga[ia], cgb[ib]
+            ovola[u], ovolb[u] = vola[ia], volb[ib]
+        elif ia >= 0:
+            oalpha_a[u], oalpha_b[u] = alpha_a[ia], alpha_a[ia]
+            ocga[u], ocgb[u] = cga[ia], cga[ia]
+            ovola[u], ovolb[u] = vola[ia], vola[ia]
+        else:
+            oalpha_a[u], oalpha_b[u] = alpha_b[ib], alpha_b[ib]
+            ocga[u], ocgb[u] = cgb[ib], cgb[ib]
+            ovola[u], ovolb[u] = volb[ib], volb[ib]
+
+
+@njit(cache=True)
+def candidates(alpha_a, alpha_b, cga, cgb, theta1, theta2, out):
+    """Particles that may be small with gas at some weight: the only ones Eq. 7 can spawn at.
+
+    Linear blends make ``alpha_g > 0``, ``alpha_g < theta1`` and ``c_g < theta2`` possible
+    within [0, 1] only where ``max(alpha_a, alpha_b) > 0``, ``min(alpha_a, alpha_b) < theta1`` and
+    ``min(cg_a, cg_b) < theta2``; every such particle is listed, in index order.
+
+    Returns:
+        The number written to ``out``.
+    """
+    m = 0
+    for i in range(alpha_a.shape[0]):
+        a, b = alpha_a[i], alpha_b[i]
+        if (a > 0.0 or b > 0.0) and min(a, b) < theta1 and min(cga[i], cgb[i]) < theta2:
+            out[m] = i
+            m += 1
+    return m
+
+
+EXTENT_CHUNKS = 16  # fixed chunks for the extent pass (exact min/max: any split gives the same)
+
+
+@njit(cache=True, parallel=True)
+def reference_extent(xa, xb, s0, lo, hi):
+    """Bounding box of the positions at weight ``s0`` and the largest displacement over [0, 1].
+
+    Args:
+        xa, xb: End positions, (n, 3) m.
+        s0: Reference weight.
+        lo, hi: Outputs, (3,) m (0 when there are no particles).
+
+    Returns:
+        ``max_i |xb_i - xa_i|``, m: no particle moves farther over the whole interval.
+    """
+    n = xa.shape[0]
+    r0 = 1.0 - s0
+    n_ch = EXTENT_CHUNKS
+    part = np.empty((n_ch, 7))
+    for ch in prange(n_ch):
+        a, b = (n * ch) // n_ch, (n * (ch + 1)) // n_ch
+        l0 = l1 = l2 = np.inf
+        h0 = h1 = h2 = -np.inf
+        dmax2 = 0.0
+        for i in range(a, b):
+            p0 = r0 * xa[i, 0] + s0 * xb[i, 0]
+            p1 = r0 * xa[i, 1] + s0 * xb[i, 1]
+            p2 = r0 * xa[i, 2] + s0 * xb[i, 2]
+            l0, h0 = min(l0, p0), max(h0, p0)
+            l1, h1 = min(l1, p1), max(h1, p1)
+            l2, h2 = min(l2, p2), max(h2, p2)
+            d0 = xb[i, 0] - xa[i, 0]
+            d1 = xb[i, 1] - xa[i, 1]
+            d2 = xb[i, 2] - xa[i, 2]
+            dmax2 = max(dmax2, d0 * d0 + d1 * d1 + d2 * d2)
+        part[ch, 0], part[ch, 1], part[ch, 2] = l0, l1, l2
+        part[ch, 3], part[ch, 4], part[ch, 5] = h0, h1, h2
+        part[ch, 6] = dmax2
+    dmax2 = 0.0
+    for c in range(3):
+        lo[c] = np.inf
+        hi[c] = -np.inf
+    for ch in range(n_ch):
+        for c in range(3):
+            lo[c] = min(lo[c], part[ch, c])
+            hi[c] = max(hi[c], part[ch, 3 + c])
+        dmax2 = max(dmax2, part[ch, 6])
+    if n == 0:
+        for c in range(3):
+            lo[c] = 0.0
+            hi[c] = 0.0
+    return math.sqrt(dmax2)
+
+
+@njit(cache=True, parallel=True)
+def _assign_moving(xa, xb, s0, origin, inv, dims, cell):
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    r0 = 1.0 - s0
+    for i in prange(xa.shape[0]):
+        ix = min(max(cell_coord(r0 * xa[i, 0] + s0 * xb[i, 0], origin[0], inv), 0), nx - 1)
+        iy = min(max(cell_coord(r0 * xa[i, 1] + s0 * xb[i, 1], origin[1], inv), 0), ny - 1)
+        iz = min(max(cell_coord(r0 * xa[i, 2] + s0 * xb[i, 2], origin[2], inv), 0), nz - 1)
+        cell[i] = (ix * ny + iy) * nz + iz
+
+
+@njit(cache=True, parallel=True)
+def _gather_moving(order, xa, xb, flag, sxa, sxb, sflag, gather_flags):
+    for k in prange(order.shape[0]):
+        i = order[k]
+        for c in range(3):
+            sxa[k, c] = xa[i, c]
+            sxb[k, c] = xb[i, c]
+        if gather_flags:
+            sflag[k] = flag[i]
+
+
+@njit(cache=True, parallel=True)
+def _row_skin(cell_start, sxa, sxb, s0, s_lo, s_hi, n_rows, nz, row_skin):
+    """Per z-row of cells: no particle of the row is farther than this from where it was
+    bucketed at any weight in ``[s_lo, s_hi]``."""
+    reach = max(s0 - s_lo, s_hi - s0)
+    for row in prange(n_rows):
+        d2 = 0.0
+        for k in range(cell_start[row * nz], cell_start[(row + 1) * nz]):
+            d0 = sxb[k, 0] - sxa[k, 0]
+            d1 = sxb[k, 1] - sxa[k, 1]
+            d2_ = sxb[k, 2] - sxa[k, 2]
+            d2 = max(d2, d0 * d0 + d1 * d1 + d2_ * d2_)
+        # a hair more than exact, so that rounding in the blends never drops a particle
+        row_skin[row] = reach * math.sqrt(d2) * (1.0 + 1e-9) + 1e-300
+
+
+@njit(cache=True)
+def bucket_moving(xa, xb, flag, s0, s_lo, s_hi, origin, cs, dims, cell, cell_start, order, sxa,
+                  sxb, sflag, gather_flags, row_skin):  # fmt: skip
+    """Bucket particles by their cell at weight ``s0``: a stable counting sort (``sph``).
+
+    Args:
+        xa, xb, flag: Union end positions (n, 3) m and presence flags (n,) int8.
+        s0: Reference weight; the buckets serve weights in ``[s_lo, s_hi]``.
+        origin, cs, dims: Grid layout (``sph.layout_from_bounds`` of the positions at ``s0``).
+        cell: Scratch, (n,) int64.
+        cell_start, order: Outputs as in ``sph.counting_sort``.
+        sxa, sxb, sflag: Outputs: ``xa``, ``xb`` and (with ``gather_flags``) ``flag`` in cell
+            order.
+        row_skin: Output, per z-row of cells (``ix * ny + iy``), the farthest any of its
+            particles gets from its bucketed position within ``[s_lo, s_hi]``, (nx * ny,) m.
+    """
+    _assign_moving(xa, xb, s0, origin, 1.0 / cs, dims, cell)
+    counting_sort(cell, dims[0] * dims[1] * dims[2], cell_start, order)
+    _gather_moving(order, xa, xb, flag, sxa, sxb, sflag, gather_flags)
+    _row_skin(cell_start, sxa, sxb, s0, s_lo, s_hi, dims[0] * dims[1], dims[2], row_skin)
+
+
+@njit(cache=True, inline="always")
+def _w_q(kind, q, sigma):
+    """``W`` at ``q = r / h < 1`` given ``sigma`` (``8 / (pi h^3)`` cubic, ``21 / (2 pi h^3)``
+    Wendland C2): the ``sph`` kernels with the constants hoisted out of the loop."""
+    if kind == WENDLAND2:
+        t = 1.0 - q
+        t2 = t * t
+        return sigma * t2 * t2 * (1.0 + 4.0 * q)
+    if q <= 0.5:
+        return sigma * (1.0 - 6.0 * q * q + 6.0 * q * q * q)
+    t = 1.0 - q
+    return sigma * 2.0 * t * t * t
+
+
+@njit(cache=True, inline="always")
+def _sigma(kind, h):
+    if kind == WENDLAND2:
+        return 21.0 / (2.0 * math.pi * h * h * h)
+    return 8.0 / (math.pi * h * h * h)
+
+
+@njit(cache=True, inline="always")
+def _scan_one(q0, q1, q2, reach, row_skin, origin, cs, dims, cell_start, count_only, s, h, kind,
+              sxa, sxb, sflag, check_flags, order, ok1, ok2, pair_i, pair_w, base, cap):  # fmt: skip
+    """Walk the cells that may hold a particle within ``h`` of a query at ``s`` (see :func:`scan`).
+
+    ``reach`` (``h`` plus the largest row skin) bounds the rows; a row is walked where it comes
+    within ``h + row_skin[row]`` of the query, over the cells that do.
+
+    Returns:
+        With ``count_only``: ``(bound, -1, inf)``, the number of bucketed particles walked.
+        Else ``(n_pairs, nearest, d2)``: the number of pairs (the first ``cap`` written from
+        ``base``), the nearest present particle walked and its squared distance (``-1, inf`` when
+        none).
+    """
+    inv = 1.0 / cs
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    reach = reach * (1.0 + SLACK) + SLACK * cs  # pruning tests with slack (``sph.SLACK``)
+    reach2 = reach * reach
+    h2 = h * h
+    inv_h = 1.0 / h
+    sigma = _sigma(kind, h)
+    r = 1.0 - s
+    x0, x1 = axis_range(q0, reach, ox, inv, nx)
+    y0, y1 = axis_range(q1, reach, oy, inv, ny)
+    m = 0
+    best = np.inf
+    bi = -1
+    for ix in range(x0, x1 + 1):
+        gx = axis_gap(q0, ox + ix * cs, ox + (ix + 1) * cs)
+        for iy in range(y0, y1 + 1):
+            gy = axis_gap(q1, oy + iy * cs, oy + (iy + 1) * cs)
+            g2 = gx * gx + gy * gy
+            if g2 > reach2:
+                continue
+            rr = (h + row_skin[ix * ny + iy]) * (1.0 + SLACK) + SLACK * cs
+            if g2 > rr * rr:
+                continue
+            z0, z1 = axis_range(q2, rr, oz, inv, nz)
+            if z0 > z1:
+                continue
+            row = (ix * ny + iy) * nz
+            k0 = cell_start[row + z0]
+            k1 = cell_start[row + z1 + 1]
+            if count_only:
+                m += k1 - k0
+                continue
+            for k in range(k0, k1):
+                if check_flags and not _present(sflag[k], ok1, ok2):
+                    continue
+                dx = r * sxa[k, 0] + s * sxb[k, 0] - q0
+                dy = r * sxa[k, 1] + s * sxb[k, 1] - q1
+                dz = r * sxa[k, 2] + s * sxb[k, 2] - q2
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 <= best:
+                    # ties go to the lower particle index: look it up only on a tie
+                    if d2 < best or order[k] < bi:
+                        best = d2
+                        bi = order[k]
+                if d2 < h2:
+                    if m < cap:
+                        pair_i[base + m] = order[k]
+                        pair_w[base + m] = _w_q(kind, math.sqrt(d2) * inv_h, sigma)
+                    m += 1
+    return m, bi, best
+
+
+@njit(cache=True)
+def nearest_moving(q0, q1, q2, s, skin, origin, cs, dims, cell_start, sxa, sxb, sflag, check_flags,
+                   order, ok1, ok2):  # fmt: skip
+    """Nearest present particle at weight ``s`` to a point: ``(index, squared distance)``.
+
+    The ring search of ``sph.nearest_one`` on bucketed positions that are at most ``skin`` from
+    the particles' positions at ``s``: a particle in ring ``m >= 1`` is at least
+    ``(m - 1) cs - skin`` away. Ties go to the lower particle index; ``(-1, inf)`` when no
+    particle is present.
+    """
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    inv = 1.0 / cs
+    r = 1.0 - s
+    skin = skin * (1.0 + SLACK) + SLACK * cs  # pruning with slack (``sph.SLACK``)
+    best = np.inf
+    best_d = np.inf
+    bi = -1
+    if cell_start[nx * ny * nz] == 0:
+        return bi, best
+    cx = cell_coord(q0, ox, inv)
+    cy = cell_coord(q1, oy, inv)
+    cz = cell_coord(q2, oz, inv)
+    m0 = max(max(-cx, cx - (nx - 1)), max(max(-cy, cy - (ny - 1)), max(-cz, cz - (nz - 1))))
+    m0 = max(m0, 0)
+    m_max = max(max(abs(cx), abs(cx - (nx - 1))),
+                max(max(abs(cy), abs(cy - (ny - 1))), max(abs(cz), abs(cz - (nz - 1)))))  # fmt: skip
+    for m in range(m0, m_max + 1):
+        if m >= 1 and bi >= 0 and best_d < (m - 1) * cs - skin:
+            break
+        for ix in range(max(cx - m, 0), min(cx + m, nx - 1) + 1):
+            gx = axis_gap(q0, ox + ix * cs, ox + (ix + 1) * cs)
+            ex = abs(ix - cx) == m
+            for iy in range(max(cy - m, 0), min(cy + m, ny - 1) + 1):
+                gy = axis_gap(q1, oy + iy * cs, oy + (iy + 1) * cs)
+                if math.sqrt(gx * gx + gy * gy) - skin > best_d:
+                    continue
+                row = (ix * ny + iy) * nz
+                full = ex or abs(iy - cy) == m
+                n_runs = 1 if full else 2
+                for run in range(n_runs):
+                    if full:
+                        za, zb = max(cz - m, 0), min(cz + m, nz - 1)
+                    else:
+                        za = cz - m if run == 0 else cz + m
+                        zb = za
+                        if za < 0 or za > nz - 1:
+                            continue
+                    for iz in range(za, zb + 1):
+                        gz = axis_gap(q2, oz + iz * cs, oz + (iz + 1) * cs)
+                        if math.sqrt(gx * gx + gy * gy + gz * gz) - skin > best_d:
+                            continue
+                        for k in range(cell_start[row + iz], cell_start[row + iz + 1]):
+                            if check_flags and not _present(sflag[k], ok1, ok2):
+                                continue
+                            dx = r * sxa[k, 0] + s * sxb[k, 0] - q0
+                            dy = r * sxa[k, 1] + s * sxb[k, 1] - q1
+                            dz = r * sxa[k, 2] + s * sxb[k, 2] - q2
+                            d2 = dx * dx + dy * dy + dz * dz
+                            i = order[k]
+                            if d2 < best or (d2 == best and i < bi):
+                                best = d2
+                                best_d = math.sqrt(d2)
+                                bi = i
+    return bi, best
+
+
+@njit(cache=True, parallel=True)
+def scan(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_start, sxa, sxb, sflag,
+         check_flags, order, ok1, ok2, cap, pair_i, pair_w, pair_n, near, near_d2):  # fmt: skip
+    """Nearest particle and Eq. 5 kernel weights of each bubble ``b0 <= b < b1`` at weight ``s``.
+
+    For bubble ``b`` the present particles ``i`` with ``|x_i(s) - x_b| < h`` and
+    ``W(x_i - x_b, h)`` go to ``pair_i/pair_w[b * cap : b * cap + pair_n[b]]`` (in bucket order;
+    ``pair_n[b] > cap`` means the slots overflowed: rescan with a larger ``cap``), and the nearest
+    present particle to ``near[b]`` (ties to the lower index; -1 when there are no particles)
+    with its squared distance to ``near_d2[b]``. The cells of a z-row within ``h + row_skin`` of
+    the bubble hold every particle of the row within ``h``; when none of them holds a present
+    particle within ``h`` the nearest comes from :func:`nearest_moving`.
+
+    Args:
+        b0, b1: The bubbles to scan.
+        bx: Bubble positions, (>= b1, 3) m.
+        s: Blend weight; h: kernel support radius at ``s``, m.
+        skin: No particle is farther than this from its bucketed position, m.
+        row_skin: The same per z-row of cells (:func:`bucket_moving`), (nx * ny,) m.
+        kind: ``sph`` kernel code.
+        origin, cs, dims, cell_start, sxa, sxb, sflag, order: Buckets (:func:`bucket_moving`).
+        check_flags: Whether any particle lacks one of the frames (else ``sflag`` is not read).
+        ok1, ok2: Presence tests (``s < 1/2``, ``s >= 1/2``).
+        cap: Pair slots per bubble.
+        pair_i, pair_w: Outputs, particle indices int32 and weights float64 1/m^3,
+            (>= b1 * cap,).
+        pair_n, near, near_d2: Outputs, (>= b1,) int64, int64, float64.
+    """
+    reach = h + skin
+    for b in prange(b0, b1):
+        q0, q1, q2 = bx[b, 0], bx[b, 1], bx[b, 2]
+        m, bi, best = _scan_one(q0, q1, q2, reach, row_skin, origin, cs, dims, cell_start, False,
+                                s, h, kind, sxa, sxb, sflag, check_flags, order, ok1, ok2,
+                                pair_i, pair_w, b * cap, cap)  # fmt: skip
+        if bi < 0 or best >= h * h:
+            bi, best = nearest_moving(q0, q1, q2, s, skin, origin, cs, dims, cell_start, sxa, sxb,
+                                      sflag, check_flags, order, ok1, ok2)  # fmt: skip
+        pair_n[b] = m
+        near[b] = bi
+        near_d2[b] = best
+
+
+@njit(cache=True, parallel=True)
+def blend_positions(xa, xb, s, out):
+    """``out = (1 - s) xa + s xb``, (n, 3) m: the positions the scans compute, as they do."""
+    r = 1.0 - s
+    for i in prange(xa.shape[0]):
+        for c in range(3):
+            out[i, c] = r * xa[i, c] + s * xb[i, c]
+
+
+@njit(cache=True, parallel=True)
+def cell_shift(cell_start, order, x, ref, out):
+    """Per cell of the buckets: the farthest any of its particles is from its reference position,
+    ``max |x_i - ref_i|``, (n_cells,) m."""
+    for c in prange(out.shape[0]):
+        d2 = 0.0
+        for k in range(cell_start[c], cell_start[c + 1]):
+            i = order[k]
+            d0 = x[i, 0] - ref[i, 0]
+            d1 = x[i, 1] - ref[i, 1]
+            d2_ = x[i, 2] - ref[i, 2]
+            d2 = max(d2, d0 * d0 + d1 * d1 + d2_ * d2_)
+        out[c] = math.sqrt(d2)
+
+
+def dilate_cells(shift, nx, ny, nz, w, out):
+    """``out[c] = max shift[c']`` over the cells ``c'`` within ``w`` cells of ``c`` along every
+    axis (``(ix * ny + iy) * nz + iz``): with ``w`` at least one more than a scan's reach in
+    cells, a query in cell ``c`` walks no particle of a cell beyond ``out[c]``'s. scipy's
+    separable max filter (the window clipped at the grid's faces), not a numba kernel."""
+    g = ndimage.maximum_filter(shift.reshape(nx, ny, nz), size=2 * w + 1, mode="nearest")
+    out[:] = g.reshape(-1)
+
+
+@njit(cache=True, inline="always")
+def _collect_one(q0, q1, q2, radius, origin, cs, dims, cell_start, px, order, lst_i, base, lcap):
+    """Every particle (present or not) whose position in the bucketed ``px`` (a grid of fixed
+    points, ``sph.CellGrid`` layout) is nearer than ``radius`` to a query, in bucket order, to
+    ``lst_i[base:]`` (the first ``lcap``). Returns how many there are."""
+    inv = 1.0 / cs
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    reach = radius * (1.0 + SLACK) + SLACK * cs
+    reach2 = reach * reach
+    rad2 = radius * radius
+    x0, x1 = axis_range(q0, reach, ox, inv, nx)
+    y0, y1 = axis_range(q1, reach, oy, inv, ny)
+    m = 0
+    for ix in range(x0, x1 + 1):
+        gx = axis_gap(q0, ox + ix * cs, ox + (ix + 1) * cs)
+        for iy in range(y0, y1 + 1):
+            gy = axis_gap(q1, oy + iy * cs, oy + (iy + 1) * cs)
+            if gx * gx + gy * gy > reach2:
+                continue
+            z0, z1 = axis_range(q2, reach, oz, inv, nz)
+            row = (ix * ny + iy) * nz
+            for k in range(cell_start[row + z0], cell_start[row + z1 + 1]):
+                dx = px[k, 0] - q0
+                dy = px[k, 1] - q1
+                dz = px[k, 2] - q2
+                if dx * dx + dy * dy + dz * dz < rad2:
+                    if m < lcap:
+                        lst_i[base + m] = order[k]
+                    m += 1
+    return m
+
+
+@njit(cache=True, parallel=True)
+def scan_lists(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_start, sxa, sxb,
+               sflag, check_flags, order, ok1, ok2, cap, pair_i, pair_w, pair_n, near, near_d2,
+               xs, flag, shift, radius, g_origin, g_cs, g_dims, g_start, g_x, g_order, slot, lcap,
+               lst_i, lst_n, lst_x, lst_r):  # fmt: skip
+    """:func:`scan` from per-bubble candidate lists (Verlet lists), kept between steps.
+
+    The lists are made on fixed reference positions of the particles (a generation): bubble
+    ``b``'s list (slot ``slot[b]``) holds every particle whose reference position was nearer
+    than ``lst_r`` to the bubble's position ``lst_x`` when it was made. A particle within ``h``
+    of the bubble now is at most ``h + |x_b - lst_x| + d`` from ``lst_x`` by reference, ``d``
+    its distance from its reference position, which :func:`cell_shift` bounds by cell and
+    :func:`dilate_cells` over the cells that :func:`scan` walks from the bubble's (``shift``).
+    So while
+    ``h + |x_b - lst_x| + d < lst_r`` (with a hair of slack for rounding) the list holds every
+    particle within ``h``; else (or ``lst_n < 0``) it is made again, radius ``radius``, from the
+    reference grid ``g_*``, and where even a new list is too short (``d`` near the skin) or
+    longer than ``lcap`` (``lst_n > lcap``; the caller grows ``lcap``) the bubble is scanned from
+    the buckets as :func:`scan` does. The pairs and the nearest particle are those of
+    :func:`scan`, bit for bit, the pairs in list order (not bucket order); where no present
+    particle is within ``h`` the nearest comes from :func:`nearest_moving`.
+
+    Args:
+        b0, ..., near_d2: As :func:`scan`.
+        xs: Particle positions at ``s`` (:func:`blend_positions`), (n, 3) m.
+        flag: Presence flags by particle, (n,) int8 (read with ``check_flags``).
+        shift: Per cell of the buckets, the farthest a particle of the cells that a query in it
+            walks is from its reference position (:func:`cell_shift`, :func:`dilate_cells`),
+            (n_cells,) m.
+        radius: Radius of the lists made now, m (``h`` plus a skin).
+        g_origin, g_cs, g_dims, g_start, g_x, g_order: The reference positions bucketed
+            (``sph`` layout; ``g_x`` in bucket order).
+        slot: List slot of each bubble, (>= b1,) int64.
+        lcap: Particles per list.
+        lst_i, lst_n, lst_x, lst_r: The lists by slot: particles (slots * lcap,) int32, length
+            (-1: none), bubble position (slots, 3) m and radius m when made; updated.
+
+    Returns:
+        How many lists that were kept had to be made again or could not serve.
+    """
+    reach = h + skin
+    h2 = h * h
+    inv_h = 1.0 / h
+    sigma = _sigma(kind, h)
+    inv_cs = 1.0 / cs
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    expired = 0
+    for b in prange(b0, b1):
+        q0, q1, q2 = bx[b, 0], bx[b, 1], bx[b, 2]
+        sl = slot[b]
+        base = sl * lcap
+        cx = min(max(cell_coord(q0, origin[0], inv_cs), 0), nx - 1)
+        cy = min(max(cell_coord(q1, origin[1], inv_cs), 0), ny - 1)
+        cz = min(max(cell_coord(q2, origin[2], inv_cs), 0), nz - 1)
+        d = shift[(cx * ny + cy) * nz + cz]
+        n_l = lst_n[sl]
+        if n_l >= 0 and n_l <= lcap:
+            e0 = q0 - lst_x[sl, 0]
+            e1 = q1 - lst_x[sl, 1]
+            e2 = q2 - lst_x[sl, 2]
+            moved = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            if not ((h + moved + d) * (1.0 + 1e-9) < lst_r[sl]):
+                n_l = -1
+                expired += 1
+        else:
+            n_l = -1
+        if n_l < 0:
+            n_l = _collect_one(q0, q1, q2, radius, g_origin, g_cs, g_dims, g_start, g_x, g_order,
+                               lst_i, base, lcap)  # fmt: skip
+            lst_n[sl] = n_l
+            lst_x[sl, 0], lst_x[sl, 1], lst_x[sl, 2] = q0, q1, q2
+            lst_r[sl] = radius
+            if not ((h + d) * (1.0 + 1e-9) < radius):
+                n_l = lcap + 1  # the particles moved too far for any list: from the buckets
+        if n_l > lcap:
+            m, bi, best = _scan_one(q0, q1, q2, reach, row_skin, origin, cs, dims, cell_start,
+                                    False, s, h, kind, sxa, sxb, sflag, check_flags, order, ok1,
+                                    ok2, pair_i, pair_w, b * cap, cap)  # fmt: skip
+        else:
+            m = 0
+            best = np.inf
+            bi = -1
+            p0 = b * cap
+            for t in range(base, base + n_l):
+                i = lst_i[t]
+                if check_flags and not _present(flag[i], ok1, ok2):
+                    continue
+                dx = xs[i, 0] - q0
+                dy = xs[i, 1] - q1
+                dz = xs[i, 2] - q2
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 < best or (d2 == best and i < bi):
+                    best = d2
+                    bi = i
+                if d2 < h2:
+                    if m < cap:
+                        pair_i[p0 + m] = i
+                        pair_w[p0 + m] = _w_q(kind, math.sqrt(d2) * inv_h, sigma)
+                    m += 1
+        if bi < 0 or best >= h2:
+            bi, best = nearest_moving(q0, q1, q2, s, skin, origin, cs, dims, cell_start, sxa, sxb,
+                                      sflag, check_flags, order, ok1, ok2)  # fmt: skip
+        pair_n[b] = m
+        near[b] = bi
+        near_d2[b] = best
+    return expired
+
+
+@njit(cache=True)
+def compact_slots(n, status, slot, free, n_free):
+    """Move the list slots of the bubbles with status 0 down as :func:`compact` moves the
+    bubbles and put the others' on the free stack (run it before :func:`compact`).
+
+    Returns:
+        The new size of the free stack.
+    """
+    m = 0
+    for b in range(n):
+        if status[b] != ALIVE:
+            free[n_free] = slot[b]
+            n_free += 1
+        else:
+            slot[m] = slot[b]
+            m += 1
+    return n_free
+
+
+@njit(cache=True)
+def region_check(nb, near, near_d2, h, status, s, alpha_a, alpha_b, cga, cgb, theta1, theta2,
+                 cnt):  # fmt: skip
+    """Step 1: delete bubbles whose nearest particle is outside the small region; count ``n_i``.
+
+    A live bubble whose nearest particle ``i`` has ``alpha_g >= theta1`` or ``c_g >= theta2`` at
+    ``s``, or is no nearer than the kernel radius ``h`` (the bubble has left the liquid: it rose
+    above the free surface, where no particle is), or does not exist, gets status 2; every other
+    live bubble adds 1 to ``cnt[i]`` (``n_i``).
+
+    Returns:
+        The number deleted.
+    """
+    r = 1.0 - s
+    h2 = h * h
+    gone = 0
+    for b in range(nb):
+        if status[b] != ALIVE:
+            continue
+        i = near[b]
+        if i < 0 or near_d2[b] >= h2:
+            status[b] = DEL_REGION
+            gone += 1
+            continue
+        ag = r * alpha_a[i] + s * alpha_b[i]
+        cg = r * cga[i] + s * cgb[i]
+        if _is_small(ag, cg, theta1, theta2):
+            cnt[i] += 1
+        else:
+            status[b] = DEL_REGION
+            gone += 1
+    return gone
+
+
+@njit(cache=True, parallel=True)
+def estimate(b0, b1, status, volume, cap, pair_n, pair_i, pair_w, a, mark, touched, part_lo,
+             n_touched):  # fmt: skip
+    """Eq. 5: ``a_i += sum_b V_b W(x_i - x_b, h)`` over the live bubbles ``b0 <= b < b1``.
+
+    The particles are split into index ranges ``part_lo[p] <= i < part_lo[p + 1]``, summed in
+    parallel, each over every bubble in order and then its pairs in order: every ``a_i`` adds its
+    terms in bubble order whatever the split and the threads. Particles reached for the first time
+    are marked and listed in ``touched[part_lo[p] : part_lo[p] + n_touched[p]]``.
+
+    Args:
+        cap, pair_n, pair_i, pair_w: Pairs as :func:`scan` leaves them (``pair_n <= cap``).
+        a: The estimate, (n,) float64, updated.
+        mark, touched, part_lo, n_touched: The touched particles, updated.
+    """
+    n_parts = part_lo.shape[0] - 1
+    for p in prange(n_parts):
+        lo = part_lo[p]
+        hi = part_lo[p + 1]
+        t = lo + n_touched[p]
+        for b in range(b0, b1):
+            if status[b] != ALIVE:
+                continue
+            vb = volume[b]
+            p0 = b * cap
+            for q in range(p0, p0 + pair_n[b]):
+                i = pair_i[q]
+                if i < lo or i >= hi:
+                    continue
+                a[i] += vb * pair_w[q]
+                if not mark[i]:
+                    mark[i] = True
+                    touched[t] = i
+                    t += 1
+        n_touched[p] = t - lo
+
+
+@njit(cache=True)
+def estimate_serial(b0, b1, status, volume, cap, pair_n, pair_i, pair_w, a, mark, touched,
+                    part_lo, n_touched):  # fmt: skip
+    """:func:`estimate` in one pass over the pairs, for one thread: the same sums in the same
+    order and the same touched lists (each particle goes to the list of its range), bit for bit.
+
+    :func:`estimate` reads every pair once per particle range; on one thread that is
+    ``ESTIMATE_PARTS`` times the reading for nothing.
+    """
+    n_parts = part_lo.shape[0] - 1
+    for b in range(b0, b1):
+        if status[b] != ALIVE:
+            continue
+        vb = volume[b]
+        p0 = b * cap
+        for q in range(p0, p0 + pair_n[b]):
+            i = pair_i[q]
+            a[i] += vb * pair_w[q]
+            if not mark[i]:
+                mark[i] = True
+                p = 0
+                while p < n_parts - 1 and i >= part_lo[p + 1]:
+                    p += 1
+                touched[part_lo[p] + n_touched[p]] = i
+                n_touched[p] += 1
+
+
+@njit(cache=True)
+def volume_change(nb, near, status, volume, s, alpha_a, alpha_b, vol_a, vol_b, a, cnt):
+    """Eq. 6: ``V_b += (alphabar_i - a_i) V_i / n_i`` for each live bubble with nearest particle i.
+
+    ``alphabar_i`` is the particle's gas fraction and ``V_i`` its volume at ``s``, ``a_i`` the
+    Eq. 5 estimate and ``n_i = cnt[i]``. A bubble left with ``V_b <= 0`` gets status 1.
+
+    Returns:
+        The number deleted.
+    """
+    r = 1.0 - s
+    gone = 0
+    for b in range(nb):
+        if status[b] != ALIVE:
+            continue
+        i = near[b]
+        vi = r * vol_a[i] + s * vol_b[i]
+        ag = r * alpha_a[i] + s * alpha_b[i]
+        volume[b] += (ag - a[i]) * vi / cnt[i]
+        if volume[b] <= 0.0:
+            status[b] = DEL_VOLUME
+            gone += 1
+    return gone
+
+
+@njit(cache=True)
+def spawn_decisions(cand, n_cand, s, ok1, ok2, flag, alpha_a, alpha_b, cga, cgb, vol_a, vol_b,
+                    theta1, theta2, eps, min_volume, a, spawn_i, spawn_v):  # fmt: skip
+    """Eq. 7 and Eq. 8: the particles that spawn a bubble, in candidate order.
+
+    A present small-region particle ``i`` with ``alphabar_i - a_i > eps alphabar_i`` (Eq. 7)
+    spawns a bubble of volume ``(alphabar_i - a_i) V_i`` (Eq. 8) if that is at least
+    ``min_volume``.
+
+    Returns:
+        The number of spawns written to ``spawn_i`` (particle) and ``spawn_v`` (volume, m^3).
+    """
+    r = 1.0 - s
+    m = 0
+    for c in range(n_cand):
+        i = cand[c]
+        if not _present(flag[i], ok1, ok2):
+            continue
+        ag = r * alpha_a[i] + s * alpha_b[i]
+        cg = r * cga[i] + s * cgb[i]
+        if not _is_small(ag, cg, theta1, theta2):
+            continue
+        deficit = ag - a[i]
+        if deficit > eps * ag:
+            v = deficit * (r * vol_a[i] + s * vol_b[i])
+            if v >= min_volume and v > 0.0:
+                spawn_i[m] = i
+                spawn_v[m] = v
+                m += 1
+    return m
+
+
+@njit(cache=True)
+def reset(touched, part_lo, n_touched, a, mark, keep_marks):
+    """Zero the estimate of the touched particles and, unless ``keep_marks``, their marks and the
+    touched lists."""
+    for p in range(part_lo.shape[0] - 1):
+        lo = part_lo[p]
+        for t in range(lo, lo + n_touched[p]):
+            i = touched[t]
+            a[i] = 0.0
+            if not keep_marks:
+                mark[i] = False
+        if not keep_marks:
+            n_touched[p] = 0
+
+
+@njit(cache=True)
+def reset_counts(nb, near, cnt):
+    """Zero ``n_i`` of every bubble's nearest particle."""
+    for b in range(nb):
+        i = near[b]
+        if i >= 0:
+            cnt[i] = 0
+
+
+@njit(cache=True)
+def place_spawned(n0, m, spawn_i, spawn_v, s, xa, xb, offset, use_offset, next_id, birth_time,
+                  bubble_id, bubble_x, bubble_v, bubble_volume, bubble_birth, status):  # fmt: skip
+    """Append the ``m`` spawned bubbles at rows ``n0..n0+m``: at ``x_i(s)`` (+ ``offset`` rows),
+    ids from ``next_id``, born at ``birth_time``, velocity 0 until advected."""
+    r = 1.0 - s
+    for j in range(m):
+        i = spawn_i[j]
+        b = n0 + j
+        for c in range(3):
+            p = r * xa[i, c] + s * xb[i, c]
+            if use_offset:
+                p += offset[j, c]
+            bubble_x[b, c] = p
+            bubble_v[b, c] = 0.0
+        bubble_volume[b] = spawn_v[j]
+        bubble_id[b] = next_id + j
+        bubble_birth[b] = birth_time
+        status[b] = ALIVE
+
+
+@njit(cache=True)
+def residual(cand, n_cand, mark, s, ok1, ok2, flag, alpha_a, alpha_b, cga, cgb, vol_a, vol_b,
+             theta1, theta2, a):  # fmt: skip
+    """Eq. 1 residual ``sum_i |alphabar_i - a_i| V_i / sum_i alphabar_i V_i`` over the present
+    small-region particles.
+
+    Every particle with gas is a candidate and every particle with ``a_i > 0`` is touched
+    (marked), so the sums run over the candidates (gas present) and then the marked particles
+    without gas, both in index order (not the touched lists' order, which follows the pairs').
+
+    Returns:
+        ``(residual, gas)``: the residual (0 where there is no gas) and ``sum alphabar_i V_i``
+        over those particles, m^3.
+    """
+    r = 1.0 - s
+    num = 0.0
+    den = 0.0
+    for c in range(n_cand):
+        i = cand[c]
+        if not _present(flag[i], ok1, ok2):
+            continue
+        ag = r * alpha_a[i] + s * alpha_b[i]
+        cg = r * cga[i] + s * cgb[i]
+        if ag > 0.0 and _is_small(ag, cg, theta1, theta2):
+            vi = r * vol_a[i] + s * vol_b[i]
+            num += abs(ag - a[i]) * vi
+            den += ag * vi
+    for i in range(alpha_a.shape[0]):
+        if not mark[i]:
+            continue
+        ag = r * alpha_a[i] + s * alpha_b[i]
+        cg = r * cga[i] + s * cgb[i]
+        if ag == 0.0 and _is_small(ag, cg, theta1, theta2):
+            num += a[i] * (r * vol_a[i] + s * vol_b[i])
+    return (num / den if den > 0.0 else 0.0), den
+
+
+@njit(cache=True, parallel=True)
+def advect(nb, near, status, s, ua, ub, dt, sph_mode, cap, pair_n, pair_i, pair_w, vol_a, vol_b,
+           bubble_x, bubble_v):  # fmt: skip
+    """Step 5: ``x_b += dt u_b`` (forward Euler), ``bubble_v = u_b``.
+
+    ``u_b`` is the advecting velocity of the bubble's nearest particle at ``s`` or, with
+    ``sph_mode``, the Shepard-normalised SPH interpolation
+    ``sum_j V_j u_j W_bj / sum_j V_j W_bj`` over the bubble's pairs (the nearest particle's where
+    it has none).
+    """
+    r = 1.0 - s
+    for b in prange(nb):
+        if status[b] != ALIVE:
+            continue
+        i = near[b]
+        u0 = r * ua[i, 0] + s * ub[i, 0]
+        u1 = r * ua[i, 1] + s * ub[i, 1]
+        u2 = r * ua[i, 2] + s * ub[i, 2]
+        if sph_mode:
+            wsum = 0.0
+            v0 = 0.0
+            v1 = 0.0
+            v2 = 0.0
+            p0 = b * cap
+            for p in range(p0, p0 + pair_n[b]):
+                j = pair_i[p]
+                w = (r * vol_a[j] + s * vol_b[j]) * pair_w[p]
+                wsum += w
+                v0 += w * (r * ua[j, 0] + s * ub[j, 0])
+                v1 += w * (r * ua[j, 1] + s * ub[j, 1])
+                v2 += w * (r * ua[j, 2] + s * ub[j, 2])
+            if wsum > 0.0:
+                u0, u1, u2 = v0 / wsum, v1 / wsum, v2 / wsum
+        bubble_x[b, 0] += dt * u0
+        bubble_x[b, 1] += dt * u1
+        bubble_x[b, 2] += dt * u2
+        bubble_v[b, 0] = u0
+        bubble_v[b, 1] = u1
+        bubble_v[b, 2] = u2
+
+
+@njit(cache=True)
+def compact(n, status, bubble_id, bubble_x, bubble_v, bubble_volume, bubble_birth):
+    """Drop the bubbles with a status other than 0, keeping the order of the rest.
+
+    Returns:
+        The number kept (now rows ``0..kept``).
+    """
+    m = 0
+    for b in range(n):
+        if status[b] != ALIVE:
+            continue
+        if m != b:
+            bubble_id[m] = bubble_id[b]
+            for c in range(3):
+                bubble_x[m, c] = bubble_x[b, c]
+                bubble_v[m, c] = bubble_v[b, c]
+            bubble_volume[m] = bubble_volume[b]
+            bubble_birth[m] = bubble_birth[b]
+        status[m] = ALIVE
+        m += 1
+    return m
+
+
+@njit(cache=True)
+def compact_pairs(n, status, cap, pair_n, pair_i, pair_w, near, near_d2):
+    """Move the scan results of the bubbles with status 0 down as :func:`compact` moves the
+    bubbles (run it before :func:`compact`, which resets the statuses)."""
+    m = 0
+    for b in range(n):
+        if status[b] != ALIVE:
+            continue
+        if m != b:
+            q0 = b * cap
+            t0 = m * cap
+            for q in range(pair_n[b]):
+                pair_i[t0 + q] = pair_i[q0 + q]
+                pair_w[t0 + q] = pair_w[q0 + q]
+            pair_n[m] = pair_n[b]
+            near[m] = near[b]
+            near_d2[m] = near_d2[b]
+        m += 1
+
+
+@njit(cache=True)
+def medium_births(prev_id, prev_birth, pid_sorted, time, birth):
+    """Birth times of medium bubbles: a particle that was medium at the previous written frame
+    keeps its bubble's birth, a new one is born at ``time``.
+
+    Args:
+        prev_id: Previous frame's medium particle ids, ascending, (m0,) int64.
+        prev_birth: Their bubbles' birth times, (m0,) s.
+        pid_sorted: This frame's medium particle ids, ascending, (m,) int64.
+        time: This frame's time, s.
+        birth: Output, (m,) s.
+    """
+    j = 0
+    n0 = prev_id.shape[0]
+    for q in range(pid_sorted.shape[0]):
+        p = pid_sorted[q]
+        while j < n0 and prev_id[j] < p:
+            j += 1
+        birth[q] = prev_birth[j] if j < n0 and prev_id[j] == p else time

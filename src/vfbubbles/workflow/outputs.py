@@ -1,0 +1,206 @@
+"""The per-frame meshes beside the bubbles: liquid surface (with large bubbles) and foam.
+
+- ``OUT/surfaces/frame_NNNNNN.ply``: the liquid surface of the frame, a closed triangle mesh whose
+  inner components are the large bubbles (Sec. 3.1, 4.3). Grid data: marching cubes of the gas
+  volume fraction at ``threshold`` (``surfaces.liquid_surface``). Particle data: the anisotropic
+  kernels of Yu and Turk 2013 on the particles that are not gas samples (``c_g < theta2``), at
+  colour-field level ``threshold`` (``surfaces_sph.particle_surface``).
+- ``OUT/foam/frame_NNNNNN.ply``: bubbles in contact near the liquid surface, each its sphere
+  clipped by its neighbours' radical planes (``foam.foam_mesh``), with the owning bubble's id per
+  face (``bubble_id``). Bubbles are neither moved nor resized.
+
+Every file is written atomically; with ``resume=True`` frames whose file exists are kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from vfbubbles.core.frames import GridFrame, ParticleFrame
+from vfbubbles.io.ply import frame_name, read_bubbles_ply, read_mesh_ply, write_mesh_ply
+
+log = logging.getLogger("vfbubbles")
+
+SURFACES = "surfaces"
+FOAM = "foam"
+
+
+def frame_surface(
+    cache, frame: GridFrame | ParticleFrame, threshold: float | None, theta2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The liquid surface of one frame, as ``(vertices (m, 3) m, faces (k, 3))``.
+
+    Args:
+        cache: The frame source (its ``grid`` and ``phases`` are used).
+        frame: The frame.
+        threshold: Gas fraction (grid, default 0.5) or colour-field level (particles, default
+            ``AnisotropicParams.iso``) on the surface, in (0, 1); None for the default.
+        theta2: Gas mass fraction at and above which a particle is a gas sample (particles only).
+    """
+    if isinstance(frame, GridFrame):
+        from vfbubbles.geometry.surfaces import liquid_surface
+
+        level = 0.5 if threshold is None else threshold
+        return liquid_surface(cache.grid, frame.cell_alpha_g, level, frame.cell_solid)
+    from vfbubbles.geometry.surfaces_sph import AnisotropicParams, particle_surface
+
+    phases = cache.phases
+    alpha = np.asarray(frame.particle_alpha)
+    c_g = alpha[:, phases.gas] * phases.gas_density / np.asarray(frame.particle_rest_density)
+    volume = frame.particle_volume()
+    spacing = float(np.cbrt(np.median(volume)))
+    # voids of a few particle volumes are sampling noise of the particles, not gas
+    params = AnisotropicParams(min_cavity=2.0)
+    if threshold is not None:
+        params = dataclasses.replace(params, iso=threshold)
+    return particle_surface(frame.particle_x, volume, spacing, params, gas_mask=c_g >= theta2)
+
+
+def write_surfaces(
+    out: str | Path,
+    cache,
+    indices: Sequence[int],
+    threshold: float | None = None,
+    theta2: float = 0.1,
+    resume: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[Path]:
+    """Write ``OUT/surfaces/frame_NNNNNN.ply`` for the given frames of ``cache``.
+
+    Args:
+        out: Output folder.
+        cache: The frame source the bubbles were made from.
+        indices: Frame indices.
+        threshold: See :func:`frame_surface`.
+        theta2: See :func:`frame_surface`.
+        resume: Keep existing files.
+        progress: Called with ``(done, total)`` after each frame.
+
+    Returns:
+        The files, in frame order.
+    """
+
+    def one(i: int, path: Path) -> None:
+        v, f = frame_surface(cache, cache.frame(i), threshold, theta2)
+        write_mesh_ply(path, v, f, "vfbubbles liquid surface")
+
+    return _per_frame(Path(out) / SURFACES, indices, resume, progress, one)
+
+
+def foam_depth_default(radii: np.ndarray) -> float:
+    """Default foam layer depth of a frame: four median bubble diameters, m."""
+    return 8.0 * float(np.median(radii)) if len(radii) else 0.0
+
+
+def free_surface_vertices(vertices: np.ndarray, cache, index: int) -> np.ndarray:
+    """The vertices of a liquid surface that are free surface: not on a wall or an obstacle.
+
+    The closed liquid mesh also runs along the domain walls and the obstacles the liquid
+    touches; foam forms only where liquid meets gas. With a grid, vertices within 3/4 of a cell
+    of the domain boundary or of a solid cell are dropped; without one, all are kept.
+
+    Args:
+        vertices: Surface vertices, shape (m, 3), m.
+        cache: The frame source (its ``grid``; grid frames' ``cell_solid``).
+        index: The frame index.
+
+    Returns:
+        The free-surface vertices, shape (m', 3), m.
+    """
+    grid = getattr(cache, "grid", None)
+    if grid is None or len(vertices) == 0:
+        return vertices
+    margin = 0.75 * grid.cell_size
+    inside = np.all((vertices > grid.origin + margin) & (vertices < grid.upper - margin), axis=1)
+    frame = cache.frame(index) if cache.kind == "grid" else None
+    solid = None if frame is None else frame.cell_solid
+    if solid is not None and solid.any():
+        from scipy.ndimage import binary_dilation
+
+        near = binary_dilation(solid, np.ones((3, 3, 3), bool))
+        cell = np.floor((vertices - grid.origin) / grid.cell_size).astype(np.int64)
+        cell = np.clip(cell, 0, np.asarray(grid.shape) - 1)
+        inside &= ~near[cell[:, 0], cell[:, 1], cell[:, 2]]
+    return vertices[inside]
+
+
+def write_foam(
+    out: str | Path,
+    cache,
+    indices: Sequence[int],
+    depth: float | None = None,
+    subdivisions: int = 1,
+    resume: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[Path]:
+    """Write ``OUT/foam/frame_NNNNNN.ply`` from the bubble files of the given frames.
+
+    The foam of a frame is every bubble that touches another and lies within ``depth`` of the
+    frame's free liquid surface (``OUT/surfaces/`` less walls and obstacles, see
+    :func:`free_surface_vertices`; without surfaces, every bubble in contact).
+
+    Args:
+        out: Output folder holding ``bubbles/`` (and ``surfaces/``).
+        cache: The frame source the bubbles were made from.
+        indices: Frame indices.
+        depth: Foam layer depth below the surface, m; None for :func:`foam_depth_default`.
+        subdivisions: Icosphere subdivisions per bubble (1: 80 triangles, 2: 320).
+        resume: Keep existing files.
+        progress: Called with ``(done, total)`` after each frame.
+
+    Returns:
+        The files, in frame order.
+    """
+    from vfbubbles.geometry.foam import foam_mesh, foam_selection
+
+    out = Path(out)
+
+    def one(i: int, path: Path) -> None:
+        cols, _ = read_bubbles_ply(out / "bubbles" / frame_name(i, "ply"))
+        x = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
+        r = cols["radius"].astype(np.float64)
+        surface = out / SURFACES / frame_name(i, "ply")
+        sv = None
+        if surface.exists():
+            sv = free_surface_vertices(read_mesh_ply(surface)[0], cache, i)
+        d = foam_depth_default(r) if depth is None else depth
+        pick = foam_selection(x, r, sv, d if sv is not None else None)
+        v, f, owner = foam_mesh(x[pick], r[pick], cols["id"][pick].astype(np.int64), subdivisions)
+        write_mesh_ply(path, v, f, "vfbubbles foam", {"bubble_id": owner})
+
+    return _per_frame(out / FOAM, indices, resume, progress, one)
+
+
+def _per_frame(
+    folder: Path,
+    indices: Sequence[int],
+    resume: bool,
+    progress: Callable[[int, int], None] | None,
+    make: Callable[[int, Path], None],
+) -> list[Path]:
+    """``make(index, path)`` for each frame's file in ``folder`` (kept with ``resume`` when it
+    exists); files of other frames are removed. Returns the files in frame order."""
+    folder.mkdir(parents=True, exist_ok=True)
+    _remove_others(folder, indices)
+    paths = []
+    for n, i in enumerate(indices, 1):
+        path = folder / frame_name(i, "ply")
+        if not (resume and path.exists()):
+            make(i, path)
+        paths.append(path)
+        if progress:
+            progress(n, len(indices))
+    return paths
+
+
+def _remove_others(folder: Path, indices: Sequence[int]) -> None:
+    """Drop frame files of an earlier run that this run does not write."""
+    keep = {frame_name(i, "ply") for i in indices}
+    for f in folder.glob("frame_*.ply"):
+        if f.name not in keep:
+            f.unlink()

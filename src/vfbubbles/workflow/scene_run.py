@@ -1,0 +1,319 @@
+"""A scene end to end: primary simulation, bubbles, surfaces, foam, USD, pictures and video.
+
+``run_scene`` is what ``vfbubbles simulate`` and ``vfbubbles demo`` call. Into ``OUT/`` it
+writes, stage by stage (each stage's files atomically, so ``resume=True`` continues an interrupted
+run where it stopped):
+
+1. ``flow.zarr``: the primary simulation's frame cache (``gridsolver`` or ``sphsolver``);
+2. ``bubbles/``, ``stats.csv``, ``run.json``: the bubble model (``pipeline.add_bubbles``);
+3. ``surfaces/``, ``foam/``: per-frame meshes (``outputs``);
+4. ``scene.usdc``: one USD stage of the whole run (``usd.write_usd``);
+5. ``frames/``, ``video.mp4``, ``stats.png``: pictures (``render``, ``video``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vfbubbles.io.ply import atomic_write_bytes
+from vfbubbles.workflow.scene import Outputs, Scene, SolverKind
+
+log = logging.getLogger("vfbubbles")
+
+#: The camera of a scene run, kept for ``vfbubbles render``.
+RENDER_JSON = "render.json"
+
+#: Stages of a run, in order.
+STAGES = ("simulate", "bubbles", "surfaces", "foam", "usd", "render")
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class SceneRunSummary:
+    """What ``run_scene`` wrote.
+
+    Attributes:
+        out: Output folder.
+        scene: The scene run.
+        written: Output name -> path (``flow``, ``bubbles``, ``stats``, ``surfaces``, ``foam``,
+            ``usd``, ``frames``, ``video``, ``stats_plot``), for what was written.
+        seconds: Wall seconds per stage.
+        primary: The primary solver's summary dict.
+        stats: The bubble model's ``stats.csv`` rows (empty without bubbles).
+    """
+
+    out: Path
+    scene: Scene
+    written: dict[str, Path] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)
+    primary: dict = field(default_factory=dict)
+    stats: list[dict] = field(default_factory=list)
+
+
+def _stage(name: str, progress, seconds: dict[str, float], fn):
+    """Run ``fn(bar)`` with the stage's progress callback, timing it into ``seconds[name]``."""
+    bar = progress(name) if progress else None
+    t0 = time.perf_counter()
+    try:
+        return fn(bar)
+    finally:
+        seconds[name] = time.perf_counter() - t0
+        if bar is not None and hasattr(bar, "close"):
+            bar.close()
+
+
+def simulate_primary(
+    scene: Scene, out: Path, frames: int | None = None, resume: bool = False,
+    progress: Progress | None = None,
+) -> dict:  # fmt: skip
+    """Run the scene's primary solver into the frame cache ``out``; returns its summary dict."""
+    n = scene.frames if frames is None else frames
+    if n < 1:
+        raise ValueError(f"frames = {n}: expected at least 1")
+    mod = scene.solver_module()
+    if scene.solver is SolverKind.GRID:
+        steps = scene.steps_per_frame or 1
+        return mod.simulate_grid(scene.solver_params, out, n, scene.fps, steps, progress=progress,
+                                 resume=resume)  # fmt: skip
+    return mod.simulate_sph(scene.solver_params, out, n, scene.fps, progress=progress,
+                            resume=resume)  # fmt: skip
+
+
+def simulate_coupled(
+    scene: Scene, out: Path, flow: Path, frames: int | None = None,
+    progress: Progress | None = None, steps_per_frame: int | None = None,
+) -> tuple[dict, list[dict], float]:  # fmt: skip
+    """The SPH scene with the Lagrangian bubble model inside the loop, at every primary step
+    (or ``steps_per_frame`` times a frame: after the first primary step past each
+    ``1 / (fps steps_per_frame)`` s, the paper's 8 a frame being far fewer than the weakly
+    compressible solver's steps).
+
+    Writes the flow cache ``flow`` and, at every stored frame, ``OUT/bubbles/`` and a
+    ``stats.csv`` row, as the offline run does (``run.json`` says ``"coupled": true``).
+
+    Returns:
+        ``(primary summary, stats rows, bubble-model wall seconds)``.
+    """
+    from vfbubbles import __version__
+    from vfbubbles.io.ply import StatsCsv, frame_name, write_bubbles_ply
+    from vfbubbles.models.coupled import CoupledBubbles
+    from vfbubbles.models.eulerian.model import STATS_COLUMNS
+
+    if scene.solver is not SolverKind.SPH:
+        raise ValueError(f"{scene.name}: coupled mode needs an SPH scene, not {scene.solver}")
+    if steps_per_frame is not None and steps_per_frame < 1:
+        raise ValueError(f"coupled steps per frame = {steps_per_frame}: expected >= 1")
+    interval = 1.0 / (scene.fps * steps_per_frame) if steps_per_frame else 0.0
+    mod = scene.solver_module()
+    n = scene.frames if frames is None else frames
+    from vfbubbles.solvers.sph.simulate import phases_of
+
+    model = CoupledBubbles(phases_of(scene.solver_params), scene.bubble_params)
+    stats = StatsCsv(out / "stats.csv", STATS_COLUMNS)
+    for old in (out / "bubbles").glob("frame_*.ply"):
+        old.unlink()
+
+    def keep(result, index: int) -> None:
+        row = dict(result.stats, frame=index)
+        write_bubbles_ply(out / "bubbles" / frame_name(index, "ply"), result.bubbles, result.time)
+        stats.append(row)
+
+    keep(model.step(mod.SphSolver(scene.solver_params).frame()), 0)  # the stored frame 0
+
+    def on_step(frame) -> None:
+        result = model.step(frame)
+        f = frame.time * scene.fps
+        if abs(f - round(f)) < 1e-6:  # the solver lands on every stored frame's time
+            keep(result, round(f))
+
+    run = {"vfbubbles": __version__, "model": "lagrangian", "coupled": True,
+           "coupled_steps_per_frame": steps_per_frame,
+           "source": str(flow.resolve()), "params": scene.bubble_params.to_dict(),
+           "scene": scene.name, "quality": str(scene.quality)}  # fmt: skip
+    atomic_write_bytes(out / "run.json", (json.dumps(run, indent=2) + "\n").encode())
+    primary = mod.simulate_sph(scene.solver_params, flow, n, scene.fps, progress=progress,
+                               on_step=on_step, on_step_interval=interval)  # fmt: skip
+    return primary, stats.rows, model.seconds
+
+
+def up_axis(scene: Scene) -> str:
+    """The scene's vertical axis: ``[render] up``, else the axis gravity lies along, else z."""
+    if "up" in scene.render:
+        return str(scene.render["up"])
+    sp = scene.solver_params
+    g = getattr(sp, "gravity", None)
+    if g is None:
+        g = getattr(getattr(sp, "fluids", None), "gravity", None)
+    if g is None or not np.any(g):
+        return "z"
+    return "xyz"[int(np.argmax(np.abs(g)))]
+
+
+def run_scene(
+    scene: Scene,
+    out: str | Path,
+    frames: int | None = None,
+    bubbles: bool = True,
+    pictures: bool = True,
+    resume: bool = False,
+    progress: Callable[[str], Progress | None] | None = None,
+    coupled: bool = False,
+    coupled_steps: int | None = None,
+) -> SceneRunSummary:
+    """Run a scene end to end.
+
+    Args:
+        scene: A loaded scene (``scene.load_scene``).
+        out: Output folder.
+        frames: Number of frames (frame 0 is the initial state); default the scene's.
+        bubbles: Run the bubble model and everything after it; False stops after the primary.
+        pictures: Render frames, video and the statistics plot.
+        resume: Continue an interrupted run into the same ``out``.
+        progress: Called with a stage name (``STAGES``); returns that stage's
+            ``(done, total)`` callback or None.
+        coupled: SPH scenes: run the bubble model inside the primary loop, one secondary step
+            per primary step (:func:`simulate_coupled`), instead of afterwards on the frames.
+        coupled_steps: With ``coupled``: secondary steps per frame instead of one per primary
+            step (the paper: 8).
+
+    Returns:
+        A ``SceneRunSummary``.
+    """
+    from vfbubbles.io.cache import FrameCache
+    from vfbubbles.workflow.pipeline import add_bubbles
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = SceneRunSummary(out, scene)
+    flow = out / "flow.zarr"
+    if coupled:
+        if resume or not bubbles:
+            raise ValueError("coupled mode runs primary and bubbles together from the start: "
+                             "no --resume or --no-bubbles with it")  # fmt: skip
+        summary.primary, summary.stats, bubble_s = _stage(
+            "simulate", progress, summary.seconds,
+            lambda bar: simulate_coupled(scene, out, flow, frames, bar, coupled_steps))  # fmt: skip
+        summary.seconds["bubbles (in the loop)"] = bubble_s
+        summary.seconds["simulate"] -= bubble_s
+        summary.written["flow"] = flow
+    else:
+        summary.primary = _stage("simulate", progress, summary.seconds,
+                                 lambda bar: simulate_primary(scene, flow, frames, resume, bar))  # fmt: skip
+        summary.written["flow"] = flow
+        if not bubbles:
+            return summary
+        run = _stage("bubbles", progress, summary.seconds, lambda bar: add_bubbles(
+            flow, out, scene.bubble_params, resume=resume, progress=bar))  # fmt: skip
+        summary.stats = run.stats
+    summary.written["bubbles"] = out / "bubbles"
+    summary.written["stats"] = out / "stats.csv"
+    cache = FrameCache.open(flow)
+    written = timed_outputs(out, cache, scene.outputs, scene.bubble_params.theta2, scene.fps,
+                            up_axis(scene), resume, progress, summary.seconds)  # fmt: skip
+    summary.written.update(written)
+    if not pictures:
+        return summary
+    camera = {"up": up_axis(scene), **scene.render}
+    atomic_write_bytes(out / RENDER_JSON, json.dumps(camera, indent=2).encode())
+    written = _stage("render", progress, summary.seconds,
+                     lambda bar: render_outputs(out, camera, scene.fps, progress=bar))  # fmt: skip
+    summary.written.update(written)
+    return summary
+
+
+def timed_outputs(
+    out: Path,
+    cache,
+    outputs: Outputs,
+    theta2: float,
+    fps: float | None,
+    up: str = "z",
+    resume: bool = False,
+    progress: Callable[[str], Progress | None] | None = None,
+    seconds: dict[str, float] | None = None,
+) -> dict[str, Path]:
+    """Surfaces, foam and the USD stage of a run folder whose bubbles are written.
+
+    Args:
+        out: The run folder (``bubbles/`` written).
+        cache: The frame source the bubbles were made from.
+        outputs: What to write.
+        theta2: The bubble model's ``theta2`` (gas samples of particle data).
+        fps: Frames per second of the USD stage; None to take it from the frame times.
+        up: Vertical axis, ``"x"``, ``"y"`` or ``"z"``.
+        resume: Keep files of an earlier run.
+        progress: Called with a stage name; returns its ``(done, total)`` callback or None.
+        seconds: Filled with wall seconds per stage.
+
+    Returns:
+        Output name -> path for what was written.
+    """
+    from vfbubbles.io.usd import write_usd
+    from vfbubbles.workflow.outputs import write_foam, write_surfaces
+
+    seconds = {} if seconds is None else seconds
+    indices = sorted(int(p.stem.split("_")[1]) for p in (Path(out) / "bubbles").glob("frame_*.ply"))
+
+    def run(name, fn):
+        return _stage(name, progress, seconds, fn)
+
+    written = {}
+    if outputs.surfaces:
+        run("surfaces", lambda bar: write_surfaces(out, cache, indices, outputs.surface_threshold,
+                                                   theta2, resume, bar))  # fmt: skip
+        written["surfaces"] = out / "surfaces"
+    if outputs.foam:
+        run("foam", lambda bar: write_foam(out, cache, indices, resume=resume, progress=bar))
+        written["foam"] = out / "foam"
+    if outputs.usd:
+        written["usd"] = run("usd", lambda bar: write_usd(out, fps=fps, up_axis=up.upper(),
+                                                          progress=bar))  # fmt: skip
+    return written
+
+
+def render_outputs(
+    out: Path,
+    camera: dict | None = None,
+    fps: float = 25.0,
+    size: tuple[int, int] = (1280, 720),
+    force: bool = False,
+    progress: Progress | None = None,
+) -> dict:
+    """Frames (pyvista), video and statistics plot of a run folder.
+
+    Args:
+        out: The run folder (``bubbles/`` written; ``surfaces/``, ``foam/`` drawn when there).
+        camera: A ``[render]`` table (``render.camera_from_dict`` keys, ``up`` included); None
+            for the one saved by ``run_scene`` in ``OUT/render.json``, else automatic.
+        fps: Video frames per second.
+        size: Picture width and height, pixels.
+        force: Redraw pictures that are newer than their inputs.
+        progress: ``(done, total)`` callback of the frames.
+
+    Returns:
+        ``frames``, ``video``, ``stats_plot`` paths.
+    """
+    import json
+
+    from vfbubbles.viz.render import camera_from_dict, obstacles_of_run, render_frames
+    from vfbubbles.viz.video import plot_stats, write_video
+
+    out = Path(out)
+    saved = out / RENDER_JSON
+    if camera is None and saved.exists():
+        camera = json.loads(saved.read_text())
+    table = dict(camera or {})
+    up = table.pop("up", None)
+    cam = camera_from_dict(table, f"{out}: render")
+    render_frames(out, camera=cam, up=up, size=size, obstacles=obstacles_of_run(out),
+                  progress=progress, force=force)  # fmt: skip
+    return {"frames": out / "frames", "video": write_video(out, fps=fps),
+            "stats_plot": plot_stats(out)}  # fmt: skip
