@@ -13,7 +13,7 @@ what that renderer and ``vfbubbles render`` share and do not draw in 3D:
 Layout of a run folder (``out_dir``)::
 
     bubbles/frame_NNNNNN.ply   input: bubbles of each frame (vfbubbles.writers.write_bubbles_ply)
-    stats.csv                  input: per-frame statistics (vfbubbles.eulerian.STATS_COLUMNS)
+    stats.csv                  input: per-frame statistics (vfbubbles.models.base.STATS_COLUMNS)
     frames/frame_NNNNNN.png    input: pictures (vfbubbles.render.render_frames)
     video.mp4                  output of write_video
     stats.png                  output of plot_stats

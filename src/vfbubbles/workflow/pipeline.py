@@ -3,7 +3,7 @@
 ``add_bubbles`` is what ``vfbubbles bubbles`` calls. It writes into ``OUT/``:
 
 - ``bubbles/frame_NNNNNN.ply``: the bubbles of each frame (see ``writers.PLY_PROPERTIES``);
-- ``stats.csv``: one row per frame (see ``eulerian.STATS_COLUMNS``);
+- ``stats.csv``: one row per frame (see ``models.base.STATS_COLUMNS``);
 - ``run.json``: the source, the parameters and the velocity used;
 - ``.state/checkpoint.npz``: the bubble model's state after the last finished frame, so that
   ``resume=True`` continues an interrupted run and gives the same files as an uninterrupted one.

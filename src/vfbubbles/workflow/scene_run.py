@@ -104,8 +104,8 @@ def simulate_coupled(
     """
     from vfbubbles import __version__
     from vfbubbles.io.ply import StatsCsv, frame_name, write_bubbles_ply
+    from vfbubbles.models.base import STATS_COLUMNS
     from vfbubbles.models.coupled import CoupledBubbles
-    from vfbubbles.models.eulerian.model import STATS_COLUMNS
 
     if scene.solver is not SolverKind.SPH:
         raise ValueError(f"{scene.name}: coupled mode needs an SPH scene, not {scene.solver}")

@@ -29,15 +29,20 @@ not depend on the number of threads.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from enum import IntEnum, StrEnum
 
 import numba
 import numpy as np
 
 from vfbubbles.core.frames import FrameError, GridFrame, UniformGrid
+from vfbubbles.models.base import (
+    FrameResult,
+    StepCounts,
+    check_model_params,
+    parse_enum,
+)
 from vfbubbles.models.bubbles import Bubbles
 from vfbubbles.models.eulerian import kernels as k
 
@@ -89,7 +94,7 @@ class EulerianParams:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "velocity", _enum(VelocitySource, self.velocity, "velocity"))
+        object.__setattr__(self, "velocity", parse_enum(VelocitySource, self.velocity, "velocity"))
         check_model_params(self.theta1, self.theta2, self.substeps, self.min_volume)
 
     def resolved_min_volume(self, grid: UniformGrid) -> float:
@@ -101,27 +106,6 @@ class EulerianParams:
         d = asdict(self)
         d["velocity"] = str(self.velocity)
         return d
-
-
-def check_model_params(
-    theta1: float, theta2: float, substeps: int, min_volume: float | None
-) -> None:
-    """The checks both bubble models' parameters share (raises ``ValueError`` naming the field)."""
-    if not 0.0 < theta1 <= 1.0:
-        raise ValueError(f"theta1 = {theta1}: expected a gas volume fraction in (0, 1]")
-    if not 0.0 < theta2 <= 1.0:
-        raise ValueError(f"theta2 = {theta2}: expected a gas mass fraction in (0, 1]")
-    if int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"substeps = {substeps}: expected an integer >= 1")
-    if min_volume is not None and not (min_volume >= 0 and math.isfinite(min_volume)):
-        raise ValueError(f"min_volume = {min_volume}: expected a volume >= 0 m^3")
-
-
-def _enum(cls, value, name: str):
-    try:
-        return cls(value)
-    except ValueError:
-        raise ValueError(f"{name} = {value!r}: expected one of {[e.value for e in cls]}") from None
 
 
 @dataclass
@@ -197,17 +181,6 @@ def blend_fields(
         f.cell_kind, f.cell_permitted, f.cell_solid, u4,
     )  # fmt: skip
     return f
-
-
-@dataclass
-class StepCounts:
-    """What happened to the bubbles over some steps."""
-
-    spawned: int = 0
-    deleted_volume: int = 0
-    deleted_region: int = 0
-    deleted_outflow: int = 0
-    eq1_residual: float = 0.0  # worst residual right after a correction
 
 
 def eq1_residual(cell_bubble_volume: np.ndarray, fields: CellFields) -> float:
@@ -436,31 +409,6 @@ class EulerianBubbleModel:
             b.n, b.bubble_x, b.bubble_volume, b.bubble_status, self._origin, self._inv_dx,
             self._shape, self.grid.n_cells,
         )  # fmt: skip
-
-
-@dataclass
-class FrameResult:
-    """The bubbles at one stored frame and the statistics of the steps that led to it.
-
-    Attributes:
-        index: Frame index in the source sequence.
-        time: s.
-        bubbles: Live bubbles: ``id, x, v, volume, kind, birth`` arrays (see ``Bubbles.view``);
-            views into the model's arrays, valid until the next frame is asked for, where
-            :func:`run_eulerian` was called with ``copy=False``.
-        stats: One ``stats.csv`` row (see ``STATS_COLUMNS``).
-    """
-
-    index: int
-    time: float
-    bubbles: dict[str, np.ndarray]
-    stats: dict[str, float | int] = field(default_factory=dict)
-
-
-STATS_COLUMNS = (
-    "frame", "time", "n_small", "n_medium", "bubble_volume", "gas_volume", "eq1_residual",
-    "eq1_residual_output", "spawned", "deleted_volume", "deleted_region", "deleted_outflow",
-)  # fmt: skip
 
 
 def resolve_velocity(params: EulerianParams, frame: GridFrame, where: str) -> bool:

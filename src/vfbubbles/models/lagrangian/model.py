@@ -78,13 +78,13 @@ from vfbubbles.core import sph
 from vfbubbles.core.categories import BubbleKind
 from vfbubbles.core.frames import FrameError, ParticleFrame
 from vfbubbles.core.phases import Phases
-from vfbubbles.models.bubbles import GrowableRows
-from vfbubbles.models.eulerian.model import (
+from vfbubbles.models.base import (
     STATS_COLUMNS,
     FrameResult,
     StepCounts,
     check_model_params,
 )
+from vfbubbles.models.bubbles import GrowableRows
 from vfbubbles.models.lagrangian import kernels as k
 
 __all__ = [
