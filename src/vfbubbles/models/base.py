@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -65,3 +66,74 @@ STATS_COLUMNS = (
     "frame", "time", "n_small", "n_medium", "bubble_volume", "gas_volume", "eq1_residual",
     "eq1_residual_output", "spawned", "deleted_volume", "deleted_region", "deleted_outflow",
 )  # fmt: skip
+
+
+def stats_row(
+    index: int,
+    time: float,
+    n_small: int,
+    n_medium: int,
+    bubble_volume: float,
+    gas_volume: float,
+    residual_output: float,
+    counts: StepCounts,
+) -> dict[str, float | int]:
+    """One ``stats.csv`` row (``STATS_COLUMNS``) of a stored frame.
+
+    Args:
+        index: Frame index in the source sequence.
+        time: Frame time, s.
+        n_small: Live small (kind 0) bubbles.
+        n_medium: Live medium (kind 1) bubbles.
+        bubble_volume: Sum of the live bubbles' volumes, m^3.
+        gas_volume: Gas volume of the local volumes that may hold bubbles, m^3.
+        residual_output: Eq. 1 residual of the bubbles as written.
+        counts: What happened over the steps that led to the frame.
+    """
+    return {
+        "frame": index,
+        "time": time,
+        "n_small": n_small,
+        "n_medium": n_medium,
+        "bubble_volume": bubble_volume,
+        "gas_volume": gas_volume,
+        "eq1_residual": counts.eq1_residual,
+        "eq1_residual_output": residual_output,
+        "spawned": counts.spawned,
+        "deleted_volume": counts.deleted_volume,
+        "deleted_region": counts.deleted_region,
+        "deleted_outflow": counts.deleted_outflow,
+    }
+
+
+class BubbleModel(Protocol):
+    """A secondary bubble simulation the workflow drives, offline or coupled to a primary solver.
+
+    The Eulerian model (grid frames, Sec. 4.2) and the Lagrangian model (particle frames,
+    Sec. 4.1) both follow it; one loop (``workflow``) writes any model's outputs.
+    """
+
+    #: ``"eulerian"`` or ``"lagrangian"``: the name recorded in ``run.json`` and checkpoints.
+    name: str
+
+    def advance(self, index: int, frame: Any, copy: bool = True) -> FrameResult:
+        """Advance the bubbles to stored (or primary-step) frame ``index`` and return them.
+
+        The first call spawns the bubbles at ``frame`` by one correction, without advection; each
+        later call takes the model's substeps from the previous frame to this one. With
+        ``copy=False`` the result's arrays may be views valid until the next call.
+        """
+        ...
+
+    def begin_at(self, index: int, frame: Any) -> None:
+        """Resume: the (restored) bubbles stand at frame ``index``; the next ``advance`` goes on
+        from there."""
+        ...
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
+        """Checkpoint: the bubble arrays and the plain-JSON rest (ids, random generator)."""
+        ...
+
+    def restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        """Load a checkpoint written by :meth:`state`."""
+        ...
