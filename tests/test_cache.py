@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -257,7 +258,7 @@ def test_killed_writer_leaves_finished_frames_and_no_partial_frame(tmp_path: Pat
     # finally blocks) halfway through writing frame 2's arrays.
     script = textwrap.dedent(
         f"""
-        import os, numpy as np, zarr
+        import os, signal, numpy as np, zarr
         from vfbubbles.io import cache
         from vfbubbles.core.frames import GridFrame, UniformGrid
         from vfbubbles.core.phases import Phases
@@ -269,14 +270,14 @@ def test_killed_writer_leaves_finished_frames_and_no_partial_frame(tmp_path: Pat
         real = zarr.Group.create_array
         def create_array(self, name, **kw):
             if name == "cell_u_liquid":
-                os._exit(3)
+                os.kill(os.getpid(), signal.SIGKILL)
             return real(self, name, **kw)
         zarr.Group.create_array = create_array
         w.write(2, GridFrame(2.0, f.cell_alpha_g, f.cell_c_g, f.cell_u_liquid))
         """
     )
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
-    assert proc.returncode == 3, proc.stderr
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
     leftovers = [p.name for p in (root / "_staging").iterdir() if p.name != "zarr.json"]
     assert len(leftovers) == 1 and leftovers[0].startswith("new-000002-")
     cache = FrameCache.open(root)

@@ -324,7 +324,7 @@ def test_output_folder_created(tmp_path):
 def test_saved_as_it_goes_reads_back_the_same(run_dir, scene, tmp_path, monkeypatch):
     """Big runs save the layer every few million elements; saving after every frame changes
     nothing in what reads back."""
-    monkeypatch.setattr(usd, "_FLUSH_ELEMENTS", 1)
+    monkeypatch.setattr(usd, "FLUSH_ELEMENTS", 1)
     saves = []
     real_save = Sdf.Layer.Save
     monkeypatch.setattr(Sdf.Layer, "Save", lambda self, *a: saves.append(1) or real_save(self, *a))

@@ -74,6 +74,10 @@ PARTICLE_FIELDS = (
     "particle_v_gas",
 )
 PARTICLE_OPTIONAL = ("particle_v_gas",)
+# How many leading axes of a stored array are split into chunks: grid fields along the three
+# cell axes only (vector components stay whole), particle fields along the particle axis only.
+_GRID_SPLIT_AXES = 3
+_PARTICLE_SPLIT_AXES = 1
 
 # SI unit of every stored quantity ("1" for dimensionless numbers and flags).
 UNITS = {
@@ -209,6 +213,24 @@ def _pid_alive(pid: int) -> bool:
     except OverflowError:
         return False
     return True
+
+
+def _stored_arrays(
+    frame: GridFrame | ParticleFrame, names: tuple[str, ...], split_axes: int
+) -> dict[str, tuple[np.ndarray, int]]:
+    """The arrays of ``frame`` to store, by field name, each with its number of split axes.
+
+    Args:
+        frame: A validated frame.
+        names: The frame's fields to store, in storage order (``GRID_FIELDS`` or
+            ``PARTICLE_FIELDS``); fields that are None (optional and absent) are left out.
+        split_axes: How many leading axes of each array the chunking splits.
+
+    Returns:
+        ``{name: (C-contiguous array, split_axes)}``.
+    """
+    arrays = ((k, getattr(frame, k)) for k in names)
+    return {k: (np.ascontiguousarray(v), split_axes) for k, v in arrays if v is not None}
 
 
 class CacheWriter:
@@ -395,7 +417,7 @@ class CacheWriter:
                 )
             assert self.grid is not None
             frame = frame.validated(self.grid, where=where)
-            arrays = self._grid_arrays(frame)
+            arrays = _stored_arrays(frame, GRID_FIELDS, _GRID_SPLIT_AXES)
             frame_attrs = {"index": index, "time": frame.time}
         else:
             if not isinstance(frame, ParticleFrame):
@@ -403,7 +425,7 @@ class CacheWriter:
                     f"{where}: a particle cache stores ParticleFrame, got {type(frame).__name__}"
                 )
             frame = frame.validated(self.phases, where=where)
-            arrays = self._particle_arrays(frame)
+            arrays = _stored_arrays(frame, PARTICLE_FIELDS, _PARTICLE_SPLIT_AXES)
             frame_attrs = {
                 "index": index,
                 "time": frame.time,
@@ -463,32 +485,6 @@ class CacheWriter:
             os.rename(old, final)  # put the previous version back rather than lose the frame
             raise
         shutil.rmtree(old, ignore_errors=True)
-
-    @staticmethod
-    def _grid_arrays(frame: GridFrame) -> dict[str, tuple[np.ndarray, int]]:
-        arrays = {
-            "cell_alpha_g": frame.cell_alpha_g,
-            "cell_c_g": frame.cell_c_g,
-            "cell_u_liquid": frame.cell_u_liquid,
-            "cell_u_gas": frame.cell_u_gas,
-            "cell_solid": frame.cell_solid,
-        }
-        # All grid fields split along the three cell axes only (vector components stay whole).
-        return {k: (np.ascontiguousarray(v), 3) for k, v in arrays.items() if v is not None}
-
-    @staticmethod
-    def _particle_arrays(frame: ParticleFrame) -> dict[str, tuple[np.ndarray, int]]:
-        arrays = {
-            "particle_id": frame.particle_id,
-            "particle_x": frame.particle_x,
-            "particle_v": frame.particle_v,
-            "particle_alpha": frame.particle_alpha,
-            "particle_mass": frame.particle_mass,
-            "particle_rest_density": frame.particle_rest_density,
-            "particle_v_gas": frame.particle_v_gas,
-        }
-        # Split along the particle axis only.
-        return {k: (np.ascontiguousarray(v), 1) for k, v in arrays.items() if v is not None}
 
     def close(self) -> None:
         """Mark the writer closed (every frame is already on disk after ``write`` returns)."""

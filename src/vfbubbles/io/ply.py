@@ -18,6 +18,9 @@ from plyfile import PlyData, PlyElement, PlyElementParseError
 
 from vfbubbles.core.categories import BubbleKind
 
+# re-exported for the modules that import it from here; the name's home is io.runfolder
+from vfbubbles.io.runfolder import frame_name as frame_name
+
 #: Per-vertex properties of a bubble PLY file, in file order: (name, PLY dtype, unit).
 PLY_PROPERTIES = (
     ("x", "f4", "m"),
@@ -32,11 +35,6 @@ PLY_PROPERTIES = (
     ("kind", "u1", "0 small, 1 medium"),
     ("age", "f4", "s"),
 )
-
-
-def frame_name(index: int, ext: str) -> str:
-    """``frame_NNNNNN.<ext>``: the per-frame file name used in every output folder."""
-    return f"frame_{index:06d}.{ext}"
 
 
 _UMASK = os.umask(0)

@@ -36,7 +36,6 @@ import csv
 import json
 import math
 import os
-import re
 import secrets
 from collections.abc import Callable
 from pathlib import Path
@@ -48,6 +47,15 @@ from vfbubbles import __version__
 from vfbubbles.core.categories import BubbleKind
 from vfbubbles.geometry.foam import icosphere
 from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply
+from vfbubbles.io.runfolder import (
+    BUBBLES,
+    FOAM,
+    RUN_JSON,
+    STATS_CSV,
+    SURFACES,
+    USD_STAGE,
+    frame_files,
+)
 
 __all__ = ["read_usd_bubbles", "read_usd_mesh", "vertex_normals", "write_usd"]
 
@@ -66,24 +74,16 @@ FOAM_PATH = "/World/Foam"
 
 #: Save the layer to disk after this many bubbles / mesh points have been added since the last
 #: save: the crate file then holds those samples and the memory they took is released.
-_FLUSH_ELEMENTS = 4_000_000
+FLUSH_ELEMENTS = 4_000_000
 
-_FRAME_RE = re.compile(r"^frame_(\d+)\.ply$")
 _FLT_MAX = float(np.finfo(np.float32).max)
 #: The extent of no points, as ``UsdGeom.PointBased.ComputeExtent`` gives it (min > max).
 _EMPTY_EXTENT = Vt.Vec3fArray([Gf.Vec3f(_FLT_MAX), Gf.Vec3f(-_FLT_MAX)])
 
 
 def _frames_in(folder: Path) -> dict[int, Path]:
-    """``{frame index: path}`` of the ``frame_NNNNNN.ply`` files in ``folder`` (empty if absent)."""
-    if not folder.is_dir():
-        return {}
-    found = {}
-    for p in folder.iterdir():
-        m = _FRAME_RE.match(p.name)
-        if m:
-            found[int(m.group(1))] = p
-    return found
+    """``{frame index: path}`` of the ``frame_N.ply`` files in ``folder`` (empty if absent)."""
+    return dict(frame_files(folder, "ply"))
 
 
 def _stats_times(path: Path) -> dict[int, float]:
@@ -281,7 +281,7 @@ def write_usd(
         ValueError: Bad ``up_axis``, ``fps`` or file extension.
     """
     out = Path(out_dir)
-    dest = Path(path) if path is not None else out / "scene.usdc"
+    dest = Path(path) if path is not None else out / USD_STAGE
     up = up_axis.upper()
     if up not in ("Y", "Z"):
         raise ValueError(f"up_axis must be 'Y' or 'Z', got {up_axis!r}")
@@ -289,13 +289,13 @@ def write_usd(
         raise ValueError(f"fps must be positive, got {fps!r}")
     if dest.suffix not in (".usdc", ".usda", ".usd"):
         raise ValueError(f"{dest}: the stage must be a .usdc, .usda or .usd file")
-    bubbles = _frames_in(out / "bubbles")
-    surfaces = _frames_in(out / "surfaces")
-    foam = _frames_in(out / "foam")
+    bubbles = _frames_in(out / BUBBLES)
+    surfaces = _frames_in(out / SURFACES)
+    foam = _frames_in(out / FOAM)
     frames = sorted(set(bubbles) | set(surfaces) | set(foam))
     if not frames:
-        raise FileNotFoundError(f"{out}: no frame_*.ply in bubbles/, surfaces/ or foam/")
-    stats_times = _stats_times(out / "stats.csv")
+        raise FileNotFoundError(f"{out}: no frame_*.ply in {BUBBLES}/, {SURFACES}/ or {FOAM}/")
+    stats_times = _stats_times(out / STATS_CSV)
     times = np.array(
         [
             stats_times[i]
@@ -342,7 +342,7 @@ def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, pro
         "times": Vt.DoubleArray([float(t) for t in times]),
     }
     try:
-        run = json.loads((out / "run.json").read_text())
+        run = json.loads((out / RUN_JSON).read_text())
         info |= {k: str(run[k]) for k in ("model", "source", "velocity") if k in run}
     except (OSError, ValueError):
         pass
@@ -389,7 +389,7 @@ def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, pro
             if mesh is fm and foam_id is not None:
                 bid = props.get("bubble_id", np.full(len(counts), -1))
                 foam_id.Set(_int(bid), t)
-        if crate and pending >= _FLUSH_ELEMENTS:
+        if crate and pending >= FLUSH_ELEMENTS:
             layer.Save()  # the crate file now holds these samples; their memory goes
             pending = 0
         if progress:
