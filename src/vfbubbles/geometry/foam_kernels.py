@@ -1,7 +1,7 @@
-"""Numba kernels of the foam tessellation (``vfbubbles.foam.foam_mesh``).
+"""Numba kernels of the foam tessellation (``vfbubbles.geometry.foam.foam_mesh``).
 
 Plain arrays in, plain arrays out. The clip is the same as the readable reference
-``vfbubbles.foam.clip_mesh_by_plane``, step by step and in the same order, so the kernels give the
+``vfbubbles.geometry.foam.clip_mesh_by_plane``, step by step and in the same order, so the kernels give the
 same pieces (same faces, same vertices in the same order up to rounding: the plane values are
 summed in another order than NumPy's ``@``): ``tests/test_foam.py`` compares them.
 
@@ -72,9 +72,316 @@ def workspace(cv: int, cf: int):
     )
 
 
+@njit(inline="always", error_model="numpy")
+def _plane_values(V, m, nx, ny, nz, offset, tol, s):
+    """Step 1: ``s[:m] = n . x + offset`` per vertex, zero within ``tol`` of the plane.
+
+    Returns:
+        ``(anypos, anyzero, nkeep)``: whether some vertex has ``s > 0``, whether some has
+        ``s == 0``, and how many have ``s < 0`` (those are kept).
+    """
+    anypos = False
+    anyzero = False
+    nkeep = 0
+    for i in range(m):
+        si = V[i, 0] * nx + V[i, 1] * ny + V[i, 2] * nz + offset
+        if abs(si) <= tol:
+            si = 0.0
+        s[i] = si
+        if si > 0.0:
+            anypos = True
+        elif si == 0.0:
+            anyzero = True
+        else:
+            nkeep += 1
+    return anypos, anyzero, nkeep
+
+
+@njit(inline="always")
+def _output_numbering(s, m, anyzero, remap):
+    """The output number of each old vertex (``remap[:m]``) and of the first split (``base``).
+
+    Without vertices on the plane, the kept vertices (``s < 0``, all used) are numbered in order
+    right away, then come the splits (``base + k``) and the cap centre; otherwise the old
+    numbering is kept (splits from ``base = m``) and compacted at the end (:func:`_drop_unused`).
+
+    Returns:
+        ``base``: the output number of split vertex 0.
+    """
+    if anyzero:
+        for i in range(m):
+            remap[i] = i
+        return m
+    q = 0
+    for i in range(m):
+        if s[i] < 0.0:
+            remap[i] = q
+            q += 1
+    return q
+
+
+@njit(inline="always")
+def _add_plane_edges(codes, nc, u0, u1, u2, z0, z1, z2):
+    """Append the half-edges of face ``(u0, u1, u2)`` that join two plane vertices to ``codes``.
+
+    ``z0, z1, z2`` say which corners lie on the plane; each half-edge ``(u, v)`` is stored as the
+    code ``(u << SHIFT) | v``. Returns the new code count.
+    """
+    if z0 and z1:
+        codes[nc] = (u0 << SHIFT) | u1
+        nc += 1
+    if z1 and z2:
+        codes[nc] = (u1 << SHIFT) | u2
+        nc += 1
+    if z2 and z0:
+        codes[nc] = (u2 << SHIFT) | u0
+        nc += 1
+    return nc
+
+
+@njit(inline="always", error_model="numpy")
+def _split_vertex(V, i, j, si, sj, nx, ny, nz, offset, nn, X, ns, head, nxt, oth):
+    """The split vertex of edge ``(i, j)`` (``s_i, s_j`` of opposite signs), made once per edge.
+
+    It is looked up in the list of splits at the edge's ``s < 0`` end; a new one lies at
+    ``t = s_i / (s_i - s_j)`` from ``i``, projected onto the plane, stored as ``X[ns]``.
+
+    Returns:
+        ``(q, ns)``: the split's index in ``X`` (-1 when ``X`` is full) and the new split count.
+    """
+    neg, pos = (i, j) if si < 0.0 else (j, i)
+    q = head[neg]
+    while q >= 0 and oth[q] != pos:
+        q = nxt[q]
+    if q < 0:
+        if ns >= X.shape[0]:
+            return -1, ns
+        t = si / (si - sj)
+        x0 = V[i, 0] + t * (V[j, 0] - V[i, 0])
+        x1 = V[i, 1] + t * (V[j, 1] - V[i, 1])
+        x2 = V[i, 2] + t * (V[j, 2] - V[i, 2])
+        d = (x0 * nx + x1 * ny + x2 * nz + offset) / nn
+        X[ns, 0] = x0 - d * nx
+        X[ns, 1] = x1 - d * ny
+        X[ns, 2] = x2 - d * nz
+        oth[ns] = pos
+        nxt[ns] = head[neg]
+        head[neg] = ns
+        q = ns
+        ns += 1
+    return q, ns
+
+
+@njit(inline="always", error_model="numpy")
+def _clip_faces(
+    V, m, F, nf, nx, ny, nz, offset, base, anyzero, X, T, s, head, nxt, oth, codes, remap, poly
+):
+    """Step 2: every face kept, or clipped as a polygon and fanned from its first vertex.
+
+    Faces go to ``T`` in the output numbering (:func:`_output_numbering`); the half-edges between
+    plane vertices go to ``codes`` (step 3 finds the boundary among them).
+
+    Returns:
+        ``(ns, nt, nc, full)``: splits in ``X``, faces in ``T``, codes, and whether ``X`` or ``T``
+        was too small.
+    """
+    cf = T.shape[0]
+    nn = nx * nx + ny * ny + nz * nz
+    for i in range(m):
+        head[i] = -1
+    ns = 0  # split vertices so far, X[:ns]
+    nt = 0  # faces so far, T[:nt]
+    nc = 0  # half-edges between plane vertices, codes[:nc]
+    for k in range(nf):
+        a0, a1, a2 = F[k, 0], F[k, 1], F[k, 2]
+        if s[a0] <= 0.0 and s[a1] <= 0.0 and s[a2] <= 0.0:
+            if nt >= cf:
+                return ns, nt, nc, True
+            u0, u1, u2 = remap[a0], remap[a1], remap[a2]
+            T[nt, 0], T[nt, 1], T[nt, 2] = u0, u1, u2
+            nt += 1
+            if anyzero:
+                z0, z1, z2 = s[a0] == 0.0, s[a1] == 0.0, s[a2] == 0.0
+                nc = _add_plane_edges(codes, nc, u0, u1, u2, z0, z1, z2)
+            continue
+        npoly = 0
+        for e in range(3):
+            i = F[k, e]
+            j = F[k, e + 1 if e < 2 else 0]
+            si, sj = s[i], s[j]
+            if si <= 0.0:
+                poly[npoly] = remap[i]
+                npoly += 1
+            if (si < 0.0 < sj) or (sj < 0.0 < si):
+                q, ns = _split_vertex(
+                    V, i, j, si, sj, nx, ny, nz, offset, nn, X, ns, head, nxt, oth
+                )
+                if q < 0:
+                    return ns, nt, nc, True
+                poly[npoly] = base + q
+                npoly += 1
+        for q in range(1, npoly - 1):
+            if nt >= cf:
+                return ns, nt, nc, True
+            p0, p1, p2 = poly[0], poly[q], poly[q + 1]
+            T[nt, 0], T[nt, 1], T[nt, 2] = p0, p1, p2
+            nt += 1
+            # on the plane: splits (and the cap centre, not yet made), vertices with s == 0
+            z0 = p0 >= base or (anyzero and s[p0] == 0.0)
+            z1 = p1 >= base or (anyzero and s[p1] == 0.0)
+            z2 = p2 >= base or (anyzero and s[p2] == 0.0)
+            nc = _add_plane_edges(codes, nc, p0, p1, p2, z0, z1, z2)
+    return ns, nt, nc, False
+
+
+@njit(inline="always")
+def _sorted_unique(codes, nc, half):
+    """``codes[:nc]`` sorted and without repeats into ``codes[half:]`` (insertion sort: a few
+    dozen codes). Returns the number of distinct codes."""
+    srt = codes[half : half + nc]
+    for k in range(nc):
+        x = codes[k]
+        q = k
+        while q > 0 and srt[q - 1] > x:
+            srt[q] = srt[q - 1]
+            q -= 1
+        srt[q] = x
+    nu = 1
+    for k in range(1, nc):
+        if srt[k] != srt[nu - 1]:
+            srt[nu] = srt[k]
+            nu += 1
+    return nu
+
+
+@njit(inline="always")
+def _boundary_edges(codes, nc):
+    """Step 3: the half-edges of ``codes[:nc]`` whose reverse is missing, sorted, into
+    ``codes[:nb]``. Returns ``nb``."""
+    if nc == 0:
+        return 0
+    half = codes.shape[0] // 2
+    nu = _sorted_unique(codes, nc, half)
+    srt = codes[half : half + nu]
+    nb = 0
+    for k in range(nu):
+        u = srt[k] >> SHIFT
+        v = srt[k] & LOW
+        rev = (v << SHIFT) | u
+        lo, hi = 0, nu
+        while lo < hi:  # binary search of the reverse
+            mid = (lo + hi) >> 1
+            if srt[mid] < rev:
+                lo = mid + 1
+            else:
+                hi = mid
+        if lo >= nu or srt[lo] != rev:
+            codes[nb] = srt[k]
+            nb += 1
+    return nb
+
+
+@njit(inline="always", error_model="numpy")
+def _cap(V, X, codes, nb, base, ns, nt, nx, ny, nz, offset, T):
+    """The cap of the cut: a fan from the centroid of the boundary's start vertices (each once,
+    ascending), projected onto the plane (``X[ns]``), one face ``(v, u, centre)`` per boundary
+    half-edge ``(u, v)`` of ``codes[:nb]``, appended to ``T[:nt]``.
+
+    Returns:
+        ``(ns, nt, full)``: the new split and face counts, and whether ``X`` or ``T`` was too small.
+    """
+    if ns >= X.shape[0]:
+        return ns, nt, True
+    c0 = 0.0
+    c1 = 0.0
+    c2 = 0.0
+    cnt = 0
+    last = -1
+    for k in range(nb):
+        u = codes[k] >> SHIFT
+        if u != last:
+            last = u
+            cnt += 1
+            if u < base:
+                c0 += V[u, 0]
+                c1 += V[u, 1]
+                c2 += V[u, 2]
+            else:
+                c0 += X[u - base, 0]
+                c1 += X[u - base, 1]
+                c2 += X[u - base, 2]
+    c0 /= cnt
+    c1 /= cnt
+    c2 /= cnt
+    nn = nx * nx + ny * ny + nz * nz
+    d = (c0 * nx + c1 * ny + c2 * nz + offset) / nn
+    X[ns, 0] = c0 - d * nx
+    X[ns, 1] = c1 - d * ny
+    X[ns, 2] = c2 - d * nz
+    ic = base + ns
+    ns += 1
+    for k in range(nb):
+        if nt >= T.shape[0]:
+            return ns, nt, True
+        u = codes[k] >> SHIFT
+        v = codes[k] & LOW
+        T[nt, 0], T[nt, 1], T[nt, 2] = v, u, ic
+        nt += 1
+    return ns, nt, False
+
+
+@njit(inline="always")
+def _place_kept(V, X, s, m, remap, nkeep, ns):
+    """Step 4 without vertices on the plane: the kept vertices moved to their numbers
+    (``remap[i] <= i``), then the splits and the cap centre. Returns the vertex count, -1 when
+    ``V`` is too small."""
+    if nkeep + ns > X.shape[0]:
+        return -1
+    for i in range(m):
+        if s[i] < 0.0:
+            r = remap[i]
+            V[r, 0], V[r, 1], V[r, 2] = V[i, 0], V[i, 1], V[i, 2]
+    for k in range(ns):
+        V[nkeep + k, 0], V[nkeep + k, 1], V[nkeep + k, 2] = X[k, 0], X[k, 1], X[k, 2]
+    return nkeep + ns
+
+
+@njit(inline="always")
+def _drop_unused(V, X, T, nt, m, ns, remap):
+    """Step 4 with vertices on the plane (some may be unused): the used vertices of
+    ``V[:m]`` then ``X[:ns]`` compacted into ``V`` in order, ``T[:nt]`` renumbered. Returns the
+    vertex count, -1 when ``V`` is too small."""
+    cv = X.shape[0]
+    total = m + ns
+    for i in range(total):
+        remap[i] = -1
+    for k in range(nt):
+        remap[T[k, 0]] = 0
+        remap[T[k, 1]] = 0
+        remap[T[k, 2]] = 0
+    newm = 0
+    for i in range(total):
+        if remap[i] == 0:
+            if newm >= cv:
+                return -1
+            if i < m:
+                V[newm, 0], V[newm, 1], V[newm, 2] = V[i, 0], V[i, 1], V[i, 2]
+            else:
+                V[newm, 0], V[newm, 1], V[newm, 2] = X[i - m, 0], X[i - m, 1], X[i - m, 2]
+            remap[i] = newm
+            newm += 1
+    for k in range(nt):
+        T[k, 0] = remap[T[k, 0]]
+        T[k, 1] = remap[T[k, 1]]
+        T[k, 2] = remap[T[k, 2]]
+    return newm
+
+
 @njit(cache=True, error_model="numpy")
 def clip(V, m, F, nf, nx, ny, nz, offset, tol, X, T, s, head, nxt, oth, codes, remap, poly):
     """Clip the closed convex mesh ``V[:m], F[:nf]`` to ``n . x + offset <= 0`` and cap the cut.
+
+    The steps of the module docstring, one helper each (inlined: the same loops as one function).
 
     Args:
         V: ``(cv, 3)`` float64 vertices; the first ``m`` are the mesh's (overwritten by the result).
@@ -102,219 +409,28 @@ def clip(V, m, F, nf, nx, ny, nz, offset, tol, X, T, s, head, nxt, oth, codes, r
         status: ``SAME`` (nothing cut: the mesh is still ``V, F``), ``CUT`` (the result is
         ``V[:m], T[:nf]``) or ``FULL`` (the workspace is too small; ``V`` is then spoilt).
     """
-    cv = X.shape[0]
-    cf = T.shape[0]
-    anypos = False
-    anyzero = False
-    nkeep = 0
-    for i in range(m):
-        si = V[i, 0] * nx + V[i, 1] * ny + V[i, 2] * nz + offset
-        if abs(si) <= tol:
-            si = 0.0
-        s[i] = si
-        if si > 0.0:
-            anypos = True
-        elif si == 0.0:
-            anyzero = True
-        else:
-            nkeep += 1
+    anypos, anyzero, nkeep = _plane_values(V, m, nx, ny, nz, offset, tol, s)
     if not anypos:
         return m, nf, SAME
-    # Output numbering: without vertices on the plane, the kept vertices (s < 0, all used) are
-    # numbered in order right away, then the splits (base + k) and the cap centre; otherwise the
-    # old numbering (splits from base = m) is compacted at the end.
-    if anyzero:
-        base = m
-        for i in range(m):
-            remap[i] = i
-    else:
-        base = nkeep
-        q = 0
-        for i in range(m):
-            if s[i] < 0.0:
-                remap[i] = q
-                q += 1
-    half = codes.shape[0] // 2
-    nn = nx * nx + ny * ny + nz * nz
-    for i in range(m):
-        head[i] = -1
-    ns = 0  # split vertices so far, X[:ns]
-    nt = 0  # faces so far, T[:nt]
-    nc = 0  # half-edges between plane vertices, codes[:nc]
-    for k in range(nf):
-        a0, a1, a2 = F[k, 0], F[k, 1], F[k, 2]
-        if s[a0] <= 0.0 and s[a1] <= 0.0 and s[a2] <= 0.0:
-            if nt >= cf:
-                return m, nf, FULL
-            u0, u1, u2 = remap[a0], remap[a1], remap[a2]
-            T[nt, 0], T[nt, 1], T[nt, 2] = u0, u1, u2
-            nt += 1
-            if anyzero:
-                z0, z1, z2 = s[a0] == 0.0, s[a1] == 0.0, s[a2] == 0.0
-                if z0 and z1:
-                    codes[nc] = (u0 << SHIFT) | u1
-                    nc += 1
-                if z1 and z2:
-                    codes[nc] = (u1 << SHIFT) | u2
-                    nc += 1
-                if z2 and z0:
-                    codes[nc] = (u2 << SHIFT) | u0
-                    nc += 1
-            continue
-        npoly = 0
-        for e in range(3):
-            i = F[k, e]
-            j = F[k, e + 1 if e < 2 else 0]
-            si, sj = s[i], s[j]
-            if si <= 0.0:
-                poly[npoly] = remap[i]
-                npoly += 1
-            if (si < 0.0 < sj) or (sj < 0.0 < si):
-                neg, pos = (i, j) if si < 0.0 else (j, i)
-                q = head[neg]
-                while q >= 0 and oth[q] != pos:
-                    q = nxt[q]
-                if q < 0:
-                    if ns >= cv:
-                        return m, nf, FULL
-                    t = si / (si - sj)
-                    x0 = V[i, 0] + t * (V[j, 0] - V[i, 0])
-                    x1 = V[i, 1] + t * (V[j, 1] - V[i, 1])
-                    x2 = V[i, 2] + t * (V[j, 2] - V[i, 2])
-                    d = (x0 * nx + x1 * ny + x2 * nz + offset) / nn
-                    X[ns, 0] = x0 - d * nx
-                    X[ns, 1] = x1 - d * ny
-                    X[ns, 2] = x2 - d * nz
-                    oth[ns] = pos
-                    nxt[ns] = head[neg]
-                    head[neg] = ns
-                    q = ns
-                    ns += 1
-                poly[npoly] = base + q
-                npoly += 1
-        for q in range(1, npoly - 1):
-            if nt >= cf:
-                return m, nf, FULL
-            p0, p1, p2 = poly[0], poly[q], poly[q + 1]
-            T[nt, 0], T[nt, 1], T[nt, 2] = p0, p1, p2
-            nt += 1
-            # on the plane: splits (and the cap centre, not yet made), vertices with s == 0
-            z0 = p0 >= base or (anyzero and s[p0] == 0.0)
-            z1 = p1 >= base or (anyzero and s[p1] == 0.0)
-            z2 = p2 >= base or (anyzero and s[p2] == 0.0)
-            if z0 and z1:
-                codes[nc] = (p0 << SHIFT) | p1
-                nc += 1
-            if z1 and z2:
-                codes[nc] = (p1 << SHIFT) | p2
-                nc += 1
-            if z2 and z0:
-                codes[nc] = (p2 << SHIFT) | p0
-                nc += 1
+    base = _output_numbering(s, m, anyzero, remap)
+    ns, nt, nc, full = _clip_faces(
+        V, m, F, nf, nx, ny, nz, offset, base, anyzero, X, T, s, head, nxt, oth, codes, remap, poly
+    )
+    if full:
+        return m, nf, FULL
     if nt == 0:
         return 0, 0, CUT
-    # boundary half-edges: those between plane vertices whose reverse is in no face
-    nb = 0
-    if nc > 0:
-        srt = codes[half : half + nc]  # insertion sort (a few dozen codes)
-        for k in range(nc):
-            x = codes[k]
-            q = k
-            while q > 0 and srt[q - 1] > x:
-                srt[q] = srt[q - 1]
-                q -= 1
-            srt[q] = x
-        nu = 1
-        for k in range(1, nc):
-            if srt[k] != srt[nu - 1]:
-                srt[nu] = srt[k]
-                nu += 1
-        for k in range(nu):
-            u = srt[k] >> SHIFT
-            v = srt[k] & LOW
-            rev = (v << SHIFT) | u
-            lo, hi = 0, nu
-            while lo < hi:
-                mid = (lo + hi) >> 1
-                if srt[mid] < rev:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            if lo >= nu or srt[lo] != rev:
-                codes[nb] = srt[k]
-                nb += 1
+    nb = _boundary_edges(codes, nc)
     if nb > 0:
-        # cap: fan from the centroid of the loop's vertices (ascending), onto the plane
-        if ns >= cv:
+        ns, nt, full = _cap(V, X, codes, nb, base, ns, nt, nx, ny, nz, offset, T)
+        if full:
             return m, nf, FULL
-        c0 = 0.0
-        c1 = 0.0
-        c2 = 0.0
-        cnt = 0
-        last = -1
-        for k in range(nb):
-            u = codes[k] >> SHIFT
-            if u != last:
-                last = u
-                cnt += 1
-                if u < base:
-                    c0 += V[u, 0]
-                    c1 += V[u, 1]
-                    c2 += V[u, 2]
-                else:
-                    c0 += X[u - base, 0]
-                    c1 += X[u - base, 1]
-                    c2 += X[u - base, 2]
-        c0 /= cnt
-        c1 /= cnt
-        c2 /= cnt
-        d = (c0 * nx + c1 * ny + c2 * nz + offset) / nn
-        X[ns, 0] = c0 - d * nx
-        X[ns, 1] = c1 - d * ny
-        X[ns, 2] = c2 - d * nz
-        ic = base + ns
-        ns += 1
-        for k in range(nb):
-            if nt >= cf:
-                return m, nf, FULL
-            u = codes[k] >> SHIFT
-            v = codes[k] & LOW
-            T[nt, 0], T[nt, 1], T[nt, 2] = v, u, ic
-            nt += 1
-    if not anyzero:
-        # kept vertices in order (remap[i] <= i), then the splits and the cap centre
-        if nkeep + ns > cv:
-            return m, nf, FULL
-        for i in range(m):
-            if s[i] < 0.0:
-                r = remap[i]
-                V[r, 0], V[r, 1], V[r, 2] = V[i, 0], V[i, 1], V[i, 2]
-        for k in range(ns):
-            V[nkeep + k, 0], V[nkeep + k, 1], V[nkeep + k, 2] = X[k, 0], X[k, 1], X[k, 2]
-        return nkeep + ns, nt, CUT
-    # drop unused vertices (some on the plane may be), keep the order of the others
-    total = m + ns
-    for i in range(total):
-        remap[i] = -1
-    for k in range(nt):
-        remap[T[k, 0]] = 0
-        remap[T[k, 1]] = 0
-        remap[T[k, 2]] = 0
-    newm = 0
-    for i in range(total):
-        if remap[i] == 0:
-            if newm >= cv:
-                return m, nf, FULL
-            if i < m:
-                V[newm, 0], V[newm, 1], V[newm, 2] = V[i, 0], V[i, 1], V[i, 2]
-            else:
-                V[newm, 0], V[newm, 1], V[newm, 2] = X[i - m, 0], X[i - m, 1], X[i - m, 2]
-            remap[i] = newm
-            newm += 1
-    for k in range(nt):
-        T[k, 0] = remap[T[k, 0]]
-        T[k, 1] = remap[T[k, 1]]
-        T[k, 2] = remap[T[k, 2]]
+    if anyzero:
+        newm = _drop_unused(V, X, T, nt, m, ns, remap)
+    else:
+        newm = _place_kept(V, X, s, m, remap, nkeep, ns)
+    if newm < 0:
+        return m, nf, FULL
     return newm, nt, CUT
 
 
@@ -361,9 +477,25 @@ def bubble(a, centres, radii, ptr, nbr, unit_v, unit_f, ws):
         offset = aa - ra * ra - bb + rb * rb
         tol = 1e-12 * max(scale, rb * rb + bb)
         m, nf, status = clip(
-            V, m, F, nf, 2.0 * (bx - ax), 2.0 * (by - ay), 2.0 * (bz - az), offset, tol,
-            X, T, s, head, nxt, oth, codes, remap, poly,
-        )  # fmt: skip
+            V,
+            m,
+            F,
+            nf,
+            2.0 * (bx - ax),
+            2.0 * (by - ay),
+            2.0 * (bz - az),
+            offset,
+            tol,
+            X,
+            T,
+            s,
+            head,
+            nxt,
+            oth,
+            codes,
+            remap,
+            poly,
+        )
         if status == FULL:
             return 0, 0, FULL, F
         if status == CUT:
