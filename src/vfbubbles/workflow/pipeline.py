@@ -33,8 +33,8 @@ from vfbubbles.io.ply import (
 )
 from vfbubbles.io.readers import open_source
 from vfbubbles.models.bubbles import Bubbles
+from vfbubbles.models.base import STATS_COLUMNS
 from vfbubbles.models.eulerian.model import (
-    STATS_COLUMNS,
     EulerianBubbleModel,
     EulerianParams,
     resolve_velocity,

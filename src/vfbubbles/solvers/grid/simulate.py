@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vfbubbles.io.cache import CacheWriter, FrameCache, is_cache
-from vfbubbles.io.ply import atomic_write_npz, resume_checkpoint
+from vfbubbles.io.cache import is_cache
+from vfbubbles.solvers.driver import FRAME_INDEX, Checkpoint, open_cache, run_frames
 from vfbubbles.solvers.grid.params import GridSolverParams
 from vfbubbles.solvers.grid.solver import GridSolver
 
@@ -48,15 +48,6 @@ def _identity(params: GridSolverParams, fps: float, steps_per_frame: int) -> str
         {"params": params.to_dict(), "fps": fps, "steps_per_frame": steps_per_frame},
         sort_keys=True,
     )
-
-
-def _save_checkpoint(path: Path, solver: GridSolver, index: int, ident: str, summary) -> None:
-    arrays = solver.state()
-    arrays["frame_index"] = np.array(index)
-    arrays["identity"] = np.array(ident)
-    for key in SUMMARY_KEYS:
-        arrays[f"summary_{key}"] = np.asarray(summary[key], dtype=np.float64)
-    atomic_write_npz(path, arrays)
 
 
 def simulate_grid(
@@ -103,7 +94,6 @@ def simulate_grid(
     fps = float(fps)
     ident = _identity(params, fps, int(steps_per_frame))
     solver = GridSolver(params)
-    ckpt = checkpoint_path(out)
     attrs = {
         "solver": "vfbubbles.gridsolver",
         "fps": fps,
@@ -111,57 +101,38 @@ def simulate_grid(
         "params": params.to_dict(),
     }
     summary: dict[str, list] = {key: [] for key in SUMMARY_KEYS}
+    checkpoint = Checkpoint(
+        checkpoint_path(out), "identity", ident, "other parameters, fps or steps per frame"
+    )
+    state = checkpoint.load(out, resume)
     first = 0
-    if resume and is_cache(out):
-        # the checkpoint is checked before the writer opens the cache (and merges its attrs)
-        done = FrameCache.open(out).indices
-        if len(done):
-            state = resume_checkpoint(
-                out,
-                ckpt,
-                "identity",
-                ident,
-                np.asarray(done),
-                "other parameters, fps or steps per frame",
-            )
-            at = int(state["frame_index"])
-            solver.load_state(state)
-            summary = {key: state[f"summary_{key}"].tolist() for key in SUMMARY_KEYS}
-            for key in ("steps", "cg_iterations"):
-                summary[key] = [int(v) for v in summary[key]]
-            first = at + 1
-        writer = CacheWriter(out, kind="grid", phases=solver.phases, grid=solver.grid, attrs=attrs)
-    else:
-        writer = CacheWriter(
-            out, kind="grid", phases=solver.phases, grid=solver.grid, attrs=attrs, overwrite=True
-        )
+    if state is not None:
+        solver.load_state(state)
+        summary = {key: state[f"summary_{key}"].tolist() for key in SUMMARY_KEYS}
+        for key in ("steps", "cg_iterations"):
+            summary[key] = [int(v) for v in summary[key]]
+        first = int(state[FRAME_INDEX]) + 1
+    writer = open_cache(out, resume and is_cache(out), kind="grid", phases=solver.phases,
+                        grid=solver.grid, attrs=attrs)  # fmt: skip
+    reports: list = []
+    clock = [_time.perf_counter()]  # start of the frame being made, s
+
+    def advance(i: int, t_end: float) -> None:
+        clock[0] = _time.perf_counter()
+        reports[:] = solver.advance_to(t_end, int(steps_per_frame))
+
+    def after(i: int) -> dict[str, np.ndarray]:
+        gas_in = sum(r.gas_in for r in reports) if i else 0.0
+        gas_out = sum(r.gas_out for r in reports) if i else 0.0
+        clipped = sum(r.clipped for r in reports) if i else 0.0
+        _append(summary, solver.time if i else 0.0, gas_in, gas_out, solver.gas_volume(), clipped,
+                reports if i else [], _time.perf_counter() - clock[0])  # fmt: skip
+        return {
+            f"summary_{key}": np.asarray(summary[key], dtype=np.float64) for key in SUMMARY_KEYS
+        }
+
     with writer:
-        if first == 0:
-            t0 = _time.perf_counter()
-            writer.write(0, solver.frame(0.0))
-            _append(summary, 0.0, 0.0, 0.0, solver.gas_volume(), 0.0, [], _time.perf_counter() - t0)
-            _save_checkpoint(ckpt, solver, 0, ident, summary)
-            first = 1
-            if progress:
-                progress(1, n_frames)
-        for i in range(first, n_frames):
-            t0 = _time.perf_counter()
-            t_end = i / fps
-            reports = solver.advance_to(t_end, int(steps_per_frame))
-            writer.write(i, solver.frame(t_end))
-            _append(
-                summary,
-                t_end,
-                sum(r.gas_in for r in reports),
-                sum(r.gas_out for r in reports),
-                solver.gas_volume(),
-                sum(r.clipped for r in reports),
-                reports,
-                _time.perf_counter() - t0,
-            )
-            _save_checkpoint(ckpt, solver, i, ident, summary)
-            if progress:
-                progress(i + 1, n_frames)
+        run_frames(solver, writer, checkpoint, n_frames, fps, first, advance, after, progress)
     result: dict = {
         "n_frames": int(n_frames),
         "resumed_from": int(first) if resume else 0,

@@ -11,8 +11,8 @@ import numpy as np
 
 from vfbubbles.core.frames import ParticleFrame, UniformGrid
 from vfbubbles.core.phases import Phases
-from vfbubbles.io.cache import CacheWriter, FrameCache, is_cache
-from vfbubbles.io.ply import atomic_write_npz, resume_checkpoint
+from vfbubbles.io.cache import is_cache
+from vfbubbles.solvers.driver import FRAME_INDEX, Checkpoint, open_cache, run_frames
 from vfbubbles.solvers.sph.params import SphParams
 from vfbubbles.solvers.sph.solver import SphSolver
 
@@ -36,11 +36,6 @@ def domain_grid(params: SphParams) -> UniformGrid:
     ext = np.asarray(params.domain.hi, dtype=np.float64) - lo
     shape = tuple(int(v) for v in np.maximum(np.round(ext / params.support), 1))
     return UniformGrid(lo, ext / np.asarray(shape), shape)
-
-
-def _save_checkpoint(path: Path, solver: SphSolver, index: int, digest: str) -> None:
-    atomic_write_npz(path, {**solver.state(), "frame_index": np.array(index),
-                            "digest": np.array(digest)})  # fmt: skip
 
 
 def simulate_sph(
@@ -89,46 +84,24 @@ def simulate_sph(
         "params_digest": digest,
         "fps": float(fps),
     }
-    ckpt = checkpoint_path(out)
-    start = 0
-    state = None
-    kw = {"kind": "particles", "phases": phases_of(params), "grid": domain_grid(params),
-          "attrs": attrs}  # fmt: skip
-    resuming = resume and is_cache(out)
-    if resuming:
-        # the checkpoint is checked before the writer opens the cache (and merges its attrs)
-        done = FrameCache.open(out).indices
-        if len(done):
-            state = resume_checkpoint(
-                out, ckpt, "digest", digest, np.asarray(done), "other solver parameters"
-            )
+    checkpoint = Checkpoint(checkpoint_path(out), "digest", digest, "other solver parameters")
+    state = checkpoint.load(out, resume)
     solver = SphSolver(params, settle=state is None)  # a resumed run loads its settled state
-    if resuming:
-        writer = CacheWriter(out, **kw)
-    else:
-        writer = CacheWriter(out, **kw, overwrite=True)
+    writer = open_cache(out, resume and is_cache(out), kind="particles", phases=phases_of(params),
+                        grid=domain_grid(params), attrs=attrs)  # fmt: skip
     t0 = _time.perf_counter()
-    steps0 = 0
-    try:
-        if state is not None:
-            solver.load_state(state)
-            start = int(state["frame_index"]) + 1
-            steps0 = solver.n_steps
-        else:
-            writer.write(0, solver.frame())
-            _save_checkpoint(ckpt, solver, 0, digest)
-            start = 1
-        if progress is not None:
-            progress(start, n_frames)
-        for i in range(start, n_frames):
-            solver.invalidate_neighbours()  # frame boundaries rebuild lists, as a resumed run
-            solver.advance(i / fps, on_step=on_step, interval=on_step_interval)
-            writer.write(i, solver.frame())
-            _save_checkpoint(ckpt, solver, i, digest)
-            if progress is not None:
-                progress(i + 1, n_frames)
-    finally:
-        writer.close()
+    start, steps0 = 0, 0
+    if state is not None:
+        solver.load_state(state)
+        start = int(state[FRAME_INDEX]) + 1
+        steps0 = solver.n_steps
+
+    def advance(i: int, t_end: float) -> None:
+        solver.invalidate_neighbours()  # frame boundaries rebuild lists, as a resumed run
+        solver.advance(t_end, on_step=on_step, interval=on_step_interval)
+
+    with writer:
+        run_frames(solver, writer, checkpoint, n_frames, fps, start, advance, progress=progress)
     wall = _time.perf_counter() - t0
     source = solver.gas_injected_m3 + solver.gas_produced_m3 + solver.gas_initial_m3
     held = solver.gas_volume_m3()
