@@ -108,18 +108,18 @@ def test_scene_files_build_params(name):
 @pytest.mark.parametrize(
     ("patch", "key", "expected"),
     [
-        ({"domain": {"size": [1, 1, 1], "cells": [2, 2, 2], "colour": 3}}, "domain.colour", "no such key"),
+        ({"domain": {"size": [1, 1, 1], "cells": [2, 2, 2], "colour": 3}}, "domain.colour", "unknown key"),
         ({"fluids": {"gas_density": "light"}}, "fluids.gas_density", "finite number"),
         ({"fluids": {"bubble_diameter": -1.0}}, "fluids.bubble_diameter", "> 0"),
         ({"fluids": {"gravity": [1.0, 0.0, -9.81]}}, "fluids.gravity", "one axis"),
-        ({"numerics": {"cfl": 1.5}}, "numerics.cfl", "(0.0, 1.0]"),
+        ({"numerics": {"cfl": 1.5}}, "numerics.cfl", "(0, 1]"),
         ({"inlets": [{"face": "w+"}]}, "inlets[0].face", "one of"),
         ({"inlets": [{"face": "x-", "gas_fraction": 2.0}], "outlets": [{"face": "x+"}]},
-         "inlets[0].gas_fraction", "[0.0, 1.0]"),
+         "inlets[0].gas_fraction", "[0, 1]"),
         ({"obstacles": [{"lower": [0, 0, 0], "upper": [0, 1, 1]}]}, "obstacles[0].upper", "> lower"),
         ({"domain": {"size": [1, 1, 1], "cells": [2, 2.5, 2]}}, "domain.cells", "integers"),
         ({"initial": {"gas_regions": [{"lower": [0, 0, 0], "upper": [1, 1, 1]}]}},
-         "initial.gas_regions[0].gas_fraction", "required"),
+         "initial.gas_regions[0].gas_fraction", "is missing"),
     ],
 )  # fmt: skip
 def test_params_errors_name_where_key_value_and_expectation(patch, key, expected):

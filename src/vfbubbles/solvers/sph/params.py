@@ -12,9 +12,10 @@ import dataclasses
 import hashlib
 import json
 import math
-import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
+
+from vfbubbles.core.params import ParamError, from_table, param
 
 Vec3 = tuple[float, float, float]
 
@@ -26,31 +27,6 @@ PRESSURE_SOLVERS = ("wcsph", "dfsph")
 #: Reconstructions of the slip flux, ``DriftParams.slip_scheme``.
 SLIP_SCHEMES = ("upwind", "muscl")
 HINDERED_BY = ("particle", "kernel")
-
-
-def _positive(v: float) -> str | None:
-    return None if v > 0 and math.isfinite(v) else "a finite number > 0"
-
-
-def _nonneg(v: float) -> str | None:
-    return None if v >= 0 and math.isfinite(v) else "a finite number >= 0"
-
-
-def _fraction(v: float) -> str | None:
-    return None if 0.0 <= v <= 1.0 else "a number in [0, 1]"
-
-
-def _open_fraction(v: float) -> str | None:
-    return None if 0.0 < v <= 1.0 else "a number in (0, 1]"
-
-
-def _finite(v: Any) -> str | None:
-    vals = v if isinstance(v, tuple) else (v,)
-    return None if all(math.isfinite(x) for x in vals) else "finite numbers"
-
-
-def _check(fn) -> dict:
-    return {"check": fn}
 
 
 @dataclass(frozen=True)
@@ -79,8 +55,8 @@ class DomainParams:
             An open side still clamps particles into the box.
     """
 
-    lo: Vec3 = field(default=(0.0, 0.0, 0.0), metadata=_check(_finite))
-    hi: Vec3 = field(default=(1.0, 1.0, 1.0), metadata=_check(_finite))
+    lo: Vec3 = (0.0, 0.0, 0.0)
+    hi: Vec3 = (1.0, 1.0, 1.0)
     walls: tuple[str, ...] = WALLS
 
 
@@ -94,8 +70,8 @@ class FluidBlock:
         alpha: Volume fraction of each phase (one per phase name, in [0, 1], summing to 1).
     """
 
-    lo: Vec3 = field(default=(0.0, 0.0, 0.0), metadata=_check(_finite))
-    hi: Vec3 = field(default=(1.0, 1.0, 1.0), metadata=_check(_finite))
+    lo: Vec3 = (0.0, 0.0, 0.0)
+    hi: Vec3 = (1.0, 1.0, 1.0)
     alpha: tuple[float, ...] = (1.0, 0.0)
 
 
@@ -108,8 +84,8 @@ class SolidBox:
         hi: Upper corner, (3,) m.
     """
 
-    lo: Vec3 = field(default=(0.0, 0.0, 0.0), metadata=_check(_finite))
-    hi: Vec3 = field(default=(1.0, 1.0, 1.0), metadata=_check(_finite))
+    lo: Vec3 = (0.0, 0.0, 0.0)
+    hi: Vec3 = (1.0, 1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -126,13 +102,13 @@ class Nozzle:
         stop: Time the nozzle closes, s (default 1e9 s: never).
     """
 
-    position: Vec3 = field(default=(0.0, 0.0, 0.0), metadata=_check(_finite))
-    direction: Vec3 = field(default=(0.0, 0.0, 1.0), metadata=_check(_finite))
-    radius: float = field(default=0.01, metadata=_check(_positive))
-    gas_rate: float = field(default=1e-5, metadata=_check(_nonneg))
-    speed: float = field(default=0.1, metadata=_check(_nonneg))
-    start: float = field(default=0.0, metadata=_check(_nonneg))
-    stop: float = field(default=1e9, metadata=_check(_nonneg))
+    position: Vec3 = (0.0, 0.0, 0.0)
+    direction: Vec3 = (0.0, 0.0, 1.0)
+    radius: float = param(0.01, bounds="> 0")
+    gas_rate: float = param(1e-5, bounds=">= 0")
+    speed: float = param(0.1, bounds=">= 0")
+    start: float = param(0.0, bounds=">= 0")
+    stop: float = param(1e9, bounds=">= 0")
 
 
 @dataclass(frozen=True)
@@ -153,9 +129,9 @@ class Reaction:
 
     a: str = ""
     b: str = ""
-    rate: float = field(default=1.0, metadata=_check(_nonneg))
+    rate: float = param(1.0, bounds=">= 0")
     product: str = ""
-    gas_share: float = field(default=1.0, metadata=_check(_fraction))
+    gas_share: float = param(1.0, bounds="[0, 1]")
 
 
 @dataclass(frozen=True)
@@ -202,20 +178,14 @@ class DriftParams:
             gas slips up as dispersed gas, while a resolved pocket or foam layer keeps its gas.
     """
 
-    tau: float = field(default=2e-5, metadata=_check(_nonneg))
-    tau_pressure: float = field(default=0.0, metadata=_check(_nonneg))
-    diffusion: float = field(default=1e-4, metadata=_check(_nonneg))
-    max_speed: float = field(default=1.0, metadata=_check(_positive))
-    accel_time: float = field(default=0.0, metadata=_check(_nonneg))
-    hindrance: float = field(default=0.0, metadata=_check(_nonneg))
-    slip_scheme: str = field(
-        default="upwind",
-        metadata=_check(lambda v: None if v in SLIP_SCHEMES else f"one of {list(SLIP_SCHEMES)}"),
-    )
-    hindered_by: str = field(
-        default="particle",
-        metadata=_check(lambda v: None if v in HINDERED_BY else f"one of {list(HINDERED_BY)}"),
-    )
+    tau: float = param(2e-5, bounds=">= 0")
+    tau_pressure: float = param(0.0, bounds=">= 0")
+    diffusion: float = param(1e-4, bounds=">= 0")
+    max_speed: float = param(1.0, bounds="> 0")
+    accel_time: float = param(0.0, bounds=">= 0")
+    hindrance: float = param(0.0, bounds=">= 0")
+    slip_scheme: str = param("upwind", choices=SLIP_SCHEMES)
+    hindered_by: str = param("particle", choices=HINDERED_BY)
 
 
 @dataclass(frozen=True)
@@ -236,8 +206,8 @@ class EscapeParams:
     """
 
     enabled: bool = True
-    alpha: float = field(default=0.9, metadata=_check(_open_fraction))
-    surface_density: float = field(default=0.8, metadata=_check(_open_fraction))
+    alpha: float = param(0.9, bounds="(0, 1]")
+    surface_density: float = param(0.8, bounds="(0, 1]")
 
 
 @dataclass(frozen=True)
@@ -290,41 +260,29 @@ class SphParams:
     """
 
     phases: PhaseParams = PhaseParams()
-    particle_radius: float = field(default=0.0125, metadata=_check(_positive))
-    support_factor: float = field(
-        default=4.0, metadata=_check(lambda v: None if 2.5 <= v <= 8 else "a number in [2.5, 8]")
-    )
-    kernel: str = field(
-        default="cubic",
-        metadata=_check(lambda v: None if v in KERNEL_NAMES else f"one of {list(KERNEL_NAMES)}"),
-    )
+    particle_radius: float = param(0.0125, bounds="> 0")
+    support_factor: float = param(4.0, bounds="[2.5, 8]")
+    kernel: str = param("cubic", choices=KERNEL_NAMES)
     domain: DomainParams = DomainParams()
     fluid_blocks: tuple[FluidBlock, ...] = ()
     solids: tuple[SolidBox, ...] = ()
     nozzles: tuple[Nozzle, ...] = ()
     reactions: tuple[Reaction, ...] = ()
-    viscosity: float = field(default=0.01, metadata=_check(_nonneg))
+    viscosity: float = param(0.01, bounds=">= 0")
     drift: DriftParams = DriftParams()
     escape: EscapeParams = EscapeParams()
-    gravity: Vec3 = field(default=(0.0, 0.0, -9.81), metadata=_check(_finite))
-    sound_speed: float = field(default=40.0, metadata=_check(_positive))
-    gas_stiffness: float = field(default=1.0, metadata=_check(_open_fraction))
-    gas_viscosity: float = field(default=1.0, metadata=_check(_fraction))
-    lattice_jitter: float = field(
-        default=0.0, metadata=_check(lambda v: None if 0 <= v <= 0.5 else "a number in [0, 0.5]")
-    )
-    settle_time: float = field(default=0.0, metadata=_check(_nonneg))
-    cfl: float = field(default=0.4, metadata=_check(_open_fraction))
-    pressure: str = field(
-        default="wcsph",
-        metadata=_check(
-            lambda v: None if v in PRESSURE_SOLVERS else f"one of {list(PRESSURE_SOLVERS)}"
-        ),
-    )
-    density_error: float = field(default=1e-4, metadata=_check(_open_fraction))
-    divergence_error: float = field(default=1e-3, metadata=_check(_open_fraction))
-    max_dt: float = field(default=0.005, metadata=_check(_positive))
-    min_dt: float = field(default=1e-7, metadata=_check(_positive))
+    gravity: Vec3 = (0.0, 0.0, -9.81)
+    sound_speed: float = param(40.0, bounds="> 0")
+    gas_stiffness: float = param(1.0, bounds="(0, 1]")
+    gas_viscosity: float = param(1.0, bounds="[0, 1]")
+    lattice_jitter: float = param(0.0, bounds="[0, 0.5]")
+    settle_time: float = param(0.0, bounds=">= 0")
+    cfl: float = param(0.4, bounds="(0, 1]")
+    pressure: str = param("wcsph", choices=PRESSURE_SOLVERS)
+    density_error: float = param(1e-4, bounds="(0, 1]")
+    divergence_error: float = param(1e-3, bounds="(0, 1]")
+    max_dt: float = param(0.005, bounds="> 0")
+    min_dt: float = param(1e-7, bounds="> 0")
     seed: int = 0
 
     # ------------------------------------------------------------------------------------------
@@ -370,79 +328,6 @@ def _to_plain(obj: Any) -> Any:
     return obj
 
 
-# ----------------------------------------------------------------------------------------------
-# Construction from a dict
-
-
-def _fail(where: str, key: str, given: Any, expected: str) -> ValueError:
-    return ValueError(f"{where}: {key} = {given!r}: expected {expected}")
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
-
-
-def _convert(where: str, key: str, tp: Any, value: Any) -> Any:
-    """``value`` converted to type ``tp`` (a dataclass, tuple form, float, int, bool or str)."""
-    if dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise _fail(where, key, value, f"a table of {tp.__name__} fields")
-        return _build(where, key, tp, value)
-    origin = typing.get_origin(tp)
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if not isinstance(value, list | tuple):
-            raise _fail(where, key, value, "a list")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(where, f"{key}[{i}]", args[0], v) for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise _fail(where, key, value, f"a list of {len(args)} numbers")
-        return tuple(
-            _convert(where, f"{key}[{i}]", a, v)
-            for i, (a, v) in enumerate(zip(args, value, strict=True))
-        )
-    if tp is float:
-        if not _is_number(value):
-            raise _fail(where, key, value, "a number")
-        return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise _fail(where, key, value, "an integer")
-        return int(value)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise _fail(where, key, value, "true or false")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise _fail(where, key, value, "a string")
-        return value
-    raise TypeError(f"unsupported parameter type {tp!r}")  # pragma: no cover
-
-
-def _build(where: str, prefix: str, cls: type, d: dict) -> Any:
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - set(fields))
-    if unknown:
-        key = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
-        raise ValueError(
-            f"{where}: unknown key {key!r} (given {d[unknown[0]]!r}); expected one of "
-            f"{sorted(fields)}"
-        )
-    kwargs = {}
-    for name, value in d.items():
-        key = f"{prefix}.{name}" if prefix else name
-        v = _convert(where, key, hints[name], value)
-        check = fields[name].metadata.get("check")
-        if check is not None:
-            err = check(v)
-            if err is not None:
-                raise _fail(where, key, value, err)
-        kwargs[name] = v
-    return cls(**kwargs)
-
-
 def params_from_dict(d: dict, where: str) -> SphParams:
     """An :class:`SphParams` from a plain dict (the ``[solver]`` table of a scene).
 
@@ -452,13 +337,16 @@ def params_from_dict(d: dict, where: str) -> SphParams:
         where: Names the source in error messages (e.g. ``"soap.toml [solver]"``).
 
     Raises:
-        ValueError: naming ``where``, the dotted key, the value given and what was expected.
+        ParamError: (a ``ValueError``) naming ``where``, the dotted key, the value given and
+            what was expected.
     """
-    if not isinstance(d, dict):
-        raise ValueError(f"{where}: expected a table of solver parameters, got {d!r}")
-    p = _build(where, "", SphParams, d)
+    p = from_table(SphParams, d, where)
     validate(p, where)
     return p
+
+
+def _fail(where: str, key: str, given: Any, expected: str) -> ParamError:
+    return ParamError(key, given, expected, where)
 
 
 def validate(p: SphParams, where: str = "SphParams") -> None:
