@@ -1,6 +1,7 @@
 """Foam membranes (power-diagram clipping of icospheres): radical-plane caps, power cells,
 closed manifold pieces, untouched isolated bubbles, ids per face; the Numba kernels against the
-pure-Python clip (``reference_foam.py``); the foam selection against brute force."""
+pure-Python clip (``vfbubbles.geometry.foam_reference``); the foam selection against brute
+force."""
 
 from __future__ import annotations
 
@@ -9,13 +10,13 @@ from collections import Counter
 import numpy as np
 import pytest
 
-import reference_foam as ref
 from vfbubbles.geometry import foam_kernels
+from vfbubbles.geometry import foam_reference as ref
 from vfbubbles.geometry.foam import (
-    _mesh_range,
     foam_mesh,
     foam_selection,
     icosphere,
+    mesh_range,
     neighbour_lists,
     touching_pairs,
 )
@@ -206,7 +207,7 @@ def test_dense_clusters_all_subdivisions(seed):
         assert volume(vi, fi) > 0
 
 
-# --- the Numba kernels against the pure-Python clip (tests/reference_foam.py) -----------------
+# --- the Numba kernels against the pure-Python clip (geometry/foam_reference.py) ------------
 
 
 def assert_same_as_reference(centres, radii, subdivisions):
@@ -288,7 +289,7 @@ def test_many_threads_chunks_same_as_one():
     big = foam_kernels.mesh_chunk(0, n, *args, 400, 800, *alloc(10**6, 2 * 10**6), 0, 0)
     assert big[0] == n
     for room in (0, 1, 100):
-        v1, f1, fid1 = _mesh_range(0, n, args, room)
+        v1, f1, fid1 = mesh_range(0, n, args, room)
         np.testing.assert_array_equal(v, v1)
         np.testing.assert_array_equal(f, f1)
         np.testing.assert_array_equal(fid, fid1)

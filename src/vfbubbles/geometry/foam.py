@@ -24,12 +24,13 @@ Method:
    cut by a third bubble's plane) come out right;
 4. unused vertices are dropped after each clip.
 
-The clipping runs in Numba kernels (``vfbubbles.foam_kernels``) on ranges of consecutive bubbles of
-about equal work (bubbles plus neighbours), ``4 * numba.get_num_threads()`` ranges on a thread pool
-(the kernels release the GIL); the ranges' pieces are then copied into the result in input order.
+The clipping runs in Numba kernels (``vfbubbles.geometry.foam_kernels``) on ranges of
+consecutive bubbles of about equal work (bubbles plus neighbours), ``4 * numba.get_num_threads()``
+ranges on a thread pool (the kernels release the GIL); the ranges' pieces are then copied into the result in input order.
 :func:`clip_mesh_by_plane` is the same clip in plain NumPy/Python, kept as the readable reference;
 the kernels follow it step by step, so both give the same pieces (same faces, vertices to rounding:
-``tests/test_foam.py`` compares them).
+``tests/test_foam.py`` compares them with
+:mod:`vfbubbles.geometry.foam_reference`).
 
 :func:`foam_selection` picks the bubbles to mesh: those touching another bubble and, given the
 liquid surface, lying within a depth of it.
@@ -64,7 +65,15 @@ from scipy.spatial import cKDTree
 
 from vfbubbles.geometry import foam_kernels as _k
 
-__all__ = ["clip_mesh_by_plane", "foam_mesh", "foam_selection", "icosphere", "touching_pairs"]
+__all__ = [
+    "clip_mesh_by_plane",
+    "foam_mesh",
+    "foam_selection",
+    "icosphere",
+    "mesh_range",
+    "neighbour_lists",
+    "touching_pairs",
+]
 
 
 def icosphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
@@ -277,7 +286,7 @@ def foam_mesh(
     args = (centres, radii, ids, ptr, nbr, unit_v, unit_f)
 
     def chunk(lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return _mesh_range(lo, hi, args, 5 * (hi - lo) // 4)
+        return mesh_range(lo, hi, args, 5 * (hi - lo) // 4)
 
     if len(bounds) == 1:
         return chunk(0, n)
@@ -303,7 +312,7 @@ def _pool(threads: int, pid: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(threads, thread_name_prefix="vfbubbles-foam")
 
 
-def _mesh_range(
+def mesh_range(
     lo: int, hi: int, args: tuple, room: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pieces of bubbles ``lo:hi`` (``foam_kernels.mesh_chunk``), output grown as needed.

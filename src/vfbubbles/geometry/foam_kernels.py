@@ -1,9 +1,10 @@
 """Numba kernels of the foam tessellation (``vfbubbles.geometry.foam.foam_mesh``).
 
 Plain arrays in, plain arrays out. The clip is the same as the readable reference
-``vfbubbles.geometry.foam.clip_mesh_by_plane``, step by step and in the same order, so the kernels give the
-same pieces (same faces, same vertices in the same order up to rounding: the plane values are
-summed in another order than NumPy's ``@``): ``tests/test_foam.py`` compares them.
+``vfbubbles.geometry.foam.clip_mesh_by_plane``, step by step and in the same order, so the kernels
+give the same pieces (same faces, same vertices in the same order up to rounding: the plane values
+are summed in another order than NumPy's ``@``): ``tests/test_foam.py`` compares them with
+:mod:`vfbubbles.geometry.foam_reference`.
 
 A bubble's working mesh lives in a workspace (:func:`workspace`): vertices ``V (cv, 3)``, two face
 arrays ``F, T (cf, 3)`` (a clip reads one and writes the other), the split and cap vertices of one

@@ -1,9 +1,16 @@
-"""Plain-NumPy/Python references for the foam kernels (written for clarity, not speed).
+"""Plain-NumPy/Python references of the foam meshing (written for clarity, not speed).
 
-:func:`reference_foam_mesh` is ``foam_mesh`` as it was before the Numba kernels: each bubble's
-icosphere clipped by each neighbour's radical plane with ``foam.clip_mesh_by_plane``, in the same
-order (neighbours ascending). :func:`reference_pieces` gives the pieces one by one.
-:func:`reference_selection` is ``foam_selection`` by brute force.
+They are what the fast paths of :mod:`vfbubbles.geometry.foam` (the Numba kernels of
+:mod:`vfbubbles.geometry.foam_kernels`, the k-d tree selection) are checked against:
+
+- :func:`reference_foam_mesh` is ``foam_mesh`` as it was before the Numba kernels: each bubble's
+  icosphere clipped by each neighbour's radical plane with ``foam.clip_mesh_by_plane``, in the
+  same order (neighbours ascending);
+- :func:`reference_pieces` gives those pieces one by one;
+- :func:`reference_selection` is ``foam_selection`` by brute force over all pairs.
+
+The kernels give the same faces and the same vertices up to rounding (the plane values are summed
+in another order than NumPy's ``@``).
 """
 
 from __future__ import annotations
@@ -16,7 +23,17 @@ from vfbubbles.geometry.foam import clip_mesh_by_plane, icosphere, touching_pair
 def reference_pieces(
     centres: np.ndarray, radii: np.ndarray, subdivisions: int = 2
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Each bubble's piece ``(vertices (m, 3), faces (k, 3) local)``, empty when clipped away."""
+    """Each bubble's piece: its icosphere clipped by every neighbour's radical plane in turn.
+
+    Args:
+        centres: ``(n, 3)`` float64 bubble centres, m.
+        radii: ``(n,)`` float64 bubble radii, m, positive.
+        subdivisions: Icosphere subdivisions per bubble.
+
+    Returns:
+        One ``(vertices (m, 3) float64, faces (k, 3) int64 local)`` per bubble, in input order;
+        both empty when the bubble is clipped away.
+    """
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
     radii = np.asarray(radii, dtype=np.float64).reshape(-1)
     n = len(centres)
@@ -47,7 +64,17 @@ def reference_pieces(
 def reference_foam_mesh(
     centres: np.ndarray, radii: np.ndarray, ids: np.ndarray, subdivisions: int = 2
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``foam_mesh`` of the pure-Python clip: all pieces concatenated in input order."""
+    """``foam_mesh`` of the pure-Python clip: all pieces concatenated in input order.
+
+    Args:
+        centres: ``(n, 3)`` float64 bubble centres, m.
+        radii: ``(n,)`` float64 bubble radii, m, positive.
+        ids: ``(n,)`` int64 bubble ids.
+        subdivisions: Icosphere subdivisions per bubble.
+
+    Returns:
+        ``(vertices (m, 3) float64, faces (k, 3) int64, face_bubble_id (k,) int64)``.
+    """
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
     all_v, all_f, all_id = [np.zeros((0, 3))], [np.zeros((0, 3), dtype=np.int64)], [ids[:0]]
     base = 0
@@ -67,7 +94,17 @@ def reference_selection(
     surface_vertices: np.ndarray | None = None,
     depth: float | None = None,
 ) -> np.ndarray:
-    """``foam_selection`` by brute force over all pairs and all surface vertices."""
+    """``foam_selection`` by brute force over all pairs and all surface vertices.
+
+    Args:
+        centres: ``(n, 3)`` float64 bubble centres, m.
+        radii: ``(n,)`` float64 bubble radii, m.
+        surface_vertices: ``(s, 3)`` float64 liquid surface vertices, m, or None (no depth test).
+        depth: Largest distance from a bubble centre to the nearest surface vertex, m, or None.
+
+    Returns:
+        ``(n,)`` bool: the bubble touches another one (and lies within ``depth`` of the surface).
+    """
     c = np.asarray(centres, dtype=np.float64)
     r = np.asarray(radii, dtype=np.float64)
     n = len(c)
