@@ -13,17 +13,15 @@ fraction ``1 - alpha_g`` is contoured at ``1 - threshold``, which is the same su
 
 from __future__ import annotations
 
-import io
 import os
 
 import numpy as np
-from plyfile import PlyData, PlyElement
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from skimage.measure import marching_cubes
 
 from vfbubbles.core.frames import FrameError, UniformGrid
-from vfbubbles.io.ply import atomic_write_bytes
+from vfbubbles.io import ply
 
 
 def liquid_surface(
@@ -223,8 +221,12 @@ def face_components(f: np.ndarray) -> tuple[int, np.ndarray]:
     return int(labels.max()) + 1, labels.astype(np.int64)
 
 
+#: First header comment of a liquid surface PLY.
+SURFACE_PLY_COMMENT = "vfbubbles liquid surface"
+
+
 def mesh_ply_bytes(v: np.ndarray, f: np.ndarray) -> bytes:
-    """Binary little-endian PLY of a triangle mesh.
+    """Binary little-endian PLY of a liquid surface (``io.ply.mesh_ply_bytes``, its comment).
 
     Args:
         v: Vertices, shape (m, 3), m (stored as float32 ``x y z``).
@@ -233,31 +235,15 @@ def mesh_ply_bytes(v: np.ndarray, f: np.ndarray) -> bytes:
     Returns:
         The PLY file's bytes.
     """
-    v = np.asarray(v, dtype=np.float64).reshape(-1, 3)
-    f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
-    if f.size and (f.min() < 0 or f.max() >= v.shape[0]):
-        raise ValueError(f"face indices must be in [0, {v.shape[0]}), got {f.min()}..{f.max()}")
-    vertex = np.empty(v.shape[0], dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
-    for a, name in enumerate("xyz"):
-        vertex[name] = v[:, a]
-    face = np.empty(f.shape[0], dtype=[("vertex_indices", "<i4", (3,))])
-    face["vertex_indices"] = f
-    buf = io.BytesIO()
-    PlyData(
-        [PlyElement.describe(vertex, "vertex"), PlyElement.describe(face, "face")],
-        text=False,
-        byte_order="<",
-        comments=["vfbubbles liquid surface", "units x:m y:m z:m"],
-    ).write(buf)
-    return buf.getvalue()
+    return ply.mesh_ply_bytes(v, f, SURFACE_PLY_COMMENT)
 
 
 def write_mesh_ply(path: str | os.PathLike, v: np.ndarray, f: np.ndarray) -> None:
-    """Write a triangle mesh as binary PLY, atomically (see :func:`mesh_ply_bytes`).
+    """Write a liquid surface as binary PLY, atomically (see :func:`mesh_ply_bytes`).
 
     Args:
         path: Destination file.
         v: Vertices, shape (m, 3), m.
         f: Triangles as vertex indices, shape (k, 3).
     """
-    atomic_write_bytes(path, mesh_ply_bytes(v, f))
+    ply.write_mesh_ply(path, v, f, SURFACE_PLY_COMMENT)
