@@ -189,7 +189,7 @@ def test_open_source_chooses_the_vtk_reader_and_cell_size_resamples(written):
     assert r.mesh_kind == "resampled" and np.all(r.grid.cell_size <= 0.02 + 1e-12)
     before = (written.fields[1]["alpha.air"] * written.case._mesh.volumes).sum()
     assert (r.frame(1).cell_alpha_g * r.grid.cell_volume).sum() == pytest.approx(before, rel=1e-9)
-    with pytest.raises(FrameError, match=r"--gas 'helium': no field alpha.helium"):
+    with pytest.raises(FrameError, match=r"gas='helium': no field alpha.helium"):
         open_source(written.pvd, gas="helium")
 
 
@@ -395,23 +395,23 @@ def test_map_names_renamed_fields_and_unknown_or_missing_names_are_clear(case2d,
     w = Written(case2d, tmp_path / "renamed", rename, pick=(10, 20, 30))  # alpha.water at each
     with pytest.raises(FrameError, match=r"no liquid velocity found \(tried U.water, U.liquid, "
                        r"water.Velocity, U, Velocity\); vector fields: vel_gas, vel_liquid; name it "
-                       "with --map u_liquid=FIELD"):  # fmt: skip
+                       "with field_map u_liquid=FIELD"):  # fmt: skip
         VTKSeries(w.pvd)  # alpha.water alone: read as interFoam's liquid fraction
     fmap = {"alpha_g": "gasfrac", "u_liquid": "vel_liquid", "u_gas": "VEL_GAS",  # any case
             "rho_gas": "dens_gas", "rho_liquid": "dens_liquid"}  # fmt: skip
     s = VTKSeries(w.pvd, gas="air", field_map=fmap)
-    assert s.phases.names == ("water", "air")  # water from alpha.water, air from --gas
+    assert s.phases.names == ("water", "air")  # water from alpha.water, air from gas=
     assert s.fields["alpha_l"] == "alpha.water"  # the other phase fraction, as written
     for k, i in enumerate(w.pick):
         assert_same_frame(s.frame(k), case2d.frame(i))
-    with pytest.raises(FrameError, match=r"--map alpha_g=nope: no field 'nope'; fields: "):
+    with pytest.raises(FrameError, match=r"field_map alpha_g=nope: no field 'nope'; fields: "):
         VTKSeries(w.pvd, field_map={**fmap, "alpha_g": "nope"})
-    with pytest.raises(FrameError, match=r"--map u_liquid=gasfrac: field has 1 components"):
+    with pytest.raises(FrameError, match=r"field_map u_liquid=gasfrac: field has 1 components"):
         VTKSeries(w.pvd, field_map={**fmap, "u_liquid": "gasfrac"})
     with pytest.raises(FrameError, match="unknown name 'alpha'"):
         VTKSeries(w.pvd, field_map={"alpha": "gasfrac"})
     no_rho = {k: v for k, v in fmap.items() if not k.startswith("rho")}
-    with pytest.raises(FrameError, match=r"needs the phase densities.*--map rho_gas=FIELD,rho_liq"):
+    with pytest.raises(FrameError, match=r"needs the phase densities.*field_map rho_gas=FIELD,rho_liq"):
         VTKSeries(w.pvd, field_map=no_rho)
     c = VTKSeries(w.pvd, gas="air", field_map=no_rho, densities={"air": 1.2, "water": 1000.0})
     f = c.frame(2)
@@ -468,7 +468,7 @@ def test_interfoam_style_liquid_fraction_and_mixture_velocity(tmp_path):
     img.cell_data["vof"] = img.cell_data.pop("alpha.water")
     img.save(tmp_path / "vof.vti")
     with pytest.raises(FrameError, match=r"vof.vti \(frame 0, time 0\): no gas volume fraction "
-                       r"found .*fields: U, vof; name it with --map alpha_g=FIELD"):  # fmt: skip
+                       r"found .*fields: U, vof; name it with field_map alpha_g=FIELD"):  # fmt: skip
         VTKSeries(tmp_path / "vof.vti")
     s = VTKSeries(tmp_path / "vof.vti", field_map={"alpha_g": "vof"}, densities={"gas": 1.0,
                   "liquid": 1000.0})  # fmt: skip
@@ -641,7 +641,7 @@ def test_cli_bubbles_and_info_on_a_pvd(written, tmp_path, capsys):
                  "3: 0 .. 10 s", "alpha_g alpha.air", "u_gas U.air", "rho.water"):  # fmt: skip
         assert want in text, want
     assert main(["info", str(written.pvd), "--map", "alpha_g=nothing"]) == 2
-    assert "--map alpha_g=nothing: no field 'nothing'" in capsys.readouterr().err
+    assert "field_map alpha_g=nothing: no field 'nothing'" in capsys.readouterr().err
     assert main(["info", str(written.pvd), "--map", "u_liquid=U.air,u_gas=U.water"]) == 0
     assert "u_liquid U.air, u_gas U.water" in capsys.readouterr().out
 
