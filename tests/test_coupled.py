@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from test_lagrangian import PHASES, random_sequence
 from vfbubbles.core.frames import FrameError
 from vfbubbles.models.coupled import CoupledBubbles
 from vfbubbles.models.lagrangian.model import LagrangianParams, run_lagrangian
+from vfbubbles.models.lagrangian.reference import PHASES, random_sequence
 
 
 @pytest.mark.parametrize("seed", [3, 11])

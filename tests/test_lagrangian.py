@@ -11,10 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import reference_lagrangian as ref
-from vfbubbles import BubbleKind, FrameError, ParticleFrame, Phases
-from vfbubbles.models.eulerian.model import STATS_COLUMNS, StepCounts
+from vfbubbles import BubbleKind, FrameError, ParticleFrame
+from vfbubbles.models.base import STATS_COLUMNS, StepCounts
 from vfbubbles.models.lagrangian import kernels as k
+from vfbubbles.models.lagrangian import reference as ref
 from vfbubbles.models.lagrangian.model import (
     MEDIUM_ID_BIT,
     LagrangianBubbleModel,
@@ -22,25 +22,16 @@ from vfbubbles.models.lagrangian.model import (
     SmallBubbles,
     run_lagrangian,
 )
+from vfbubbles.models.lagrangian.reference import (
+    DX,
+    PHASES,
+    H,
+    frame_from,
+    lattice,
+    random_sequence,
+)
 
 seeds = st.integers(0, 2**32 - 1)
-PHASES = Phases.two_phase("water", "air", 1000.0, 1.2)
-DX = 0.01
-H = 2.0 * DX
-
-
-def frame_from(t, ids, x, v, alpha_g, vg=None, h=H, mass_scale=None):
-    """A two-phase particle frame; volumes DX^3 (times ``mass_scale``)."""
-    n = x.shape[0]
-    alpha = np.stack([1.0 - alpha_g, alpha_g], axis=1)
-    rho0 = alpha @ PHASES.rest_density
-    vol = np.full(n, DX**3) if mass_scale is None else DX**3 * mass_scale
-    return ParticleFrame(t, np.asarray(ids, np.int64), x, v, alpha, rho0 * vol, rho0, h, vg)
-
-
-def lattice(n):
-    g = (np.arange(n) + 0.5) * DX
-    return np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
 
 
 def kind_of(alpha_g, theta1=0.3, theta2=0.1):
@@ -48,46 +39,6 @@ def kind_of(alpha_g, theta1=0.3, theta2=0.1):
     kind = np.where(alpha_g < theta1, 0, 1)
     kind[c_g >= theta2] = 2
     return kind
-
-
-def random_sequence(seed, n_frames=3, churn=True, shuffle=True, side=7):
-    """Jittered lattice particles in a smooth random flow, with small, medium and large regions;
-    between frames some particles leave, some enter and the order is shuffled."""
-    rng = np.random.default_rng(seed)
-    x0 = lattice(side) + rng.uniform(-0.2, 0.2, (side**3, 3)) * DX
-    n = x0.shape[0]
-    ids = rng.permutation(10 * n)[:n]
-    centre = rng.uniform(0, side * DX, 3)
-    width = rng.uniform(1.5, 3.0) * DX
-    a_k = rng.normal(size=(3, 3)) * 2.0
-    frames = []
-    alive = np.ones(n, bool)
-    next_id = 10 * n
-    extra_x, extra_ids = np.zeros((0, 3)), np.zeros(0, np.int64)
-    for f in range(n_frames):
-        t = 0.04 * f
-        x = x0 + t * (x0 - centre) @ a_k.T * 0.5  # a smooth linear flow
-        v = (x0 - centre) @ a_k.T * 0.5
-        d = np.linalg.norm(x - centre, axis=1)
-        alpha = np.clip(0.5 * np.exp(-((d / width) ** 2)) + rng.uniform(0, 0.03, n), 0, 1)
-        alpha[rng.uniform(size=n) < 0.3] = 0.0
-        alpha[x[:, 2] > (side - 1.2) * DX] = 1.0  # large on top
-        vg = v + np.array([0, 0, 0.1])
-        keep = alive.copy()
-        all_x, all_ids = np.concatenate([x[keep], extra_x]), np.concatenate([ids[keep], extra_ids])
-        all_v = np.concatenate([v[keep], np.zeros_like(extra_x)])
-        all_vg = np.concatenate([vg[keep], np.zeros_like(extra_x) + np.array([0, 0, 0.1])])
-        all_a = np.concatenate([alpha[keep], np.full(extra_x.shape[0], 0.05)])
-        order = rng.permutation(all_ids.size) if shuffle else np.arange(all_ids.size)
-        frames.append((f, frame_from(t, all_ids[order], all_x[order], all_v[order],
-                                     all_a[order], all_vg[order])))  # fmt: skip
-        if churn:  # some particles leave, some enter at random places
-            alive &= rng.uniform(size=n) > 0.05
-            m = int(rng.integers(0, 10))
-            extra_x = np.concatenate([extra_x, rng.uniform(0, side * DX, (m, 3))])
-            extra_ids = np.concatenate([extra_ids, next_id + np.arange(m)])
-            next_id += m
-    return frames
 
 
 def run(frames, params=None, steps=None, model=None, previous=None):

@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-import reference_lagrangian as ref
 from vfbubbles.core import sph
+from vfbubbles.models.lagrangian import reference as ref
 
 seeds = st.integers(0, 2**32 - 1)
 KERNELS = ["cubic", "wendland2"]
