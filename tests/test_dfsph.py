@@ -63,21 +63,23 @@ def test_wall_sums_skip_the_fluid_far_from_walls_and_match_brute_force():
     solver = SphSolver(p)
     v = np.random.default_rng(5).normal(0, 0.1, solver.particle_v.shape)
     solver.particle_v[:] = v
-    solver._dfsph_neighbours()
-    x, xb, h = solver.particle_x, solver.boundary_x, solver.h
+    solver.find_neighbours()
+    x, xb, h = solver.particle_x, solver.model.boundary_x, solver.model.h
     db = np.linalg.norm(x[:, None] - xb[None], axis=-1)
-    gb_ref = solver.vk * sph.kernel_gradient(x[:, None] - xb[None], h).sum(1)
+    gb_ref = solver.model.vk * sph.kernel_gradient(x[:, None] - xb[None], h).sum(1)
     far = (db >= h).all(axis=1)
     assert far.sum() > 20 and (~far).sum() > 20  # both branches of the wall walk
-    np.testing.assert_allclose(solver.particle_gb, gb_ref, rtol=1e-9, atol=1e-9 * abs(gb_ref).max())
+    np.testing.assert_allclose(
+        solver.pressure.fields.gb, gb_ref, rtol=1e-9, atol=1e-9 * abs(gb_ref).max()
+    )
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)
-    n_ref = solver.vk * (sph.kernel(d, h).sum(1) + sph.kernel(db, h).sum(1))
+    n_ref = solver.model.vk * (sph.kernel(d, h).sum(1) + sph.kernel(db, h).sum(1))
     np.testing.assert_allclose(solver.particle_n, n_ref, rtol=1e-12)
-    assert (solver.particle_gb[far] == 0).all()
+    assert (solver.pressure.fields.gb[far] == 0).all()
     # Dn/Dt from the same pass: the divergence solve's first source
     v = solver.particle_v  # re-ordered with the particles
-    g = solver.vk * sph.kernel_gradient(x[:, None] - x[None], h)
+    g = solver.model.vk * sph.kernel_gradient(x[:, None] - x[None], h)
     div_ref = (g * (v[:, None] - v[None])).sum((1, 2)) + (gb_ref * v).sum(1)
     np.testing.assert_allclose(
-        solver.particle_div, div_ref, rtol=1e-9, atol=1e-9 * abs(div_ref).max()
+        solver.pressure.fields.div, div_ref, rtol=1e-9, atol=1e-9 * abs(div_ref).max()
     )

@@ -89,7 +89,7 @@ def test_kernel_moments_on_the_solver_lattice(kernel):
 def test_number_density_is_one_inside_and_at_walls_of_a_filled_box():
     p = tank(n=(8, 8, 8), top=1.0)
     solver = SphSolver(p)
-    solver._ensure_neighbours()
+    solver.find_neighbours()
     solver.step(dt_cap=1e-9)
     n = solver.particle_n
     x = solver.particle_x
@@ -97,24 +97,25 @@ def test_number_density_is_one_inside_and_at_walls_of_a_filled_box():
     # number density of walls (Akinci volumes) and fluid: 1 within a few per cent, top too (closed)
     assert np.abs(n[~top] - 1.0).max() < 1e-9
     # the kernel volume is the particle volume over the lattice's kernel sum (a few per cent off)
-    assert abs(solver.vk / solver.v0 - 1) < 0.05
+    assert abs(solver.model.vk / solver.model.v0 - 1) < 0.05
 
 
 def test_number_density_and_neighbours_match_brute_force():
     p = tank(n=(5, 5, 5), top=2.0)
     solver = SphSolver(p)
     rng = np.random.default_rng(3)
-    solver.particle_x += rng.normal(0, 0.2 * p.spacing, solver.particle_x.shape)
-    solver.particle_x = np.clip(solver.particle_x, solver.clamp_lo, solver.clamp_hi)
+    solver.particles.x += rng.normal(0, 0.2 * p.spacing, solver.particle_x.shape)
+    solver.particles.x = np.clip(solver.particle_x, solver.model.clamp_lo, solver.model.clamp_hi)
     solver.invalidate_neighbours()
     solver.step(dt_cap=1e-12)
-    x, h = solver.particle_x, solver.h
+    x, h = solver.particle_x, solver.model.h
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)
-    db = np.linalg.norm(x[:, None] - solver.boundary_x[None], axis=-1)
-    n_ref = solver.vk * sph.kernel(d, h).sum(1) + solver.vk * sph.kernel(db, h).sum(1)
+    db = np.linalg.norm(x[:, None] - solver.model.boundary_x[None], axis=-1)
+    n_ref = solver.model.vk * sph.kernel(d, h).sum(1) + solver.model.vk * sph.kernel(db, h).sum(1)
     np.testing.assert_allclose(solver.particle_n, n_ref, rtol=1e-12)
+    lists = solver.neighbour_lists()
     for i in range(0, x.shape[0], 17):  # the lists hold every particle within h (and skin)
-        listed = set(solver.nbr[solver.offsets[i] : solver.offsets[i + 1]].tolist())
+        listed = set(lists.nbr[lists.offsets[i] : lists.offsets[i + 1]].tolist())
         assert set(np.flatnonzero(d[i] < h).tolist()) <= listed
 
 
@@ -236,16 +237,16 @@ def test_solver_keeps_fraction_gradients_with_their_particles():
     solver = SphSolver(p)
     solver.advance(0.01)
     solver.frame()
-    assert solver._grad_ready
-    grad, acc = solver.particle_galpha.copy(), solver.particle_a_mix.copy()
+    assert solver.particles.galpha_valid
+    grad, acc = solver.particles.galpha.copy(), solver.particles.a_mix.copy()
     assert np.abs(acc).max() > 0
     order = np.arange(solver.n_particles)[::-1]
-    solver._permute(order)
-    np.testing.assert_array_equal(solver.particle_galpha, grad[order])
-    np.testing.assert_array_equal(solver.particle_a_mix, acc[order])
+    solver.reorder(order)
+    np.testing.assert_array_equal(solver.particles.galpha, grad[order])
+    np.testing.assert_array_equal(solver.particles.a_mix, acc[order])
     keep = np.arange(solver.n_particles) % 3 > 0
-    solver._keep(keep)
-    np.testing.assert_array_equal(solver.particle_galpha, grad[order][keep])
+    solver.keep(keep)
+    np.testing.assert_array_equal(solver.particles.galpha, grad[order][keep])
 
 
 # -- sources, escape, conservation ---------------------------------------------------------------
@@ -478,13 +479,13 @@ def test_dfsph_pairs_density_factor_and_solver_sums_match_brute_force():
     p = tank(n=(5, 5, 5), top=2.0, pressure="dfsph")
     solver = SphSolver(p)
     rng = np.random.default_rng(4)
-    solver.particle_x += rng.normal(0, 0.2 * p.spacing, solver.particle_x.shape)
-    solver.particle_x = np.clip(solver.particle_x, solver.clamp_lo, solver.clamp_hi)
+    solver.particles.x += rng.normal(0, 0.2 * p.spacing, solver.particle_x.shape)
+    solver.particles.x = np.clip(solver.particle_x, solver.model.clamp_lo, solver.model.clamp_hi)
     solver.particle_x[7] = solver.particle_x[3]  # two particles on one spot: no pair, both W(0)
-    solver._pair_cap = 4  # forces the rows to grow
-    solver._dfsph_neighbours()
-    x, h, v0, n = solver.particle_x, solver.h, solver.vk, solver.n_particles
-    xb = solver.boundary_x
+    solver.pressure.rows.cap = 4  # forces the rows to grow
+    solver.find_neighbours()
+    x, h, v0, n = solver.particle_x, solver.model.h, solver.model.vk, solver.n_particles
+    xb = solver.model.boundary_x
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)
     db = np.linalg.norm(x[:, None] - xb[None], axis=-1)
     n_ref = v0 * sph.kernel(d, h).sum(1) + v0 * sph.kernel(db, h).sum(1)
@@ -498,34 +499,38 @@ def test_dfsph_pairs_density_factor_and_solver_sums_match_brute_force():
     gb_ref = grad(x[:, None] - xb[None], db).sum(1)
     G_ref = g_full.sum(1) + gb_ref
     factor_ref = 1.0 / ((G_ref**2).sum(1) + (g_full**2).sum((1, 2)))
-    np.testing.assert_allclose(solver.particle_gb, gb_ref, rtol=1e-5, atol=1e-6 * abs(gb_ref).max())
-    np.testing.assert_allclose(solver.particle_gsum, G_ref, rtol=1e-5, atol=1e-5 * abs(G_ref).max())
-    np.testing.assert_allclose(solver.particle_factor, factor_ref, rtol=1e-5)
-    assert solver._pair_cap > 4
+    np.testing.assert_allclose(
+        solver.pressure.fields.gb, gb_ref, rtol=1e-5, atol=1e-6 * abs(gb_ref).max()
+    )
+    np.testing.assert_allclose(
+        solver.pressure.fields.gsum, G_ref, rtol=1e-5, atol=1e-5 * abs(G_ref).max()
+    )
+    np.testing.assert_allclose(solver.pressure.fields.factor, factor_ref, rtol=1e-5)
+    assert solver.pressure.rows.cap > 4
     seen = []
     for i in range(n):  # every pair within h once, at either end, with its gradient
-        k0 = solver.pair_start[i]
-        js = solver.pair_j[k0 : k0 + solver.particle_m[i]]
-        gs = solver.pair_grad[k0 : k0 + solver.particle_m[i]]
+        k0 = solver.pressure.rows.start[i]
+        js = solver.pressure.rows.j[k0 : k0 + solver.pressure.fields.m[i]]
+        gs = solver.pressure.rows.grad[k0 : k0 + solver.pressure.fields.m[i]]
         np.testing.assert_allclose(gs, g_full[i, js], rtol=1e-5, atol=1e-5 * abs(g_full).max())
         seen += [(min(i, int(j)), max(i, int(j))) for j in js]
     expected = [(i, j) for i in range(n) for j in range(i + 1, n) if d[i, j] < h]
     assert sorted(seen) == expected  # the coincident pair (3, 7) too, with a zero gradient
-    assert not solver.particle_acc.any()  # the accumulators are left clear
+    assert not solver.pressure.fields.acc.any()  # the accumulators are left clear
     # the CSR lists of the mixture kernels: self first, then every neighbour within h
-    solver._neighbour_lists()
+    lists = solver.neighbour_lists()
     for i in range(n):
-        row = solver.nbr[solver.offsets[i] : solver.offsets[i + 1]]
+        row = lists.nbr[lists.offsets[i] : lists.offsets[i + 1]]
         assert row[0] == i
         assert sorted(row[1:].tolist()) == np.flatnonzero((d[i] < h) & (np.arange(n) != i)).tolist()
     # block sums of the solver = the full pair sums
     v = rng.normal(0, 0.1, x.shape)
     solver.particle_v[:] = v
     dt = 1e-3
-    args = (solver.particle_n, solver.pair_start, solver.particle_m, solver.pair_j,
-            solver.pair_grad, solver.particle_gb, solver.particle_factor, solver.particle_count,
-            solver.particle_v, solver.block_lo, solver.block_bot, solver.block_top,
-            solver.particle_acc)  # fmt: skip
+    args = (solver.particle_n, solver.pressure.rows.start, solver.pressure.fields.m, solver.pressure.rows.j,
+            solver.pressure.rows.grad, solver.pressure.fields.gb, solver.pressure.fields.factor, solver.pressure.fields.count,
+            solver.particle_v, solver.pressure.fields.block_lo, solver.pressure.fields.block_bot, solver.pressure.fields.block_top,
+            solver.pressure.fields.acc)  # fmt: skip
     kappa = np.empty(n)
     D.dfsph_source(True, dt, 0, *args, kappa)
     div = (g_full * (v[:, None] - v[None])).sum((1, 2)) + (gb_ref * v).sum(1)
@@ -535,9 +540,9 @@ def test_dfsph_pairs_density_factor_and_solver_sums_match_brute_force():
     )
     kappa = rng.normal(0, 1.0, n)
     lo, hi = np.full(3, -1e9), np.full(3, 1e9)
-    D.dfsph_update(dt, lo, hi, x, solver.pair_start, solver.particle_m, solver.pair_j,
-                   solver.pair_grad, solver.particle_gsum, kappa, solver.block_lo,
-                   solver.block_bot, solver.block_top, solver.particle_acc,
+    D.dfsph_update(dt, lo, hi, x, solver.pressure.rows.start, solver.pressure.fields.m, solver.pressure.rows.j,
+                   solver.pressure.rows.grad, solver.pressure.fields.gsum, kappa, solver.pressure.fields.block_lo,
+                   solver.pressure.fields.block_bot, solver.pressure.fields.block_top, solver.pressure.fields.acc,
                    solver.particle_v)  # fmt: skip
     dv_ref = -dt * (kappa[:, None] * G_ref + (kappa[None, :, None] * g_full).sum(1))
     np.testing.assert_allclose(
@@ -735,13 +740,13 @@ def test_slip_acceleration_filter_is_exact_for_constant_acceleration_and_damps_r
     def run(accel_time, velocity, steps, dt):
         p = tank(n=(3, 3, 3), drift=DriftParams(tau=2e-5, accel_time=accel_time))
         s = SphSolver(p)
-        s._ensure_neighbours()
-        s.particle_v_mix[:] = velocity(0.0)
+        s.find_neighbours()
+        s.particles.v_mix[:] = velocity(0.0)
         out = []
         for k in range(1, steps + 1):
             s.particle_v[:] = velocity(k * dt)
-            s._mixture(dt)
-            out.append(s.particle_a_mix[0, 2])
+            s.mixture.transport(dt)
+            out.append(s.particles.a_mix[0, 2])
         return np.array(out)
 
     dt = 1e-3
@@ -856,9 +861,9 @@ def test_gas_viscosity_sets_the_mixture_viscosity_of_each_particle():
     p = tank(n=(4, 4, 4), viscosity=1e-3, gas_viscosity=0.1)
     solver = SphSolver(p)
     solver.particle_alpha[:8] = [0.4, 0.6]
-    solver._update_rest_density()
-    np.testing.assert_allclose(solver.particle_nu[:8], 1e-3 * (1 - 0.6 * 0.9))
-    np.testing.assert_allclose(solver.particle_nu[8:], 1e-3)
+    solver.model.update_rest_properties(solver.particles)
+    np.testing.assert_allclose(solver.particles.nu[:8], 1e-3 * (1 - 0.6 * 0.9))
+    np.testing.assert_allclose(solver.particles.nu[8:], 1e-3)
 
 
 def _rise_of_a_small_pocket(jitter: float) -> float:
@@ -872,7 +877,7 @@ def _rise_of_a_small_pocket(jitter: float) -> float:
     c = 6 * p.spacing
     near = np.argsort(np.linalg.norm(solver.particle_x - [c, c, 2.5 * p.spacing], axis=1))[:8]
     solver.particle_alpha[near] = [0.0, 1.0]
-    solver._update_rest_density()
+    solver.model.update_rest_properties(solver.particles)
 
     def z_gas():
         a = solver.particle_alpha[:, 1]
