@@ -39,15 +39,15 @@ def test_phases_solver_and_mapping_by_cell_centres(case):
     assert case.grid.boundary["x-"] == "wall"
     c = internal(case.path / "0" / "C")
     centres = case.grid.cell_centres().reshape(-1, 3)
-    np.testing.assert_allclose(centres, c[case._perm], atol=1e-6)
+    np.testing.assert_allclose(centres, c[case.cell_order], atol=1e-6)
 
 
 @needs_data
 def test_values_equal_foamlibs_own_reading(case):
     for index in (1, len(case) - 1):
         f = case.frame(index)
-        d = case._time_dirs[index][1]
-        perm = case._perm
+        d = case.time_dir(index)
+        perm = case.cell_order
         air = internal(d / "alpha.air")
         np.testing.assert_array_equal(f.cell_alpha_g.reshape(-1), air[perm])
         np.testing.assert_array_equal(f.cell_u_gas.reshape(-1, 3), internal(d / "U.air")[perm])
@@ -141,7 +141,7 @@ def test_graded_openfoam_mesh_is_resampled_conservatively(small_case):
     case = OpenFOAMCase(small_case)
     assert case.mesh_kind == "resampled"
     alpha = internal(small_case / "5" / "alpha.air")
-    before = (alpha * case._mesh.volumes).sum()
+    before = (alpha * case.mesh.volumes).sum()
     after = (case.frame(1).cell_alpha_g * case.grid.cell_volume).sum()
     assert after == pytest.approx(before, rel=1e-9)
 
@@ -250,13 +250,13 @@ def test_interfoam_case_gas_is_one_minus_alpha_and_one_velocity(small_case, rho_
     assert case.phases.names == ("water", "air") and case.phases.gas_name == "air"
     np.testing.assert_allclose(case.phases.rest_density, [1000.0, 1.0])
     f = case.frame(1)
-    water = internal(small_case / "5" / "alpha.water")[case._perm]
+    water = internal(small_case / "5" / "alpha.water")[case.cell_order]
     np.testing.assert_allclose(f.cell_alpha_g.reshape(-1), 1 - water, atol=1e-15)
     c_g = (1 - water) * 1.0 / ((1 - water) * 1.0 + water * 1000.0)
     np.testing.assert_allclose(f.cell_c_g.reshape(-1), c_g, rtol=1e-12)
     assert f.cell_u_gas is None
     np.testing.assert_array_equal(
-        f.cell_u_liquid.reshape(-1, 3), internal(small_case / "5" / "U")[case._perm]
+        f.cell_u_liquid.reshape(-1, 3), internal(small_case / "5" / "U")[case.cell_order]
     )
     assert "one mixture velocity" in dict(case.describe())["solver"]
 
@@ -289,7 +289,7 @@ def test_multiphase_case_with_three_phases(small_case):
     rho_a = p * 28.9 / (8314.47 * temp)
     rho_w = 1027.0 + p / (3000.0 * internal(t / "T.water"))
     c_g = air * rho_a / (air * rho_a + 0.6 * (1 - air) * rho_w + 0.4 * (1 - air) * 850.0)
-    np.testing.assert_allclose(f.cell_c_g.reshape(-1), c_g[case._perm], rtol=1e-9)
+    np.testing.assert_allclose(f.cell_c_g.reshape(-1), c_g[case.cell_order], rtol=1e-9)
     with pytest.raises(FrameError, match="only one can be derived"):
         (t / "alpha.water").unlink()
         (t / "alpha.oil").unlink()

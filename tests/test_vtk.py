@@ -36,7 +36,7 @@ def hexahedra(case: OpenFOAMCase) -> tuple[np.ndarray, np.ndarray]:
     """The polyMesh points and, per cell in OpenFOAM's order, its 8 point ids as a VTK hexahedron."""
     points = np.asarray(FoamFile(case.path / "constant" / "polyMesh" / "points")[None], float)
     at = {tuple(np.round(p, 9)): i for i, p in enumerate(points)}
-    m = case._mesh
+    m = case.mesh
     conn = np.array(
         [
             [at[tuple(np.round(np.where(c, m.cell_hi[i], m.cell_lo[i]), 9))] for c in HEX]
@@ -48,16 +48,14 @@ def hexahedra(case: OpenFOAMCase) -> tuple[np.ndarray, np.ndarray]:
 
 def openfoam_fields(case: OpenFOAMCase, index: int) -> dict[str, np.ndarray]:
     """The cell fields of one time as OpenFOAMCase reads them, and the phase densities it computes."""
-    _, d = case._time_dirs[index]
     out = {}
     for name, k in FIELDS:
-        v = case._field(d, name, k, required=False)
+        v = case.cell_field(index, name, k, required=False)
         if v is not None:  # alpha.water is not written at t = 0
             out[name] = v
     for ph in case.phase_names:
-        p, T = case._p_T(d, ph, required=True)
-        rho = case._density(ph, p, T)
-        out[f"rho.{ph}"] = np.broadcast_to(rho, (case._mesh.n_cells,)).astype(np.float64)
+        rho = case.phase_density(index, ph)
+        out[f"rho.{ph}"] = np.broadcast_to(rho, (case.mesh.n_cells,)).astype(np.float64)
     return out
 
 
@@ -187,7 +185,7 @@ def test_open_source_chooses_the_vtk_reader_and_cell_size_resamples(written):
     assert isinstance(s, VTKSeries) and s.grid.boundary["y+"] == "wall"
     r = open_source(written.series, cell_size=0.02)
     assert r.mesh_kind == "resampled" and np.all(r.grid.cell_size <= 0.02 + 1e-12)
-    before = (written.fields[1]["alpha.air"] * written.case._mesh.volumes).sum()
+    before = (written.fields[1]["alpha.air"] * written.case.mesh.volumes).sum()
     assert (r.frame(1).cell_alpha_g * r.grid.cell_volume).sum() == pytest.approx(before, rel=1e-9)
     with pytest.raises(FrameError, match=r"gas='helium': no field alpha.helium"):
         open_source(written.pvd, gas="helium")
@@ -241,7 +239,7 @@ def test_multiblock_uses_the_internal_block_and_skips_patches(written, tmp_path)
 def test_image_data_series_maps_directly(written, tmp_path):
     case = written.case
     g = case.grid
-    perm = case._perm
+    perm = case.cell_order
     entries = []
     for k, (t, f) in enumerate(zip(written.times, written.fields, strict=True)):
         img = pv.ImageData(dimensions=np.array(g.shape) + 1, spacing=g.cell_size, origin=g.origin)
@@ -258,7 +256,7 @@ def test_image_data_series_maps_directly(written, tmp_path):
         assert_same_frame(s.frame(k), case.frame(i), rtol=1e-15)
     r = VTKSeries(tmp_path / "img_1.vti", cell_size=0.01)
     assert r.mesh_kind == "resampled"
-    before = (written.fields[1]["alpha.air"] * case._mesh.volumes).sum()
+    before = (written.fields[1]["alpha.air"] * case.mesh.volumes).sum()
     assert (r.frame(0).cell_alpha_g * r.grid.cell_volume).sum() == pytest.approx(before, rel=1e-9)
 
 
@@ -287,7 +285,7 @@ def test_graded_mesh_is_resampled_like_openfoams_and_conserves_gas(case2d, tmp_p
         a = s.frame(i)
         assert_same_frame(a, graded.frame(i), rtol=1e-12, atol=1e-15)
         alpha = openfoam_fields(graded, i)["alpha.air"]
-        before = (alpha * graded._mesh.volumes).sum()
+        before = (alpha * graded.mesh.volumes).sum()
         assert (a.cell_alpha_g * s.grid.cell_volume).sum() == pytest.approx(before, rel=1e-9)
 
 
@@ -411,12 +409,12 @@ def test_map_names_renamed_fields_and_unknown_or_missing_names_are_clear(case2d,
     with pytest.raises(FrameError, match="unknown name 'alpha'"):
         VTKSeries(w.pvd, field_map={"alpha": "gasfrac"})
     no_rho = {k: v for k, v in fmap.items() if not k.startswith("rho")}
-    with pytest.raises(FrameError, match=r"needs the phase densities.*field_map rho_gas=FIELD,rho_liq"):
+    with pytest.raises(FrameError, match=r"densities.*field_map rho_gas=FIELD,rho_liq"):
         VTKSeries(w.pvd, field_map=no_rho)
     c = VTKSeries(w.pvd, gas="air", field_map=no_rho, densities={"air": 1.2, "water": 1000.0})
     f = c.frame(2)
     a = f.cell_alpha_g
-    alpha_w = w.fields[2]["alpha.water"][case2d._perm].reshape(a.shape)
+    alpha_w = w.fields[2]["alpha.water"][case2d.cell_order].reshape(a.shape)
     np.testing.assert_allclose(f.cell_c_g, 1.2 * a / (1.2 * a + 1000.0 * alpha_w), rtol=1e-12)
     assert c.phases.rest_density.tolist() == [1000.0, 1.2]
     assert "constant" in dict(c.describe())["densities"]

@@ -91,15 +91,16 @@ def _check_complete(path: Path) -> None:
 class OpenFOAMCase:
     """An OpenFOAM case as a sequence of ``GridFrame``.
 
+    Besides the face every grid source has (``kind``, ``grid``, ``mesh_kind``, ``phases``,
+    ``indices``, ``times``: see ``vfbubbles.io.readers``), it holds:
+
     Attributes:
         path: Case folder.
-        kind: ``"grid"``.
         solver: ``application`` of ``system/controlDict``.
-        phases: Phase names and reference densities; ``phases.gas`` is the gas.
-        grid: The uniform grid the frames are on.
-        mesh_kind: ``"uniform"`` (mapped exactly) or ``"resampled"``.
-        indices: Frame indices, (n,) int64 (0, 1, ...).
-        times: Time of each frame, (n,) float64, s.
+        phase_names: The phases of the case, in its order.
+        mesh: The case's cells as boxes (``BoxMesh``), in OpenFOAM's cell order.
+        cell_order: For each grid cell (C order ``[ix, iy, iz]``) the case cell it is, (n,)
+            int64; None when the mesh is resampled.
     """
 
     kind = "grid"
@@ -129,7 +130,7 @@ class OpenFOAMCase:
             raise FrameError(f"{self.path}: no time directories")
         self.indices = np.arange(len(self._time_dirs), dtype=np.int64)
         self.times = np.array([t for t, _ in self._time_dirs])
-        self._mesh, self.grid, self._perm, self._resampler = self._read_mesh(cell_size)
+        self.mesh, self.grid, self.cell_order, self._resampler = self._read_mesh(cell_size)
         self.mesh_kind = "uniform" if self._resampler is None else "resampled"
         self._eos = {name: self._equation_of_state(name) for name in self.phase_names}
         self.phases = self._reference_phases(gas)
@@ -265,7 +266,7 @@ class OpenFOAMCase:
             g = self.phase_names.index(gas)
         else:
             raise FrameError(
-                f"{self.path}: --gas {gas!r} is not a phase of this case {list(self.phase_names)}"
+                f"{self.path}: gas={gas!r} is not a phase of this case {list(self.phase_names)}"
             )
         return Phases(self.phase_names, rho, g)
 
@@ -278,7 +279,7 @@ class OpenFOAMCase:
                 raise FrameError(f"{f}: field {name} is missing at time {d.name}")
             return None
         v = np.asarray(_read(f, "internalField"), dtype=np.float64)
-        n = self._mesh.n_cells
+        n = self.mesh.n_cells
         want = (n,) if n_comp == 1 else (n, n_comp)
         if v.ndim == 0 or (v.shape == (n_comp,) and n_comp > 1):
             v = np.broadcast_to(v, want).copy()  # uniform field
@@ -328,6 +329,31 @@ class OpenFOAMCase:
                                  f"{int(np.argmax(out))})")  # fmt: skip
         return np.clip(a, 0.0, 1.0)
 
+    def time_dir(self, index: int) -> Path:
+        """The time directory of frame ``index``."""
+        return self._time_dirs[index][1]
+
+    def cell_field(self, index: int, name: str, n_comp: int, required: bool = True):
+        """A stored field of frame ``index`` as the frames are made from it.
+
+        Args:
+            index: Frame index.
+            name: The field file (``alpha.air``, ``U.water``, ...).
+            n_comp: 1 (scalar) or 3 (vector).
+            required: Raise when the field is not written at that time (else return None).
+
+        Returns:
+            (n_cells,) or (n_cells, 3) float64 in OpenFOAM's cell order (uniform fields
+            broadcast), or None.
+        """
+        return self._field(self.time_dir(index), name, n_comp, required)
+
+    def phase_density(self, index: int, phase: str) -> np.ndarray | float:
+        """The density of ``phase`` at frame ``index``, kg/m^3: per cell, or one constant."""
+        d = self.time_dir(index)
+        p, T = self._p_T(d, phase, required=self._eos[phase]["type"] != "rhoConst")
+        return self._density(phase, p, T)
+
     def frame(self, index: int) -> GridFrame:
         """Read frame ``index`` (the index-th time directory)."""
         if not 0 <= index < len(self._time_dirs):
@@ -358,7 +384,7 @@ class OpenFOAMCase:
             u_gas = us[g]
         where = f"{self.path} time {d.name} (frame {index})"
         if self._resampler is None:
-            perm = self._perm
+            perm = self.cell_order
             s = self.grid.shape
             frame = GridFrame(
                 t,
@@ -401,7 +427,7 @@ class OpenFOAMCase:
             ("densities", f"{rho} (at the first frame; {eos})"),
             (
                 "mesh",
-                f"{self._mesh.n_cells} box cells, {self.mesh_kind} -> grid {self.grid.shape}, "
+                f"{self.mesh.n_cells} box cells, {self.mesh_kind} -> grid {self.grid.shape}, "
                 f"cells {np.round(self.grid.cell_size, 6).tolist()} m",
             ),
             (
