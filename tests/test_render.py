@@ -1,4 +1,5 @@
-"""Tests of the pyvista frame renderer (vfbubbles.render), off-screen through EGL."""
+"""Tests of the pyvista frame renderer (vfbubbles.viz.render) and its camera (viz.camera),
+off-screen through EGL."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from vfbubbles.core.frames import UniformGrid
 from vfbubbles.geometry.surfaces import liquid_surface, write_mesh_ply
 from vfbubbles.io import ply as writers
 from vfbubbles.io.ply import frame_name, write_bubbles_ply
-from vfbubbles.viz import render
+from vfbubbles.viz import camera, render
 
 #: a small tank, 0.2 x 0.2 x 0.3 m (z is the longest side: up)
 GRID = UniformGrid(origin=np.zeros(3), cell_size=np.full(3, 0.01), shape=(20, 20, 30))
@@ -184,7 +185,7 @@ def test_auto_camera_shows_the_whole_domain(lo, hi, up) -> None:
     assert np.abs(xy).max() > 0.85  # ... and tight (the margin is 6 %)
     np.testing.assert_allclose(cam.focal_point, 0.5 * (np.add(lo, hi)))
     # a 3/4 view: above the box centre and off every axis
-    u = render.view_axes(up, np.asarray(lo), np.asarray(hi))[2]
+    u = camera.view_axes(up, np.asarray(lo), np.asarray(hi))[2]
     view = np.subtract(cam.position, cam.focal_point)
     assert view[u] > 0 and np.count_nonzero(np.abs(view) > 1e-9) == 3
 
@@ -196,7 +197,7 @@ def test_given_camera_fields_are_kept() -> None:
     assert render.fit_camera((0, 0, 0), (1, 1, 1), full) == full
     # a view_up along the view direction is replaced by the up axis
     cam = render.fit_camera((0, 0, 0), (1, 1, 1), render.Camera((0.5, 0.5, 5.0), None, None), "z")
-    assert not render._parallel(np.subtract(cam.focal_point, cam.position), cam.view_up)
+    assert not camera.parallel(np.subtract(cam.focal_point, cam.position), cam.view_up)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -294,11 +295,11 @@ def test_foam_replaces_the_spheres_of_its_bubbles(tmp_path: Path) -> None:
     writers.write_mesh_ply(out / "foam" / "frame_000000.ply", v, f, "vfbubbles foam",
                            {"bubble_id": owner})  # fmt: skip
     with render.FrameRenderer(GRID.origin, GRID.upper, size=SIZE) as r:
-        img = render._draw_index(r, out, 0)
-        assert r._bubbles.n_points == 1  # only bubble 8 is a sphere
-        assert r._foam_actor.visibility and r._foam.n_cells == len(f)
+        img = render.draw_frame(r, out, 0)
+        assert r.spheres.n_points == 1  # only bubble 8 is a sphere
+        assert r.foam is not None and r.foam.n_cells == len(f)
         # the membranes have the colour of their bubbles' kind
-        rgb = np.asarray(r._foam.cell_data["rgb"])
+        rgb = np.asarray(r.foam.cell_data["rgb"])
         assert set(owner.tolist()) == {7, 9}
         for bubble_id, k in ((9, BubbleKind.MEDIUM), (7, BubbleKind.LARGE)):
             assert np.all(
@@ -323,8 +324,8 @@ def test_up_to_date_pictures_are_kept(tmp_path: Path, monkeypatch: pytest.Monkey
     stamps = [p.stat().st_mtime_ns for p in pngs]
 
     drawn: list[int] = []
-    real = render._draw_index
-    monkeypatch.setattr(render, "_draw_index", lambda r, o, i: drawn.append(i) or real(r, o, i))
+    real = render.draw_frame
+    monkeypatch.setattr(render, "draw_frame", lambda r, o, i: drawn.append(i) or real(r, o, i))
     assert render.render_frames(out, size=(160, 120), domain=GRID) == pngs
     assert drawn == [] and [p.stat().st_mtime_ns for p in pngs] == stamps
 

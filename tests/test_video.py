@@ -1,4 +1,5 @@
-"""Tests of the run-folder helpers beside the renderer (vfbubbles.video)."""
+"""Tests of the run-folder helpers beside the renderer: bubble files and their box
+(viz.run_inputs), view axes (viz.camera), the video (viz.video), the stats plot (viz.stats_plot)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 
 from vfbubbles.io.ply import StatsCsv, frame_name, write_bubbles_ply
 from vfbubbles.models.eulerian.model import STATS_COLUMNS
-from vfbubbles.viz import video
+from vfbubbles.viz import camera, run_inputs, stats_plot, video
 
 
 def bubbles(x, radius, kind) -> dict[str, np.ndarray]:
@@ -55,16 +56,16 @@ def pixels(path: Path) -> np.ndarray:
     return iio.imread(path)[:, :, :3].astype(np.float64)
 
 
-def test_ply_files_by_index(tmp_path: Path) -> None:
+def test_bubble_files_by_index(tmp_path: Path) -> None:
     one = bubbles([0.1, 0.1, 0.1], 0.01, 0)
     write_frames(tmp_path, {12: one, 3: one, 1000: one})
     (tmp_path / "bubbles" / "frame_x.ply").write_text("not a frame")
     (tmp_path / "bubbles" / "notes.txt").write_text("")
-    found = video.ply_files(tmp_path)
+    found = run_inputs.bubble_files(tmp_path)
     assert found == [(i, tmp_path / "bubbles" / frame_name(i, "ply")) for i in (3, 12, 1000)]
-    assert video.ply_files(str(tmp_path)) == found
+    assert run_inputs.bubble_files(str(tmp_path)) == found
     with pytest.raises(FileNotFoundError, match="bubbles"):
-        video.ply_files(tmp_path / "nowhere")
+        run_inputs.bubble_files(tmp_path / "nowhere")
 
 
 def test_bubble_extent(tmp_path: Path) -> None:
@@ -76,26 +77,26 @@ def test_bubble_extent(tmp_path: Path) -> None:
             2: bubbles([], 0, 0),
         },
     )
-    plys = [p for _, p in video.ply_files(tmp_path)]
-    lo, hi = video.bubble_extent(plys)
+    plys = [p for _, p in run_inputs.bubble_files(tmp_path)]
+    lo, hi = run_inputs.bubble_extent(plys)
     box_lo, box_hi = np.array([-0.02, 0.15, 0.28]), np.array([0.55, 0.62, 0.95])
     pad = 0.02 * (box_hi - box_lo)
     np.testing.assert_allclose(lo, box_lo - pad, atol=1e-6)
     np.testing.assert_allclose(hi, box_hi + pad, atol=1e-6)
     # no bubble at all: the unit box
-    lo, hi = video.bubble_extent(plys[2:])
+    lo, hi = run_inputs.bubble_extent(plys[2:])
     assert lo.tolist() == [0, 0, 0] and hi.tolist() == [1, 1, 1]
 
 
 def test_view_axes_follow_the_longest_side_or_the_option() -> None:
-    assert video.view_axes(None, np.zeros(3), np.array([0.2, 0.2, 1.0])) == (0, 1, 2)
+    assert camera.view_axes(None, np.zeros(3), np.array([0.2, 0.2, 1.0])) == (0, 1, 2)
     # an OpenFOAM column: y is the longest side
-    assert video.view_axes(None, np.zeros(3), np.array([0.15, 1.0, 0.1])) == (0, 2, 1)
-    assert video.view_axes(None, np.array([-1.0, 0, 0]), np.array([1.0, 0.5, 0.5])) == (1, 2, 0)
-    assert video.view_axes("x", np.zeros(3), np.ones(3)) == (1, 2, 0)
-    assert video.view_axes("z", np.zeros(3), np.array([0.15, 1.0, 0.1])) == (0, 1, 2)
+    assert camera.view_axes(None, np.zeros(3), np.array([0.15, 1.0, 0.1])) == (0, 2, 1)
+    assert camera.view_axes(None, np.array([-1.0, 0, 0]), np.array([1.0, 0.5, 0.5])) == (1, 2, 0)
+    assert camera.view_axes("x", np.zeros(3), np.ones(3)) == (1, 2, 0)
+    assert camera.view_axes("z", np.zeros(3), np.array([0.15, 1.0, 0.1])) == (0, 1, 2)
     with pytest.raises(ValueError, match="up"):
-        video.view_axes("w", np.zeros(3), np.ones(3))
+        camera.view_axes("w", np.zeros(3), np.ones(3))
 
 
 def test_video(tmp_path: Path) -> None:
@@ -145,7 +146,7 @@ def test_video_without_frames(tmp_path: Path) -> None:
 
 def test_plot_stats(tmp_path: Path) -> None:
     write_stats(tmp_path, 3)
-    path = video.plot_stats(tmp_path)
+    path = stats_plot.plot_stats(tmp_path)
     assert path == tmp_path / "stats.png"
     img = pixels(path)
     assert img.shape[:2] == (900, 800)  # 8 x 9 inches at dpi 100
@@ -153,4 +154,4 @@ def test_plot_stats(tmp_path: Path) -> None:
     assert (img < 128).any(axis=-1).mean() > 0.005  # lines and text, not an empty canvas
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary
     with pytest.raises(FileNotFoundError):
-        video.plot_stats(tmp_path / "nowhere")
+        stats_plot.plot_stats(tmp_path / "nowhere")
