@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import reference_eulerian as ref
 from vfbubbles.models.eulerian import kernels as k
+from vfbubbles.models.eulerian import reference as ref
 
 seeds = st.integers(0, 2**32 - 1)
 
@@ -293,6 +293,9 @@ def test_interpolation_and_advection_match_reference(seed):
     out = np.zeros_like(x)
     k.interpolate_velocity(x, u4, origin, 1 / dx, np.array(shape), out)
     np.testing.assert_allclose(out, ref.trilinear(u, x, origin, dx, shape), rtol=1e-12, atol=1e-12)
+    scalar = np.zeros_like(x)
+    k.interpolate_velocity(x, u4, origin, 1 / dx, np.array(shape), scalar, False)
+    np.testing.assert_array_equal(scalar, out)  # the vector corner sums change no bit
     dt = 0.3 * dx.min()
     q = x.copy()
     v = np.full_like(x, np.nan)
@@ -303,7 +306,7 @@ def test_interpolation_and_advection_match_reference(seed):
     bounds = random_bounds(rng, n, parts)
     counts = np.full((parts, n_cells), -1, np.int32)
     gone = k.advect(bounds, u4, origin, 1 / dx, np.array(shape), open_faces, solid, dt, True, q, v,
-                    cell, status, counts)  # fmt: skip
+                    cell, status, counts, True)  # fmt: skip
     rq, rv, rs, _ = ref.advect(x, u, origin, dx, shape, open_faces, solid, dt)
     np.testing.assert_array_equal(status, np.where(dead, 1, rs))
     assert gone == (rs[~dead] == 3).sum()
@@ -319,7 +322,7 @@ def test_interpolation_and_advection_match_reference(seed):
     # without velocity output, v is left alone
     v2 = np.full_like(x, 7.0)
     k.advect(bounds, u4, origin, 1 / dx, np.array(shape), open_faces, solid, dt, False, x.copy(),
-             v2, cell, np.where(dead, 1, 0).astype(np.int8), counts)  # fmt: skip
+             v2, cell, np.where(dead, 1, 0).astype(np.int8), counts, True)  # fmt: skip
     assert np.all(v2 == 7.0)
 
 
@@ -392,8 +395,10 @@ def test_eq1_residual_and_cell_volume_match_reference(seed):
 
 @settings(max_examples=60, deadline=None)
 @given(seeds, st.booleans())
-def test_advect_vector_lanes_match_one_at_a_time(seed, velocity):
-    # Runs of eight bubbles go through vector lanes; parts of fewer than eight go one at a time.
+def test_advect_vector_path_matches_scalar_path(seed, velocity):
+    # With simd, runs of eight bubbles go through vector lanes and the rest one at a time; with
+    # simd False all go one at a time in scalar code. Parts of fewer than eight bubbles use the
+    # scalar tail in either case. Every path must give the same bits.
     rng, shape, n_cells, origin, dx, _, *_ = random_case(seed)
     n = int(rng.integers(0, 200))
     x = origin + rng.uniform(-0.05, 1.05, (n, 3)) * dx * np.asarray(shape)
@@ -405,11 +410,13 @@ def test_advect_vector_lanes_match_one_at_a_time(seed, velocity):
     status = np.where(rng.uniform(size=n) < 0.1, 1, 0).astype(np.int8)
     dt = 0.5 * dx.min()
     results = []
-    for bounds in (np.array([0, n]), np.unique(np.append(np.arange(0, n, 7), n))):
+    whole, sevens = np.array([0, n]), np.unique(np.append(np.arange(0, n, 7), n))
+    for bounds, simd in ((whole, True), (sevens, True), (whole, False), (sevens, False)):
         q, v, cell, st_ = x.copy(), np.full_like(x, 7.0), np.full(n, -1, np.int32), status.copy()
         counts = np.zeros((bounds.size - 1, n_cells), np.int32)
         gone = k.advect(bounds.astype(np.int64), u4, origin, 1 / dx, np.array(shape), open_faces,
-                        solid, dt, velocity, q, v, cell, st_, counts)  # fmt: skip
+                        solid, dt, velocity, q, v, cell, st_, counts, simd)  # fmt: skip
         results.append((gone, q, v, cell, st_, counts.sum(axis=0)))
-    for a, b in zip(*results, strict=True):
-        np.testing.assert_array_equal(a, b)
+    for other in results[1:]:
+        for a, b in zip(results[0], other, strict=True):
+            np.testing.assert_array_equal(a, b)

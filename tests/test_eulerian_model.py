@@ -2,15 +2,27 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import reference_eulerian as ref
-from vfbubbles import BubbleKind, EulerianParams, FrameError, GridFrame, UniformGrid, run_eulerian
+from vfbubbles import (
+    BubbleKind,
+    EulerianBubbleModel,
+    EulerianParams,
+    FrameError,
+    GridFrame,
+    UniformGrid,
+    run_eulerian,
+)
 from vfbubbles.core.phases import gas_mass_fraction_two_phase
+from vfbubbles.models.base import BubbleModel
 from vfbubbles.models.eulerian import kernels as k
+from vfbubbles.models.eulerian import reference as ref
+from vfbubbles.models.eulerian.simd import SIMD_ENV
 from vfbubbles.solvers.synthetic import swirl_frames, swirl_grid
 
 
@@ -239,3 +251,44 @@ def test_kind_follows_the_cell_category():
     cell = ref.cell_index(r.bubbles["x"], grid.origin, grid.cell_size, grid.shape)
     assert list(r.bubbles["kind"][np.argsort(cell)]) == [BubbleKind.SMALL, BubbleKind.MEDIUM]
     assert gas_mass_fraction_two_phase(0.6, 1000.0, 1.2) < 0.1
+
+
+def same_results(a, b):
+    for ra, rb in zip(a, b, strict=True):
+        for key in ra.bubbles:
+            np.testing.assert_array_equal(ra.bubbles[key], rb.bubbles[key])
+        assert ra.stats == rb.stats
+
+
+def test_scalar_advection_gives_the_same_bits(monkeypatch):
+    grid, frames = random_sequence(11, 4)
+    params = EulerianParams(seed=2, substeps=3)
+    vector = list(run_eulerian(grid, frames, params, model=EulerianBubbleModel(grid, params)))
+    scalar = EulerianBubbleModel(grid, params, simd=False)
+    same_results(vector, list(run_eulerian(grid, frames, params, model=scalar)))
+    monkeypatch.setenv(SIMD_ENV, "0")
+    assert not EulerianBubbleModel(grid, params).simd
+    monkeypatch.setenv(SIMD_ENV, "1")
+    assert EulerianBubbleModel(grid, params).simd
+
+
+def test_protocol_advance_state_restore_resume_as_if_never_stopped():
+    grid, frames = random_sequence(5, 5)
+    params = EulerianParams(seed=9, substeps=2)
+    whole = run(grid, frames, params)
+    model: BubbleModel = EulerianBubbleModel(grid, params)
+    assert model.name == "eulerian"
+    first = [model.advance(i, f) for i, f in frames[:3]]
+    arrays, meta = model.state()
+    json.dumps(meta)  # plain JSON besides the arrays
+    again = EulerianBubbleModel(grid, params)
+    again.restore({name: a.copy() for name, a in arrays.items()}, json.loads(json.dumps(meta)))
+    again.begin_at(*frames[2])
+    rest = [again.advance(i, f) for i, f in frames[3:]]
+    same_results(whole, first + rest)
+    # run_eulerian resumes the same way
+    resumed = EulerianBubbleModel(grid, params)
+    resumed.restore(arrays, meta)
+    same_results(
+        whole[3:], list(run_eulerian(grid, frames[3:], params, model=resumed, previous=frames[2]))
+    )

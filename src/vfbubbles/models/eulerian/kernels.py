@@ -2,11 +2,15 @@
 
 Plain arrays in, plain arrays out; no I/O and no configuration inside. Cells are addressed by their
 linear index ``(ix * ny + iy) * nz + iz``. Each kernel has a plain-NumPy reference in
-``tests/reference_eulerian.py`` that the tests compare it against.
+``vfbubbles.models.eulerian.reference`` that the tests compare it against.
 
-Bubble status codes (``vfbubbles.eulerian.Removal`` gives them names): 0 alive, 1 deleted because
+Bubble status codes (``constants``; ``model.Removal`` gives them names): 0 alive, 1 deleted because
 its volume reached zero, 2 deleted because its cell does not permit bubbles (``c_g >= theta2`` or
 solid), 3 left the domain through an open face.
+
+The advection's vector code (hand-written LLVM IR) lives in ``simd``; :func:`advect` and
+:func:`interpolate_velocity` take a ``simd`` flag, False for plain scalar code with the same
+results bit for bit.
 
 Data flow of one substep (``EulerianBubbleModel``): the bubbles stay where they are in the arrays
 during a frame; a deleted bubble leaves a hole (status other than 0) that every kernel skips, or
@@ -31,18 +35,27 @@ or over fixed chunks of cells, so the results do not depend on the number of thr
 from __future__ import annotations
 
 import numpy as np
-from llvmlite import ir
-from numba import njit, prange, types, uint64
-from numba.extending import intrinsic
+from numba import njit, prange, uint64
 
-ALIVE = 0
-DEL_VOLUME = 1
-DEL_REGION = 2
-DEL_OUTFLOW = 3
+from vfbubbles.models.eulerian.constants import (
+    ALIVE,
+    CENTRE,
+    DEL_OUTFLOW,
+    DEL_REGION,
+    DEL_VOLUME,
+    LARGE,
+    MEDIUM,
+    SMALL,
+    U_COLUMNS,
+    WALL_INSET,
+)
+from vfbubbles.models.eulerian.simd import LANES, advect8, weighted_sum8
 
-SMALL = 0  # BubbleKind values (categories.py), repeated here for the kernels
-MEDIUM = 1
-LARGE = 2
+__all__ = [
+    "ALIVE", "CELL_CHUNKS", "DEL_OUTFLOW", "DEL_REGION", "DEL_VOLUME", "LARGE", "MEDIUM", "SMALL",
+    "WALL_INSET", "advect", "blend_fields", "bucket_by_cell", "cell_bubble_volume",
+    "correct_cells", "eq1_residual", "gather_sorted", "interpolate_velocity", "locate", "spawn",
+]  # fmt: skip
 
 # Fixed chunks of cells: the Eq. 1 residual sums run over them (so they do not depend on the
 # number of threads); other loops split their work by them.
@@ -442,7 +455,7 @@ def _axis(p, o, a, n, stride):
     (``stride``, or 0 where the lower one is the last or ``p`` lies below the first centre:
     constant extension) and the weight of the upper one.
     """
-    f = (p - o) * a - 0.5
+    f = (p - o) * a - CENTRE
     fl = np.floor(f)
     if fl < 0.0:
         return 0, 0, 0.0
@@ -451,46 +464,16 @@ def _axis(p, o, a, n, stride):
     return int(fl) * stride, stride, f - fl
 
 
-@intrinsic
-def _weighted_sum8(typingctx, u, o0, o1, o2, o3, o4, o5, o6, o7, w0, w1, w2, w3, w4, w5, w6, w7):
-    """``sum_c w_c u[o_c : o_c + 4]`` over the eight corners in order, as one 4-lane vector.
-
-    The same multiplications and additions, in the same order, as the scalar expression
-    ``w0 * u[o0 + a] + w1 * u[o1 + a] + ... + w7 * u[o7 + a]`` for each component ``a``, so the
-    result is bit for bit that of the scalar code; the three velocity components (and the
-    padding) are just done side by side. ``u`` is a flat float64 array whose groups of four at
-    the offsets ``o_c`` (uint64) are one cell's velocity and padding. Returns components 0, 1, 2.
-    """
-    sig = types.UniTuple(types.float64, 3)(u, *([types.uint64] * 8), *([types.float64] * 8))
-
-    def codegen(context, builder, signature, args):
-        data = context.make_array(signature.args[0])(context, builder, args[0]).data
-        vec = ir.VectorType(ir.DoubleType(), 4)
-        lane = ir.IntType(32)
-        splat = ir.Constant(ir.VectorType(lane, 4), [0, 0, 0, 0])
-        acc = None
-        for c in range(8):
-            row = builder.bitcast(builder.gep(data, [args[1 + c]]), vec.as_pointer())
-            val = builder.load(row, align=8)
-            w = builder.insert_element(ir.Constant(vec, ir.Undefined), args[9 + c], lane(0))
-            w = builder.shuffle_vector(w, ir.Constant(vec, ir.Undefined), splat)
-            prod = builder.fmul(w, val)
-            acc = prod if acc is None else builder.fadd(acc, prod)
-        parts = [builder.extract_element(acc, lane(a)) for a in range(3)]
-        return context.make_tuple(builder, signature.return_type, parts)
-
-    return sig, codegen
-
-
 @njit(cache=True, inline="always")
-def _trilinear(u, px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz):
+def _trilinear(u, px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz, simd):
     """Trilinear interpolation of a cell-centred 3-vector field, constant beyond the outer centres.
 
     ``u`` is the field flattened from ``(n_cells, 4)`` (three components and padding). The result
     is ``sum_corners w_corner u_corner`` with the weights products of the axis weights, summed
-    in corner order ``000, 001, ..., 111`` (:func:`_weighted_sum8`).
+    in corner order ``000, 001, ..., 111``: with ``simd`` the components side by side
+    (``simd.weighted_sum8``), else one at a time (the same operations, the same result).
     """
-    sz = 4
+    sz = U_COLUMNS
     sy = nz * sz
     sx = ny * sy
     i0, di, tx = _axis(px, ox, ax, nx, sx)
@@ -512,14 +495,33 @@ def _trilinear(u, px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz):
     o101 = o100 + uint64(dk)
     o110 = o100 + uint64(dj)
     o111 = o110 + uint64(dk)
-    return _weighted_sum8(
-        u, o000, o001, o010, o011, o100, o101, o110, o111,
-        w000, w001, w010, w011, w100, w101, w110, w111,
+    if simd:
+        return weighted_sum8(
+            u, o000, o001, o010, o011, o100, o101, o110, o111,
+            w000, w001, w010, w011, w100, w101, w110, w111,
+        )  # fmt: skip
+    return (
+        _corner_sum(u, 0, o000, o001, o010, o011, o100, o101, o110, o111,
+                    w000, w001, w010, w011, w100, w101, w110, w111),
+        _corner_sum(u, 1, o000, o001, o010, o011, o100, o101, o110, o111,
+                    w000, w001, w010, w011, w100, w101, w110, w111),
+        _corner_sum(u, 2, o000, o001, o010, o011, o100, o101, o110, o111,
+                    w000, w001, w010, w011, w100, w101, w110, w111),
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _corner_sum(u, a, o0, o1, o2, o3, o4, o5, o6, o7, w0, w1, w2, w3, w4, w5, w6, w7):
+    """Component ``a`` of ``sum_c w_c u[o_c + a]``, summed in corner order (scalar path)."""
+    a = uint64(a)
+    return (
+        w0 * u[o0 + a] + w1 * u[o1 + a] + w2 * u[o2 + a] + w3 * u[o3 + a]
+        + w4 * u[o4 + a] + w5 * u[o5 + a] + w6 * u[o6 + a] + w7 * u[o7 + a]
     )  # fmt: skip
 
 
 @njit(cache=True)
-def interpolate_velocity(points, cell_u, origin, inv_dx, shape, out):
+def interpolate_velocity(points, cell_u, origin, inv_dx, shape, out, simd=True):
     """Trilinear interpolation of a cell-centred velocity field at points.
 
     Args:
@@ -527,12 +529,14 @@ def interpolate_velocity(points, cell_u, origin, inv_dx, shape, out):
         cell_u: Velocity per cell, (n_cells, 4) float64 (three components and padding), m/s.
         origin, inv_dx, shape: Grid lower corner (3,) m, inverse cell size (3,) 1/m, counts (3,).
         out: Output velocities, (n, 3) float64, m/s.
+        simd: Whether the corner sums use the vector code (``simd``); False for scalar code with
+            the same results.
     """
     u = cell_u.reshape(-1)
     for b in range(points.shape[0]):
         ux, uy, uz = _trilinear(
             u, points[b, 0], points[b, 1], points[b, 2], origin[0], origin[1], origin[2],
-            inv_dx[0], inv_dx[1], inv_dx[2], shape[0], shape[1], shape[2],
+            inv_dx[0], inv_dx[1], inv_dx[2], shape[0], shape[1], shape[2], simd,
         )  # fmt: skip
         out[b, 0] = ux
         out[b, 1] = uy
@@ -545,251 +549,83 @@ def _upper_faces(ox, oy, oz, ax, ay, az, nx, ny, nz):
     hx = ox + nx / ax
     hy = oy + ny / ay
     hz = oz + nz / az
-    return hx, hy, hz, hx - 1e-9 / ax, hy - 1e-9 / ay, hz - 1e-9 / az
+    return hx, hy, hz, hx - WALL_INSET / ax, hy - WALL_INSET / ay, hz - WALL_INSET / az
+
+
+@njit(cache=True, inline="always")
+def _hold(q, lo, hi, held, open_lo, open_hi):
+    """A stepped coordinate ``q`` kept inside ``[lo, hi)`` along one axis (at ``lo``, or at
+    ``held`` just below ``hi``), and whether it crossed that face where the face is open."""
+    if q < lo:
+        return lo, open_lo
+    if q >= hi:
+        return held, open_hi
+    return q, False
 
 
 @njit(cache=True, inline="always")
 def _advance(
     u, px, py, pz, dt, ox, oy, oz, ax, ay, az, nx, ny, nz, hx, hy, hz, ex, ey, ez,
-    open_x0, open_x1, open_y0, open_y1, open_z0, open_z1,
+    open_x0, open_x1, open_y0, open_y1, open_z0, open_z1, simd,
 ):  # fmt: skip
     """One forward-Euler step from ``p`` with the interpolated velocity, held inside at walls.
 
     Returns ``(qx, qy, qz, gone)``; ``gone`` where the step crossed an open face.
     """
-    ux, uy, uz = _trilinear(u, px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz)
-    qx = px + dt * ux
-    qy = py + dt * uy
-    qz = pz + dt * uz
-    gone = False
-    if qx < ox:
-        qx = ox
-        gone = gone or open_x0
-    elif qx >= hx:
-        qx = ex
-        gone = gone or open_x1
-    if qy < oy:
-        qy = oy
-        gone = gone or open_y0
-    elif qy >= hy:
-        qy = ey
-        gone = gone or open_y1
-    if qz < oz:
-        qz = oz
-        gone = gone or open_z0
-    elif qz >= hz:
-        qz = ez
-        gone = gone or open_z1
-    return qx, qy, qz, gone
-
-
-# LLVM IR helpers for the vector kernels below (used at compile time only).
-_F64 = ir.DoubleType()
-_I64 = ir.IntType(64)
-_I32 = ir.IntType(32)
-_I8 = ir.IntType(8)
-_LANES = 8
-_VF64 = ir.VectorType(_F64, _LANES)
-_VI64 = ir.VectorType(_I64, _LANES)
-_VI1 = ir.VectorType(ir.IntType(1), _LANES)
-_VI8 = ir.VectorType(_I8, _LANES)
-_VI32 = ir.VectorType(_I32, _LANES)
-
-
-def _ir_splat(b, value, vty):
-    """All lanes equal to a scalar."""
-    v = b.insert_element(ir.Constant(vty, ir.Undefined), value, _I32(0))
-    zeros = ir.Constant(ir.VectorType(_I32, _LANES), [0] * _LANES)
-    return b.shuffle_vector(v, ir.Constant(vty, ir.Undefined), zeros)
-
-
-def _ir_function(b, name, ret, args):
-    return b.module.globals.get(name) or ir.Function(b.module, ir.FunctionType(ret, args), name)
-
-
-def _ir_pointers(b, base, index, elem, size):
-    """Lane pointers ``base + index * size`` (``index`` in elements)."""
-    addr = b.add(_ir_splat(b, b.ptrtoint(base, _I64), _VI64), b.mul(index, _vconst(_VI64, size)))
-    return b.inttoptr(addr, ir.VectorType(elem.as_pointer(), _LANES))
-
-
-def _vconst(vty, value):
-    return ir.Constant(vty, [value] * _LANES)
-
-
-def _ir_gather(b, base, index, elem, vty, size, tag, mask=None):
-    """``base[index]`` per lane (lanes off in ``mask`` read nothing and give 0)."""
-    ptrs = _ir_pointers(b, base, index, elem, size)
-    fn = _ir_function(b, f"llvm.masked.gather.{tag}.v8p0", vty, [ptrs.type, _I32, _VI1, vty])
-    mask = _vconst(_VI1, 1) if mask is None else mask
-    return b.call(fn, [ptrs, _I32(size), mask, ir.Constant(vty, None)])
-
-
-_V24 = ir.VectorType(_F64, 3 * _LANES)
-
-
-def _ir_rows3_pointer(b, base, first):
-    """Pointer to rows ``first .. first + 7`` of a C-ordered ``(n, 3)`` float64 array."""
-    return b.bitcast(b.gep(base, [b.mul(first, _I64(3))]), _V24.as_pointer())
-
-
-def _ir_load_rows3(b, base, first):
-    """Columns 0, 1, 2 of eight consecutive rows of ``(n, 3)`` float64: one contiguous load."""
-    rows = b.load(_ir_rows3_pointer(b, base, first), align=8)
-    return [
-        b.shuffle_vector(
-            rows, ir.Constant(_V24, ir.Undefined), ir.Constant(_VI32, [3 * i + c for i in range(8)])
-        )
-        for c in range(3)
-    ]
-
-
-def _ir_store_rows3(b, cols, base, first):
-    """Store three columns as eight consecutive rows of ``(n, 3)`` float64 (one contiguous store)."""
-    v16 = ir.VectorType(_I32, 2 * _LANES)
-    xy = b.shuffle_vector(cols[0], cols[1], ir.Constant(v16, list(range(16))))
-    zz = b.shuffle_vector(cols[2], cols[2], ir.Constant(v16, list(range(16))))
-    order = [c * _LANES + i if c < 2 else 16 + i for i in range(_LANES) for c in range(3)]
-    rows = b.shuffle_vector(xy, zz, ir.Constant(ir.VectorType(_I32, 3 * _LANES), order))
-    b.store(rows, _ir_rows3_pointer(b, base, first), align=8)
-
-
-def _ir_cell_of(b, pts, o, a, n):
-    """Vector :func:`_cell_of`: ``(ix * ny + iy) * nz + iz`` of truncated, clamped coordinates."""
-    ijk = []
-    for c in range(3):
-        i = b.fptosi(
-            b.fmul(b.fsub(pts[c], _ir_splat(b, o[c], _VF64)), _ir_splat(b, a[c], _VF64)), _VI64
-        )
-        i = b.select(b.icmp_signed("<", i, _vconst(_VI64, 0)), _vconst(_VI64, 0), i)
-        top = _ir_splat(b, b.sub(n[c], _I64(1)), _VI64)
-        ijk.append(b.select(b.icmp_signed(">", i, top), top, i))
-    row = b.add(b.mul(ijk[0], _ir_splat(b, n[1], _VI64)), ijk[1])
-    return b.add(b.mul(row, _ir_splat(b, n[2], _VI64)), ijk[2])
-
-
-@intrinsic
-def _advect8(typingctx, start, x, status, u, solid, v, cell, geometry, counts, dt, velocity):
-    """:func:`advect` of the eight bubbles ``start .. start + 7``, one per vector lane.
-
-    Each lane does the operations of the scalar code (:func:`_axis`, :func:`_trilinear`,
-    :func:`_advance`, :func:`_cell_of`) in the same order, so the results are bit for bit the
-    same; only the bubbles with status 0 change (the eight rows are loaded and stored
-    contiguously, the others get their own values back). ``solid`` is the solid flags as uint8;
-    ``geometry`` holds ``ox, oy, oz, ax, ay, az, hx, hy, hz, ex, ey, ez`` (see :func:`advect`),
-    ``counts`` ``nx, ny, nz`` and the six open flags (0 or 1).
-
-    Returns:
-        A bit mask: bit ``i`` where bubble ``start + i`` moved (it has a new cell), bit ``8 + i``
-        where it left through an open face.
-    """
-    sig = types.int64(
-        types.int64, x, status, u, solid, v, cell, geometry, counts, types.float64, types.boolean
-    )
-
-    def codegen(context, b, signature, args):
-        def data(i):
-            return context.make_array(signature.args[i])(context, b, args[i]).data
-
-        first, xs, sts, us, sols, vs, cells = args[0], *(data(i) for i in range(1, 7))
-        geo = [b.load(b.gep(data(7), [_I64(i)])) for i in range(12)]
-        cnt = [b.load(b.gep(data(8), [_I64(i)])) for i in range(9)]
-        o, a, hi, held = geo[0:3], geo[3:6], geo[6:9], geo[9:12]
-        n, opened = cnt[0:3], cnt[3:9]
-        dt = _ir_splat(b, args[9], _VF64)
-        zero, one, half = _vconst(_VF64, 0.0), _vconst(_VF64, 1.0), _vconst(_VF64, 0.5)
-        izero = _vconst(_VI64, 0)
-        state = b.load(b.bitcast(b.gep(sts, [first]), _VI8.as_pointer()), align=1)
-        alive = b.icmp_unsigned("==", state, _vconst(_VI8, 0))
-        p = _ir_load_rows3(b, xs, first)
-        # _axis and _trilinear
-        strides = [b.mul(b.mul(n[1], n[2]), _I64(4)), b.mul(n[2], _I64(4)), _I64(4)]
-        low, step, weight = [], [], []
-        for c in range(3):
-            f = b.fsub(
-                b.fmul(b.fsub(p[c], _ir_splat(b, o[c], _VF64)), _ir_splat(b, a[c], _VF64)), half
-            )
-            fl = b.call(_ir_function(b, "llvm.floor.v8f64", _VF64, [_VF64]), [f])
-            last = b.sub(n[c], _I64(1))
-            below = b.fcmp_ordered("<", fl, zero)
-            beyond = b.fcmp_ordered(">=", fl, _ir_splat(b, b.sitofp(last, _F64), _VF64))
-            stride = _ir_splat(b, strides[c], _VI64)
-            top = _ir_splat(b, b.mul(last, strides[c]), _VI64)
-            low.append(
-                b.select(below, izero, b.select(beyond, top, b.mul(b.fptosi(fl, _VI64), stride)))
-            )
-            flat = b.or_(below, beyond)
-            step.append(b.select(flat, izero, stride))
-            weight.append(b.select(flat, zero, b.fsub(f, fl)))
-        tx, ty, tz = weight
-        sx, sy, sz = b.fsub(one, tx), b.fsub(one, ty), b.fsub(one, tz)
-        w = [b.fmul(b.fmul(i, j), k) for i in (sx, tx) for j in (sy, ty) for k in (sz, tz)]
-        o000 = b.add(b.add(low[0], low[1]), low[2])
-        di, dj, dk = step
-        o100 = b.add(o000, di)
-        corners = [o000, b.add(o000, dk), b.add(o000, dj), b.add(b.add(o000, dj), dk),
-                   o100, b.add(o100, dk), b.add(o100, dj), b.add(b.add(o100, dj), dk)]  # fmt: skip
-        vel = []
-        for c in range(3):
-            acc = None
-            for q in range(8):
-                uq = _ir_gather(
-                    b, us, b.add(corners[q], _vconst(_VI64, c)), _F64, _VF64, 8, "v8f64"
-                )
-                term = b.fmul(w[q], uq)
-                acc = term if acc is None else b.fadd(acc, term)
-            vel.append(acc)
-        # _advance: the step, held at walls, departed through open faces
-        gone = _vconst(_VI1, 0)
-        qs = []
-        for c in range(3):
-            qc = b.fadd(p[c], b.fmul(dt, vel[c]))
-            lo_c = _ir_splat(b, o[c], _VF64)
-            below = b.fcmp_ordered("<", qc, lo_c)
-            above = b.fcmp_ordered(">=", qc, _ir_splat(b, hi[c], _VF64))
-            open_lo = _ir_splat(b, b.icmp_signed("!=", opened[2 * c], _I64(0)), _VI1)
-            open_hi = _ir_splat(b, b.icmp_signed("!=", opened[2 * c + 1], _I64(0)), _VI1)
-            qs.append(b.select(below, lo_c, b.select(above, _ir_splat(b, held[c], _VF64), qc)))
-            gone = b.or_(gone, b.select(below, open_lo, b.select(above, open_hi, _vconst(_VI1, 0))))
-        moved = b.and_(alive, b.not_(gone))
-        to = _ir_cell_of(b, qs, o, a, n)
-        hit = _ir_gather(b, sols, to, _I8, _VI8, 1, "v8i8", moved)
-        blocked = b.and_(b.icmp_unsigned("!=", hit, _vconst(_VI8, 0)), moved)
-        qs = [b.select(blocked, p[c], qs[c]) for c in range(3)]
-        to = b.select(blocked, _ir_cell_of(b, p, o, a, n), to)
-        # Contiguous stores of the eight rows: lanes that did not move get their old values back
-        # (each part's bubbles belong to one thread), so only the moved lanes change.
-        with b.if_then(args[10]):
-            old = _ir_load_rows3(b, vs, first)
-            vc = [b.select(moved, b.fdiv(b.fsub(qs[c], p[c]), dt), old[c]) for c in range(3)]
-            _ir_store_rows3(b, vc, vs, first)
-        _ir_store_rows3(b, [b.select(moved, qs[c], p[c]) for c in range(3)], xs, first)
-        cell_ptr = b.bitcast(b.gep(cells, [first]), _VI32.as_pointer())
-        old_cell = b.load(cell_ptr, align=4)
-        b.store(b.select(moved, b.trunc(to, _VI32), old_cell), cell_ptr, align=4)
-        left = b.and_(alive, gone)
-        state_ptr = b.bitcast(b.gep(sts, [first]), _VI8.as_pointer())
-        b.store(b.select(left, _vconst(_VI8, DEL_OUTFLOW), state), state_ptr, align=1)
-        bits = ir.IntType(_LANES)
-        moved_bits = b.zext(b.bitcast(moved, bits), _I64)
-        left_bits = b.zext(b.bitcast(left, bits), _I64)
-        return b.or_(moved_bits, b.shl(left_bits, _I64(_LANES)))
-
-    return sig, codegen
+    ux, uy, uz = _trilinear(u, px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz, simd)
+    qx, gone_x = _hold(px + dt * ux, ox, hx, ex, open_x0, open_x1)
+    qy, gone_y = _hold(py + dt * uy, oy, hy, ey, open_y0, open_y1)
+    qz, gone_z = _hold(pz + dt * uz, oz, hz, ez, open_z0, open_z1)
+    return qx, qy, qz, gone_x or gone_y or gone_z
 
 
 @njit(cache=True, inline="always")
 def _popcount8(m):
-    """Number of bits set among the low eight of ``m``."""
+    """Number of bits set among the low eight of ``m`` (pairwise sums of bits in the word)."""
     m = (m & 0x55) + ((m >> 1) & 0x55)
     m = (m & 0x33) + ((m >> 2) & 0x33)
     return (m & 0x0F) + ((m >> 4) & 0x0F)
 
 
+@njit(cache=True, inline="always")
+def _count_moved(pc, bubble_cell, first, bits):
+    """Count in ``pc`` the cells of the bubbles ``first + i`` whose bit ``i`` is set."""
+    for i in range(LANES):
+        if (bits >> i) & 1:
+            pc[bubble_cell[first + i]] += 1
+
+
+@njit(cache=True, inline="always")
+def _advect_blocks(
+    lo, n_vector, bubble_x, bubble_status, u, solid, bubble_v, bubble_cell, geometry, counts, dt,
+    velocity, pc,
+):  # fmt: skip
+    """:func:`advect` of the bubbles ``lo .. lo + n_vector - 1`` eight at a time (``advect8``);
+    counts the moved ones in ``pc``. Returns the number that left through open faces."""
+    gone = 0
+    # Each block's bubbles are counted after the next block is advected: the cells written by
+    # the vector store are read back once the store has long completed.
+    last = -1
+    last_bits = 0
+    for block in range(lo, lo + n_vector, LANES):
+        bits = advect8(
+            block, bubble_x, bubble_status, u, solid, bubble_v, bubble_cell, geometry, counts, dt,
+            velocity,
+        )  # fmt: skip
+        if last >= 0:
+            _count_moved(pc, bubble_cell, last, last_bits)
+        gone += _popcount8(bits >> LANES)
+        last = block
+        last_bits = bits
+    if last >= 0:
+        _count_moved(pc, bubble_cell, last, last_bits)
+    return gone
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def advect(
     part_bounds, cell_u, origin, inv_dx, shape, open_faces, cell_solid, dt, velocity, bubble_x,
-    bubble_v, bubble_cell, bubble_status, part_count,
+    bubble_v, bubble_cell, bubble_status, part_count, simd,
 ):  # fmt: skip
     """Forward-Euler advection with the trilinearly interpolated cell-centred velocity.
 
@@ -797,8 +633,7 @@ def advect(
     A bubble whose step would end in a solid cell stays where it is. Each bubble's cell is
     recorded where it ends, and counted per part, for the next correction
     (:func:`bucket_by_cell`). With ``velocity``, ``bubble_v`` is set to the displacement over
-    ``dt``, the velocity the bubble really moved with. Runs of eight bubbles go through
-    :func:`_advect8` (vector lanes, the same arithmetic), the rest one at a time.
+    ``dt``, the velocity the bubble really moved with.
 
     Args:
         part_bounds: The bubbles ``part_bounds[p]:part_bounds[p + 1]`` form part ``p``,
@@ -814,6 +649,9 @@ def advect(
         bubble_cell: Output cell per bubble (>= n,) int.
         bubble_status: Status (>= n,) int8: set to 3 for outflow.
         part_count: Output bubbles per part and cell after the step, (>= n_parts, n_cells) int.
+        simd: With True, runs of eight bubbles of each part go through ``simd.advect8`` (vector
+            lanes), the rest one at a time; with False all one at a time in scalar code. The
+            results are the same bit for bit.
 
     Returns:
         Number of bubbles that left through open faces.
@@ -834,30 +672,14 @@ def advect(
     for part in prange(n_parts):
         pc = part_count[part]
         pc[:] = 0
-        gone_here = 0
         lo = part_bounds[part]
         hi = part_bounds[part + 1]
-        # Each block's bubbles are counted after the next block is advected: the cells written by
-        # the vector store are read back once the store has long completed.
-        last = -1
-        last_bits = 0
-        for block in range(lo, hi - 7, 8):  # eight bubbles at a time, then one at a time
-            bits = _advect8(
-                block, bubble_x, bubble_status, u, solid, bubble_v, bubble_cell, geometry, counts,
-                dt, velocity,
-            )  # fmt: skip
-            if last >= 0:
-                for i in range(8):
-                    if (last_bits >> i) & 1:
-                        pc[bubble_cell[last + i]] += 1
-            gone_here += _popcount8(bits >> 8)
-            last = block
-            last_bits = bits
-        if last >= 0:
-            for i in range(8):
-                if (last_bits >> i) & 1:
-                    pc[bubble_cell[last + i]] += 1
-        for b in range(hi - (hi - lo) % 8, hi):
+        n_vector = ((hi - lo) // LANES) * LANES if simd else 0
+        gone_here = _advect_blocks(
+            lo, n_vector, bubble_x, bubble_status, u, solid, bubble_v, bubble_cell, geometry,
+            counts, dt, velocity, pc,
+        )  # fmt: skip
+        for b in range(lo + n_vector, hi):  # one at a time
             if bubble_status[b] != ALIVE:
                 continue
             px = bubble_x[b, 0]
@@ -865,7 +687,7 @@ def advect(
             pz = bubble_x[b, 2]
             qx, qy, qz, gone = _advance(
                 u, px, py, pz, dt, ox, oy, oz, ax, ay, az, nx, ny, nz, hx, hy, hz, ex, ey, ez,
-                open_x0, open_x1, open_y0, open_y1, open_z0, open_z1,
+                open_x0, open_x1, open_y0, open_y1, open_z0, open_z1, simd,
             )  # fmt: skip
             if gone:
                 bubble_status[b] = DEL_OUTFLOW

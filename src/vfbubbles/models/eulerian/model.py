@@ -18,7 +18,7 @@ Each substep, at time ``t`` with the stored fields interpolated linearly in time
    Euler); walls hold them, a bubble that leaves through an open face is deleted and counted
    (``Removal.OUTFLOW``), one whose step ends in a solid cell stays where it is.
 
-Implementation (``eulerian_kernels``; it changes nothing in the model): each correction works cell
+Implementation (``kernels``; it changes nothing in the model): each correction works cell
 by cell on the bubbles grouped by a stable counting sort on the cell that the last advection
 recorded, so a cell's sum runs over its bubbles in their order in the arrays; a deleted bubble's
 slot is reused by a spawned one (both in cell order) or left as a hole, and at the end of every
@@ -38,13 +38,35 @@ import numpy as np
 
 from vfbubbles.core.frames import FrameError, GridFrame, UniformGrid
 from vfbubbles.models.base import (
+    STATS_COLUMNS,
     FrameResult,
     StepCounts,
     check_model_params,
     parse_enum,
+    stats_row,
 )
 from vfbubbles.models.bubbles import Bubbles
 from vfbubbles.models.eulerian import kernels as k
+from vfbubbles.models.eulerian.simd import simd_default
+
+# Re-exported: modules and tests that took them from here before models/base.py held them.
+__all__ = [
+    "STATS_COLUMNS", "CellFields", "EulerianBubbleModel", "EulerianParams", "Removal", "StepCounts",
+    "VelocitySource", "blend_fields", "eq1_residual", "resolve_velocity", "run_eulerian",
+]  # fmt: skip
+
+#: Default ``min_volume``, as a fraction of the cell volume (see ``EulerianParams``).
+DEFAULT_MIN_VOLUME_FRACTION = 1e-4
+#: Floor of the spawn threshold, as a fraction of the cell volume: below it, a deficit is
+#: rounding noise of ``dV`` and spawns nothing, even with ``min_volume = 0``.
+SPAWN_FLOOR_FRACTION = 1e-12
+#: Rows of the work arrays before the first bubbles come.
+INITIAL_ROWS = 1024
+#: Growth factor of the work arrays when they are too small (as ``Bubbles.reserve``).
+GROWTH = 1.5
+#: Work chunks of cells per thread in the correction: more than one, so that a thread whose
+#: chunk holds fewer bubbles takes another (the results do not depend on the split).
+CHUNKS_PER_THREAD = 2
 
 
 class VelocitySource(StrEnum):
@@ -99,7 +121,9 @@ class EulerianParams:
 
     def resolved_min_volume(self, grid: UniformGrid) -> float:
         """``min_volume`` in m^3, with the default applied for ``grid``."""
-        return 1e-4 * grid.cell_volume if self.min_volume is None else float(self.min_volume)
+        if self.min_volume is None:
+            return DEFAULT_MIN_VOLUME_FRACTION * grid.cell_volume
+        return float(self.min_volume)
 
     def to_dict(self) -> dict:
         """Plain form for metadata."""
@@ -193,25 +217,39 @@ def _grown(a: np.ndarray, n: int) -> np.ndarray:
     """``a`` if it holds at least ``n`` rows, else a new array with room to spare."""
     if a.shape[0] >= n:
         return a
-    return np.empty((max(n, int(1.5 * a.shape[0]) + 1), *a.shape[1:]), a.dtype)
+    return np.empty((max(n, int(GROWTH * a.shape[0]) + 1), *a.shape[1:]), a.dtype)
 
 
 class EulerianBubbleModel:
     """The secondary simulation of Sec. 4.2 on one grid. State: the bubbles and the random generator.
 
-    Use :meth:`correct` and :meth:`advect` directly for custom loops, or :func:`run_eulerian` for a
-    frame sequence.
+    A ``models.base.BubbleModel``: :meth:`advance` takes it from stored frame to stored frame
+    (:func:`run_eulerian` loops over it), :meth:`begin_at`, :meth:`state` and :meth:`restore`
+    resume it. For custom loops use :meth:`correct` and :meth:`advect` directly.
 
     Within a frame, deleted bubbles stay in the arrays as holes (status other than 0) until new
-    ones take their slots; :attr:`bubbles` and :func:`run_eulerian` drop the holes and order the
-    bubbles by cell (see ``eulerian_kernels``).
+    ones take their slots; :attr:`bubbles` and :meth:`advance` drop the holes and order the
+    bubbles by cell (see ``kernels``).
+
+    Args:
+        grid: The grid all frames live on.
+        params: Model parameters.
+        simd: Whether the advection uses its vector code (``simd``); False for scalar code only.
+            The results are the same bit for bit. None: ``simd.simd_default()`` (on unless the
+            environment has ``VFBUBBLES_SIMD=0``).
     """
 
-    def __init__(self, grid: UniformGrid, params: EulerianParams) -> None:
+    name = "eulerian"
+
+    def __init__(self, grid: UniformGrid, params: EulerianParams, simd: bool | None = None) -> None:
         self.grid = grid
         self.params = params
-        # A floor of 1e-12 of a cell keeps rounding noise in dV from spawning bubbles.
-        self.min_volume = max(params.resolved_min_volume(grid), 1e-12 * grid.cell_volume)
+        self.simd = simd_default() if simd is None else bool(simd)
+        self.min_volume = max(
+            params.resolved_min_volume(grid), SPAWN_FLOOR_FRACTION * grid.cell_volume
+        )
+        self.on_step: Callable[[CellFields, float], None] | None = None
+        self._frames = _FrameCursor()
         self._bubbles = Bubbles.empty()
         self._spare = Bubbles.empty()  # target of the per-frame sort, then swapped in
         self._cells_valid = True  # bubble_cell holds the cell of every live bubble
@@ -227,20 +265,128 @@ class EulerianBubbleModel:
         n_cells = grid.n_cells
         threads = max(1, numba.get_num_threads())
         # Work splits (the results do not depend on them): chunks of cells, parts of the arrays.
-        self._n_chunks = min(2 * threads, n_cells)
+        self._n_chunks = min(CHUNKS_PER_THREAD * threads, n_cells)
         self._part_count = np.zeros((threads, n_cells), np.int32)
         self._cell_start = np.zeros(n_cells + 1, np.int64)
-        self._perm = np.zeros(1024, np.int32)
-        self._holes = np.zeros(1024, np.int32)
-        self._scaled = np.zeros(1024)
-        self._work = np.zeros(1024)
-        self._uniform = np.zeros((1024, 3))
+        self._perm = np.zeros(INITIAL_ROWS, np.int32)
+        self._holes = np.zeros(INITIAL_ROWS, np.int32)
+        self._scaled = np.zeros(INITIAL_ROWS)
+        self._work = np.zeros(INITIAL_ROWS)
+        self._uniform = np.zeros((INITIAL_ROWS, 3))
         self._share = np.zeros(n_cells)
         self._spawn = np.zeros(n_cells)
+        # per chunk: spawned, deleted with status 1, deleted with status 2 (``correct_cells``)
         self._chunk_out = np.zeros((self._n_chunks, 3), np.int64)
         self._cell_volume = np.zeros(n_cells)  # bubble volume per cell, as of the last sort
         self._kind_counts = (0, 0)  # small, medium, as of the last sort
         self._all_permitted = np.ones(n_cells, bool)
+
+    def advance(self, index: int, frame: GridFrame, copy: bool = True) -> FrameResult:
+        """Take the bubbles to stored frame ``index`` and return them with the frame's statistics.
+
+        The first frame (after construction or :meth:`start`) spawns the bubbles by one
+        correction, without advection. Each later frame ``f`` takes ``params.substeps`` substeps
+        of ``(t_f - t_{f-1}) / substeps`` from the previous one, each a correction at its start
+        time followed by advection, so the bubbles stand where the last advection left them, at
+        ``t_f``; those that it carried into a cell of ``t_f`` that permits no bubble are deleted
+        first (counted in ``deleted_region``). :attr:`on_step`, when set, is called after every
+        correction with ``(fields, eq1_residual)`` of that step.
+
+        Args:
+            index: Frame index in the source sequence.
+            frame: The frame, on this model's grid, later in time than the previous one.
+            copy: Whether ``FrameResult.bubbles`` holds copies. With False they are views into
+                the model's arrays, valid only until the next call (for a caller that writes each
+                frame before going on); it saves a copy of every bubble per frame.
+        """
+        cur = self._frames
+        if cur.use_gas is None:
+            cur.use_gas = resolve_velocity(self.params, frame, f"frame {index}")
+        elif cur.use_gas and frame.cell_u_gas is None:
+            raise FrameError(f"frame {index}: field cell_u_gas is missing (earlier frames had it)")
+        counts = StepCounts()
+        if cur.prev is None:
+            end = self._spawn_first(frame, counts)
+        else:
+            end = self._substeps(index, frame, counts)
+        stats = self._stats(index, end, counts)
+        cur.prev = (index, frame)
+        cur.prev_end = end
+        return FrameResult(index, frame.time, self._bubbles.view(copy), stats)
+
+    def start(self) -> None:
+        """Make the next :meth:`advance` a first frame: it spawns at its frame without advection
+        (the bubbles the model holds stay and are corrected there)."""
+        self._frames = _FrameCursor()
+
+    def begin_at(self, index: int, frame: GridFrame) -> None:
+        """Resume: the (restored) bubbles stand at frame ``index``; the next :meth:`advance` takes
+        the substeps from there."""
+        self._frames = _FrameCursor(prev=(index, frame))
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
+        """Checkpoint: the live bubbles' arrays (``Bubbles.state_arrays``) and ``{"next_id",
+        "rng"}`` (the random generator's state), plain JSON; restoring them with
+        :meth:`restore` and going on from the same frame gives the same bubbles as a run that
+        never stopped."""
+        # Between frames there are no holes: read the arrays as they are, without the
+        # invalidation of the ``bubbles`` property (which allows for a caller moving them).
+        b = self.bubbles if self._has_dead else self._bubbles
+        return b.state_arrays(), {"next_id": b.next_id, "rng": self.rng.bit_generator.state}
+
+    def restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        """Load a checkpoint written by :meth:`state`."""
+        self.bubbles = Bubbles.from_state_arrays(arrays, meta["next_id"])
+        self.rng.bit_generator.state = meta["rng"]
+
+    def _blend(self, a: GridFrame, b: GridFrame, s: float) -> CellFields:
+        return blend_fields(a, b, s, self.grid, self.params, self._frames.use_gas)
+
+    def _spawn_first(self, frame: GridFrame, counts: StepCounts) -> CellFields:
+        """The first frame: one correction at its fields, no advection; returns the fields."""
+        end = self._blend(frame, frame, 0.0)
+        self.correct(end, counts)
+        if self.on_step:
+            self.on_step(end, counts.eq1_residual)
+        counts.deleted_region += self._settle(None)
+        return end
+
+    def _substeps(self, index: int, frame: GridFrame, counts: StepCounts) -> CellFields:
+        """The substeps from the previous frame to ``frame``; returns the fields of ``frame``."""
+        p_index, p_frame = self._frames.prev
+        if not frame.time > p_frame.time:
+            raise FrameError(
+                f"frame {index}: time {frame.time} s is not after frame {p_index} "
+                f"({p_frame.time} s); frames must be in increasing time"
+            )
+        n = self.params.substeps
+        dt = (frame.time - p_frame.time) / n
+        for j in range(n):
+            if j == 0 and self._frames.prev_end is not None:
+                f = self._frames.prev_end  # the blend at s = 0 is the previous frame's own fields
+            else:
+                f = self._blend(p_frame, frame, j / n)
+            step = StepCounts()
+            self.correct(f, step)
+            if self.on_step:
+                self.on_step(f, step.eq1_residual)
+            self.advect(f, dt, step, velocity=j == n - 1)
+            _accumulate(counts, step)
+        end = self._blend(frame, frame, 0.0)
+        # Bubbles that the last advection carried into the gas region or onto a solid pop now,
+        # as the next correction would delete them, so no written bubble stands where none may.
+        counts.deleted_region += self._settle(end.cell_permitted)
+        return end
+
+    def _stats(self, index: int, f: CellFields, counts: StepCounts) -> dict[str, float | int]:
+        """The ``stats.csv`` row of a frame, right after :meth:`_settle`."""
+        b = self._bubbles
+        residual, gas = k.eq1_residual(self._cell_volume, f.cell_gas_volume, f.cell_permitted)
+        n_small, n_medium = self._kind_counts
+        return stats_row(
+            index, f.time, n_small, n_medium, float(b.bubble_volume[: b.n].sum()), float(gas),
+            float(residual), counts,
+        )  # fmt: skip
 
     @property
     def bubbles(self) -> Bubbles:
@@ -363,7 +509,7 @@ class EulerianBubbleModel:
             k.advect(
                 bounds, f.cell_u4, self._origin, self._inv_dx, self._shape, self._open,
                 f.cell_solid, float(dt), bool(velocity), b.bubble_x, b.bubble_v, b.bubble_cell,
-                b.bubble_status, self._part_count,
+                b.bubble_status, self._part_count, self.simd,
             )
         )  # fmt: skip
         self._cells_valid = True  # every live bubble has its new cell
@@ -435,19 +581,18 @@ def run_eulerian(
 ) -> Iterator[FrameResult]:
     """Run the model over a frame sequence, yielding the bubbles at every stored frame.
 
-    At the first frame the bubbles are spawned by one correction (no advection). Between frames
-    ``f - 1`` and ``f`` there are ``params.substeps`` substeps of ``(t_f - t_{f-1}) / substeps``,
-    each a correction at its start time followed by advection, so the bubbles are written where
-    the last advection left them, at ``t_f``; those that it carried into a cell of ``t_f`` that
-    permits no bubble are deleted first (counted in ``deleted_region``).
+    One :meth:`EulerianBubbleModel.advance` per frame: at the first frame the bubbles are spawned
+    by one correction (no advection); between frames there are ``params.substeps`` substeps.
 
     Args:
         grid: The grid all frames live on.
         frames: ``(index, frame)`` pairs in time order; read lazily.
-        params: Model parameters.
-        on_step: Called after every correction with ``(fields, eq1_residual)`` of that step.
+        params: Model parameters (those of ``model``, where one is given).
+        on_step: Called after every correction with ``(fields, eq1_residual)`` of that step (set
+            as the model's ``on_step`` for this run).
         model: A model to continue (resume); a new one when None.
-        previous: With ``model``: the frame the model's bubbles stand at (resume).
+        previous: With ``model``: the frame the model's bubbles stand at (resume); without it the
+            first frame spawns.
         copy: Whether each ``FrameResult.bubbles`` holds copies. With False they are views into
             the model's arrays, valid only until the next frame is asked for (for a caller that
             writes each frame before going on); it saves a copy of every bubble per frame.
@@ -456,52 +601,17 @@ def run_eulerian(
         A ``FrameResult`` per frame.
     """
     model = model or EulerianBubbleModel(grid, params)
-    use_gas: bool | None = None
-    prev = previous
-    prev_end: CellFields | None = None  # fields of prev at its own time, when computed here
+    model.on_step = on_step
+    if previous is None:
+        model.start()
+    else:
+        model.begin_at(*previous)
     for index, frame in frames:
-        if use_gas is None:
-            use_gas = resolve_velocity(params, frame, f"frame {index}")
-        elif use_gas and frame.cell_u_gas is None:
-            raise FrameError(f"frame {index}: field cell_u_gas is missing (earlier frames had it)")
-        counts = StepCounts()
-        if prev is None:
-            end = blend_fields(frame, frame, 0.0, grid, params, use_gas)
-            model.correct(end, counts)
-            if on_step:
-                on_step(end, counts.eq1_residual)
-            popped = model._settle(None)
-        else:
-            p_index, p_frame = prev
-            if not frame.time > p_frame.time:
-                raise FrameError(
-                    f"frame {index}: time {frame.time} s is not after frame {p_index} "
-                    f"({p_frame.time} s); frames must be in increasing time"
-                )
-            dt = (frame.time - p_frame.time) / params.substeps
-            for j in range(params.substeps):
-                if j == 0 and prev_end is not None:
-                    f = prev_end  # the blend at s = 0 is the previous frame's own fields
-                else:
-                    f = blend_fields(p_frame, frame, j / params.substeps, grid, params, use_gas)
-                step = StepCounts()
-                model.correct(f, step)
-                if on_step:
-                    on_step(f, step.eq1_residual)
-                model.advect(f, dt, step, velocity=j == params.substeps - 1)
-                _accumulate(counts, step)
-            end = blend_fields(frame, frame, 0.0, grid, params, use_gas)
-            # Bubbles that the last advection carried into the gas region or onto a solid pop now,
-            # as the next correction would delete them, so no written bubble stands where none may.
-            popped = model._settle(end.cell_permitted)
-        counts.deleted_region += popped
-        stats = _stats(index, model, end, counts)
-        yield FrameResult(index, frame.time, model._bubbles.view(copy), stats)
-        prev = (index, frame)
-        prev_end = end
+        yield model.advance(index, frame, copy)
 
 
 def _accumulate(total: StepCounts, step: StepCounts) -> None:
+    """Add the counts of one substep to a frame's."""
     total.spawned += step.spawned
     total.deleted_volume += step.deleted_volume
     total.deleted_region += step.deleted_region
@@ -509,22 +619,17 @@ def _accumulate(total: StepCounts, step: StepCounts) -> None:
     total.eq1_residual = max(total.eq1_residual, step.eq1_residual)
 
 
-def _stats(index: int, model: EulerianBubbleModel, f: CellFields, c: StepCounts) -> dict:
-    """The ``stats.csv`` row of a frame, right after ``model._settle``."""
-    b = model._bubbles
-    residual, gas = k.eq1_residual(model._cell_volume, f.cell_gas_volume, f.cell_permitted)
-    n_small, n_medium = model._kind_counts
-    return {
-        "frame": index,
-        "time": f.time,
-        "n_small": n_small,
-        "n_medium": n_medium,
-        "bubble_volume": float(b.bubble_volume[: b.n].sum()),
-        "gas_volume": float(gas),
-        "eq1_residual": c.eq1_residual,
-        "eq1_residual_output": float(residual),
-        "spawned": c.spawned,
-        "deleted_volume": c.deleted_volume,
-        "deleted_region": c.deleted_region,
-        "deleted_outflow": c.deleted_outflow,
-    }
+@dataclass
+class _FrameCursor:
+    """Where an :class:`EulerianBubbleModel` stands in its frame sequence.
+
+    Attributes:
+        prev: ``(index, frame)`` the bubbles stand at; None before the first frame.
+        prev_end: The fields of ``prev`` at its own time, where the model computed them (the
+            first substep's fields); None after a resume.
+        use_gas: Whether the gas velocity advects, fixed at the first frame a run advances to.
+    """
+
+    prev: tuple[int, GridFrame] | None = None
+    prev_end: CellFields | None = None
+    use_gas: bool | None = None
