@@ -317,16 +317,18 @@ def test_foam_selection_matches_brute_force(seed):
     radii = rng.uniform(0.02, 0.12, size=n)
     surface = rng.uniform(0.0, 1.0, size=(40, 3))
     surface[:, 2] = 0.8
-    brute = ref.reference_selection(centres, radii)
+    brute = ref.reference_touching(centres, radii)
     got = foam_selection(centres, radii)
     assert got.dtype == np.bool_ and got.shape == (n,)
     np.testing.assert_array_equal(got, brute)
     assert 0 < brute.sum() < n
     for depth in (0.05, 0.2, 0.5):
-        brute = ref.reference_selection(centres, radii, surface, depth)
+        brute = ref.reference_touching(centres, radii) & ref.reference_near_surface(
+            centres, surface, depth
+        )
         np.testing.assert_array_equal(foam_selection(centres, radii, surface, depth), brute)
     # depth exactly the distance to the nearest vertex counts as within
-    a = int(np.flatnonzero(ref.reference_selection(centres, radii))[0])
+    a = int(np.flatnonzero(ref.reference_touching(centres, radii))[0])
     dmin = float(np.min(np.linalg.norm(surface - centres[a], axis=1)))
     assert foam_selection(centres, radii, surface, dmin)[a]
     assert not foam_selection(centres, radii, surface, np.nextafter(dmin, 0))[a]

@@ -7,7 +7,8 @@ They are what the fast paths of :mod:`vfbubbles.geometry.foam` (the Numba kernel
   icosphere clipped by each neighbour's radical plane with ``foam.clip_mesh_by_plane``, in the
   same order (neighbours ascending);
 - :func:`reference_pieces` gives those pieces one by one;
-- :func:`reference_selection` is ``foam_selection`` by brute force over all pairs.
+- :func:`reference_touching` and :func:`reference_near_surface` are the two tests of
+  ``foam_selection``, by brute force over all pairs and all surface vertices.
 
 The kernels give the same faces and the same vertices up to rounding (the plane values are summed
 in another order than NumPy's ``@``).
@@ -88,22 +89,16 @@ def reference_foam_mesh(
     return np.concatenate(all_v), np.concatenate(all_f), np.concatenate(all_id)
 
 
-def reference_selection(
-    centres: np.ndarray,
-    radii: np.ndarray,
-    surface_vertices: np.ndarray | None = None,
-    depth: float | None = None,
-) -> np.ndarray:
-    """``foam_selection`` by brute force over all pairs and all surface vertices.
+def reference_touching(centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """The bubbles touching another one (``|c_a - c_b| < r_a + r_b``), by brute force over all
+    pairs: ``foam_selection`` without a surface.
 
     Args:
         centres: ``(n, 3)`` float64 bubble centres, m.
         radii: ``(n,)`` float64 bubble radii, m.
-        surface_vertices: ``(s, 3)`` float64 liquid surface vertices, m, or None (no depth test).
-        depth: Largest distance from a bubble centre to the nearest surface vertex, m, or None.
 
     Returns:
-        ``(n,)`` bool: the bubble touches another one (and lies within ``depth`` of the surface).
+        ``(n,)`` bool mask.
     """
     c = np.asarray(centres, dtype=np.float64)
     r = np.asarray(radii, dtype=np.float64)
@@ -113,9 +108,27 @@ def reference_selection(
         for b in range(n):
             if a != b and np.linalg.norm(c[a] - c[b]) < r[a] + r[b]:
                 pick[a] = True
-    if surface_vertices is not None and depth is not None:
-        sv = np.asarray(surface_vertices, dtype=np.float64).reshape(-1, 3)
-        for a in range(n):
-            near = len(sv) > 0 and np.min(np.linalg.norm(sv - c[a], axis=1)) <= depth
-            pick[a] = pick[a] and near
     return pick
+
+
+def reference_near_surface(
+    centres: np.ndarray, surface_vertices: np.ndarray, depth: float
+) -> np.ndarray:
+    """The bubbles whose centre lies within ``depth`` (``<=``) of the nearest surface vertex, by
+    brute force over all vertices: ``foam_selection`` with a surface is this and
+    :func:`reference_touching`.
+
+    Args:
+        centres: ``(n, 3)`` float64 bubble centres, m.
+        surface_vertices: ``(s, 3)`` float64 liquid surface vertices, m (none: no bubble is near).
+        depth: Foam layer depth, m.
+
+    Returns:
+        ``(n,)`` bool mask.
+    """
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    sv = np.asarray(surface_vertices, dtype=np.float64).reshape(-1, 3)
+    near = np.zeros(len(c), dtype=bool)
+    for a in range(len(c)):
+        near[a] = len(sv) > 0 and np.min(np.linalg.norm(sv - c[a], axis=1)) <= depth
+    return near
