@@ -62,9 +62,9 @@ def scene_file(tmp_path, text: str, name: str = "my.toml"):
     [
         ("[extra]\na = 1", "unknown tables ['extra']"),
         ("[preview.camera]\na = 1", "[preview] has unknown tables ['camera']"),
-        ("[outputs]\nfoam = 1", "outputs.foam = 1 is a int, expected bool"),
+        ("[outputs]\nfoam = 1", "outputs.foam = 1 is an int: expected true or false"),
         ("[outputs]\nsurface_threshold = 1.5", "outputs.surface_threshold = 1.5"),
-        ("[outputs]\nshiny = true", "outputs.shiny: unknown key"),
+        ("[outputs]\nshiny = true", "unknown key 'outputs.shiny'"),
     ],
 )
 def test_wrong_tables_and_keys_are_named(tmp_path, extra, message):
@@ -77,11 +77,11 @@ def test_wrong_tables_and_keys_are_named(tmp_path, extra, message):
 @pytest.mark.parametrize(
     ("old", "new", "message"),
     [
-        ('solver = "grid"', 'solver = "lbm"', "scene.solver = 'lbm'; expected one of"),
+        ('solver = "grid"', 'solver = "lbm"', "scene.solver = 'lbm': expected one of"),
         ("fps = 25.0", "fps = -1.0", "scene.fps = -1.0"),
-        ("fps = 25.0", 'fps = "fast"', "scene.fps = 'fast' is a str, expected float"),
+        ("fps = 25.0", 'fps = "fast"', "scene.fps = 'fast' is a str: expected a finite number .float."),
         ("steps_per_frame = 5", "steps_per_frame = 0", "scene.steps_per_frame = 0"),
-        ("steps_per_frame = 5", "steps = 5", "scene.steps: unknown key"),
+        ("steps_per_frame = 5", "steps = 5", "unknown key 'scene.steps'"),
         ("theta1 = 0.3", "theta1 = 3.0", "theta1 = 3.0"),
         ("theta1 = 0.3", "theta9 = 0.3", "unknown key 'theta9'"),
         ('face = "z-"', 'face = "q+"', "q\\+"),

@@ -19,10 +19,8 @@ import os
 import tomllib
 from pathlib import Path
 
+from vfbubbles.core.params import ParamError, check_table
 from vfbubbles.models.eulerian.model import EulerianParams
-
-_TYPES = {"theta1": float, "theta2": float, "velocity": str, "substeps": int, "min_volume": float,
-          "seed": int, "eps": float, "kernel": str, "spawn_jitter": float}  # fmt: skip
 
 
 def _model_class(model: str):
@@ -35,14 +33,6 @@ def _model_class(model: str):
 
 class ConfigError(ValueError):
     """A wrong config file: the message names the file, the key and what was expected."""
-
-
-def has_type(value, want: type) -> bool:
-    """Whether a TOML value is of the type a key wants: an int serves for a float, a bool only for
-    a bool (Python's ``bool`` is an ``int``)."""
-    if isinstance(value, bool):
-        return want is bool
-    return isinstance(value, want) or (want is float and isinstance(value, int))
 
 
 def load_params(path: str | os.PathLike, overrides: dict | None = None, model: str = "eulerian"):
@@ -80,27 +70,36 @@ def params_from_dict(
 ):
     """Validated ``EulerianParams`` or ``LagrangianParams`` from a plain dict (keys as the fields).
 
-    For the Lagrangian model, ``velocity = "liquid"`` means the nearest particle's velocity.
+    The keys, their types and the choices of enumerated fields are checked through
+    :func:`vfbubbles.core.params.check_table` against the parameter class's dataclass fields;
+    the values' ranges by the class itself. For the Lagrangian model, ``velocity = "liquid"``
+    means the nearest particle's velocity.
+
+    Args:
+        data: The table (keys as the fields of the model's parameter class).
+        where: Names the source in every message (``"run.toml"``, ``"pipe.toml: bubbles"``).
+        overrides: Values that win over the table (command-line options); None values are skipped.
+        model: ``"eulerian"`` or ``"lagrangian"``.
+
+    Raises:
+        ConfigError: unknown key, wrong type or value.
     """
     cls = _model_class(model)
     known = {f.name for f in dataclasses.fields(cls)}
-    values = {}
-    for key, value in data.items():
-        if key not in known:
-            raise ConfigError(f"{where}: unknown key {key!r}; expected one of {sorted(known)}")
-        want = _TYPES[key]
-        if not has_type(value, want):
-            raise ConfigError(
-                f"{where}: {key} = {value!r} is a {type(value).__name__}, expected {want.__name__}"
-            )
-        values[key] = value
+    table = dict(data) if isinstance(data, dict) else data
+    if model == "lagrangian" and table.get("velocity") == "liquid":
+        table["velocity"] = "nearest"
+    try:  # keys, types and choices from the parameter class's own fields; values as given
+        values = check_table(cls, table, where, coerce=False)
+    except ParamError as e:
+        raise ConfigError(str(e)) from None
     for k, v in (overrides or {}).items():
         if v is None:
             continue
         if k not in known:
             raise ConfigError(f"{where}: option {k} does not apply to the {model} bubble model")
         values[k] = v
-    if model == "lagrangian" and values.get("velocity") == "liquid":
+    if model == "lagrangian" and values.get("velocity") == "liquid":  # an option's own spelling
         values["velocity"] = "nearest"
     if values.get("seed", 0) < 0:  # numpy's own message would not name the seed
         raise ConfigError(f"{where}: seed = {values['seed']}: expected an integer >= 0")

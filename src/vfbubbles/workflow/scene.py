@@ -31,7 +31,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from vfbubbles.workflow.config import ConfigError, has_type
+from vfbubbles.core.params import ParamError, from_table, param
+from vfbubbles.workflow.config import ConfigError
 from vfbubbles.workflow.config import params_from_dict as bubble_params_from_dict
 
 
@@ -57,9 +58,25 @@ class SolverKind(StrEnum):
 _SOLVERS = {SolverKind.GRID: ("vfbubbles.solvers.grid", "eulerian"),
             SolverKind.SPH: ("vfbubbles.solvers.sph", "lagrangian")}  # fmt: skip
 _TABLES = ("scene", "solver", "bubbles", "outputs", "render", "preview")
-_SCENE_KEYS = {"description": str, "solver": str, "fps": float, "frames": int,
-               "steps_per_frame": int}  # fmt: skip
-_OUTPUT_KEYS = {"surfaces": bool, "surface_threshold": float, "foam": bool, "usd": bool}
+
+
+@dataclass(frozen=True)
+class SceneTable:
+    """The ``[scene]`` table of a scene file.
+
+    Attributes:
+        solver: The primary solver.
+        fps: Stored frames per simulated second, 1/s, > 0.
+        frames: Number of frames at ``--quality full``, >= 1.
+        description: One line on what the scene shows.
+        steps_per_frame: Minimum primary steps per frame, >= 1, or None for the solver's own.
+    """
+
+    solver: SolverKind
+    fps: float = param(unit="1/s", bounds="> 0")
+    frames: int = param(bounds=">= 1")
+    description: str = ""
+    steps_per_frame: int | None = param(None, bounds=">= 1")
 
 
 @dataclass(frozen=True)
@@ -76,7 +93,7 @@ class Outputs:
     """
 
     surfaces: bool = True
-    surface_threshold: float | None = None
+    surface_threshold: float | None = param(None, bounds="(0, 1)")
     foam: bool = True
     usd: bool = True
 
@@ -160,16 +177,12 @@ def deep_merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _typed(where: str, table: dict, spec: dict[str, type]) -> dict:
-    for key, value in table.items():
-        if key not in spec:
-            raise SceneError(f"{where}.{key}: unknown key; expected one of {sorted(spec)}")
-        want = spec[key]
-        if not has_type(value, want):
-            raise SceneError(
-                f"{where}.{key} = {value!r} is a {type(value).__name__}, expected {want.__name__}"
-            )
-    return table
+def _checked(cls: type, table: dict, where: str, name: str) -> Any:
+    """``cls`` from the scene's table ``name``, or a SceneError naming the file and the key."""
+    try:
+        return from_table(cls, table, where, name)
+    except ParamError as e:
+        raise SceneError(str(e)) from None
 
 
 def _table(where: str, data: dict, name: str) -> dict:
@@ -212,24 +225,8 @@ def load_scene(name_or_path: str | os.PathLike, quality: str | Quality = Quality
         raise SceneError(f"{where}: [preview] has unknown tables {bad}")
     if q is Quality.PREVIEW:
         data = deep_merge(data, preview)
-    sc = _typed(f"{where}: scene", _table(where, data, "scene"), _SCENE_KEYS)
-    for key in ("solver", "fps", "frames"):
-        if key not in sc:
-            raise SceneError(f"{where}: scene.{key} is missing")
-    try:
-        solver = SolverKind(sc["solver"])
-    except ValueError:
-        raise SceneError(
-            f"{where}: scene.solver = {sc['solver']!r}; expected one of "
-            f"{[s.value for s in SolverKind]}"
-        ) from None
-    if not sc["fps"] > 0:
-        raise SceneError(f"{where}: scene.fps = {sc['fps']}; expected frames per second > 0")
-    if sc["frames"] < 1:
-        raise SceneError(f"{where}: scene.frames = {sc['frames']}; expected at least 1")
-    steps = sc.get("steps_per_frame")
-    if steps is not None and steps < 1:
-        raise SceneError(f"{where}: scene.steps_per_frame = {steps}; expected at least 1")
+    sc = _checked(SceneTable, _table(where, data, "scene"), where, "scene")
+    solver = sc.solver
     module_name, model = _SOLVERS[solver]
     try:
         module = importlib.import_module(module_name)
@@ -247,12 +244,7 @@ def load_scene(name_or_path: str | os.PathLike, quality: str | Quality = Quality
                                           model=model)  # fmt: skip
     except ConfigError as e:
         raise SceneError(str(e)) from None
-    out = _typed(f"{where}: outputs", _table(where, data, "outputs"), _OUTPUT_KEYS)
-    outputs = Outputs(**out)
-    if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:
-        raise SceneError(
-            f"{where}: outputs.surface_threshold = {outputs.surface_threshold}; expected (0, 1)"
-        )
+    outputs = _checked(Outputs, _table(where, data, "outputs"), where, "outputs")
     render = _table(where, data, "render")
     try:
         from vfbubbles.viz.render import camera_from_dict
@@ -267,11 +259,11 @@ def load_scene(name_or_path: str | os.PathLike, quality: str | Quality = Quality
         name=path.stem,
         path=path,
         quality=q,
-        description=sc.get("description", ""),
+        description=sc.description,
         solver=solver,
-        fps=float(sc["fps"]),
-        frames=int(sc["frames"]),
-        steps_per_frame=steps,
+        fps=sc.fps,
+        frames=sc.frames,
+        steps_per_frame=sc.steps_per_frame,
         solver_params=solver_params,
         bubble_params=bubbles,
         outputs=outputs,
