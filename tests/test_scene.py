@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import pytest
 
+from vfbubbles.core.params import ParamError, from_table, help_text, param
 from vfbubbles.models.eulerian.model import EulerianParams
 from vfbubbles.models.lagrangian.model import LagrangianParams
 from vfbubbles.workflow.scene import (
@@ -79,7 +82,11 @@ def test_wrong_tables_and_keys_are_named(tmp_path, extra, message):
     [
         ('solver = "grid"', 'solver = "lbm"', "scene.solver = 'lbm': expected one of"),
         ("fps = 25.0", "fps = -1.0", "scene.fps = -1.0"),
-        ("fps = 25.0", 'fps = "fast"', "scene.fps = 'fast' is a str: expected a finite number .float."),
+        (
+            "fps = 25.0",
+            'fps = "fast"',
+            "scene.fps = 'fast' is a str: expected a finite number .float.",
+        ),
         ("steps_per_frame = 5", "steps_per_frame = 0", "scene.steps_per_frame = 0"),
         ("steps_per_frame = 5", "steps = 5", "unknown key 'scene.steps'"),
         ("theta1 = 0.3", "theta1 = 3.0", "theta1 = 3.0"),
@@ -107,3 +114,80 @@ def test_unknown_scene_and_quality_and_bad_toml(tmp_path):
         load_scene(bad)
     with pytest.raises(SceneError, match="no such scene file"):
         load_scene(tmp_path / "missing.toml")
+
+
+# -- the parameter-table mechanism (vfbubbles.core.params) -----------------------------------------
+
+
+@dataclass(frozen=True)
+class Box:
+    """A box.
+
+    Attributes:
+        lower: Lower corner.
+        upper: Upper corner.
+    """
+
+    lower: tuple[float, float, float]
+    upper: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Inlet:
+    """An inlet.
+
+    Attributes:
+        face: Domain face. More words.
+        box: Part of the face.
+        speed: Inflow speed.
+        count: How many.
+    """
+
+    face: str = param(choices=("x-", "x+"))
+    box: Box | None = param(None, inline=True)  # noqa: RUF009 (param is a field)
+    speed: float = param(1.0, unit="m/s", bounds="> 0")
+    count: int = param(2, bounds="[1, 4]")
+
+
+@dataclass(frozen=True)
+class Top:
+    """Top.
+
+    Attributes:
+        inlets: The inlets.
+    """
+
+    inlets: tuple[Inlet, ...] = ()
+
+
+def test_from_table_builds_nested_inline_and_defaults():
+    top = from_table(Top, {"inlets": [{"face": "x-", "lower": [0, 0, 0], "upper": [1, 1, 1]}]}, "w")
+    assert top.inlets[0] == Inlet("x-", Box((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)), 1.0, 2)
+    assert isinstance(top.inlets[0].box.lower[0], float)
+    assert from_table(Inlet, {"face": "x+", "speed": 3}, "w").box is None
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ({"inlets": [{"face": "y-"}]}, "w: inlets[0].face = 'y-': expected one of ['x-', 'x+']"),
+        ({"inlets": [{}]}, "w: inlets[0].face is missing: expected one of"),
+        ({"inlets": [{"face": "x-", "speed": 0}]}, "w: inlets[0].speed = 0: expected a number > 0"),
+        ({"inlets": [{"face": "x-", "count": 5}]}, "inlets[0].count = 5: expected an integer in [1, 4]"),
+        ({"inlets": [{"face": "x-", "count": 1.0}]}, "count = 1.0 is a float: expected an integer"),
+        ({"inlets": [{"face": "x-", "lower": [0, 0]}]}, "inlets[0].lower = [0, 0]: expected a list of 3"),
+        ({"inlets": [{"face": "x-", "lower": [0, 0, 0]}]}, "inlets[0].upper is missing"),
+        ({"inlets": [{"face": "x-", "wide": 1}]}, "w: unknown key 'inlets[0].wide' (given 1); expected one of"),
+        ({"inlets": 3}, "w: inlets = 3 is an int: expected an array of tables"),
+    ],
+)  # fmt: skip
+def test_from_table_names_where_key_value_and_expectation(table, message):
+    with pytest.raises(ParamError) as e:
+        from_table(Top, table, "w")
+    assert message in str(e.value), str(e.value)
+
+
+def test_help_text_from_docstring_unit_and_default():
+    assert help_text(Inlet, "speed") == "Inflow speed, m/s (default 1.0)"
+    assert help_text(Inlet, "face") == "Domain face (required)"
+    assert help_text(Top, "inlets") == "The inlets (default ())"

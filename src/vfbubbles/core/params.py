@@ -454,6 +454,11 @@ def field_doc(cls: type, name: str) -> str:
     return " ".join(entry)
 
 
+#: The end of a docstring's first sentence: a full stop before a capital, not after "Eq" and the
+#: like (a reference, "Eq. 7", is no sentence end).
+_SENTENCE_END = re.compile(r"(?<!\bEq)(?<!\bSec)(?<!\bFig)(?<!\be\.g)(?<!\bi\.e)\.\s+(?=[A-Z0-9(])")
+
+
 def help_text(cls: type, name: str) -> str:
     """The argparse help of field ``name`` of dataclass ``cls``: ``"doc, unit (default X)"``.
 
@@ -462,9 +467,9 @@ def help_text(cls: type, name: str) -> str:
     """
     f = next(g for g in dataclasses.fields(cls) if g.name == name)
     doc = field_doc(cls, name)
-    first = re.split(r"(?<=[^.]\.)\s", doc, maxsplit=1)[0].rstrip(".")
+    first = _SENTENCE_END.split(doc.replace("``", ""), maxsplit=1)[0].rstrip(".")
     unit = f.metadata.get(UNIT, "")
-    if unit and not first.endswith(unit):
+    if unit and not re.search(rf"(^|[ ,(]){re.escape(unit)}([ ,;)]|$)", first):
         first = f"{first}, {unit}"
     if f.default is not MISSING:
         default = f.default
