@@ -116,24 +116,22 @@ def mass_fractions(alpha: np.ndarray, rest_density: np.ndarray) -> np.ndarray:
     Returns:
         Mass fractions, shape (..., K), each row summing to 1.
     """
-    alpha = np.asarray(alpha, dtype=np.float64)
-    partial = alpha * np.asarray(rest_density, dtype=np.float64)
-    return partial / partial.sum(axis=-1, keepdims=True)
+    partial = np.asarray(alpha, dtype=np.float64) * np.asarray(rest_density, dtype=np.float64)
+    return _rows_summing_to_one(partial)
 
 
 def volume_fractions(c: np.ndarray, rest_density: np.ndarray) -> np.ndarray:
-    """Volume fractions ``alpha_k = (c_k / rho_k) / sum_j (c_j / rho_j)`` from mass fractions.
-
-    Args:
-        c: Mass fractions, shape (..., K), each row summing to 1.
-        rest_density: Phase rest densities, shape (K,), kg/m^3.
-
-    Returns:
-        Volume fractions, shape (..., K), each row summing to 1.
+    """Volume fractions ``alpha_k = (c_k / rho_k) / sum_j (c_j / rho_j)``, the inverse of
+    :func:`mass_fractions`: from mass fractions ``c`` (shape (..., K), each row summing to 1) and
+    the phase rest densities (shape (K,), kg/m^3), the shape of ``c``, each row summing to 1.
     """
-    c = np.asarray(c, dtype=np.float64)
-    specific = c / np.asarray(rest_density, dtype=np.float64)
-    return specific / specific.sum(axis=-1, keepdims=True)
+    specific = np.asarray(c, dtype=np.float64) / np.asarray(rest_density, dtype=np.float64)
+    return _rows_summing_to_one(specific)
+
+
+def _rows_summing_to_one(x: np.ndarray) -> np.ndarray:
+    """``x`` divided by its sum over the last axis (phase weights -> fractions)."""
+    return x / x.sum(axis=-1, keepdims=True)
 
 
 def gas_mass_fraction_two_phase(
