@@ -99,7 +99,18 @@ def build_parser() -> argparse.ArgumentParser:
         "-v", "--verbose", action="store_true", help="more detail on what happens"
     )
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _bubbles_command(sub, verbosity)
+    _info_command(sub, verbosity)
+    _synthetic_command(sub, verbosity)
+    _demo_command(sub, verbosity)
+    _simulate_command(sub, verbosity)
+    _scenes_command(sub, verbosity)
+    _render_command(sub, verbosity)
+    return top
 
+
+def _bubbles_command(sub, verbosity: argparse.ArgumentParser) -> None:
+    """``vfbubbles bubbles``."""
     b = sub.add_parser("bubbles", parents=[verbosity], help="add bubbles to a stored simulation",
                        description="Run the bubble model (grid data: Eulerian, paper Sec. 4.2; particle data: "
                        "Lagrangian, Sec. 4.1) on a stored simulation and write OUT/bubbles/frame_NNNNNN.ply, "
@@ -143,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="vertical axis written into the USD stage (default: the domain's longest "
                    "side, as the pictures; z for particle data)")  # fmt: skip
 
+
+def _info_command(sub, verbosity: argparse.ArgumentParser) -> None:
+    """``vfbubbles info``."""
     i = sub.add_parser("info", parents=[verbosity], help="what a source holds and what the bubble model will use",
                        description="Print the solver, phases and densities, mesh kind and size, fields, "
                        "times, and what the bubble model will use.")  # fmt: skip
@@ -153,6 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _source_options(i)
 
+
+def _synthetic_command(sub, verbosity: argparse.ArgumentParser) -> None:
+    """``vfbubbles synthetic``."""
     s = sub.add_parser("synthetic", parents=[verbosity], help="write the synthetic swirling bubbly flow as a frame cache",
                        description="A 20 x 20 x 100 swirling bubbly column (gas fraction near 0.3, a box obstacle, "
                        "a gas layer on top): the flow of benchmarks/eulerian_secondary.py.")  # fmt: skip
@@ -161,6 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25)")
     s.add_argument("--no-obstacle", action="store_true", help="leave out the box obstacle")
 
+
+def _demo_command(sub, verbosity: argparse.ArgumentParser) -> None:
+    """``vfbubbles demo``."""
     d = sub.add_parser("demo", parents=[verbosity], help="the default scene end to end: flow, bubbles, pictures, video",
                        description="Run a scene at preview size end to end (the default: soap, the paper's "
                        "Figs. 3-4; 'vfbubbles scenes' lists the others): primary simulation, bubbles, surfaces, foam, "
@@ -171,6 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--resume", action="store_true", help="continue an interrupted demo")
     _bubble_options(d, config=False)
 
+
+def _simulate_command(sub, verbosity: argparse.ArgumentParser) -> None:
+    """``vfbubbles simulate``."""
     sim = sub.add_parser("simulate", parents=[verbosity], help="run a built-in scene: primary simulation, bubbles, meshes, USD, pictures",
                          description="Simulate a scene with the built-in primary solver (grid or SPH), then add bubbles "
                          "and write surfaces, foam, scene.usdc, frames and a video into OUT.")  # fmt: skip
@@ -181,11 +204,17 @@ def build_parser() -> argparse.ArgumentParser:
     _scene_options(sim)
     _bubble_options(sim, config=False)
 
+
+def _scenes_command(sub, verbosity: argparse.ArgumentParser) -> None:
+    """``vfbubbles scenes``."""
     sc = sub.add_parser("scenes", parents=[verbosity], help="list the shipped scenes",
                         description="The shipped scenes: name, solver, frames and what each shows.")  # fmt: skip
     sc.add_argument("--quality", choices=["preview", "full"], default="preview",
                     help="show frame counts at this quality (default preview)")  # fmt: skip
 
+
+def _render_command(sub, verbosity: argparse.ArgumentParser) -> None:
+    """``vfbubbles render``."""
     r = sub.add_parser("render", parents=[verbosity], help="draw the frames of a run, its video and stats plot",
                        description="Pictures with pyvista (headless EGL): translucent liquid surface, bubbles as spheres "
                        "coloured by kind, foam, obstacles. Writes OUT/frames/frame_NNNNNN.png, OUT/video.mp4 and "
@@ -206,7 +235,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="picture size in pixels (default 1280x720)",
     )
     r.add_argument("--force", action="store_true", help="redraw pictures that are up to date")
-    return top
 
 
 def _scene_options(p: argparse.ArgumentParser) -> None:
@@ -258,37 +286,26 @@ class _Progress:
             self.bar.close()
 
 
-def _run_bubbles(source: Path, out: Path, args, quiet: bool, frames: str | None = None):
-    from vfbubbles.io.readers import parse_densities, parse_faces, parse_map
-    from vfbubbles.workflow.pipeline import add_bubbles, parse_slice, parse_time_range
-
-    # ``frames`` is the START:STOP text of 'bubbles'; 'demo' has an int --frames (a count) of its own
-    frames = parse_slice(frames) if frames else None
-    times = getattr(args, "times", None)
-    times = parse_time_range(times) if times else None
-    bar = _Progress(not quiet, "bubbles")
-    try:
-        return add_bubbles(source, out, _overrides(args), frames=frames, times=times, config=args.config,
-                           smoothing_length=getattr(args, "smoothing_length", None),
-                           resume=getattr(args, "resume", False), progress=bar,
-                           gas=getattr(args, "gas", None), cell_size=getattr(args, "cell_size", None),
-                           field_map=parse_map(getattr(args, "map", None)),
-                           densities=parse_densities(getattr(args, "densities", None)),
-                           open_faces=parse_faces(getattr(args, "open", None)))  # fmt: skip
-    finally:
-        bar.close()
-
-
 def cmd_bubbles(args) -> int:
+    from vfbubbles.io.readers import parse_densities, parse_faces, parse_map
+    from vfbubbles.workflow.pipeline import parse_slice, parse_time_range, run_bubbles
     from vfbubbles.workflow.scene import Outputs
-    from vfbubbles.workflow.scene_run import timed_outputs
 
+    if args.surface_threshold is not None and not 0.0 < args.surface_threshold < 1.0:
+        raise ValueError(f"--surface-threshold {args.surface_threshold}: expected (0, 1)")
     outputs = Outputs(surfaces=not args.no_surfaces, surface_threshold=args.surface_threshold,
                       foam=not args.no_foam, usd=not args.no_usd)  # fmt: skip
-    if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:
-        raise ValueError(f"--surface-threshold {outputs.surface_threshold}: expected (0, 1)")
     t0 = time.perf_counter()
-    s = _run_bubbles(args.source, args.out, args, args.quiet, args.frames)
+    r = run_bubbles(
+        args.source, args.out, outputs, args.up, _stage_bars(args.quiet),
+        params=_overrides(args), config=args.config, resume=args.resume,
+        frames=parse_slice(args.frames) if args.frames else None,
+        times=parse_time_range(args.times) if args.times else None,
+        smoothing_length=args.smoothing_length, gas=args.gas, cell_size=args.cell_size,
+        field_map=parse_map(args.map), densities=parse_densities(args.densities),
+        open_faces=parse_faces(args.open),
+    )  # fmt: skip
+    s = r.bubbles
     last = s.stats[-1]
     log.info(
         "%d frames in %.1f s (velocity: %s); last frame: %d small, %d medium bubbles, "
@@ -296,16 +313,8 @@ def cmd_bubbles(args) -> int:
         len(s.frames), time.perf_counter() - t0, s.velocity, last["n_small"], last["n_medium"],
         last["eq1_residual"], s.out, s.out,
     )  # fmt: skip
-    if outputs.surfaces or outputs.foam or outputs.usd:
-        up = args.up
-        grid = s.source.grid
-        if up is None:
-            from vfbubbles.viz.video import AXIS_NAMES, view_axes
-
-            up = "z" if grid is None else AXIS_NAMES[view_axes(None, grid.origin, grid.upper)[2]]
-        written = timed_outputs(s.out, s.source, outputs, s.params.theta2, None, up, args.resume,
-                                _stage_bars(args.quiet))  # fmt: skip
-        log.info("wrote %s", ", ".join(f"{p}" for p in written.values()))
+    if r.written:
+        log.info("wrote %s", ", ".join(f"{p}" for p in r.written.values()))
     return 0
 
 

@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 from collections.abc import Callable
@@ -23,23 +22,13 @@ import numpy as np
 
 from vfbubbles import __version__
 from vfbubbles.core.frames import FrameError
-from vfbubbles.io.ply import (
-    StatsCsv,
-    atomic_write_bytes,
-    atomic_write_npz,
-    frame_name,
-    read_npz,
-    write_bubbles_ply,
-)
 from vfbubbles.io.readers import open_source
-from vfbubbles.models.bubbles import Bubbles
-from vfbubbles.models.base import STATS_COLUMNS
+from vfbubbles.models.base import BubbleModel
 from vfbubbles.models.eulerian.model import (
     EulerianBubbleModel,
-    EulerianParams,
     resolve_velocity,
-    run_eulerian,
 )
+from vfbubbles.workflow.bubble_frames import BubbleFrameWriter, write_frames, write_run_json
 
 log = logging.getLogger("vfbubbles")
 
@@ -127,61 +116,28 @@ def parse_slice(text: str) -> slice:
         ) from None
 
 
-class _EulerianRun:
-    """The grid model behind one run: results, checkpoint state (Sec. 4.2)."""
+def open_model(cache, params, first, where: str) -> tuple[BubbleModel, bool, float]:
+    """The bubble model for a source: Eulerian on grid data (Sec. 4.2), Lagrangian on particle
+    data (Sec. 4.1).
 
-    name = "eulerian"
+    Args:
+        cache: The opened frame source (``io.readers.open_source``).
+        params: The model's parameters (``EulerianParams`` / ``LagrangianParams``).
+        first: The first frame the model will see (it decides the velocity and ``min_volume``).
+        where: Names the source and frame in errors.
 
-    def __init__(self, cache, params: EulerianParams, first, where: str) -> None:
-        self.params = params
-        self.grid = cache.grid
-        self.use_gas = resolve_velocity(params, first, where)
-        self.min_volume = params.resolved_min_volume(cache.grid)
-        self.model = EulerianBubbleModel(cache.grid, params)
+    Returns:
+        ``(model, uses the gas velocity, min_volume in m^3)``.
+    """
+    if cache.kind == "particles":
+        from vfbubbles.models.lagrangian import model as lagrangian
 
-    def results(self, frames, previous):
-        # copy=False: each frame is written before the next is asked for
-        return run_eulerian(
-            self.grid, frames, self.params, model=self.model, previous=previous, copy=False
-        )
-
-    def state(self) -> tuple[dict, dict]:
-        m = self.model
-        return m.bubbles.state_arrays(), {
-            "next_id": m.bubbles.next_id,
-            "rng": m.rng.bit_generator.state,
-        }
-
-    def restore(self, arrays: dict, meta: dict) -> None:
-        self.model.bubbles = Bubbles.from_state_arrays(arrays, meta["next_id"])
-        self.model.rng.bit_generator.state = meta["rng"]
-
-
-class _LagrangianRun:
-    """The particle model behind one run (Sec. 4.1)."""
-
-    name = "lagrangian"
-
-    def __init__(self, cache, params, first, where: str) -> None:
-        from vfbubbles.models.lagrangian.model import LagrangianBubbleModel
-        from vfbubbles.models.lagrangian.model import resolve_velocity as resolve
-
-        self.params = params
-        self.phases = cache.phases
-        self.use_gas = resolve(params, first, where)
-        self.min_volume = params.resolved_min_volume(first)
-        self.model = LagrangianBubbleModel(cache.phases, params)
-
-    def results(self, frames, previous):
-        from vfbubbles.models.lagrangian.model import run_lagrangian
-
-        return run_lagrangian(frames, self.phases, self.params, model=self.model, previous=previous)
-
-    def state(self) -> tuple[dict, dict]:
-        return self.model.state()
-
-    def restore(self, arrays: dict, meta: dict) -> None:
-        self.model.restore(arrays, meta)
+        model = lagrangian.LagrangianBubbleModel(cache.phases, params)
+        use_gas = lagrangian.resolve_velocity(params, first, where)
+        return model, use_gas, params.resolved_min_volume(first)
+    model = EulerianBubbleModel(cache.grid, params)
+    use_gas = resolve_velocity(params, first, where)
+    return model, use_gas, params.resolved_min_volume(cache.grid)
 
 
 def resolve_params(kind: str, params=None, config: str | os.PathLike | None = None):
@@ -264,11 +220,10 @@ def add_bubbles(
         )
     out = Path(out)
     first = cache.frame(picked[0])
-    runner_cls = _LagrangianRun if cache.kind == "particles" else _EulerianRun
-    runner = runner_cls(cache, params, first, f"{source} frame {picked[0]}")
+    model, use_gas, min_volume = open_model(cache, params, first, f"{source} frame {picked[0]}")
     run = {
         "vfbubbles": __version__,
-        "model": runner.name,
+        "model": model.name,
         "source": str(Path(source).resolve()),
         "source_kind": type(cache).__name__,
         "gas": cache.phases.gas_name,
@@ -278,70 +233,89 @@ def add_bubbles(
         "open_faces": open_faces,
         "frames": picked,
         "params": params.to_dict(),
-        "velocity": "gas" if runner.use_gas else "liquid",
-        "min_volume_m3": runner.min_volume,
+        "velocity": "gas" if use_gas else "liquid",
+        "min_volume_m3": min_volume,
     }
-    stats = StatsCsv(out / "stats.csv", STATS_COLUMNS)
+    writer = BubbleFrameWriter(out, run)
     todo = picked
-    previous = None
-    ckpt = out / ".state" / "checkpoint.npz"
-    if resume and ckpt.exists():
-        done, rows = _load_checkpoint(ckpt, run, runner)
-        stats.rows = rows
+    done = writer.resume(model) if resume else None
+    if done is not None:
         todo = picked[picked.index(done) + 1 :]
-        previous = (done, cache.frame(done))
+        model.begin_at(done, cache.frame(done))
         log.info("resuming after frame %d: %d frames left", done, len(todo))
     out.mkdir(parents=True, exist_ok=True)
-    if previous is None:
-        _remove_stale(out, picked)
-    atomic_write_bytes(out / "run.json", (json.dumps(run, indent=2) + "\n").encode())
+    if done is None:
+        writer.clear(keep=picked)
+    write_run_json(out, run)
 
     def lazily():
         for i in todo:
             yield i, (first if i == picked[0] else cache.frame(i))
 
-    written = []
-    for result in runner.results(lazily(), previous):
-        write_bubbles_ply(
-            out / "bubbles" / frame_name(result.index, "ply"), result.bubbles, result.time
-        )
-        stats.append(result.stats)
-        _save_checkpoint(ckpt, run, runner, result.index, stats.rows)
-        written.append(result.index)
+    def report(result) -> None:
         if progress:
-            progress(len(stats.rows), len(picked), result.stats)
-    return RunSummary(out, written, stats.rows, run["velocity"], params, cache)
+            progress(len(writer.stats.rows), len(picked), result.stats)
+
+    written = write_frames(model, lazily(), writer, progress=report)
+    return RunSummary(out, written, writer.stats.rows, run["velocity"], params, cache)
 
 
-def _remove_stale(out: Path, picked: list[int]) -> None:
-    """A fresh run replaces an earlier run's bubble files: drop frames it will not write."""
-    keep = {frame_name(i, "ply") for i in picked}
-    for f in (out / "bubbles").glob("frame_*.ply"):
-        if f.name not in keep:
-            f.unlink()
-    (out / ".state" / "checkpoint.npz").unlink(missing_ok=True)
+@dataclass
+class BubblesRunSummary:
+    """What :func:`run_bubbles` wrote.
+
+    Attributes:
+        bubbles: The bubble model's run (``add_bubbles``).
+        written: Output name -> path of the meshes and the stage (``surfaces``, ``foam``, ``usd``).
+        up: The vertical axis written into the USD stage.
+    """
+
+    bubbles: RunSummary
+    written: dict[str, Path]
+    up: str
 
 
-def _save_checkpoint(path: Path, run: dict, runner, index: int, rows) -> None:
-    arrays, state = runner.state()
-    meta = {"run": run, "frame": index, "state": state, "rows": rows}
-    atomic_write_npz(path, {"meta": np.array(json.dumps(meta)), **arrays})
+def run_bubbles(
+    source: str | os.PathLike,
+    out: str | os.PathLike,
+    outputs=None,
+    up: str | None = None,
+    stage_progress: Callable[[str], Callable | None] | None = None,
+    **options: Any,
+) -> BubblesRunSummary:
+    """What ``vfbubbles bubbles`` does: the bubbles of a stored simulation, then the meshes beside
+    them (liquid surface, foam) and the USD stage of the run.
 
+    Args:
+        source: As ``add_bubbles``.
+        out: The run folder.
+        outputs: ``workflow.scene.Outputs``: which meshes and whether the USD stage; default all.
+        up: Vertical axis of the USD stage, ``"x"``, ``"y"`` or ``"z"``; default the domain's
+            longest side (as the pictures), z for particle data.
+        stage_progress: Called with a stage name (``"bubbles"``, ``"surfaces"``, ``"foam"``,
+            ``"usd"``); returns that stage's ``(done, total)`` callback or None.
+        options: The other keyword arguments of :func:`add_bubbles` (params, frames, times,
+            resume, gas, cell_size, field_map, densities, open_faces, smoothing_length, config).
+    """
+    from vfbubbles.workflow.scene import Outputs
+    from vfbubbles.workflow.scene_run import stage, timed_outputs
 
-def _load_checkpoint(path: Path, run: dict, runner) -> tuple[int, list[dict]]:
-    try:
-        arrays = read_npz(path)
-        meta = json.loads(str(arrays.pop("meta")))
-        same = meta["run"] == json.loads(json.dumps(run))
-        frame, state, rows = int(meta["frame"]), meta["state"], meta["rows"]
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise FrameError(
-            f"{path}: unreadable checkpoint ({e}); delete it to start afresh"
-        ) from None
-    if not same:
-        raise FrameError(
-            f"{path}: the earlier run used other source, frames or parameters; "
-            "use a new output folder or run without --resume"
-        )
-    runner.restore(arrays, state)
-    return frame, rows
+    outputs = Outputs() if outputs is None else outputs
+    if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:
+        raise ValueError(f"surface_threshold = {outputs.surface_threshold}: expected (0, 1)")
+    seconds: dict[str, float] = {}
+
+    def bubbles(bar) -> RunSummary:
+        return add_bubbles(source, out, progress=bar, **options)
+
+    s = stage("bubbles", stage_progress, seconds, bubbles)
+    grid = s.source.grid
+    if up is None:
+        from vfbubbles.viz.video import AXIS_NAMES, view_axes
+
+        up = "z" if grid is None else AXIS_NAMES[view_axes(None, grid.origin, grid.upper)[2]]
+    written: dict[str, Path] = {}
+    if outputs.surfaces or outputs.foam or outputs.usd:
+        written = timed_outputs(s.out, s.source, outputs, s.params.theta2, None, up,
+                                options.get("resume", False), stage_progress, seconds)  # fmt: skip
+    return BubblesRunSummary(s, written, up)

@@ -58,7 +58,7 @@ class SceneRunSummary:
     stats: list[dict] = field(default_factory=list)
 
 
-def _stage(name: str, progress, seconds: dict[str, float], fn):
+def stage(name: str, progress, seconds: dict[str, float], fn):
     """Run ``fn(bar)`` with the stage's progress callback, timing it into ``seconds[name]``."""
     bar = progress(name) if progress else None
     t0 = time.perf_counter()
@@ -103,9 +103,9 @@ def simulate_coupled(
         ``(primary summary, stats rows, bubble-model wall seconds)``.
     """
     from vfbubbles import __version__
-    from vfbubbles.io.ply import StatsCsv, frame_name, write_bubbles_ply
-    from vfbubbles.models.base import STATS_COLUMNS
     from vfbubbles.models.coupled import CoupledBubbles
+    from vfbubbles.solvers.sph.simulate import phases_of
+    from vfbubbles.workflow.bubble_frames import BubbleFrameWriter, write_run_json
 
     if scene.solver is not SolverKind.SPH:
         raise ValueError(f"{scene.name}: coupled mode needs an SPH scene, not {scene.solver}")
@@ -114,34 +114,25 @@ def simulate_coupled(
     interval = 1.0 / (scene.fps * steps_per_frame) if steps_per_frame else 0.0
     mod = scene.solver_module()
     n = scene.frames if frames is None else frames
-    from vfbubbles.solvers.sph.simulate import phases_of
-
+    run = {"vfbubbles": __version__, "model": "lagrangian", "coupled": True,
+           "coupled_steps_per_frame": steps_per_frame,
+           "source": str(flow.resolve()), "params": scene.bubble_params.to_dict(),
+           "scene": scene.name, "quality": str(scene.quality)}  # fmt: skip
     model = CoupledBubbles(phases_of(scene.solver_params), scene.bubble_params)
-    stats = StatsCsv(out / "stats.csv", STATS_COLUMNS)
-    for old in (out / "bubbles").glob("frame_*.ply"):
-        old.unlink()
-
-    def keep(result, index: int) -> None:
-        row = dict(result.stats, frame=index)
-        write_bubbles_ply(out / "bubbles" / frame_name(index, "ply"), result.bubbles, result.time)
-        stats.append(row)
-
-    keep(model.step(mod.SphSolver(scene.solver_params).frame()), 0)  # the stored frame 0
+    writer = BubbleFrameWriter(out, run, checkpoint=False)
+    writer.clear()
+    writer.write(model.step(mod.SphSolver(scene.solver_params).frame()), index=0)
 
     def on_step(frame) -> None:
         result = model.step(frame)
         f = frame.time * scene.fps
         if abs(f - round(f)) < 1e-6:  # the solver lands on every stored frame's time
-            keep(result, round(f))
+            writer.write(result, index=round(f))
 
-    run = {"vfbubbles": __version__, "model": "lagrangian", "coupled": True,
-           "coupled_steps_per_frame": steps_per_frame,
-           "source": str(flow.resolve()), "params": scene.bubble_params.to_dict(),
-           "scene": scene.name, "quality": str(scene.quality)}  # fmt: skip
-    atomic_write_bytes(out / "run.json", (json.dumps(run, indent=2) + "\n").encode())
+    write_run_json(out, run)
     primary = mod.simulate_sph(scene.solver_params, flow, n, scene.fps, progress=progress,
                                on_step=on_step, on_step_interval=interval)  # fmt: skip
-    return primary, stats.rows, model.seconds
+    return primary, writer.stats.rows, model.seconds
 
 
 def up_axis(scene: Scene) -> str:
@@ -198,19 +189,19 @@ def run_scene(
         if resume or not bubbles:
             raise ValueError("coupled mode runs primary and bubbles together from the start: "
                              "no --resume or --no-bubbles with it")  # fmt: skip
-        summary.primary, summary.stats, bubble_s = _stage(
+        summary.primary, summary.stats, bubble_s = stage(
             "simulate", progress, summary.seconds,
             lambda bar: simulate_coupled(scene, out, flow, frames, bar, coupled_steps))  # fmt: skip
         summary.seconds["bubbles (in the loop)"] = bubble_s
         summary.seconds["simulate"] -= bubble_s
         summary.written["flow"] = flow
     else:
-        summary.primary = _stage("simulate", progress, summary.seconds,
+        summary.primary = stage("simulate", progress, summary.seconds,
                                  lambda bar: simulate_primary(scene, flow, frames, resume, bar))  # fmt: skip
         summary.written["flow"] = flow
         if not bubbles:
             return summary
-        run = _stage("bubbles", progress, summary.seconds, lambda bar: add_bubbles(
+        run = stage("bubbles", progress, summary.seconds, lambda bar: add_bubbles(
             flow, out, scene.bubble_params, resume=resume, progress=bar))  # fmt: skip
         summary.stats = run.stats
     summary.written["bubbles"] = out / "bubbles"
@@ -223,7 +214,7 @@ def run_scene(
         return summary
     camera = {"up": up_axis(scene), **scene.render}
     atomic_write_bytes(out / RENDER_JSON, json.dumps(camera, indent=2).encode())
-    written = _stage("render", progress, summary.seconds,
+    written = stage("render", progress, summary.seconds,
                      lambda bar: render_outputs(out, camera, scene.fps, progress=bar))  # fmt: skip
     summary.written.update(written)
     return summary
@@ -263,7 +254,7 @@ def timed_outputs(
     indices = sorted(int(p.stem.split("_")[1]) for p in (Path(out) / "bubbles").glob("frame_*.ply"))
 
     def run(name, fn):
-        return _stage(name, progress, seconds, fn)
+        return stage(name, progress, seconds, fn)
 
     written = {}
     if outputs.surfaces:

@@ -1,0 +1,131 @@
+"""The one loop that writes a bubble model's frames into a run folder, offline or coupled.
+
+Any ``models.base.BubbleModel`` (Eulerian or Lagrangian) gives a ``FrameResult`` per frame; a
+:class:`BubbleFrameWriter` turns each into ``OUT/bubbles/frame_NNNNNN.ply`` and a ``stats.csv``
+row and, offline, a checkpoint of the model (``OUT/.state/checkpoint.npz``) after every frame,
+so that a resumed run continues after the last finished frame and gives the same files as an
+uninterrupted one. Every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vfbubbles.core.frames import FrameError
+from vfbubbles.io import runfolder as rf
+from vfbubbles.io.ply import (
+    StatsCsv,
+    atomic_write_bytes,
+    atomic_write_npz,
+    read_npz,
+    write_bubbles_ply,
+)
+from vfbubbles.models.base import STATS_COLUMNS, BubbleModel, FrameResult
+
+#: The bubble model's checkpoint, relative to the run folder.
+CHECKPOINT = Path(".state") / "checkpoint.npz"
+
+
+def write_run_json(out: Path, run: dict) -> None:
+    """``OUT/run.json``: what was run (source, model, parameters, frames), atomically."""
+    atomic_write_bytes(out / rf.RUN_JSON, (json.dumps(run, indent=2) + "\n").encode())
+
+
+class BubbleFrameWriter:
+    """Writes the frames of one bubble model into the run folder ``out``.
+
+    Args:
+        out: The run folder.
+        run: The run's ``run.json`` content; a checkpoint records it, and resuming needs the same.
+        checkpoint: Keep a model checkpoint after every frame (offline runs; a coupled run starts
+            from the beginning and keeps none).
+
+    Attributes:
+        stats: The ``stats.csv`` rows so far (resumed rows included).
+    """
+
+    def __init__(self, out: Path, run: dict, checkpoint: bool = True) -> None:
+        self.out = Path(out)
+        self.run = run
+        self.checkpoint = self.out / CHECKPOINT if checkpoint else None
+        self.stats = StatsCsv(self.out / rf.STATS_CSV, STATS_COLUMNS)
+
+    def clear(self, keep: Iterable[int] = ()) -> None:
+        """A fresh run replaces an earlier run's bubble files: drop the frames it will not write
+        (``keep``: the frame indices it will) and the earlier checkpoint."""
+        keep = set(keep)
+        for index, path in rf.frame_files(self.out / rf.BUBBLES, "ply"):
+            if index not in keep or path.name != rf.frame_name(index, "ply"):
+                path.unlink()
+        if self.checkpoint is not None:
+            self.checkpoint.unlink(missing_ok=True)
+
+    def write(
+        self, result: FrameResult, model: BubbleModel | None = None, index: int | None = None
+    ):
+        """Write one frame's bubbles and stats row, then (with ``model``) the checkpoint.
+
+        Args:
+            result: The model's frame.
+            model: The model that made it, for the checkpoint; None for no checkpoint.
+            index: The stored frame index to write it as (coupled runs count primary steps in
+                ``result.index``); default ``result.index``.
+        """
+        index = result.index if index is None else index
+        row = result.stats if index == result.index else dict(result.stats, frame=index)
+        path = self.out / rf.BUBBLES / rf.frame_name(index, "ply")
+        write_bubbles_ply(path, result.bubbles, result.time)
+        self.stats.append(row)
+        if model is not None and self.checkpoint is not None:
+            arrays, state = model.state()
+            meta = {"run": self.run, "frame": index, "state": state, "rows": self.stats.rows}
+            atomic_write_npz(self.checkpoint, {"meta": np.array(json.dumps(meta)), **arrays})
+
+    def resume(self, model: BubbleModel) -> int | None:
+        """Load the checkpoint of an earlier run of the same ``run`` into ``model`` and its rows
+        into :attr:`stats`; returns the frame it stands at, or None where there is none."""
+        path = self.checkpoint
+        if path is None or not path.exists():
+            return None
+        try:
+            arrays = read_npz(path)
+            meta = json.loads(str(arrays.pop("meta")))
+            same = meta["run"] == json.loads(json.dumps(self.run))
+            frame, state, rows = int(meta["frame"]), meta["state"], meta["rows"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise FrameError(
+                f"{path}: unreadable checkpoint ({e}); delete it to start afresh"
+            ) from None
+        if not same:
+            raise FrameError(
+                f"{path}: the earlier run used other source, frames or parameters; "
+                "use a new output folder or start afresh (resume off)"
+            )
+        model.restore(arrays, state)
+        self.stats.rows = rows
+        return frame
+
+
+def write_frames(
+    model: BubbleModel,
+    frames: Iterable[tuple[int, Any]],
+    writer: BubbleFrameWriter,
+    copy: bool = False,
+    progress: Callable[[FrameResult], None] | None = None,
+) -> list[int]:
+    """Advance ``model`` through ``frames`` (``(index, frame)`` pairs, read lazily) and write
+    every result; returns the frame indices written. ``copy=False``: each frame is written
+    before the next is asked for, so the model may hand out views of its arrays."""
+    written = []
+    for index, frame in frames:
+        result = model.advance(index, frame, copy=copy)
+        writer.write(result, model)
+        written.append(result.index)
+        if progress is not None:
+            progress(result)
+    return written
