@@ -379,7 +379,9 @@ def cmd_render(args) -> int:
         raise ValueError(f"--size {args.size!r}: expected WIDTHxHEIGHT in pixels") from None
     if not (16 <= w <= 8192 and 16 <= h <= 8192):
         raise ValueError(f"--size {args.size}: expected 16 to 8192 pixels each way")
-    if not (args.out / "bubbles").is_dir():
+    from vfbubbles.io import runfolder as rf
+
+    if not (args.out / rf.BUBBLES).is_dir():
         raise FileNotFoundError(f"{args.out}: no bubbles/ folder; run 'vfbubbles bubbles' first")
     bar = _Progress(not args.quiet, "pictures")
     try:

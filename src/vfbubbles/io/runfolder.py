@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Iterable
 from pathlib import Path
 
 BUBBLES = "bubbles"
@@ -49,3 +50,12 @@ def frame_files(folder: str | os.PathLike, ext: str) -> list[tuple[int, Path]]:
         return []
     found = [(frame_index(p.name, ext), p) for p in folder.glob(f"frame_*.{ext}")]
     return sorted((i, p) for i, p in found if i is not None)
+
+
+def remove_other_frames(folder: str | os.PathLike, ext: str, keep: Iterable[int]) -> None:
+    """Delete the ``frame_N.<ext>`` files of ``folder`` whose frame is not in ``keep``: an earlier
+    run's frames that this run does not write (a name with other zero padding counts as other)."""
+    keep = set(keep)
+    for index, path in frame_files(folder, ext):
+        if index not in keep or path.name != frame_name(index, ext):
+            path.unlink()

@@ -58,10 +58,7 @@ class BubbleFrameWriter:
     def clear(self, keep: Iterable[int] = ()) -> None:
         """A fresh run replaces an earlier run's bubble files: drop the frames it will not write
         (``keep``: the frame indices it will) and the earlier checkpoint."""
-        keep = set(keep)
-        for index, path in rf.frame_files(self.out / rf.BUBBLES, "ply"):
-            if index not in keep or path.name != rf.frame_name(index, "ply"):
-                path.unlink()
+        rf.remove_other_frames(self.out / rf.BUBBLES, "ply", keep)
         if self.checkpoint is not None:
             self.checkpoint.unlink(missing_ok=True)
 

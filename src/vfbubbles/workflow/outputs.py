@@ -22,12 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from vfbubbles.core.frames import GridFrame, ParticleFrame
-from vfbubbles.io.ply import frame_name, read_bubbles_ply, read_mesh_ply, write_mesh_ply
+from vfbubbles.io import runfolder as rf
+from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply, write_mesh_ply
 
 log = logging.getLogger("vfbubbles")
-
-SURFACES = "surfaces"
-FOAM = "foam"
 
 
 def frame_surface(
@@ -89,7 +87,7 @@ def write_surfaces(
         v, f = frame_surface(cache, cache.frame(i), threshold, theta2)
         write_mesh_ply(path, v, f, "vfbubbles liquid surface")
 
-    return _per_frame(Path(out) / SURFACES, indices, resume, progress, one)
+    return _per_frame(Path(out) / rf.SURFACES, indices, resume, progress, one)
 
 
 def foam_depth_default(radii: np.ndarray) -> float:
@@ -161,10 +159,10 @@ def write_foam(
     out = Path(out)
 
     def one(i: int, path: Path) -> None:
-        cols, _ = read_bubbles_ply(out / "bubbles" / frame_name(i, "ply"))
+        cols, _ = read_bubbles_ply(out / rf.BUBBLES / rf.frame_name(i, "ply"))
         x = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
         r = cols["radius"].astype(np.float64)
-        surface = out / SURFACES / frame_name(i, "ply")
+        surface = out / rf.SURFACES / rf.frame_name(i, "ply")
         sv = None
         if surface.exists():
             sv = free_surface_vertices(read_mesh_ply(surface)[0], cache, i)
@@ -173,7 +171,7 @@ def write_foam(
         v, f, owner = foam_mesh(x[pick], r[pick], cols["id"][pick].astype(np.int64), subdivisions)
         write_mesh_ply(path, v, f, "vfbubbles foam", {"bubble_id": owner})
 
-    return _per_frame(out / FOAM, indices, resume, progress, one)
+    return _per_frame(out / rf.FOAM, indices, resume, progress, one)
 
 
 def _per_frame(
@@ -186,21 +184,13 @@ def _per_frame(
     """``make(index, path)`` for each frame's file in ``folder`` (kept with ``resume`` when it
     exists); files of other frames are removed. Returns the files in frame order."""
     folder.mkdir(parents=True, exist_ok=True)
-    _remove_others(folder, indices)
+    rf.remove_other_frames(folder, "ply", indices)
     paths = []
     for n, i in enumerate(indices, 1):
-        path = folder / frame_name(i, "ply")
+        path = folder / rf.frame_name(i, "ply")
         if not (resume and path.exists()):
             make(i, path)
         paths.append(path)
         if progress:
             progress(n, len(indices))
     return paths
-
-
-def _remove_others(folder: Path, indices: Sequence[int]) -> None:
-    """Drop frame files of an earlier run that this run does not write."""
-    keep = {frame_name(i, "ply") for i in indices}
-    for f in folder.glob("frame_*.ply"):
-        if f.name not in keep:
-            f.unlink()

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vfbubbles.io import runfolder as rf
 from vfbubbles.io.ply import atomic_write_bytes
 from vfbubbles.workflow.scene import Outputs, Scene, SolverKind
 
@@ -204,8 +205,8 @@ def run_scene(
         run = stage("bubbles", progress, summary.seconds, lambda bar: add_bubbles(
             flow, out, scene.bubble_params, resume=resume, progress=bar))  # fmt: skip
         summary.stats = run.stats
-    summary.written["bubbles"] = out / "bubbles"
-    summary.written["stats"] = out / "stats.csv"
+    summary.written["bubbles"] = out / rf.BUBBLES
+    summary.written["stats"] = out / rf.STATS_CSV
     cache = FrameCache.open(flow)
     written = timed_outputs(out, cache, scene.outputs, scene.bubble_params.theta2, scene.fps,
                             up_axis(scene), resume, progress, summary.seconds)  # fmt: skip
@@ -251,7 +252,7 @@ def timed_outputs(
     from vfbubbles.workflow.outputs import write_foam, write_surfaces
 
     seconds = {} if seconds is None else seconds
-    indices = sorted(int(p.stem.split("_")[1]) for p in (Path(out) / "bubbles").glob("frame_*.ply"))
+    indices = [i for i, _ in rf.frame_files(Path(out) / rf.BUBBLES, "ply")]
 
     def run(name, fn):
         return stage(name, progress, seconds, fn)
@@ -260,10 +261,10 @@ def timed_outputs(
     if outputs.surfaces:
         run("surfaces", lambda bar: write_surfaces(out, cache, indices, outputs.surface_threshold,
                                                    theta2, resume, bar))  # fmt: skip
-        written["surfaces"] = out / "surfaces"
+        written["surfaces"] = out / rf.SURFACES
     if outputs.foam:
         run("foam", lambda bar: write_foam(out, cache, indices, resume=resume, progress=bar))
-        written["foam"] = out / "foam"
+        written["foam"] = out / rf.FOAM
     if outputs.usd:
         written["usd"] = run("usd", lambda bar: write_usd(out, fps=fps, up_axis=up.upper(),
                                                           progress=bar))  # fmt: skip
