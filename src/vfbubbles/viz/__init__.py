@@ -1,1 +1,1 @@
-"""viz"""
+"""Pictures of a run: the camera, pyvista frames (``render``), the video and the statistics plot."""
