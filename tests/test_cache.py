@@ -21,7 +21,7 @@ from vfbubbles.core.phases import Phases
 from vfbubbles.io.cache import (
     CacheWriter,
     FrameCache,
-    _chunk_shape,
+    chunk_shape,
     is_cache,
 )
 
@@ -202,14 +202,14 @@ def test_overwriting_an_index_replaces_the_frame(tmp_path: Path) -> None:
 
 
 def test_large_arrays_are_chunked() -> None:
-    chunks = _chunk_shape((256, 256, 256), 8, 3)
+    chunks = chunk_shape((256, 256, 256), 8, 3)
     assert np.prod(chunks) * 8 <= 2 * 1024 * 1024 and len(chunks) == 3
-    vec = _chunk_shape((256, 256, 256, 3), 8, 3)
+    vec = chunk_shape((256, 256, 256, 3), 8, 3)
     assert vec[3] == 3 and np.prod(vec) * 8 <= 2 * 1024 * 1024
-    part = _chunk_shape((1_000_000, 3), 8, 1)
+    part = chunk_shape((1_000_000, 3), 8, 1)
     assert part[1] == 3 and 1 < part[0] < 1_000_000
-    assert _chunk_shape((5, 4, 3), 8, 3) == (5, 4, 3)  # small arrays are one chunk
-    assert _chunk_shape((0, 3), 8, 1) == (1, 3)  # zarr needs chunk edges >= 1
+    assert chunk_shape((5, 4, 3), 8, 3) == (5, 4, 3)  # small arrays are one chunk
+    assert chunk_shape((0, 3), 8, 1) == (1, 3)  # zarr needs chunk edges >= 1
 
 
 def test_chunked_frame_round_trip(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -71,7 +71,7 @@ def test_vtk_polydata_glob_and_map(tmp_path):
         cloud.point_data["h"] = np.full(len(p["id"]), 0.03)
         cloud.field_data["TIME"] = [0.5 * i]
         cloud.save(tmp_path / f"p{i}.vtp")
-    with pytest.raises(FrameError, match=r"no field for alpha_g.*--map alpha_g=FIELD"):
+    with pytest.raises(FrameError, match=r"no field for alpha_g.*field_map alpha_g=FIELD"):
         ParticleFiles(str(tmp_path / "*.vtp"), DENS).frame(0)
     src = ParticleFiles(str(tmp_path / "*.vtp"), DENS, field_map={"alpha_g": "gas", "id": "pid"})
     f = src.frame(1)

@@ -569,14 +569,14 @@ def test_two_unnamed_phases_the_lighter_is_the_gas_and_parts_are_joined(tmp_path
               "rho.phase2": np.full(a.size, 2.0), "U": rng.normal(size=(a.size, 3))}  # fmt: skip
     for name, v in fields.items():
         u.cell_data[name] = v
-    whole = VTKSeries(_save(u, tmp_path / "whole.vtu"))
+    whole = VTKSeries(save_vtk(u, tmp_path / "whole.vtu"))
     assert whole.phases.names == ("phase1", "phase2") and whole.phases.gas_name == "phase2"
     assert whole.phases.rest_density.tolist() == [800.0, 2.0]
     # two volume parts and a surface part of one time in a collection: the volumes are joined
     low = u.extract_cells(np.flatnonzero(u.cell_centers().points[:, 2] < 0.15))
     high = u.extract_cells(np.flatnonzero(u.cell_centers().points[:, 2] >= 0.15))
     skin = u.extract_surface(algorithm=None)
-    names = [_save(d, tmp_path / f"part{i}.{x}").name
+    names = [save_vtk(d, tmp_path / f"part{i}.{x}").name
              for i, (d, x) in enumerate(((high, "vtu"), (skin, "vtp"), (low, "vtu")))]  # fmt: skip
     sets = "".join(f'<DataSet timestep="2.5" part="{i}" file="{n}"/>' for i, n in enumerate(names))
     (tmp_path / "parts.pvd").write_text(f'<VTKFile type="Collection"><Collection>{sets}'
@@ -614,7 +614,7 @@ def test_graded_rectilinear_grid_mass_fraction_and_solid_from_the_map(tmp_path):
     assert u.grid.shape == tuple(int(np.ceil(e[-1] / 0.05 - 1e-9)) for e in edges)
 
 
-def _save(ds, path: Path) -> Path:
+def save_vtk(ds, path: Path) -> Path:
     ds.save(path)
     return path
 

@@ -26,10 +26,10 @@ import os
 import re
 import shutil
 import socket
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import zarr
@@ -38,6 +38,8 @@ from zarr.storage import LocalStore
 
 from vfbubbles.core.frames import FrameError, GridFrame, ParticleFrame, UniformGrid
 from vfbubbles.core.phases import Phases
+
+_T = TypeVar("_T")
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "CacheWriter", "FrameCache", "is_cache"]
 
@@ -187,12 +189,20 @@ def _scan_indices(frames_dir: Path) -> np.ndarray:
     return np.array(sorted(found), dtype=np.int64)
 
 
-def _chunk_shape(shape: tuple[int, ...], itemsize: int, n_split: int) -> tuple[int, ...]:
+def chunk_shape(shape: tuple[int, ...], itemsize: int, n_split: int) -> tuple[int, ...]:
     """A chunk shape of at most about ``_CHUNK_BYTES``, splitting only the first ``n_split`` axes.
 
     The trailing axes (vector components, phases) stay whole so that one chunk holds complete
     vectors. The longest splittable axis is halved until the chunk is small enough, which gives
     near-cubic chunks for grids and long runs of particles.
+
+    Args:
+        shape: The array's shape.
+        itemsize: Bytes per element.
+        n_split: How many leading axes may be split (3 for grid fields, 1 for particle fields).
+
+    Returns:
+        The chunk shape, every edge >= 1 (zarr needs that even for empty arrays).
     """
     chunks = [max(1, int(n)) for n in shape]
     while int(np.prod(chunks)) * itemsize > _CHUNK_BYTES:
@@ -446,7 +456,7 @@ class CacheWriter:
                     field,
                     shape=data.shape,
                     dtype=data.dtype,
-                    chunks=_chunk_shape(data.shape, data.dtype.itemsize, n_split),
+                    chunks=chunk_shape(data.shape, data.dtype.itemsize, n_split),
                     compressors=_COMPRESSORS,
                     fill_value=_fill_value(data.dtype),
                     attributes={"units": units[field]},
@@ -495,6 +505,16 @@ class CacheWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _from_meta(meta: dict, key: str, parse: Callable[[Any], _T], path: Path, expected: str) -> _T:
+    """``parse(meta[key])``; a missing or broken entry is a ``FrameError`` saying what was expected."""
+    try:
+        return parse(meta[key])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FrameError(
+            f"{path}: metadata {key} is broken ({type(exc).__name__}: {exc}), expected {expected}"
+        ) from exc
 
 
 def _fill_value(dtype: np.dtype) -> Any:
@@ -561,22 +581,12 @@ class FrameCache:
         kind = meta.get("kind")
         if kind not in KINDS:
             raise FrameError(f"{path}: metadata kind is {kind!r}, expected one of {list(KINDS)}")
-        try:
-            phases = Phases.from_dict(meta["phases"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise FrameError(
-                f"{path}: metadata phases is broken ({type(exc).__name__}: {exc}), expected "
-                "{'names': [...], 'rest_density': [...], 'gas': name}"
-            ) from exc
+        phases = _from_meta(meta, "phases", Phases.from_dict, path,
+                            "{'names': [...], 'rest_density': [...], 'gas': name}")  # fmt: skip
         grid = None
         if meta.get("grid") is not None:
-            try:
-                grid = UniformGrid.from_dict(meta["grid"])
-            except (KeyError, TypeError, ValueError) as exc:
-                raise FrameError(
-                    f"{path}: metadata grid is broken ({type(exc).__name__}: {exc}), expected "
-                    "{'origin': [3], 'cell_size': [3], 'shape': [3], 'boundary': {...}}"
-                ) from exc
+            grid = _from_meta(meta, "grid", UniformGrid.from_dict, path,
+                              "{'origin': [3], 'cell_size': [3], 'shape': [3], 'boundary': {...}}")  # fmt: skip
         elif kind == "grid":
             raise FrameError(f"{path}: metadata grid is missing, expected it for a grid cache")
         attrs = meta.get("attrs") or {}

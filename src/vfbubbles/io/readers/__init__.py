@@ -13,9 +13,14 @@ Every source has the same face: ``kind`` (``"grid"``), ``grid``, ``phases``, ``i
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any, TypeVar
 
 from vfbubbles.core.frames import FrameError
+
+_V = TypeVar("_V")
 
 SOURCE_KINDS = (
     "vfbubbles cache",
@@ -24,48 +29,58 @@ SOURCE_KINDS = (
 )
 
 
-#: Names ``--map`` accepts for grid sources: what the bubble model needs from them.
+#: Keys of ``field_map`` for grid sources: what the bubble model needs from them.
 MAP_KEYS = ("alpha_g", "c_g", "u_liquid", "u_gas", "rho_gas", "rho_liquid", "solid")
-#: Names ``--map`` accepts for particle files (see ``readers.particles``).
+#: Keys of ``field_map`` for particle files (see ``readers.particles``).
 PARTICLE_MAP_KEYS = ("velocity", "velocity_gas", "alpha_g", "mass", "rest_density", "id", "h")
+
+
+def _parse_pairs(text: str | None, value_of: Callable[[str, bool, str], _V]) -> dict[str, _V] | None:
+    """``"a=1,b=2"`` -> ``{"a": value_of("a", True, "1"), ...}``; None for no text.
+
+    ``value_of(name, had "=", value)`` gets each item stripped of blanks, checks it and returns
+    the value to keep (it raises ``ValueError`` on a bad item).
+    """
+    if not text:
+        return None
+    out: dict[str, _V] = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        out[name.strip()] = value_of(name.strip(), bool(sep), value.strip())
+    return out
 
 
 def parse_map(text: str | None) -> dict[str, str] | None:
     """``"alpha_g=alpha.air,u_liquid=U.water"`` -> ``{"alpha_g": "alpha.air", ...}``, checked."""
-    if not text:
-        return None
-    out: dict[str, str] = {}
-    for item in text.split(","):
-        key, sep, value = item.partition("=")
-        key, value = key.strip(), value.strip()
+
+    def field(key: str, sep: bool, value: str) -> str:
         if not sep or not key or not value:
-            raise ValueError(f"--map {text!r}: expected NAME=FIELD pairs separated by commas")
+            raise ValueError(f"field_map {text!r}: expected NAME=FIELD pairs separated by commas")
         if key not in MAP_KEYS and key not in PARTICLE_MAP_KEYS:
             raise ValueError(
-                f"--map: unknown name {key!r}; expected one of {list(MAP_KEYS)} (grid data) "
+                f"field_map: unknown name {key!r}; expected one of {list(MAP_KEYS)} (grid data) "
                 f"or {list(PARTICLE_MAP_KEYS)} (particle files)"
             )
-        out[key] = value
-    return out
+        return value
+
+    return _parse_pairs(text, field)
 
 
 def parse_densities(text: str | None) -> dict[str, float] | None:
     """``"water=1000,air=1.2"`` -> ``{"water": 1000.0, "air": 1.2}`` (kg/m^3, > 0)."""
-    if not text:
-        return None
-    out: dict[str, float] = {}
-    for item in text.split(","):
-        name, sep, value = item.partition("=")
+
+    def density(name: str, sep: bool, value: str) -> float:
         try:
             rho = float(value)
         except ValueError:
             rho = -1.0
-        if not sep or not name.strip() or not rho > 0:
+        if not sep or not name or not rho > 0:
             raise ValueError(
-                f"--densities {text!r}: expected NAME=KG_PER_M3 pairs, e.g. water=1000,air=1.2"
+                f"densities {text!r}: expected NAME=KG_PER_M3 pairs, e.g. water=1000,air=1.2"
             )
-        out[name.strip()] = rho
-    return out
+        return rho
+
+    return _parse_pairs(text, density)
 
 
 def parse_faces(text: str | None) -> list[str] | None:
@@ -77,69 +92,85 @@ def parse_faces(text: str | None) -> list[str] | None:
     faces = [f.strip() for f in text.split(",") if f.strip()]
     bad = [f for f in faces if f not in FACES]
     if bad:
-        raise ValueError(f"--open {text!r}: unknown faces {bad}; expected some of {list(FACES)}")
+        raise ValueError(
+            f"open_faces {text!r}: unknown faces {bad}; expected some of {list(FACES)}"
+        )
     return faces
 
 
-def open_source(
-    path: str | os.PathLike,
-    gas: str | None = None,
-    cell_size: float | None = None,
-    field_map: dict[str, str] | None = None,
-    densities: dict[str, float] | None = None,
-    open_faces: list[str] | None = None,
-    smoothing_length: float | None = None,
-):
-    """Open a frame sequence for the bubble model.
+@dataclass(frozen=True)
+class SourceOptions:
+    """How to read a source: the options of ``open_source`` (None: what the source says).
 
-    Args:
-        path: A vfbubbles cache, an OpenFOAM case folder or a VTK or EnSight file.
+    Attributes:
         gas: Name of the gas phase where the source has several candidates (OpenFOAM, VTK);
             default: the lighter phase (VTK: a phase named like air or gas first).
-        field_map: For sources whose field names cannot be guessed (VTK, EnSight): which stored
-            field is each of ``MAP_KEYS``.
         cell_size: Resample onto a uniform grid of this cell size (m) even when the mesh is
             uniform; default: map a uniform mesh exactly, resample others at their smallest cell.
+        field_map: For sources whose field names cannot be guessed (VTK, EnSight, particle
+            files): which stored field is each of ``MAP_KEYS`` (``PARTICLE_MAP_KEYS``).
         densities: Phase rest densities (name -> kg/m^3) for sources that do not carry them
             (VTK, EnSight, particle files).
         open_faces: Faces of the domain where bubbles leave (VTK and EnSight hold no boundary
             types; OpenFOAM cases and our caches say it themselves).
         smoothing_length: SPH kernel support radius (m) for particle files without an ``h`` field.
+    """
+
+    gas: str | None = None
+    cell_size: float | None = None
+    field_map: dict[str, str] | None = None
+    densities: dict[str, float] | None = None
+    open_faces: list[str] | None = None
+    smoothing_length: float | None = None
+
+    def refuse(self, where: str, kind: str, *names: str) -> None:
+        """Raise when one of the options ``names`` is set: it does not apply to ``kind``."""
+        for name in names:
+            if getattr(self, name) is not None:
+                raise FrameError(f"{where}: {name} does not apply to {kind}")
+
+
+def open_source(path: str | os.PathLike, options: SourceOptions | None = None, **fields: Any):
+    """Open a frame sequence for the bubble model.
+
+    Args:
+        path: A vfbubbles cache, an OpenFOAM case folder, a VTK or EnSight file, or a particle
+            file pattern.
+        options: How to read it (``SourceOptions``); default: all guessed.
+        **fields: ``SourceOptions`` fields given one by one (``gas="air"``), on top of
+            ``options``.
 
     Raises:
-        FrameError: the path does not exist or is none of the kinds above.
+        FrameError: the path does not exist or is none of the kinds above, or an option is set
+            that does not apply to it.
+        TypeError: a keyword that is no ``SourceOptions`` field.
     """
     from vfbubbles.io.cache import FrameCache, is_cache
     from vfbubbles.io.readers.openfoam import OpenFOAMCase, is_openfoam_case
     from vfbubbles.io.readers.particles import ParticleFiles, is_particle_pattern
 
+    o = replace(options or SourceOptions(), **fields)
     if is_particle_pattern(str(path)) and not Path(path).exists():
-        return ParticleFiles(str(path), densities, gas=gas, field_map=field_map,
-                             smoothing_length=smoothing_length)  # fmt: skip
+        return ParticleFiles(str(path), o.densities, gas=o.gas, field_map=o.field_map,
+                             smoothing_length=o.smoothing_length)  # fmt: skip
     p = Path(path)
     if not p.exists():
         raise FrameError(f"{p}: no such file or directory")
-
-    def refuse(kind: str, **options) -> None:
-        for name, value in options.items():
-            if value is not None:
-                raise FrameError(f"{p}: --{name.replace('_', '-')} does not apply to {kind}")
-
     if is_cache(p):
-        refuse("a vfbubbles cache (it holds its own grid, phases and boundaries)", gas=gas,
-               cell_size=cell_size, map=field_map, densities=densities, open=open_faces)  # fmt: skip
+        o.refuse(str(p), "a vfbubbles cache (it holds its own grid, phases and boundaries)",
+                 "gas", "cell_size", "field_map", "densities", "open_faces")  # fmt: skip
         return FrameCache.open(p)
     if is_openfoam_case(p):
-        refuse("an OpenFOAM case (fields are named by phase; densities and patches come from the case)",
-               map=field_map, densities=densities, open=open_faces)  # fmt: skip
-        return OpenFOAMCase(p, gas=gas, cell_size=cell_size)
+        o.refuse(str(p), "an OpenFOAM case (fields are named by phase; densities and patches come "
+                 "from the case)", "field_map", "densities", "open_faces")  # fmt: skip
+        return OpenFOAMCase(p, gas=o.gas, cell_size=o.cell_size)
     from vfbubbles.io.readers.vtk import is_vtk_source
 
     if is_vtk_source(p):
         from vfbubbles.io.readers.vtk import VTKSeries
 
-        return VTKSeries(p, gas=gas, cell_size=cell_size, field_map=field_map, densities=densities,
-                         open_faces=open_faces)  # fmt: skip
+        return VTKSeries(p, gas=o.gas, cell_size=o.cell_size, field_map=o.field_map,
+                         densities=o.densities, open_faces=o.open_faces)  # fmt: skip
     raise FrameError(
         f"{p}: not a frame sequence vfbubbles reads; expected one of: {', '.join(SOURCE_KINDS)}"
     )

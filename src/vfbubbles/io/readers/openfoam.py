@@ -18,6 +18,7 @@ fraction as one minus the others) and an error otherwise; uniform fields are bro
 from __future__ import annotations
 
 import logging
+import os
 import re
 from pathlib import Path
 
@@ -107,10 +108,21 @@ class OpenFOAMCase:
 
     def __init__(
         self,
-        path: str | Path,
+        path: str | os.PathLike,
         gas: str | None = None,
         cell_size: float | None = None,
     ) -> None:
+        """Open a case and read its mesh, phases and time directories.
+
+        Args:
+            path: The case folder.
+            gas: The gas phase's name; default the lighter phase at the first time.
+            cell_size: Resample onto a uniform grid of this cell size (m) even when the mesh is
+                uniform; default: map a uniform mesh exactly, resample others.
+
+        Raises:
+            FrameError: not a case, or its mesh, phases or fields cannot be read.
+        """
         self.path = Path(path)
         if not is_openfoam_case(self.path):
             raise FrameError(

@@ -2,7 +2,7 @@
 
 A sequence is one file per frame, given as a printf pattern (``out/frame_%04d.ply``) or a glob
 (``out/*.vtp``); frames are ordered by the number in the name (printf) or by name (glob).
-Field names are guessed, case-insensitively, or set with ``field_map`` (``--map``):
+Field names are guessed, case-insensitively, or set with ``field_map``:
 
 | name | guessed from | meaning |
 | --- | --- | --- |
@@ -136,18 +136,20 @@ class ParticleFiles:
         unknown = sorted(set(field_map or {}) - set(PARTICLE_MAP_KEYS))
         if unknown:
             raise FrameError(
-                f"--map: {unknown} are not particle fields; expected {list(PARTICLE_MAP_KEYS)}"
+                f"{pattern}: field_map: {unknown} are not particle fields; expected "
+                f"{list(PARTICLE_MAP_KEYS)}"
             )
         self.field_map = dict(field_map or {})
         if not densities or len(densities) != 2:
             raise FrameError(
-                f"{pattern}: particle data needs the two phase densities, e.g. --densities water=1000,air=1.2"
+                f"{pattern}: particle data needs the two phase densities, e.g. "
+                "densities={'water': 1000, 'air': 1.2}"
             )
         names = tuple(densities)
         rho = np.array([float(densities[n]) for n in names])
         g = int(np.argmin(rho)) if gas is None else (names.index(gas) if gas in names else -1)
         if g < 0:
-            raise FrameError(f"{pattern}: --gas {gas!r} is not one of the phases {list(names)}")
+            raise FrameError(f"{pattern}: gas={gas!r} is not one of the phases {list(names)}")
         self.phases = Phases(names, rho, g)
         self.smoothing_length = smoothing_length
         self.fps = fps
@@ -170,7 +172,7 @@ class ParticleFiles:
             names = name.split("+") if "+" in name else [name]
             if any(nm not in cols for nm in names):
                 raise FrameError(
-                    f"{path}: --map {key}={name}: no such field; fields: {sorted(cols)}"
+                    f"{path}: field_map {key}={name}: no such field; fields: {sorted(cols)}"
                 )
             a = np.stack([cols[nm] for nm in names], axis=1) if len(names) > 1 else cols[name]
         else:
@@ -186,8 +188,8 @@ class ParticleFiles:
             if a is None:
                 if required:
                     raise FrameError(
-                        f"{path}: no field for {key} (tried {list(_GUESS[key])}); name it with --map "
-                        f"{key}=FIELD; fields: {sorted(cols)}"
+                        f"{path}: no field for {key} (tried {list(_GUESS[key])}); name it with "
+                        f"field_map {key}=FIELD; fields: {sorted(cols)}"
                     )
                 return None
         want = (n, 3) if vector else (n,)
@@ -235,7 +237,7 @@ class ParticleFiles:
             h = self.smoothing_length
         else:
             raise FrameError(
-                f"{path}: no smoothing length: add a field 'h' or give --smoothing-length"
+                f"{path}: no smoothing length: add a field 'h' or give smoothing_length"
             )
         if np.any(ids != np.rint(ids)):
             raise FrameError(f"{path}: field for id holds non-integer values")

@@ -105,6 +105,7 @@ class VTKSeries:
     def __init__(
         self,
         path: str | Path,
+        *,
         gas: str | None = None,
         cell_size: float | None = None,
         field_map: dict[str, str] | None = None,
