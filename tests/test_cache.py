@@ -214,7 +214,7 @@ def test_large_arrays_are_chunked() -> None:
 
 def test_chunked_frame_round_trip(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # Small chunks so that this small frame spans many chunk files, edge chunks included.
-    monkeypatch.setattr("vfbubbles.io.cache._CHUNK_BYTES", 64)
+    monkeypatch.setattr("vfbubbles.io.cache.CHUNK_BYTES", 64)
     frame = grid_frame(9, 0.0)
     # All-False chunks equal zarr's fill value, which zarr skips writing by default; they must
     # still be stored, or the reader's missing-chunk check would reject this frame.
@@ -409,7 +409,7 @@ def test_writer_refuses_foreign_paths(tmp_path: Path) -> None:
 def test_corrupt_chunk_gives_frame_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, damage: str, field: str
 ) -> None:
-    monkeypatch.setattr("vfbubbles.io.cache._CHUNK_BYTES", 48)  # several chunks per field
+    monkeypatch.setattr("vfbubbles.io.cache.CHUNK_BYTES", 48)  # several chunks per field
     root = tmp_path / "run"
     with grid_writer(root) as w:
         w.write(2, grid_frame(2, 2.0))

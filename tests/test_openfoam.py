@@ -221,7 +221,7 @@ def test_cli_on_an_openfoam_case_matches_the_api_and_info_describes_it(tmp_path,
     assert "select no frame" in capsys.readouterr().err
 
 
-def _vof_case(small_case: Path, rho_line: str) -> Path:
+def vof_case(small_case: Path, rho_line: str) -> Path:
     """An interFoam-style case on the 2D mesh: alpha.water and one mixture U."""
     (small_case / "constant" / "phaseProperties").unlink()
     (small_case / "constant" / "transportProperties").write_text(
@@ -246,7 +246,7 @@ def _vof_case(small_case: Path, rho_line: str) -> Path:
 @needs_data
 @pytest.mark.parametrize("rho_line", ["rho {};", "rho [1 -3 0 0 0 0 0] {};"])
 def test_interfoam_case_gas_is_one_minus_alpha_and_one_velocity(small_case, rho_line):
-    case = OpenFOAMCase(_vof_case(small_case, rho_line))
+    case = OpenFOAMCase(vof_case(small_case, rho_line))
     assert case.phases.names == ("water", "air") and case.phases.gas_name == "air"
     np.testing.assert_allclose(case.phases.rest_density, [1000.0, 1.0])
     f = case.frame(1)

@@ -159,7 +159,7 @@ def test_atomic_write_creates_replaces_whole_and_leaves_no_temp_files(tmp_path):
     assert path.read_bytes() == b"short"  # no tail of the longer old content
     assert sorted(os.listdir(path.parent)) == ["out.bin"]
     # the mode is what open() would give, not mkstemp's 0600
-    umask = writers._UMASK
+    umask = writers.UMASK
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
 
 

@@ -56,9 +56,9 @@ _FRAME_NAME = re.compile(r"\d{6}")
 # leftovers of a dead process from the work of a live one.
 _STAGING_NAME = re.compile(r"(new|old)-(\d{6})-(\d+)-(.+)")
 
-# About 2 MiB per chunk: big enough that per-chunk overhead (one file, one codec call) is small,
-# small enough that reading a sub-region or one component does not decompress the whole field.
-_CHUNK_BYTES = 2 * 1024 * 1024
+#: About 2 MiB per chunk: big enough that per-chunk overhead (one file, one codec call) is small,
+#: small enough that reading a sub-region or one component does not decompress the whole field.
+CHUNK_BYTES = 2 * 1024 * 1024
 
 # zstd with its content checksum: zarr's default zstd has the checksum off, and then a flipped
 # byte inside a chunk may decode to wrong numbers silently instead of failing.
@@ -190,7 +190,7 @@ def _scan_indices(frames_dir: Path) -> np.ndarray:
 
 
 def chunk_shape(shape: tuple[int, ...], itemsize: int, n_split: int) -> tuple[int, ...]:
-    """A chunk shape of at most about ``_CHUNK_BYTES``, splitting only the first ``n_split`` axes.
+    """A chunk shape of at most about ``CHUNK_BYTES``, splitting only the first ``n_split`` axes.
 
     The trailing axes (vector components, phases) stay whole so that one chunk holds complete
     vectors. The longest splittable axis is halved until the chunk is small enough, which gives
@@ -205,7 +205,7 @@ def chunk_shape(shape: tuple[int, ...], itemsize: int, n_split: int) -> tuple[in
         The chunk shape, every edge >= 1 (zarr needs that even for empty arrays).
     """
     chunks = [max(1, int(n)) for n in shape]
-    while int(np.prod(chunks)) * itemsize > _CHUNK_BYTES:
+    while int(np.prod(chunks)) * itemsize > CHUNK_BYTES:
         axis = int(np.argmax(chunks[:n_split]))
         if chunks[axis] == 1:
             break  # the whole chunk is trailing axes; nothing left to split

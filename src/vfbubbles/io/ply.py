@@ -37,8 +37,10 @@ PLY_PROPERTIES = (
 )
 
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
+#: The process's file-creation mask, read once at import (``os.umask`` can only be read by
+#: setting it): files written atomically get the mode ``open()`` would give them.
+UMASK = os.umask(0)
+os.umask(UMASK)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -49,7 +51,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give what open() would
+        os.chmod(tmp, 0o666 & ~UMASK)  # mkstemp makes 0600; give what open() would
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -35,7 +35,9 @@ MAP_KEYS = ("alpha_g", "c_g", "u_liquid", "u_gas", "rho_gas", "rho_liquid", "sol
 PARTICLE_MAP_KEYS = ("velocity", "velocity_gas", "alpha_g", "mass", "rest_density", "id", "h")
 
 
-def _parse_pairs(text: str | None, value_of: Callable[[str, bool, str], _V]) -> dict[str, _V] | None:
+def _parse_pairs(
+    text: str | None, value_of: Callable[[str, bool, str], _V]
+) -> dict[str, _V] | None:
     """``"a=1,b=2"`` -> ``{"a": value_of("a", True, "1"), ...}``; None for no text.
 
     ``value_of(name, had "=", value)`` gets each item stripped of blanks, checks it and returns
