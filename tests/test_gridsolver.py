@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import tomllib
 from importlib import resources
 
@@ -20,18 +19,9 @@ from vfbubbles.solvers.grid import (
     terminal_velocity,
 )
 from vfbubbles.solvers.grid import kernels as k
+from vfbubbles.workflow.scene import deep_merge
 
 WATER_AIR = {"liquid_density": 1000.0, "gas_density": 1.2, "liquid_viscosity": 1e-3}
-
-
-def _deep_merge(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for key, value in over.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _deep_merge(out[key], value)
-        else:
-            out[key] = copy.deepcopy(value)
-    return out
 
 
 def _scene(name: str) -> dict:
@@ -97,7 +87,7 @@ def test_scene_files_build_params(name):
     assert scene["scene"]["solver"] == "grid"
     params = params_from_dict(scene["solver"], f"{name}.toml [solver]")
     assert params.outlets, "every scene lets its gas out somewhere"
-    preview = _deep_merge(scene, scene.get("preview", {}))
+    preview = deep_merge(scene, scene.get("preview", {}))
     params_from_dict(preview["solver"], f"{name}.toml [preview]")
     if name == "pipe":
         assert params.domain.cells == (20, 20, 100)
@@ -123,7 +113,7 @@ def test_scene_files_build_params(name):
     ],
 )  # fmt: skip
 def test_params_errors_name_where_key_value_and_expectation(patch, key, expected):
-    d = _deep_merge({"domain": {"size": [1.0, 1.0, 1.0], "cells": [2, 2, 2]}}, patch)
+    d = deep_merge({"domain": {"size": [1.0, 1.0, 1.0], "cells": [2, 2, 2]}}, patch)
     with pytest.raises(ValueError) as err:
         params_from_dict(d, "my.toml [solver]")
     msg = str(err.value)
@@ -347,7 +337,7 @@ def test_simulate_writes_a_grid_cache_and_resumes_identically(tmp_path):
         for name in ("cell_alpha_g", "cell_u_liquid", "cell_u_gas"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), (i, name)
     # resuming with other parameters is refused, and the cache is left as it was
-    other = params_from_dict(_deep_merge(_small_scene(), {"numerics": {"cfl": 0.4}}), "other")
+    other = params_from_dict(deep_merge(_small_scene(), {"numerics": {"cfl": 0.4}}), "other")
     attrs = FrameCache.open(tmp_path / "part.zarr").attrs
     with pytest.raises(ValueError, match="other parameters"):
         simulate_grid(other, tmp_path / "part.zarr", 8, 25.0, 2, resume=True)
@@ -376,7 +366,7 @@ def test_pipe_scene_gas_and_water_part_ways_behind_the_obstacle():
     the gas keeps rising through it, so the two velocities differ there by more than the slip
     of the open pipe would suggest for the water alone."""
     scene = _scene("pipe")
-    preview = _deep_merge(scene, scene["preview"])
+    preview = deep_merge(scene, scene["preview"])
     params = params_from_dict(preview["solver"], "pipe.toml [preview]")
     solver = GridSolver(params)
     solver.advance_to(0.6, 15)

@@ -26,21 +26,15 @@ FACE_OPEN = 2
 
 
 @njit(cache=True)
-def _lo_cell(i, j, k, axis):
+def _face_cells(i, j, k, axis):
+    """Where face ``(i, j, k)`` of ``axis`` lies: its index along the axis (0 and n are the
+    boundary faces) and the cell on its low side ``(il, jl, kl)`` (the cell ``(i, j, k)`` is on
+    its high side)."""
     if axis == 0:
-        return i - 1, j, k
+        return i, i - 1, j, k
     if axis == 1:
-        return i, j - 1, k
-    return i, j, k - 1
-
-
-@njit(cache=True)
-def _face_index(i, j, k, axis):
-    if axis == 0:
-        return i
-    if axis == 1:
-        return j
-    return k
+        return j, i, j - 1, k
+    return k, i, j, k - 1
 
 
 @njit(cache=True)
@@ -57,8 +51,7 @@ def face_average(cell_q, axis, face_q):
     for i in range(s0):
         for j in range(s1):
             for k in range(s2):
-                m = _face_index(i, j, k, axis)
-                il, jl, kl = _lo_cell(i, j, k, axis)
+                m, il, jl, kl = _face_cells(i, j, k, axis)
                 if m == 0:
                     face_q[i, j, k] = cell_q[i, j, k]
                 elif m == n:
@@ -118,8 +111,7 @@ def _gas_flux_axis(alpha, face_j, face_slip, face_kind, face_gas, face_back, axi
     for i in range(s0):
         for j in range(s1):
             for k in range(s2):
-                m = _face_index(i, j, k, axis)
-                il, jl, kl = _lo_cell(i, j, k, axis)
+                m, il, jl, kl = _face_cells(i, j, k, axis)
                 kind = face_kind[i, j, k]
                 if kind == FACE_FIXED:
                     flux = face_gas[i, j, k]
@@ -371,14 +363,14 @@ def divergence(face_j0, face_j1, face_j2, cell_solid, h, cell_div):
     for i in range(nx):
         for j in range(ny):
             for k in range(nz):
-                if cell_solid[i, j, k]:
-                    cell_div[i, j, k] = 0.0
-                    continue
-                cell_div[i, j, k] = (
-                    (face_j0[i + 1, j, k] - face_j0[i, j, k]) / h[0]
-                    + (face_j1[i, j + 1, k] - face_j1[i, j, k]) / h[1]
-                    + (face_j2[i, j, k + 1] - face_j2[i, j, k]) / h[2]
-                )
+                div = 0.0
+                if not cell_solid[i, j, k]:
+                    div = (
+                        (face_j0[i + 1, j, k] - face_j0[i, j, k]) / h[0]
+                        + (face_j1[i, j + 1, k] - face_j1[i, j, k]) / h[1]
+                        + (face_j2[i, j, k + 1] - face_j2[i, j, k]) / h[2]
+                    )
+                cell_div[i, j, k] = div
 
 
 @njit(cache=True)
@@ -408,8 +400,7 @@ def pressure_correct(face_u, face_kind, face_rho, face_pghost, cell_p, axis, h, 
                 if kind == FACE_FIXED:
                     face_grad[i, j, k] = 0.0
                     continue
-                m = _face_index(i, j, k, axis)
-                il, jl, kl = _lo_cell(i, j, k, axis)
+                m, il, jl, kl = _face_cells(i, j, k, axis)
                 if m == 0:
                     dp = cell_p[i, j, k] - face_pghost[i, j, k]
                 elif m == n:
@@ -542,6 +533,16 @@ def drag_balance_speed_from(force, start, diameter, rho_liquid, mu_liquid):
 
 
 @njit(cache=True)
+def _column_cell(m, a, b, axis):
+    """The cell ``(i, j, k)`` at ``m`` along ``axis`` and ``a``, ``b`` along the other two."""
+    if axis == 0:
+        return m, a, b
+    if axis == 1:
+        return a, m, b
+    return a, b, m
+
+
+@njit(cache=True)
 def hydrostatic_pressure(cell_rho, up_axis, g_up, h_up, cell_p):
     """Discrete hydrostatic pressure of each cell column along the up axis, 0 at the top boundary.
 
@@ -557,23 +558,14 @@ def hydrostatic_pressure(cell_rho, up_axis, g_up, h_up, cell_p):
     """
     nx, ny, nz = cell_rho.shape
     n = cell_rho.shape[up_axis]
-    if up_axis == 0:
-        na, nb = ny, nz
-    elif up_axis == 1:
-        na, nb = nx, nz
-    else:
-        na, nb = nx, ny
+    na = ny if up_axis == 0 else nx  # the first of the two axes across the column
+    nb = ny if up_axis == 2 else nz  # the second
     for a in range(na):
         for b in range(nb):
             prev_rho = 0.0
             prev_p = 0.0
             for m in range(n - 1, -1, -1):
-                if up_axis == 0:
-                    i, j, k = m, a, b
-                elif up_axis == 1:
-                    i, j, k = a, m, b
-                else:
-                    i, j, k = a, b, m
+                i, j, k = _column_cell(m, a, b, up_axis)
                 r = cell_rho[i, j, k]
                 if m == n - 1:
                     p = 0.5 * r * g_up * h_up

@@ -1,8 +1,11 @@
 """Typed parameters of the grid solver (absolute SI units) and their construction from a dict.
 
-``params_from_dict`` builds them from a plain dict (a TOML ``[solver]`` table) and refuses every
-unknown key, wrong type or out-of-range value with a ``ValueError`` that names where the table
-came from, the dotted key, what was given and what was expected. Omitted keys take defaults.
+``params_from_dict`` builds them from a plain dict (a TOML ``[solver]`` table) through
+:func:`vfbubbles.core.params.from_table`: the fields' types and :func:`~vfbubbles.core.params.param`
+metadata (unit, bounds, choices) say what each key takes, each class's ``validate`` what ties its
+fields together, and every unknown key, wrong type or out-of-range value is a ``ParamError`` (a
+``ValueError``) that names where the table came from, the dotted key, what was given and what
+was expected. Omitted keys take the defaults written here, once.
 
 Table layout (every sub-table optional except ``domain``)::
 

@@ -1,9 +1,10 @@
 """Typed parameters of the built-in mixture-model SPH solver, and their validation from a dict.
 
 Every field is in absolute SI units (stated in each class's ``Attributes``). ``params_from_dict``
-builds an :class:`SphParams` from a plain dict (a TOML table) and raises ``ValueError`` naming the
-source, the dotted key, the value given and what was expected for any unknown key, wrong type or
-out-of-range value.
+builds an :class:`SphParams` from a plain dict (a TOML table) through
+:func:`vfbubbles.core.params.from_table` (types, bounds and choices from the fields), then
+:func:`validate` (what ties fields together); either raises a ``ParamError`` (a ``ValueError``)
+naming the source, the dotted key, the value given and what was expected.
 """
 
 from __future__ import annotations
