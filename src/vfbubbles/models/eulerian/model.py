@@ -37,14 +37,8 @@ import numba
 import numpy as np
 
 from vfbubbles.core.frames import FrameError, GridFrame, UniformGrid
-from vfbubbles.models.base import (
-    STATS_COLUMNS,
-    FrameResult,
-    StepCounts,
-    check_model_params,
-    parse_enum,
-    stats_row,
-)
+from vfbubbles.models import base
+from vfbubbles.models.base import STATS_COLUMNS, FrameResult, StepCounts
 from vfbubbles.models.bubbles import Bubbles
 from vfbubbles.models.eulerian import kernels as k
 from vfbubbles.models.eulerian.simd import simd_default
@@ -116,8 +110,10 @@ class EulerianParams:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "velocity", parse_enum(VelocitySource, self.velocity, "velocity"))
-        check_model_params(self.theta1, self.theta2, self.substeps, self.min_volume)
+        object.__setattr__(
+            self, "velocity", base.parse_enum(VelocitySource, self.velocity, "velocity")
+        )
+        base.check_model_params(self.theta1, self.theta2, self.substeps, self.min_volume)
 
     def resolved_min_volume(self, grid: UniformGrid) -> float:
         """``min_volume`` in m^3, with the default applied for ``grid``."""
@@ -383,7 +379,7 @@ class EulerianBubbleModel:
         b = self._bubbles
         residual, gas = k.eq1_residual(self._cell_volume, f.cell_gas_volume, f.cell_permitted)
         n_small, n_medium = self._kind_counts
-        return stats_row(
+        return base.stats_row(
             index, f.time, n_small, n_medium, float(b.bubble_volume[: b.n].sum()), float(gas),
             float(residual), counts,
         )  # fmt: skip
