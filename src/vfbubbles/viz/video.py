@@ -12,13 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from vfbubbles.io.runfolder import FRAMES, VIDEO, frame_files
-from vfbubbles.viz.camera import AXIS_NAMES, view_axes
 from vfbubbles.viz.run_inputs import PNG
-from vfbubbles.viz.stats_plot import plot_stats
 
-# AXIS_NAMES, view_axes (homed in viz.camera) and plot_stats (viz.stats_plot) stay importable from
-# here while workflow/pipeline.py and workflow/scene_run.py import them from ``viz.video``.
-__all__ = ["AXIS_NAMES", "fit_image", "plot_stats", "rgb_image", "view_axes", "write_video"]
+__all__ = ["fit_image", "rgb_image", "write_video"]
 
 
 def write_video(out_dir: str | os.PathLike, fps: float = 25.0) -> Path:

@@ -311,7 +311,7 @@ def run_bubbles(
     s = stage("bubbles", stage_progress, seconds, bubbles)
     grid = s.source.grid
     if up is None:
-        from vfbubbles.viz.video import AXIS_NAMES, view_axes
+        from vfbubbles.viz.camera import AXIS_NAMES, view_axes
 
         up = "z" if grid is None else AXIS_NAMES[view_axes(None, grid.origin, grid.upper)[2]]
     written: dict[str, Path] = {}

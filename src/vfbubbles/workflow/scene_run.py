@@ -296,7 +296,8 @@ def render_outputs(
     import json
 
     from vfbubbles.viz.render import camera_from_dict, obstacles_of_run, render_frames
-    from vfbubbles.viz.video import plot_stats, write_video
+    from vfbubbles.viz.stats_plot import plot_stats
+    from vfbubbles.viz.video import write_video
 
     out = Path(out)
     saved = out / RENDER_JSON
