@@ -286,8 +286,22 @@ class _Progress:
             self.bar.close()
 
 
-def cmd_bubbles(args) -> int:
+def _source_values(args) -> dict:
+    """``field_map``, ``densities`` and ``open_faces`` parsed from ``--map``, ``--densities`` and
+    ``--open``; a parse error names the option as typed."""
     from vfbubbles.io.readers import parse_densities, parse_faces, parse_map
+
+    values = {}
+    for key, flag, parse in (("field_map", "map", parse_map), ("densities", "densities",
+                             parse_densities), ("open_faces", "open", parse_faces)):  # fmt: skip
+        try:
+            values[key] = parse(getattr(args, flag))
+        except ValueError as e:
+            raise ValueError(f"--{flag}{str(e).removeprefix(key)}") from None
+    return values
+
+
+def cmd_bubbles(args) -> int:
     from vfbubbles.workflow.pipeline import parse_slice, parse_time_range, run_bubbles
     from vfbubbles.workflow.scene import Outputs
 
@@ -302,8 +316,7 @@ def cmd_bubbles(args) -> int:
         frames=parse_slice(args.frames) if args.frames else None,
         times=parse_time_range(args.times) if args.times else None,
         smoothing_length=args.smoothing_length, gas=args.gas, cell_size=args.cell_size,
-        field_map=parse_map(args.map), densities=parse_densities(args.densities),
-        open_faces=parse_faces(args.open),
+        **_source_values(args),
     )  # fmt: skip
     s = r.bubbles
     last = s.stats[-1]
@@ -319,11 +332,10 @@ def cmd_bubbles(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from vfbubbles.io.readers import describe, open_source, parse_densities, parse_faces, parse_map
+    from vfbubbles.io.readers import describe, open_source
 
     src = open_source(
-        args.source, gas=args.gas, cell_size=args.cell_size, field_map=parse_map(args.map),
-        densities=parse_densities(args.densities), open_faces=parse_faces(args.open),
+        args.source, gas=args.gas, cell_size=args.cell_size, **_source_values(args),
         smoothing_length=args.smoothing_length,
     )  # fmt: skip
     lines = describe(src)
