@@ -527,10 +527,9 @@ def test_dfsph_pairs_density_factor_and_solver_sums_match_brute_force():
     v = rng.normal(0, 0.1, x.shape)
     solver.particle_v[:] = v
     dt = 1e-3
-    args = (solver.particle_n, solver.pressure.rows.start, solver.pressure.fields.m, solver.pressure.rows.j,
-            solver.pressure.rows.grad, solver.pressure.fields.gb, solver.pressure.fields.factor, solver.pressure.fields.count,
-            solver.particle_v, solver.pressure.fields.block_lo, solver.pressure.fields.block_bot, solver.pressure.fields.block_top,
-            solver.pressure.fields.acc)  # fmt: skip
+    rows, f = solver.pressure.rows, solver.pressure.fields
+    args = (solver.particle_n, rows.start, f.m, rows.j, rows.grad, f.gb, f.factor, f.count,
+            solver.particle_v, *f.blocks)  # fmt: skip
     kappa = np.empty(n)
     D.dfsph_source(True, dt, 0, *args, kappa)
     div = (g_full * (v[:, None] - v[None])).sum((1, 2)) + (gb_ref * v).sum(1)
@@ -540,9 +539,7 @@ def test_dfsph_pairs_density_factor_and_solver_sums_match_brute_force():
     )
     kappa = rng.normal(0, 1.0, n)
     lo, hi = np.full(3, -1e9), np.full(3, 1e9)
-    D.dfsph_update(dt, lo, hi, x, solver.pressure.rows.start, solver.pressure.fields.m, solver.pressure.rows.j,
-                   solver.pressure.rows.grad, solver.pressure.fields.gsum, kappa, solver.pressure.fields.block_lo,
-                   solver.pressure.fields.block_bot, solver.pressure.fields.block_top, solver.pressure.fields.acc,
+    D.dfsph_update(dt, lo, hi, x, rows.start, f.m, rows.j, rows.grad, f.gsum, kappa, *f.blocks,
                    solver.particle_v)  # fmt: skip
     dv_ref = -dt * (kappa[:, None] * G_ref + (kappa[None, :, None] * g_full).sum(1))
     np.testing.assert_allclose(
@@ -627,8 +624,9 @@ def _fraction_step(x, alpha, hindrance, dt, h, hold=None):
             alpha, np.zeros((n, 2, 3)), np.zeros((n, 2, 3)), np.zeros((n, 3)),
             hold, off, nbr)  # fmt: skip
     flux, tmp, lim, new = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2))
-    K.fraction_outflow(*args, flux, tmp, lim)
-    K.fraction_update(*args, lim, flux, tmp, new)
+    f = K.FluxInputs(*args)
+    K.fraction_outflow(f, flux, tmp, lim)
+    K.fraction_update(f, lim, flux, tmp, new)
     return new, v0
 
 

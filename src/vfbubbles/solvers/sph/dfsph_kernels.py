@@ -24,7 +24,14 @@ import numpy as np
 from numba import njit, prange
 
 from vfbubbles.core import sph
-from vfbubbles.solvers.sph.kernels import pair_viscosity, shape_dw, shape_w, sigma
+from vfbubbles.solvers.sph.kernels import (
+    approach_speed,
+    pair_offset,
+    pair_viscosity,
+    shape_dw,
+    shape_w,
+    sigma,
+)
 from vfbubbles.solvers.sph.rowgrid import column_span, walk_bounds
 
 
@@ -37,10 +44,7 @@ def _boundary_sums(kind, h, q0, q1, q2, b_origin, b_cs, b_slab, b_dims, b_cell_s
     h2 = h * h
     inv_h = 1.0 / h
     sgd = sigma(kind, h) * inv_h
-    b0 = 0.0
-    b1 = 0.0
-    b2 = 0.0
-    sb = 0.0
+    b0 = b1 = b2 = sb = 0.0
     cnt = 0
     cx = min(max(sph.cell_coord(q0, b_origin[0], 1.0 / b_cs), 0), b_near.shape[0] - 1)
     cy = min(max(sph.cell_coord(q1, b_origin[1], 1.0 / b_cs), 0), b_near.shape[1] - 1)
@@ -53,9 +57,7 @@ def _boundary_sums(kind, h, q0, q1, q2, b_origin, b_cs, b_slab, b_dims, b_cell_s
             k0, k1 = column_span(q0, q1, q2, rp, ix, iy, b_origin, b_cs, b_slab, b_dims,
                                  b_cell_start)  # fmt: skip
             for k in range(k0, k1):
-                dx = q0 - b_pts[k, 0]
-                dy = q1 - b_pts[k, 1]
-                dz = q2 - b_pts[k, 2]
+                dx, dy, dz = pair_offset(b_pts, q0, q1, q2, k)
                 r2 = dx * dx + dy * dy + dz * dz
                 if r2 >= h2:
                     continue
@@ -69,7 +71,134 @@ def _boundary_sums(kind, h, q0, q1, q2, b_origin, b_cs, b_slab, b_dims, b_cell_s
     return sb, b0, b1, b2, cnt
 
 
+@njit(cache=True, inline="always")
+def _put3(out, i, a0, a1, a2):
+    """``out[i] = (a0, a1, a2)`` for an (n, 3) array."""
+    out[i, 0] = a0
+    out[i, 1] = a1
+    out[i, 2] = a2
+
+
+@njit(cache=True, inline="always")
+def _find_pairs(q0, q1, q2, ki, h, h2, base, cap, origin, cs, slab, dims, cell_start, pts,
+                pair_j):  # fmt: skip
+    """The sorted points after rank ``ki`` within ``h`` (``h2 = h^2``) of ``q`` into
+    ``pair_j[base : base + min(m, cap)]`` (sorted indices); returns their number ``m``."""
+    m = 0
+    rp, x0, x1, y0, y1 = walk_bounds(q0, q1, h, origin, cs, dims)
+    for ix in range(x0, x1 + 1):
+        for iy in range(y0, y1 + 1):
+            k0, k1 = column_span(q0, q1, q2, rp, ix, iy, origin, cs, slab, dims, cell_start)
+            # hits first, without branches (a mispredicted one per candidate costs more than
+            # the arithmetic); past ``cap`` they overwrite the last slot
+            for k in range(max(k0, ki + 1), k1):
+                dx, dy, dz = pair_offset(pts, q0, q1, q2, k)
+                pair_j[base + min(m, cap - 1)] = k
+                m += dx * dx + dy * dy + dz * dz < h2
+    return m
+
+
 @njit(cache=True, parallel=True)
+def pair_pass(kind, h, v0, particle_x, particle_rank, origin, cs, slab, dims, cell_start, order,
+              pts, cap, block_lo, block_bot, block_top, acc, pair_j, pair_grad, particle_m,
+              particle_v):  # fmt: skip
+    """The fluid half of :func:`dfsph_neighbours`: the pair rows, each particle's fluid sums
+    into its block's accumulator (components 0-6: kernel sum, ``G_i``, ``sum |g_ij|^2``, pair
+    count, ``Dn_i/Dt``) and the blocks' particle ranges."""
+    h2 = h * h
+    inv_h = 1.0 / h
+    sgd = sigma(kind, h) * inv_h
+    w0 = shape_w(kind, 0.0)
+    nb = block_lo.shape[0] - 1
+    for b in prange(nb):
+        bot = block_lo[b]
+        top = block_lo[b + 1] - 1
+        for i in range(block_lo[b], block_lo[b + 1]):
+            q0, q1, q2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
+            vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
+            base = i * cap
+            m = _find_pairs(q0, q1, q2, particle_rank[i], h, h2, base, cap, origin, cs, slab, dims,
+                            cell_start, pts, pair_j)  # fmt: skip
+            particle_m[i] = m
+            s = w0  # the particle itself
+            g0 = g1 = g2 = sq = dv = 0.0
+            for t in range(base, base + min(m, cap)):
+                k = pair_j[t]
+                dx, dy, dz = pair_offset(pts, q0, q1, q2, k)
+                r = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-300)  # 0: zero gradient
+                qq = r * inv_h
+                w = shape_w(kind, qq)
+                f = v0 * sgd * shape_dw(kind, qq) / r
+                a0 = f * dx
+                a1 = f * dy
+                a2 = f * dz
+                a2s = a0 * a0 + a1 * a1 + a2 * a2
+                j = order[k]
+                pair_j[t] = j
+                _put3(pair_grad, t, a0, a1, a2)
+                s += w
+                g0 += a0
+                g1 += a1
+                g2 += a2
+                sq += a2s
+                acc[b, j, 0] += w
+                acc[b, j, 1] -= a0
+                acc[b, j, 2] -= a1
+                acc[b, j, 3] -= a2
+                acc[b, j, 4] += a2s
+                acc[b, j, 5] += 1.0
+                c = a0 * (vi0 - particle_v[j, 0]) + a1 * (vi1 - particle_v[j, 1])
+                c += a2 * (vi2 - particle_v[j, 2])
+                dv += c
+                acc[b, j, 6] += c
+                bot = min(bot, j)
+                top = max(top, j)
+            acc[b, i, 0] += s
+            acc[b, i, 1] += g0
+            acc[b, i, 2] += g1
+            acc[b, i, 3] += g2
+            acc[b, i, 4] += sq
+            acc[b, i, 5] += m
+            acc[b, i, 6] += dv
+        block_bot[b] = bot
+        block_top[b] = top
+
+
+@njit(cache=True, parallel=True)
+def gather_pass(kind, h, v0, particle_x, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts,
+                b_volume, b_near, block_bot, block_top, acc, particle_gsum, particle_gb,
+                particle_factor, particle_count, particle_n, particle_inv_n, particle_v,
+                particle_div):  # fmt: skip
+    """The second half of :func:`dfsph_neighbours`: each particle's block sums (clearing the
+    accumulators) and wall sums, into the outputs."""
+    sg = sigma(kind, h)
+    sgd = sg * (1.0 / h)
+    for i in prange(particle_x.shape[0]):
+        s = _gather(acc, block_bot, block_top, i, 0)
+        g0 = _gather(acc, block_bot, block_top, i, 1)
+        g1 = _gather(acc, block_bot, block_top, i, 2)
+        g2 = _gather(acc, block_bot, block_top, i, 3)
+        sq = _gather(acc, block_bot, block_top, i, 4)
+        cnt = int(_gather(acc, block_bot, block_top, i, 5) + 0.5)
+        dv = _gather(acc, block_bot, block_top, i, 6)
+        sb, b0, b1, b2, bc = _boundary_sums(kind, h, particle_x[i, 0], particle_x[i, 1],
+                                            particle_x[i, 2], b_origin, b_cs, b_slab, b_dims,
+                                            b_cell_start, b_pts, b_volume,
+                                            b_near)  # fmt: skip
+        _put3(particle_gb, i, b0, b1, b2)
+        g0 += b0
+        g1 += b1
+        g2 += b2
+        _put3(particle_gsum, i, g0, g1, g2)
+        ss = g0 * g0 + g1 * g1 + g2 * g2 + sq
+        particle_factor[i] = 1.0 / ss if ss > 1e-9 * sgd * sgd * v0 * v0 else 0.0
+        particle_count[i] = cnt + bc
+        n = sg * (v0 * s + sb)
+        particle_n[i] = n
+        particle_inv_n[i] = 1.0 / n
+        particle_div[i] = dv + b0 * particle_v[i, 0] + b1 * particle_v[i, 1] + b2 * particle_v[i, 2]
+
+
 def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, dims, cell_start,
                      order, pts, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts, b_volume,
                      b_near, cap, block_lo, block_bot, block_top, acc, pair_j, pair_grad, particle_m,
@@ -98,113 +227,13 @@ def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, d
     ``1 / n_i`` and, from the velocities ``particle_v``, its rate of change ``Dn_i/Dt`` of the
     module docstring (particle_div, (n,) 1/s: the divergence solve's first source).
     """
-    h2 = h * h
-    inv_h = 1.0 / h
-    sg = sigma(kind, h)
-    sgd = sg * inv_h
-    w0 = shape_w(kind, 0.0)
-    nb = block_lo.shape[0] - 1
-    for b in prange(nb):
-        bot = block_lo[b]
-        top = block_lo[b + 1] - 1
-        for i in range(block_lo[b], block_lo[b + 1]):
-            q0, q1, q2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
-            vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
-            ki = particle_rank[i]
-            m = 0
-            base = i * cap
-            rp, x0, x1, y0, y1 = walk_bounds(q0, q1, h, origin, cs, dims)
-            for ix in range(x0, x1 + 1):
-                for iy in range(y0, y1 + 1):
-                    k0, k1 = column_span(q0, q1, q2, rp, ix, iy, origin, cs, slab, dims,
-                                         cell_start)  # fmt: skip
-                    # hits first, without branches (a mispredicted one per candidate costs
-                    # more than the arithmetic); past ``cap`` they overwrite the last slot
-                    for k in range(max(k0, ki + 1), k1):
-                        dx = q0 - pts[k, 0]
-                        dy = q1 - pts[k, 1]
-                        dz = q2 - pts[k, 2]
-                        pair_j[base + min(m, cap - 1)] = k
-                        m += dx * dx + dy * dy + dz * dz < h2
-            particle_m[i] = m
-            s = w0  # the particle itself
-            g0 = 0.0
-            g1 = 0.0
-            g2 = 0.0
-            sq = 0.0
-            dv = 0.0
-            for t in range(base, base + min(m, cap)):
-                k = pair_j[t]
-                dx = q0 - pts[k, 0]
-                dy = q1 - pts[k, 1]
-                dz = q2 - pts[k, 2]
-                r = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-300)  # 0: zero gradient
-                qq = r * inv_h
-                w = shape_w(kind, qq)
-                f = v0 * sgd * shape_dw(kind, qq) / r
-                a0 = f * dx
-                a1 = f * dy
-                a2 = f * dz
-                a2s = a0 * a0 + a1 * a1 + a2 * a2
-                j = order[k]
-                pair_j[t] = j
-                pair_grad[t, 0] = a0
-                pair_grad[t, 1] = a1
-                pair_grad[t, 2] = a2
-                s += w
-                g0 += a0
-                g1 += a1
-                g2 += a2
-                sq += a2s
-                acc[b, j, 0] += w
-                acc[b, j, 1] -= a0
-                acc[b, j, 2] -= a1
-                acc[b, j, 3] -= a2
-                acc[b, j, 4] += a2s
-                acc[b, j, 5] += 1.0
-                c = a0 * (vi0 - particle_v[j, 0]) + a1 * (vi1 - particle_v[j, 1])
-                c += a2 * (vi2 - particle_v[j, 2])
-                dv += c
-                acc[b, j, 6] += c
-                bot = min(bot, j)
-                top = max(top, j)
-            acc[b, i, 0] += s
-            acc[b, i, 1] += g0
-            acc[b, i, 2] += g1
-            acc[b, i, 3] += g2
-            acc[b, i, 4] += sq
-            acc[b, i, 5] += m
-            acc[b, i, 6] += dv
-        block_bot[b] = bot
-        block_top[b] = top
-    for i in prange(particle_x.shape[0]):
-        s = _gather(acc, block_bot, block_top, i, 0)
-        g0 = _gather(acc, block_bot, block_top, i, 1)
-        g1 = _gather(acc, block_bot, block_top, i, 2)
-        g2 = _gather(acc, block_bot, block_top, i, 3)
-        sq = _gather(acc, block_bot, block_top, i, 4)
-        cnt = int(_gather(acc, block_bot, block_top, i, 5) + 0.5)
-        dv = _gather(acc, block_bot, block_top, i, 6)
-        sb, b0, b1, b2, bc = _boundary_sums(kind, h, particle_x[i, 0], particle_x[i, 1],
-                                            particle_x[i, 2], b_origin, b_cs, b_slab, b_dims,
-                                            b_cell_start, b_pts, b_volume,
-                                            b_near)  # fmt: skip
-        particle_gb[i, 0] = b0
-        particle_gb[i, 1] = b1
-        particle_gb[i, 2] = b2
-        g0 += b0
-        g1 += b1
-        g2 += b2
-        particle_gsum[i, 0] = g0
-        particle_gsum[i, 1] = g1
-        particle_gsum[i, 2] = g2
-        ss = g0 * g0 + g1 * g1 + g2 * g2 + sq
-        particle_factor[i] = 1.0 / ss if ss > 1e-9 * sgd * sgd * v0 * v0 else 0.0
-        particle_count[i] = cnt + bc
-        n = sg * (v0 * s + sb)
-        particle_n[i] = n
-        particle_inv_n[i] = 1.0 / n
-        particle_div[i] = dv + b0 * particle_v[i, 0] + b1 * particle_v[i, 1] + b2 * particle_v[i, 2]
+    pair_pass(kind, h, v0, particle_x, particle_rank, origin, cs, slab, dims, cell_start, order,
+              pts, cap, block_lo, block_bot, block_top, acc, pair_j, pair_grad, particle_m,
+              particle_v)  # fmt: skip
+    gather_pass(kind, h, v0, particle_x, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts,
+                b_volume, b_near, block_bot, block_top, acc, particle_gsum, particle_gb,
+                particle_factor, particle_count, particle_n, particle_inv_n, particle_v,
+                particle_div)  # fmt: skip
 
 
 @njit(cache=True)
@@ -292,6 +321,22 @@ def dfsph_source(density, dt, min_count, particle_n, pair_start, particle_m, pai
     return total
 
 
+@njit(cache=True, inline="always")
+def _sub_scaled3(acc, b, j, f, g0, g1, g2):
+    """``acc[b, j, 0:3] -= f g`` (the other end's share of a pair)."""
+    acc[b, j, 0] -= f * g0
+    acc[b, j, 1] -= f * g1
+    acc[b, j, 2] -= f * g2
+
+
+@njit(cache=True, inline="always")
+def _add3(acc, b, i, a0, a1, a2):
+    """``acc[b, i, 0:3] += a`` (a particle's own summed share)."""
+    acc[b, i, 0] += a0
+    acc[b, i, 1] += a1
+    acc[b, i, 2] += a2
+
+
 @njit(cache=True, parallel=True)
 def dfsph_update(dt, lo, hi, particle_x, pair_start, particle_m, pair_j, pair_grad,
                  particle_gsum, particle_kappa, block_lo, block_bot, block_top, acc, particle_v):  # fmt: skip
@@ -304,9 +349,7 @@ def dfsph_update(dt, lo, hi, particle_x, pair_start, particle_m, pair_j, pair_gr
     for b in prange(nb):
         for i in range(block_lo[b], block_lo[b + 1]):
             ki = particle_kappa[i]
-            a0 = 0.0
-            a1 = 0.0
-            a2 = 0.0
+            a0 = a1 = a2 = 0.0
             for k in range(pair_start[i], pair_start[i] + particle_m[i]):
                 j = pair_j[k]
                 kj = particle_kappa[j]
@@ -314,12 +357,8 @@ def dfsph_update(dt, lo, hi, particle_x, pair_start, particle_m, pair_j, pair_gr
                 a0 += kj * g0
                 a1 += kj * g1
                 a2 += kj * g2
-                acc[b, j, 0] -= ki * g0
-                acc[b, j, 1] -= ki * g1
-                acc[b, j, 2] -= ki * g2
-            acc[b, i, 0] += a0
-            acc[b, i, 1] += a1
-            acc[b, i, 2] += a2
+                _sub_scaled3(acc, b, j, ki, g0, g1, g2)
+            _add3(acc, b, i, a0, a1, a2)
     for i in prange(particle_v.shape[0]):
         ki = particle_kappa[i]
         for c in range(3):
@@ -349,18 +388,12 @@ def nonpressure_accelerations(h, particle_nu, gravity, particle_x, particle_v, p
         for i in range(block_lo[b], block_lo[b + 1]):
             xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
             vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
-            ini = particle_inv_n[i]
-            nui = particle_nu[i]
-            av0 = 0.0
-            av1 = 0.0
-            av2 = 0.0
+            ini, nui = particle_inv_n[i], particle_nu[i]
+            av0 = av1 = av2 = 0.0
             for k in range(pair_start[i], pair_start[i] + particle_m[i]):
                 j = pair_j[k]
-                dx = xi0 - particle_x[j, 0]
-                dy = xi1 - particle_x[j, 1]
-                dz = xi2 - particle_x[j, 2]
-                vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
-                vd += (vi2 - particle_v[j, 2]) * dz
+                dx, dy, dz = pair_offset(particle_x, xi0, xi1, xi2, j)
+                vd = approach_speed(particle_v, vi0, vi1, vi2, j, dx, dy, dz)
                 vf = pair_viscosity(nui, particle_nu[j]) * vd / (dx * dx + dy * dy + dz * dz + eps)
                 g0, g1, g2 = pair_grad[k, 0], pair_grad[k, 1], pair_grad[k, 2]
                 fi = vf * particle_inv_n[j]
@@ -368,12 +401,8 @@ def nonpressure_accelerations(h, particle_nu, gravity, particle_x, particle_v, p
                 av1 += fi * g1
                 av2 += fi * g2
                 fj = vf * ini
-                acc[b, j, 0] -= fj * g0
-                acc[b, j, 1] -= fj * g1
-                acc[b, j, 2] -= fj * g2
-            acc[b, i, 0] += av0
-            acc[b, i, 1] += av1
-            acc[b, i, 2] += av2
+                _sub_scaled3(acc, b, j, fj, g0, g1, g2)
+            _add3(acc, b, i, av0, av1, av2)
     cv = 10.0
     for i in prange(particle_x.shape[0]):
         gw = particle_rest_density[i] / particle_inertia[i]

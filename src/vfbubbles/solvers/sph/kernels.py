@@ -17,6 +17,7 @@ very different rest densities ``rho0_i`` see the same kernel sums; the density i
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -112,16 +113,10 @@ def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets
     sgd = sg * inv_h
     for i in prange(particle_x.shape[0]):
         xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
-        s = 0.0
-        sr = 0.0
-        g0 = 0.0
-        g1 = 0.0
-        g2 = 0.0
+        s = sr = g0 = g1 = g2 = 0.0
         for k in range(offsets[i], offsets[i + 1]):
             j = nbr[k]
-            dx = xi0 - particle_x[j, 0]
-            dy = xi1 - particle_x[j, 1]
-            dz = xi2 - particle_x[j, 2]
+            dx, dy, dz = pair_offset(particle_x, xi0, xi1, xi2, j)
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < h2:
                 r = math.sqrt(r2)
@@ -138,9 +133,7 @@ def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets
         sb = 0.0
         for k in range(boffsets[i], boffsets[i + 1]):
             b = bnbr[k]
-            dx = xi0 - boundary_x[b, 0]
-            dy = xi1 - boundary_x[b, 1]
-            dz = xi2 - boundary_x[b, 2]
+            dx, dy, dz = pair_offset(boundary_x, xi0, xi1, xi2, b)
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < h2:
                 sb += boundary_volume[b] * shape_w(kind, math.sqrt(r2) * inv_h)
@@ -161,6 +154,20 @@ def density_pressure(kind, h, v0, particle_x, offsets, nbr, boundary_x, boffsets
         particle_normal[i, 1] = -v0 * sgd * g1
         particle_normal[i, 2] = -v0 * sgd * g2
         particle_c2[i] = bi * max(n, 1.0) ** (gamma - 1.0) / rbar
+
+
+@njit(cache=True, inline="always")
+def pair_offset(particle_x, xi0, xi1, xi2, j):
+    """``x_i - x_j`` as ``(dx, dy, dz)``, m (``xi*`` the components of ``x_i``)."""
+    return xi0 - particle_x[j, 0], xi1 - particle_x[j, 1], xi2 - particle_x[j, 2]
+
+
+@njit(cache=True, inline="always")
+def approach_speed(particle_v, vi0, vi1, vi2, j, dx, dy, dz):
+    """``(v_i - v_j) . (dx, dy, dz)``, m^2/s (``vi*`` the components of ``v_i``)."""
+    vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
+    vd += (vi2 - particle_v[j, 2]) * dz
+    return vd
 
 
 @njit(cache=True, parallel=True)
@@ -197,17 +204,10 @@ def accelerations(kind, h, v0, particle_nu, gravity, particle_x, particle_v, par
         vi0, vi1, vi2 = particle_v[i, 0], particle_v[i, 1], particle_v[i, 2]
         pi_ = particle_pn2[i]
         nui = particle_nu[i]
-        ap0 = 0.0
-        ap1 = 0.0
-        ap2 = 0.0
-        av0 = 0.0
-        av1 = 0.0
-        av2 = 0.0
+        ap0 = ap1 = ap2 = av0 = av1 = av2 = 0.0
         for k in range(offsets[i], offsets[i + 1]):
             j = nbr[k]
-            dx = xi0 - particle_x[j, 0]
-            dy = xi1 - particle_x[j, 1]
-            dz = xi2 - particle_x[j, 2]
+            dx, dy, dz = pair_offset(particle_x, xi0, xi1, xi2, j)
             r2 = dx * dx + dy * dy + dz * dz
             if r2 >= h2 or r2 == 0.0:
                 continue
@@ -217,23 +217,18 @@ def accelerations(kind, h, v0, particle_nu, gravity, particle_x, particle_v, par
             ap0 += pf * dx
             ap1 += pf * dy
             ap2 += pf * dz
-            vd = (vi0 - particle_v[j, 0]) * dx + (vi1 - particle_v[j, 1]) * dy
-            vd += (vi2 - particle_v[j, 2]) * dz
+            vd = approach_speed(particle_v, vi0, vi1, vi2, j, dx, dy, dz)
             vf = pair_viscosity(nui, particle_nu[j]) * vd * particle_inv_n[j] / (r2 + eps) * f
             av0 += vf * dx
             av1 += vf * dy
             av2 += vf * dz
-        ab0 = 0.0
-        ab1 = 0.0
-        ab2 = 0.0
+        ab0 = ab1 = ab2 = 0.0
         rhobar = particle_inertia[i]
         inv_n2 = particle_inv_n[i] * particle_inv_n[i]
         pi_full = pi_ / inv_n2  # p_i
         for k in range(boffsets[i], boffsets[i + 1]):
             b = bnbr[k]
-            dx = xi0 - boundary_x[b, 0]
-            dy = xi1 - boundary_x[b, 1]
-            dz = xi2 - boundary_x[b, 2]
+            dx, dy, dz = pair_offset(boundary_x, xi0, xi1, xi2, b)
             r2 = dx * dx + dy * dy + dz * dz
             if r2 >= h2 or r2 == 0.0:
                 continue
@@ -327,9 +322,7 @@ def smoothed_gas_fraction(kind, h, v0, ig, particle_x, particle_alpha, particle_
         sa = 0.0
         for k in range(offsets[i], offsets[i + 1]):
             j = nbr[k]
-            dx = xi0 - particle_x[j, 0]
-            dy = xi1 - particle_x[j, 1]
-            dz = xi2 - particle_x[j, 2]
+            dx, dy, dz = pair_offset(particle_x, xi0, xi1, xi2, j)
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < h2:
                 sa += shape_w(kind, math.sqrt(r2) * inv_h) * particle_alpha[j, ig]
@@ -365,9 +358,7 @@ def fraction_gradients(kind, h, v0, particle_x, particle_alpha, particle_n, offs
         xi0, xi1, xi2 = particle_x[i, 0], particle_x[i, 1], particle_x[i, 2]
         for kk in range(offsets[i], offsets[i + 1]):
             j = nbr[kk]
-            dx = xi0 - particle_x[j, 0]
-            dy = xi1 - particle_x[j, 1]
-            dz = xi2 - particle_x[j, 2]
+            dx, dy, dz = pair_offset(particle_x, xi0, xi1, xi2, j)
             r2 = dx * dx + dy * dy + dz * dz
             if r2 >= h * h or r2 == 0.0:
                 continue
@@ -414,18 +405,14 @@ def drift_velocities(tau, tau_p, max_speed, gravity, phase_density, particle_alp
         ga2 = gravity[2] - particle_a[i, 2]
         grad = particle_galpha[i]
         pp = tau_p * particle_p[i] if tau_p > 0.0 and particle_p[i] > 0.0 else 0.0
-        cg0 = 0.0
-        cg1 = 0.0
-        cg2 = 0.0
+        cg0 = cg1 = cg2 = 0.0
         if pp > 0.0:
             for k in range(nk):
                 ck = particle_alpha[i, k] * phase_density[k] / rho_m
                 cg0 += ck * grad[k, 0]
                 cg1 += ck * grad[k, 1]
                 cg2 += ck * grad[k, 2]
-        m0 = 0.0
-        m1 = 0.0
-        m2 = 0.0
+        m0 = m1 = m2 = 0.0
         for k in range(nk):
             s = tau * (phase_density[k] - rho_c)
             u0 = s * ga0
@@ -546,36 +533,86 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, hindrance, muscl, phase_densit
     return True
 
 
+class FluxInputs(NamedTuple):
+    """The inputs of the fraction fluxes (:func:`_pair_fluxes`) that both passes of a fraction
+    step share (:func:`fraction_outflow`, then :func:`fraction_update`).
+
+    Attributes:
+        kind: Kernel code.  h: Support, m.  v0: Kernel volume ``V0``, m^3.  dt: The step, s.
+        diff: Diffusivity ``D``, m^2/s.  tau: Slip coefficient, s.
+        hindrance: Richardson-Zaki exponent of the slip hindering, 1.
+        muscl: Reconstruct the slip's fractions to the pair midpoints (:func:`_face`).
+        phase_density: (K,) kg/m^3.  gravity: (3,) m/s^2.
+        particle_x: (n, 3) m.  particle_alpha: (n, K) 1.  particle_galpha: (n, K, 3) 1/m.
+        particle_drift: Drift velocities, (n, K, 3) m/s.  particle_a: Slip acceleration,
+            (n, 3) m/s^2.  particle_hold: Hindering gas fraction, (n,) 1.
+        offsets, nbr: CSR neighbour lists, int64.
+    """
+
+    kind: int
+    h: float
+    v0: float
+    dt: float
+    diff: float
+    tau: float
+    hindrance: float
+    muscl: bool
+    phase_density: np.ndarray
+    gravity: np.ndarray
+    particle_x: np.ndarray
+    particle_alpha: np.ndarray
+    particle_galpha: np.ndarray
+    particle_drift: np.ndarray
+    particle_a: np.ndarray
+    particle_hold: np.ndarray
+    offsets: np.ndarray
+    nbr: np.ndarray
+
+
+@njit(cache=True, inline="always")
+def _summed_fluxes(limited, f, particle_limit, i, fl, out):
+    """Particle ``i``'s pair fluxes (:func:`_pair_fluxes` of the :class:`FluxInputs` ``f``;
+    ``fl`` (K,) scratch) summed over its neighbours into ``out`` (K,) m^3: with ``limited``,
+    the limited fluxes ``min(lambda_i, lambda_j) F_ij,k`` (``particle_limit``); else the raw
+    outgoing ones."""
+    nk = out.shape[0]
+    eps = 0.01 * f.h * f.h
+    for k in range(nk):
+        out[k] = 0.0
+    for kk in range(f.offsets[i], f.offsets[i + 1]):
+        j = f.nbr[kk]
+        if j == i:
+            continue
+        if _pair_fluxes(f.kind, f.h, eps, f.v0, f.dt, f.diff, f.tau, f.hindrance, f.muscl,
+                        f.phase_density, f.gravity, f.particle_x, f.particle_alpha,
+                        f.particle_galpha, f.particle_drift, f.particle_a, f.particle_hold, i, j,
+                        fl):  # fmt: skip
+            if limited:
+                lam = min(particle_limit[i], particle_limit[j])
+                for k in range(nk):
+                    out[k] += lam * fl[k]
+            else:
+                for k in range(nk):
+                    if fl[k] > 0.0:
+                        out[k] += fl[k]
+
+
 @njit(cache=True, parallel=True)
-def fraction_outflow(kind, h, v0, dt, diff, tau, hindrance, muscl, phase_density, gravity,
-                     particle_x, particle_alpha, particle_galpha, particle_drift, particle_a,
-                     particle_hold, offsets, nbr, particle_flux, particle_sum,
-                     particle_limit):  # fmt: skip
+def fraction_outflow(f, particle_flux, particle_sum, particle_limit):
     """Flux limiter: ``lambda_i = min(1, min_k V0 alpha_ki / O_ik)`` with ``O_ik`` the summed
     outgoing raw fluxes of phase k; scaling a pair's fluxes by ``min(lambda_i, lambda_j)`` keeps
     every fraction >= 0 (and the phase fluxes of a pair summing to zero).
 
     Args:
+        f: The :class:`FluxInputs`.
         particle_flux, particle_sum: Scratch, (n, K) m^3.
         particle_limit: Output ``lambda_i``, (n,) 1.
     """
+    v0, particle_alpha = f.v0, f.particle_alpha
     nk = particle_alpha.shape[1]
-    eps = 0.01 * h * h
-    for i in prange(particle_x.shape[0]):
-        fl = particle_flux[i]
+    for i in prange(particle_alpha.shape[0]):
         out = particle_sum[i]
-        for k in range(nk):
-            out[k] = 0.0
-        for kk in range(offsets[i], offsets[i + 1]):
-            j = nbr[kk]
-            if j == i:
-                continue
-            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, hindrance, muscl, phase_density,
-                            gravity, particle_x, particle_alpha, particle_galpha, particle_drift,
-                            particle_a, particle_hold, i, j, fl):  # fmt: skip
-                for k in range(nk):
-                    if fl[k] > 0.0:
-                        out[k] += fl[k]
+        _summed_fluxes(False, f, particle_limit, i, particle_flux[i], out)
         lam = 1.0
         for k in range(nk):
             if out[k] > 0.0:
@@ -584,29 +621,16 @@ def fraction_outflow(kind, h, v0, dt, diff, tau, hindrance, muscl, phase_density
 
 
 @njit(cache=True, parallel=True)
-def fraction_update(kind, h, v0, dt, diff, tau, hindrance, muscl, phase_density, gravity,
-                    particle_x, particle_alpha, particle_galpha, particle_drift, particle_a,
-                    particle_hold, offsets, nbr, particle_limit, particle_flux, particle_sum,
-                    particle_alpha_new):  # fmt: skip
+def fraction_update(f, particle_limit, particle_flux, particle_sum, particle_alpha_new):
     """``alpha_ki' = alpha_ki - (1 / V0) sum_j min(lambda_i, lambda_j) F_ij,k`` (limited pair
-    fluxes of :func:`_pair_fluxes`); round-off below 0 is clipped and rows renormalised."""
+    fluxes of :func:`_pair_fluxes`, of the :class:`FluxInputs` ``f``, with the limiter
+    ``particle_limit`` of :func:`fraction_outflow`); round-off below 0 is clipped and rows
+    renormalised into ``particle_alpha_new`` (n, K)."""
+    v0, particle_alpha = f.v0, f.particle_alpha
     nk = particle_alpha.shape[1]
-    eps = 0.01 * h * h
-    for i in prange(particle_x.shape[0]):
-        fl = particle_flux[i]
+    for i in prange(particle_alpha.shape[0]):
         d = particle_sum[i]
-        for k in range(nk):
-            d[k] = 0.0
-        for kk in range(offsets[i], offsets[i + 1]):
-            j = nbr[kk]
-            if j == i:
-                continue
-            if _pair_fluxes(kind, h, eps, v0, dt, diff, tau, hindrance, muscl, phase_density,
-                            gravity, particle_x, particle_alpha, particle_galpha, particle_drift,
-                            particle_a, particle_hold, i, j, fl):  # fmt: skip
-                lam = min(particle_limit[i], particle_limit[j])
-                for k in range(nk):
-                    d[k] += lam * fl[k]
+        _summed_fluxes(True, f, particle_limit, i, particle_flux[i], d)
         tot = 0.0
         for k in range(nk):
             a = max(particle_alpha[i, k] - d[k] / v0, 0.0)

@@ -109,11 +109,11 @@ class Mixture:
                                     nl.nbr, hold)  # fmt: skip
         else:
             hold[:] = s.alpha[:, m.ig]
-        args = (m.kind, m.h, m.vk, dt, d.diffusion, d.tau, d.hindrance, muscl, m.phase_density,
-                m.gravity, s.x, s.alpha, s.galpha, s.drift, s.a_mix, hold, nl.offsets,
-                nl.nbr)  # fmt: skip
-        K.fraction_outflow(*args, s.flux, s.sum, s.limit)
-        K.fraction_update(*args, s.limit, s.flux, s.sum, s.alpha_new)
+        f = K.FluxInputs(m.kind, m.h, m.vk, dt, d.diffusion, d.tau, d.hindrance, muscl,
+                         m.phase_density, m.gravity, s.x, s.alpha, s.galpha, s.drift, s.a_mix,
+                         hold, nl.offsets, nl.nbr)  # fmt: skip
+        K.fraction_outflow(f, s.flux, s.sum, s.limit)
+        K.fraction_update(f, s.limit, s.flux, s.sum, s.alpha_new)
         s.alpha, s.alpha_new = s.alpha_new, s.alpha
 
     def react(self, dt: float) -> list[float]:

@@ -72,27 +72,27 @@ def column_span(q0, q1, q2, rp, ix, iy, origin, cs, slab, dims, cell_start):
 
 
 @dataclass
-class RowGrid:
-    """Points bucketed by slab (see the module docstring).
+class RowGrid(sph.CellGrid):
+    """Points bucketed by slab (see the module docstring): a ``core.sph.CellGrid`` whose cells
+    are cut into ``sub`` slabs along z, so its ``dims[2]`` and ``cell_start`` count slabs.
 
-    Attributes:
-        origin: Lower corner, (3,) float64, m.
-        cell_size: Cell edge in x and y, m (slabs are ``cell_size / sub`` thick).
-        dims: Cells along x and y, slabs along z, (3,) int64.
-        cell_start: Points of slab ``c`` are ``order[cell_start[c]:cell_start[c + 1]]``,
-            (n_slabs + 1,) int64.
-        order: Point indices in slab order, (n,) int64.
-        points: The points in slab order, (n, 3) m.
-        sub: Slabs per cell.
+    Attributes (besides ``CellGrid``'s, ``origin`` to ``points``, slab for cell):
+        sub: Slabs per cell (``cell_size`` stays the cell edge in x and y; slabs are
+            ``cell_size / sub`` thick).
+
+    The DFSPH kernels walk it (``walk_bounds``, ``column_span``); ``CellGrid``'s cube queries
+    do not apply to slabs.
     """
 
-    origin: np.ndarray
-    cell_size: float
-    dims: np.ndarray
-    cell_start: np.ndarray
-    order: np.ndarray
-    points: np.ndarray
-    sub: int
+    sub: int = SUB
+
+    def query_radius(self, queries: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+        """Not for slabs: walk it with ``column_span`` (``dfsph_kernels``)."""
+        raise NotImplementedError("a RowGrid is walked by slab (dfsph_kernels), not by cube")
+
+    def nearest(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Not for slabs (see :meth:`query_radius`)."""
+        raise NotImplementedError("a RowGrid is walked by slab (dfsph_kernels), not by cube")
 
     @classmethod
     def build(cls, points: np.ndarray, cell_size: float, sub: int = SUB) -> RowGrid:
