@@ -102,7 +102,7 @@ def test_union_matches_particles_by_id(seed):
 @given(seeds, st.sampled_from([0.0, 0.2, 0.5, 0.77, 1.0]), st.sampled_from(["cubic", "wendland2"]))
 def test_scan_matches_brute_force(seed, s, kernel):
     _, model, seg = segment_case(seed)
-    model.kernel = {"cubic": 0, "wendland2": 1}[kernel]
+    model.work.kernel = {"cubic": 0, "wendland2": 1}[kernel]
     rng = np.random.default_rng(seed)
     nb = int(rng.integers(0, 120))
     lo, hi = seg.xa.min(0) - H, seg.xa.max(0) + H
@@ -112,16 +112,17 @@ def test_scan_matches_brute_force(seed, s, kernel):
     model.small.n = nb
     model.small.bubble_x[:nb] = bx
     model.small.bubble_volume[:nb] = 1e-9
-    model._cap = 4  # small slots: the overflow and rescan path runs too
-    model.list_min_bubbles = 0 if seed % 2 else 10**9  # candidate lists or the buckets
-    model._bubble_scratch(nb)
+    model.work.cap = 4  # small slots: the overflow and rescan path runs too
+    model.work.list_min_bubbles = 0 if seed % 2 else 10**9  # candidate lists or the buckets
+    model.work.reserve_bubbles(nb)
     skin = seg.buckets(s)
-    model._scan(seg, s, 0, nb, skin)
+    model.work.scan(seg, s, 0, nb, skin, model.small)
     pairs, near = ref.scan(bx, seg.xa, seg.xb, seg.flag, s, seg.h(s), kernel)
-    np.testing.assert_array_equal(model._near[:nb], near)
+    np.testing.assert_array_equal(model.work.near[:nb], near)
     for b in range(nb):
-        q = slice(b * model._cap, b * model._cap + model._pair_n[b])
-        got = dict(zip(model._pair_i[q].tolist(), model._pair_w[q].tolist(), strict=True))
+        w = model.work
+        q = slice(b * w.cap, b * w.cap + w.pair_n[b])
+        got = dict(zip(w.pair_i[q].tolist(), w.pair_w[q].tolist(), strict=True))
         assert got.keys() == pairs[b].keys()
         for i, w in got.items():
             assert w == pytest.approx(pairs[b][i], rel=1e-12)
@@ -176,7 +177,8 @@ def test_step_matches_numpy_reference(seed, s, velocity, eps):
     np.testing.assert_array_equal(b.bubble_id[: kept.size], kept)
     np.testing.assert_array_equal(b.bubble_id[kept.size : b.n], nb + np.arange(b.n - kept.size))
     # the scratch is clean for the next step
-    assert not model._a.any() and not model._mark.any() and not model._cnt.any()
+    w = model.work
+    assert not w.a.any() and not w.mark.any() and not w.cnt.any()
 
 
 def test_compact_and_medium_births():
@@ -184,7 +186,7 @@ def test_compact_and_medium_births():
     ids = np.arange(5)
     x = np.arange(15.0).reshape(5, 3)
     v, vol, birth = -x.copy(), np.arange(5.0) + 1, np.arange(5.0) * 0.1
-    m = k.compact(5, status, ids, x, v, vol, birth)
+    m = k.compact(5, status, k.BubbleRows(ids, x, v, vol, birth))
     assert m == 3
     np.testing.assert_array_equal(ids[:3], [0, 2, 4])
     np.testing.assert_array_equal(x[:3], [[0, 1, 2], [6, 7, 8], [12, 13, 14]])
@@ -593,18 +595,18 @@ def test_candidate_lists_give_the_bucket_scans_output(churn, skin, monkeypatch):
     """Bubbles scanned from candidate lists kept over steps and frames (made again as bubbles
     and particles move, from the buckets where even a new list is too short) give the output
     of scanning the buckets every time, bit for bit."""
-    from vfbubbles.models.lagrangian import model as lagrangian
+    from vfbubbles.models.lagrangian import workspace
 
-    monkeypatch.setattr(lagrangian, "LIST_SKIN", skin)
+    monkeypatch.setattr(workspace, "LIST_SKIN", skin)
     frames = random_sequence(5, n_frames=6, churn=churn, shuffle=False)
     p = LagrangianParams(substeps=4, min_volume=0.0)
     buckets = LagrangianBubbleModel(PHASES, p)
-    buckets.use_lists = False
+    buckets.work.use_lists = False
     want = run(frames, p, model=buckets)
     lists = LagrangianBubbleModel(PHASES, p)
-    lists.list_min_bubbles = 0
+    lists.work.list_min_bubbles = 0
     got = run(frames, p, model=lists)
-    assert lists._lst_small is lists.small and buckets._lst_small is None
+    assert lists.work.lists.owner is lists.small and buckets.work.lists.owner is None
     assert sum(r.stats["n_small"] for r in got) > 100
     for a, b in zip(want, got, strict=True):
         assert a.stats == b.stats
@@ -616,9 +618,9 @@ def test_candidate_lists_give_the_bucket_scans_output(churn, skin, monkeypatch):
 def test_candidate_lists_keep_over_particles_entering(skin, monkeypatch):
     """Particles entering at the end of a frame (as the SPH solver's, in id order) keep the
     lists of the others; the output is the bucket scans', bit for bit."""
-    from vfbubbles.models.lagrangian import model as lagrangian
+    from vfbubbles.models.lagrangian import workspace
 
-    monkeypatch.setattr(lagrangian, "LIST_SKIN", skin)
+    monkeypatch.setattr(workspace, "LIST_SKIN", skin)
     base = random_sequence(6, n_frames=7, churn=False, shuffle=False)
     rng = np.random.default_rng(1)
     frames, new_x, new_ids = [], np.zeros((0, 3)), np.zeros(0, np.int64)
@@ -635,20 +637,21 @@ def test_candidate_lists_keep_over_particles_entering(skin, monkeypatch):
                                      np.concatenate([f.particle_v_gas, np.zeros((n, 3))]))))  # fmt: skip
     p = LagrangianParams(substeps=1, min_volume=0.0)
     buckets = LagrangianBubbleModel(PHASES, p)
-    buckets.use_lists = False
+    buckets.work.use_lists = False
     want = run(frames, p, model=buckets)
     lists = LagrangianBubbleModel(PHASES, p)
-    lists.list_min_bubbles = 0
+    lists.work.list_min_bubbles = 0
     kept = []
-    real = lists._positions
+    cand = lists.work.lists
+    real = cand.positions
 
-    def positions(seg, s):
-        grid = lists._lst_grid
-        out = real(seg, s)
-        kept.append(lists._lst_grid is grid)
+    def positions(seg, s, work):
+        grid = cand.grid
+        out = real(seg, s, work)
+        kept.append(cand.grid is grid)
         return out
 
-    lists._positions = positions
+    cand.positions = positions
     got = run(frames, p, model=lists)
     assert sum(kept) > len(kept) // 2  # the lists mostly carried on
     for a, b in zip(want, got, strict=True):

@@ -3,16 +3,46 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
+
+#: Rows a new set of bubbles has room for, unless asked for more.
+DEFAULT_CAPACITY = 1024
 
 
 class GrowableRows:
     """Struct-of-arrays with spare rows: the first ``n`` rows of every array named in ``_ARRAYS``
-    are in use; ``reserve`` grows them all geometrically, as a vector does."""
+    are in use; ``reserve`` grows them all geometrically, as a vector does.
+
+    A subclass (a dataclass with the fields ``n``, the arrays and ``next_id``) lists its arrays in
+    ``_LAYOUT``: name -> (shape of one row, dtype), in order; ``_ARRAYS`` is their names.
+    """
 
     n: int
-    _ARRAYS: tuple[str, ...] = ()
+    next_id: int
+    _LAYOUT: ClassVar[dict[str, tuple[tuple[int, ...], Any]]] = {}
+    _ARRAYS: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def empty(cls, capacity: int = DEFAULT_CAPACITY):
+        """No bubbles, room for ``capacity``: every array zero."""
+        arrays = {
+            name: np.zeros((capacity, *row), dtype) for name, (row, dtype) in cls._LAYOUT.items()
+        }
+        return cls(n=0, **arrays)
+
+    @classmethod
+    def from_state_arrays(cls, arrays: dict[str, np.ndarray], next_id: int):
+        """The bubbles of a checkpoint: ``arrays`` (name -> live rows, as ``state_arrays`` gives
+        them) and the id the next spawned bubble gets."""
+        n = int(arrays["bubble_id"].shape[0])
+        b = cls.empty(max(DEFAULT_CAPACITY, n))
+        b.n = n
+        for name, a in arrays.items():
+            getattr(b, name)[:n] = a
+        b.next_id = int(next_id)
+        return b
 
     @property
     def capacity(self) -> int:
@@ -63,33 +93,18 @@ class Bubbles(GrowableRows):
     bubble_status: np.ndarray
     next_id: int = 0
 
-    @classmethod
-    def empty(cls, capacity: int = 1024) -> Bubbles:
-        """No bubbles, room for ``capacity``."""
-        return cls(
-            n=0,
-            bubble_id=np.zeros(capacity, np.int64),
-            bubble_x=np.zeros((capacity, 3)),
-            bubble_v=np.zeros((capacity, 3)),
-            bubble_volume=np.zeros(capacity),
-            bubble_kind=np.zeros(capacity, np.int8),
-            bubble_birth=np.zeros(capacity),
-            bubble_alpha_prev=np.zeros(capacity),
-            bubble_cell=np.zeros(capacity, np.int32),
-            bubble_status=np.zeros(capacity, np.int8),
-        )
-
-    _ARRAYS = (
-        "bubble_id",
-        "bubble_x",
-        "bubble_v",
-        "bubble_volume",
-        "bubble_kind",
-        "bubble_birth",
-        "bubble_alpha_prev",
-        "bubble_cell",
-        "bubble_status",
-    )
+    _LAYOUT: ClassVar[dict[str, tuple[tuple[int, ...], Any]]] = {
+        "bubble_id": ((), np.int64),
+        "bubble_x": ((3,), np.float64),
+        "bubble_v": ((3,), np.float64),
+        "bubble_volume": ((), np.float64),
+        "bubble_kind": ((), np.int8),
+        "bubble_birth": ((), np.float64),
+        "bubble_alpha_prev": ((), np.float64),
+        "bubble_cell": ((), np.int32),
+        "bubble_status": ((), np.int8),
+    }
+    _ARRAYS = tuple(_LAYOUT)
 
     def view(self, copy: bool = True) -> dict[str, np.ndarray]:
         """The live rows: id, x, v, volume, kind, birth (what writers need).
@@ -115,14 +130,3 @@ class Bubbles(GrowableRows):
         keep = ("bubble_id", "bubble_x", "bubble_v", "bubble_volume", "bubble_kind", "bubble_birth",
                 "bubble_alpha_prev")  # fmt: skip
         return {name: getattr(self, name)[:n].copy() for name in keep}
-
-    @classmethod
-    def from_state_arrays(cls, arrays: dict[str, np.ndarray], next_id: int) -> Bubbles:
-        """Inverse of :meth:`state_arrays`."""
-        n = int(arrays["bubble_id"].shape[0])
-        b = cls.empty(max(1024, n))
-        b.n = n
-        for name, a in arrays.items():
-            getattr(b, name)[:n] = a
-        b.next_id = int(next_id)
-        return b

@@ -1,7 +1,7 @@
 """Numba kernels of the Lagrangian bubble model (paper Sec. 4.1, Eqs. 5-8, Algorithm 1).
 
 Plain arrays in, plain arrays out; no I/O and no configuration inside. Each kernel has a plain-NumPy
-reference in ``tests/reference_lagrangian.py`` that the tests compare it against.
+reference in ``vfbubbles.models.lagrangian.reference`` that the tests compare it against.
 
 Particles between two stored frames A and B (``vfbubbles.lagrangian`` builds these arrays) are the
 union of both frames' particles, matched by id, each with its two end states: position ``xa, xb``,
@@ -39,24 +39,146 @@ One secondary step (``lagrangian.LagrangianBubbleModel.step``):
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 from scipy import ndimage
 
-from vfbubbles.core.sph import SLACK, WENDLAND2, axis_gap, axis_range, cell_coord, counting_sort
+from vfbubbles.core.categories import BubbleKind
+from vfbubbles.core.sph import (
+    SLACK,
+    WENDLAND2,
+    axis_gap,
+    axis_range,
+    cell_coord,
+    counting_sort,
+)
 
-ALIVE = 0
-DEL_VOLUME = 1
-DEL_REGION = 2
+#: Bubble status codes (see the module docstring).
+ALIVE, DEL_VOLUME, DEL_REGION = 0, 1, 2
 
-SMALL = 0  # BubbleKind values (categories.py), repeated here for the kernels
-MEDIUM = 1
-LARGE = 2
+#: ``BubbleKind`` values as plain integers, the form numba kernels compare with.
+SMALL, MEDIUM, LARGE = int(BubbleKind.SMALL), int(BubbleKind.MEDIUM), int(BubbleKind.LARGE)
 
-BOTH = 0  # particle presence flags
-ONLY_A = 1
-ONLY_B = 2
+#: Particle presence flags: in both frames, only in A, only in B.
+BOTH, ONLY_A, ONLY_B = 0, 1, 2
+
+
+# -- argument groups (numba-supported named tuples) ----------------------------------------------
+
+
+class FrameArrays(NamedTuple):
+    """One frame's per-particle arrays, as :func:`build_union` reads them (n particles)."""
+
+    x: np.ndarray  #: Positions, (n, 3) float64, m.
+    v: np.ndarray  #: Mixture velocities, (n, 3) float64, m/s.
+    u: np.ndarray  #: Advecting velocities, (n, 3) float64, m/s.
+    alpha_g: np.ndarray  #: Gas volume fractions, (n,) float64.
+    c_g: np.ndarray  #: Gas mass fractions, (n,) float64.
+    volume: np.ndarray  #: ``V_i = m_i / rho0_i``, (n,) float64, m^3.
+
+
+class Union(NamedTuple):
+    """The union of two frames' particles with both end states (see the module docstring).
+
+    Every array has one row per union particle (n_u); ``(1 - s) a + s b`` is the state at ``s``.
+    """
+
+    xa: np.ndarray  #: Positions at A, (n_u, 3) float64, m.
+    xb: np.ndarray  #: Positions at B, (n_u, 3) float64, m.
+    ua: np.ndarray  #: Advecting velocities at A, (n_u, 3) float64, m/s.
+    ub: np.ndarray  #: Advecting velocities at B, (n_u, 3) float64, m/s.
+    alpha_a: np.ndarray  #: Gas volume fractions at A, (n_u,) float64.
+    alpha_b: np.ndarray  #: Gas volume fractions at B, (n_u,) float64.
+    cga: np.ndarray  #: Gas mass fractions at A, (n_u,) float64.
+    cgb: np.ndarray  #: Gas mass fractions at B, (n_u,) float64.
+    vol_a: np.ndarray  #: Volumes at A, (n_u,) float64, m^3.
+    vol_b: np.ndarray  #: Volumes at B, (n_u,) float64, m^3.
+    flag: np.ndarray  #: Presence flags (``BOTH``, ``ONLY_A``, ``ONLY_B``), (n_u,) int8.
+
+
+class Buckets(NamedTuple):
+    """Particles bucketed at a reference weight (:func:`bucket_moving`; ``sph.CellGrid`` layout).
+
+    ``sxa``, ``sxb`` and ``sflag`` are in bucket order: row ``k`` is particle ``order[k]``.
+    """
+
+    origin: np.ndarray  #: Lower corner of cell (0, 0, 0), (3,) float64, m.
+    cs: float  #: Cell edge, m.
+    dims: np.ndarray  #: Cells along x, y, z, (3,) int64.
+    cell_start: np.ndarray  #: Bucket ``c`` is ``order[cell_start[c]:cell_start[c+1]]``, int64.
+    order: np.ndarray  #: Particle indices in bucket order, (n,) int64.
+    sxa: np.ndarray  #: ``xa`` in bucket order, (n, 3) float64, m.
+    sxb: np.ndarray  #: ``xb`` in bucket order, (n, 3) float64, m.
+    sflag: np.ndarray  #: Presence flags in bucket order, (n,) int8 (with ``check_flags``).
+    check_flags: bool  #: Whether any particle lacks a frame (else ``sflag`` is not read).
+    row_skin: np.ndarray  #: Per z-row of cells, the farthest a particle moves, (nx * ny,) m.
+
+
+class Pairs(NamedTuple):
+    """What a scan finds per bubble ``b``: the nearest particle and the kernel weights of the
+    particles within ``h``, in slots ``b * cap : b * cap + pair_n[b]``."""
+
+    cap: int  #: Pair slots per bubble.
+    pair_i: np.ndarray  #: Particle index of each pair, (>= nb * cap,) int32.
+    pair_w: np.ndarray  #: ``W(x_i - x_b, h)`` of each pair, (>= nb * cap,) float64, 1/m^3.
+    pair_n: np.ndarray  #: Pairs per bubble (``> cap``: the slots overflowed), (>= nb,) int64.
+    near: np.ndarray  #: Nearest present particle (-1: none), (>= nb,) int64.
+    near_d2: np.ndarray  #: Its squared distance, (>= nb,) float64, m^2.
+
+
+class Query(NamedTuple):
+    """The blend weight a scan runs at and what follows from it."""
+
+    s: float  #: Blend weight.
+    h: float  #: Kernel support radius at ``s``, m.
+    skin: float  #: No particle is farther than this from its bucketed position, m.
+    kind: int  #: ``sph`` kernel code.
+    ok1: bool  #: ``s < 1/2``: particles only in A are present.
+    ok2: bool  #: ``s >= 1/2``: particles only in B are present.
+
+
+class RefGrid(NamedTuple):
+    """The particles' reference positions of the candidate lists, bucketed (``sph`` layout)."""
+
+    origin: np.ndarray  #: (3,) float64, m.
+    cs: float  #: Cell edge, m.
+    dims: np.ndarray  #: (3,) int64.
+    cell_start: np.ndarray  #: (n_cells + 1,) int64.
+    x: np.ndarray  #: Reference positions in bucket order, (n, 3) float64, m.
+    order: np.ndarray  #: Particle indices in bucket order, (n,) int64.
+
+
+class Lists(NamedTuple):
+    """The bubbles' candidate lists (Verlet lists), by list slot."""
+
+    slot: np.ndarray  #: List slot of each bubble, (>= nb,) int64.
+    lcap: int  #: Particles per list.
+    lst_i: np.ndarray  #: Particles of each list, (slots * lcap,) int32.
+    lst_n: np.ndarray  #: Length of each list (-1: none), (slots,) int64.
+    lst_x: np.ndarray  #: Bubble position the list was made at, (slots, 3) float64, m.
+    lst_r: np.ndarray  #: Radius the list was made with, (slots,) float64, m.
+
+
+class Estimate(NamedTuple):
+    """Eq. 5's estimate and the particles it reached, summed over fixed particle ranges."""
+
+    a: np.ndarray  #: ``a_i``, (n,) float64; 0 where no bubble reaches.
+    mark: np.ndarray  #: Whether a bubble reached particle ``i``, (n,) bool.
+    touched: np.ndarray  #: The reached particles of range ``p`` from ``part_lo[p]``, (n,) int64.
+    part_lo: np.ndarray  #: Range ``p`` is ``part_lo[p] <= i < part_lo[p + 1]``, int64.
+    n_touched: np.ndarray  #: Reached particles listed per range, (parts,) int64.
+
+
+class BubbleRows(NamedTuple):
+    """The small bubbles' arrays (``SmallBubbles``), (capacity,) or (capacity, 3)."""
+
+    bubble_id: np.ndarray  #: int64.
+    bubble_x: np.ndarray  #: float64, m.
+    bubble_v: np.ndarray  #: float64, m/s.
+    bubble_volume: np.ndarray  #: float64, m^3.
+    bubble_birth: np.ndarray  #: float64, s.
 
 
 @njit(cache=True, inline="always")
@@ -148,64 +270,61 @@ def match_ids(ids_a, ids_b, lo, size, b_of_a, a_of_b):
 
 
 @njit(cache=True, parallel=True)
-def build_union(a_idx, b_idx, span, xa, va, ua, alpha_a, cga, vola, xb, vb, ub, alpha_b, cgb,
-                volb, oxa, oxb, oua, oub, oalpha_a, oalpha_b, ocga, ocgb, ovola, ovolb,
-                flag):  # fmt: skip
+def build_union(a_idx, b_idx, span, fa, fb, out):
     """The union of two frames' particles with both end states (see the module docstring).
 
-    A particle only in A keeps its A state and moves on with its velocity ``va``:
-    ``xb = xa + span va``; one only in B has ``xa = xb - span vb``. ``va``/``vb`` are the
-    mixture velocities (for that extrapolation), ``ua``/``ub`` the advecting ones.
+    A particle only in A keeps its A state and moves on with its velocity ``v``:
+    ``xb = xa + span v_A``; one only in B has ``xa = xb - span v_B``. ``v`` is the mixture
+    velocity (for that extrapolation), ``u`` the advecting one.
 
     Args:
         a_idx, b_idx: Index of each union particle in A and in B (-1: absent), (n_u,) int64.
         span: ``t_B - t_A``, s.
-        xa, va, ua, alpha_a, cga, vola: Frame A's positions, mixture and advecting velocities,
-            ``alpha_g``, ``c_g`` and volumes.
-        xb, vb, ub, alpha_b, cgb, volb: The same for frame B.
-        oxa, ..., ovolb: Outputs, union end states, (n_u, 3) or (n_u,).
-        flag: Output presence flag, (n_u,) int8.
+        fa, fb: Frames A and B (:class:`FrameArrays`).
+        out: Output, the union (:class:`Union`, n_u rows).
     """
     for u in prange(a_idx.shape[0]):
-        i = a_idx[u]
-        j = b_idx[u]
-        if i >= 0 and j >= 0:
-            flag[u] = BOTH
-            ia, ib = i, j
-        elif i >= 0:
-            flag[u] = ONLY_A
-            ia, ib = i, -1
-        else:
-            flag[u] = ONLY_B
-            ia, ib = -1, j
-        for c in range(3):
-            if ia >= 0 and ib >= 0:
-                oxa[u, c] = xa[ia, c]
-                oxb[u, c] = xb[ib, c]
-                oua[u, c] = ua[ia, c]
-                oub[u, c] = ub[ib, c]
-            elif ia >= 0:
-                oxa[u, c] = xa[ia, c]
-                oxb[u, c] = xa[ia, c] + span * va[ia, c]
-                oua[u, c] = ua[ia, c]
-                oub[u, c] = ua[ia, c]
-            else:
-                oxa[u, c] = xb[ib, c] - span * vb[ib, c]
-                oxb[u, c] = xb[ib, c]
-                oua[u, c] = ub[ib, c]
-                oub[u, c] = ub[ib, c]
+        _union_row(u, a_idx[u], b_idx[u], span, fa, fb, out)
+
+
+@njit(cache=True)
+def _union_row(u, ia, ib, span, fa, fb, out):
+    """Row ``u`` of :func:`build_union` from row ``ia`` of A and ``ib`` of B (-1: absent).
+
+    A call of its own, not inlined: numba (0.68) drops writes made inside a parallel loop into
+    arrays of a named tuple (see the module docstring).
+    """
+    if ia >= 0 and ib >= 0:
+        out.flag[u] = BOTH
+    elif ia >= 0:
+        out.flag[u] = ONLY_A
+    else:
+        out.flag[u] = ONLY_B
+    for c in range(3):
         if ia >= 0 and ib >= 0:
-            oalpha_a[u], oalpha_b[u] = alpha_a[ia], alpha_b[ib]
-            ocga[u], ocgb[u] = cga[ia], cgb[ib]
-            ovola[u], ovolb[u] = vola[ia], volb[ib]
+            out.xa[u, c] = fa.x[ia, c]
+            out.xb[u, c] = fb.x[ib, c]
+            out.ua[u, c] = fa.u[ia, c]
+            out.ub[u, c] = fb.u[ib, c]
         elif ia >= 0:
-            oalpha_a[u], oalpha_b[u] = alpha_a[ia], alpha_a[ia]
-            ocga[u], ocgb[u] = cga[ia], cga[ia]
-            ovola[u], ovolb[u] = vola[ia], vola[ia]
+            out.xa[u, c] = fa.x[ia, c]
+            out.xb[u, c] = fa.x[ia, c] + span * fa.v[ia, c]
+            out.ua[u, c] = fa.u[ia, c]
+            out.ub[u, c] = fa.u[ia, c]
         else:
-            oalpha_a[u], oalpha_b[u] = alpha_b[ib], alpha_b[ib]
-            ocga[u], ocgb[u] = cgb[ib], cgb[ib]
-            ovola[u], ovolb[u] = volb[ib], volb[ib]
+            out.xa[u, c] = fb.x[ib, c] - span * fb.v[ib, c]
+            out.xb[u, c] = fb.x[ib, c]
+            out.ua[u, c] = fb.u[ib, c]
+            out.ub[u, c] = fb.u[ib, c]
+    # the fractions and volume at each end: the frame's own, or the other's where it lacks one
+    ea, ja = (fa, ia) if ia >= 0 else (fb, ib)
+    eb, jb = (fb, ib) if ib >= 0 else (fa, ia)
+    out.alpha_a[u] = ea.alpha_g[ja]
+    out.alpha_b[u] = eb.alpha_g[jb]
+    out.cga[u] = ea.c_g[ja]
+    out.cgb[u] = eb.c_g[jb]
+    out.vol_a[u] = ea.volume[ja]
+    out.vol_b[u] = eb.volume[jb]
 
 
 @njit(cache=True)
@@ -321,21 +440,30 @@ def _row_skin(cell_start, sxa, sxb, s0, s_lo, s_hi, n_rows, nz, row_skin):
 
 
 @njit(cache=True)
-def bucket_moving(xa, xb, flag, s0, s_lo, s_hi, origin, cs, dims, cell, cell_start, order, sxa,
-                  sxb, sflag, gather_flags, row_skin):  # fmt: skip
+def bucket_moving(xa, xb, flag, s0, s_lo, s_hi, cell, bk):
     """Bucket particles by their cell at weight ``s0``: a stable counting sort (``sph``).
 
     Args:
         xa, xb, flag: Union end positions (n, 3) m and presence flags (n,) int8.
         s0: Reference weight; the buckets serve weights in ``[s_lo, s_hi]``.
-        origin, cs, dims: Grid layout (``sph.layout_from_bounds`` of the positions at ``s0``).
         cell: Scratch, (n,) int64.
-        cell_start, order: Outputs as in ``sph.counting_sort``.
-        sxa, sxb, sflag: Outputs: ``xa``, ``xb`` and (with ``gather_flags``) ``flag`` in cell
-            order.
-        row_skin: Output, per z-row of cells (``ix * ny + iy``), the farthest any of its
-            particles gets from its bucketed position within ``[s_lo, s_hi]``, (nx * ny,) m.
+        bk: The buckets (:class:`Buckets`): ``origin``, ``cs``, ``dims`` given (the
+            ``sph.layout_from_bounds`` of the positions at ``s0``), the rest written:
+            ``cell_start`` and ``order`` as in ``sph.counting_sort``; ``sxa``, ``sxb`` and (with
+            ``check_flags``) ``sflag`` in cell order; ``row_skin``, per z-row of cells
+            (``ix * ny + iy``), the farthest any of its particles gets from its bucketed position
+            within ``[s_lo, s_hi]``.
     """
+    origin = bk.origin
+    cs = bk.cs
+    dims = bk.dims
+    cell_start = bk.cell_start
+    order = bk.order
+    sxa = bk.sxa
+    sxb = bk.sxb
+    sflag = bk.sflag
+    gather_flags = bk.check_flags
+    row_skin = bk.row_skin
     _assign_moving(xa, xb, s0, origin, 1.0 / cs, dims, cell)
     counting_sort(cell, dims[0] * dims[1] * dims[2], cell_start, order)
     _gather_moving(order, xa, xb, flag, sxa, sxb, sflag, gather_flags)
@@ -364,19 +492,32 @@ def _sigma(kind, h):
 
 
 @njit(cache=True, inline="always")
-def _scan_one(q0, q1, q2, reach, row_skin, origin, cs, dims, cell_start, count_only, s, h, kind,
-              sxa, sxb, sflag, check_flags, order, ok1, ok2, pair_i, pair_w, base, cap):  # fmt: skip
+def _scan_one(q0, q1, q2, reach, bk, qy, pair_i, pair_w, base, cap):
     """Walk the cells that may hold a particle within ``h`` of a query at ``s`` (see :func:`scan`).
 
     ``reach`` (``h`` plus the largest row skin) bounds the rows; a row is walked where it comes
     within ``h + row_skin[row]`` of the query, over the cells that do.
 
     Returns:
-        With ``count_only``: ``(bound, -1, inf)``, the number of bucketed particles walked.
-        Else ``(n_pairs, nearest, d2)``: the number of pairs (the first ``cap`` written from
+        ``(n_pairs, nearest, d2)``: the number of pairs (the first ``cap`` written from
         ``base``), the nearest present particle walked and its squared distance (``-1, inf`` when
         none).
     """
+    row_skin = bk.row_skin
+    origin = bk.origin
+    cs = bk.cs
+    dims = bk.dims
+    cell_start = bk.cell_start
+    sxa = bk.sxa
+    sxb = bk.sxb
+    sflag = bk.sflag
+    check_flags = bk.check_flags
+    order = bk.order
+    s = qy.s
+    h = qy.h
+    kind = qy.kind
+    ok1 = qy.ok1
+    ok2 = qy.ok2
     inv = 1.0 / cs
     nx, ny, nz = dims[0], dims[1], dims[2]
     ox, oy, oz = origin[0], origin[1], origin[2]
@@ -407,9 +548,6 @@ def _scan_one(q0, q1, q2, reach, row_skin, origin, cs, dims, cell_start, count_o
             row = (ix * ny + iy) * nz
             k0 = cell_start[row + z0]
             k1 = cell_start[row + z1 + 1]
-            if count_only:
-                m += k1 - k0
-                continue
             for k in range(k0, k1):
                 if check_flags and not _present(sflag[k], ok1, ok2):
                     continue
@@ -431,15 +569,27 @@ def _scan_one(q0, q1, q2, reach, row_skin, origin, cs, dims, cell_start, count_o
 
 
 @njit(cache=True)
-def nearest_moving(q0, q1, q2, s, skin, origin, cs, dims, cell_start, sxa, sxb, sflag, check_flags,
-                   order, ok1, ok2):  # fmt: skip
-    """Nearest present particle at weight ``s`` to a point: ``(index, squared distance)``.
+def nearest_moving(q0, q1, q2, bk, qy):
+    """Nearest present particle at weight ``qy.s`` to a point: ``(index, squared distance)``.
 
-    The ring search of ``sph.nearest_one`` on bucketed positions that are at most ``skin`` from
-    the particles' positions at ``s``: a particle in ring ``m >= 1`` is at least
-    ``(m - 1) cs - skin`` away. Ties go to the lower particle index; ``(-1, inf)`` when no
+    The ring search of ``sph.nearest_one`` on bucketed positions (:class:`Buckets`) that are at
+    most ``qy.skin`` from the particles' positions at ``s``: a particle in ring ``m >= 1`` is at
+    least ``(m - 1) cs - skin`` away. Ties go to the lower particle index; ``(-1, inf)`` when no
     particle is present.
     """
+    origin = bk.origin
+    cs = bk.cs
+    dims = bk.dims
+    cell_start = bk.cell_start
+    order = bk.order
+    sxa = bk.sxa
+    sxb = bk.sxb
+    sflag = bk.sflag
+    check_flags = bk.check_flags
+    s = qy.s
+    skin = qy.skin
+    ok1 = qy.ok1
+    ok2 = qy.ok2
     nx, ny, nz = dims[0], dims[1], dims[2]
     ox, oy, oz = origin[0], origin[1], origin[2]
     inv = 1.0 / cs
@@ -498,8 +648,7 @@ def nearest_moving(q0, q1, q2, s, skin, origin, cs, dims, cell_start, sxa, sxb, 
 
 
 @njit(cache=True, parallel=True)
-def scan(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_start, sxa, sxb, sflag,
-         check_flags, order, ok1, ok2, cap, pair_i, pair_w, pair_n, near, near_d2):  # fmt: skip
+def scan(b0, b1, bx, qy, bk, pr):
     """Nearest particle and Eq. 5 kernel weights of each bubble ``b0 <= b < b1`` at weight ``s``.
 
     For bubble ``b`` the present particles ``i`` with ``|x_i(s) - x_b| < h`` and
@@ -513,27 +662,25 @@ def scan(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_start, s
     Args:
         b0, b1: The bubbles to scan.
         bx: Bubble positions, (>= b1, 3) m.
-        s: Blend weight; h: kernel support radius at ``s``, m.
-        skin: No particle is farther than this from its bucketed position, m.
-        row_skin: The same per z-row of cells (:func:`bucket_moving`), (nx * ny,) m.
-        kind: ``sph`` kernel code.
-        origin, cs, dims, cell_start, sxa, sxb, sflag, order: Buckets (:func:`bucket_moving`).
-        check_flags: Whether any particle lacks one of the frames (else ``sflag`` is not read).
-        ok1, ok2: Presence tests (``s < 1/2``, ``s >= 1/2``).
-        cap: Pair slots per bubble.
-        pair_i, pair_w: Outputs, particle indices int32 and weights float64 1/m^3,
-            (>= b1 * cap,).
-        pair_n, near, near_d2: Outputs, (>= b1,) int64, int64, float64.
+        qy: Blend weight, radius, skin, kernel and presence tests (:class:`Query`); the skin
+            bounds every particle's distance from its bucketed position, ``row_skin`` that of a
+            z-row's.
+        bk: The buckets (:func:`bucket_moving`).
+        pr: Outputs (:class:`Pairs`), for bubbles ``b0..b1``.
     """
-    reach = h + skin
+    h = qy.h
+    reach = h + qy.skin
+    cap = pr.cap
+    pair_i = pr.pair_i
+    pair_w = pr.pair_w
+    pair_n = pr.pair_n
+    near = pr.near
+    near_d2 = pr.near_d2
     for b in prange(b0, b1):
         q0, q1, q2 = bx[b, 0], bx[b, 1], bx[b, 2]
-        m, bi, best = _scan_one(q0, q1, q2, reach, row_skin, origin, cs, dims, cell_start, False,
-                                s, h, kind, sxa, sxb, sflag, check_flags, order, ok1, ok2,
-                                pair_i, pair_w, b * cap, cap)  # fmt: skip
+        m, bi, best = _scan_one(q0, q1, q2, reach, bk, qy, pair_i, pair_w, b * cap, cap)
         if bi < 0 or best >= h * h:
-            bi, best = nearest_moving(q0, q1, q2, s, skin, origin, cs, dims, cell_start, sxa, sxb,
-                                      sflag, check_flags, order, ok1, ok2)  # fmt: skip
+            bi, best = nearest_moving(q0, q1, q2, bk, qy)
         pair_n[b] = m
         near[b] = bi
         near_d2[b] = best
@@ -573,10 +720,16 @@ def dilate_cells(shift, nx, ny, nz, w, out):
 
 
 @njit(cache=True, inline="always")
-def _collect_one(q0, q1, q2, radius, origin, cs, dims, cell_start, px, order, lst_i, base, lcap):
-    """Every particle (present or not) whose position in the bucketed ``px`` (a grid of fixed
-    points, ``sph.CellGrid`` layout) is nearer than ``radius`` to a query, in bucket order, to
-    ``lst_i[base:]`` (the first ``lcap``). Returns how many there are."""
+def _collect_one(q0, q1, q2, radius, grid, lst_i, base, lcap):
+    """Every particle (present or not) whose reference position (``grid``, :class:`RefGrid`) is
+    nearer than ``radius`` to a query, in bucket order, to ``lst_i[base:]`` (the first ``lcap``).
+    Returns how many there are."""
+    origin = grid.origin
+    cs = grid.cs
+    dims = grid.dims
+    cell_start = grid.cell_start
+    px = grid.x
+    order = grid.order
     inv = 1.0 / cs
     nx, ny, nz = dims[0], dims[1], dims[2]
     ox, oy, oz = origin[0], origin[1], origin[2]
@@ -606,10 +759,7 @@ def _collect_one(q0, q1, q2, radius, origin, cs, dims, cell_start, px, order, ls
 
 
 @njit(cache=True, parallel=True)
-def scan_lists(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_start, sxa, sxb,
-               sflag, check_flags, order, ok1, ok2, cap, pair_i, pair_w, pair_n, near, near_d2,
-               xs, flag, shift, radius, g_origin, g_cs, g_dims, g_start, g_x, g_order, slot, lcap,
-               lst_i, lst_n, lst_x, lst_r):  # fmt: skip
+def scan_lists(b0, b1, bx, qy, bk, pr, xs, flag, shift, radius, grid, ls):
     """:func:`scan` from per-bubble candidate lists (Verlet lists), kept between steps.
 
     The lists are made on fixed reference positions of the particles (a generation): bubble
@@ -621,31 +771,47 @@ def scan_lists(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_st
     So while
     ``h + |x_b - lst_x| + d < lst_r`` (with a hair of slack for rounding) the list holds every
     particle within ``h``; else (or ``lst_n < 0``) it is made again, radius ``radius``, from the
-    reference grid ``g_*``, and where even a new list is too short (``d`` near the skin) or
+    reference grid ``grid``, and where even a new list is too short (``d`` near the skin) or
     longer than ``lcap`` (``lst_n > lcap``; the caller grows ``lcap``) the bubble is scanned from
     the buckets as :func:`scan` does. The pairs and the nearest particle are those of
     :func:`scan`, bit for bit, the pairs in list order (not bucket order); where no present
     particle is within ``h`` the nearest comes from :func:`nearest_moving`.
 
     Args:
-        b0, ..., near_d2: As :func:`scan`.
+        b0, b1, bx, qy, bk, pr: As :func:`scan`.
         xs: Particle positions at ``s`` (:func:`blend_positions`), (n, 3) m.
         flag: Presence flags by particle, (n,) int8 (read with ``check_flags``).
         shift: Per cell of the buckets, the farthest a particle of the cells that a query in it
             walks is from its reference position (:func:`cell_shift`, :func:`dilate_cells`),
             (n_cells,) m.
         radius: Radius of the lists made now, m (``h`` plus a skin).
-        g_origin, g_cs, g_dims, g_start, g_x, g_order: The reference positions bucketed
-            (``sph`` layout; ``g_x`` in bucket order).
-        slot: List slot of each bubble, (>= b1,) int64.
-        lcap: Particles per list.
-        lst_i, lst_n, lst_x, lst_r: The lists by slot: particles (slots * lcap,) int32, length
-            (-1: none), bubble position (slots, 3) m and radius m when made; updated.
+        grid: The reference positions bucketed (:class:`RefGrid`).
+        ls: The lists by slot (:class:`Lists`), updated.
 
     Returns:
         How many lists that were kept had to be made again or could not serve.
     """
-    reach = h + skin
+    h = qy.h
+    kind = qy.kind
+    ok1 = qy.ok1
+    ok2 = qy.ok2
+    origin = bk.origin
+    cs = bk.cs
+    dims = bk.dims
+    check_flags = bk.check_flags
+    cap = pr.cap
+    pair_i = pr.pair_i
+    pair_w = pr.pair_w
+    pair_n = pr.pair_n
+    near = pr.near
+    near_d2 = pr.near_d2
+    slot = ls.slot
+    lcap = ls.lcap
+    lst_i = ls.lst_i
+    lst_n = ls.lst_n
+    lst_x = ls.lst_x
+    lst_r = ls.lst_r
+    reach = h + qy.skin
     h2 = h * h
     inv_h = 1.0 / h
     sigma = _sigma(kind, h)
@@ -672,17 +838,14 @@ def scan_lists(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_st
         else:
             n_l = -1
         if n_l < 0:
-            n_l = _collect_one(q0, q1, q2, radius, g_origin, g_cs, g_dims, g_start, g_x, g_order,
-                               lst_i, base, lcap)  # fmt: skip
+            n_l = _collect_one(q0, q1, q2, radius, grid, lst_i, base, lcap)
             lst_n[sl] = n_l
             lst_x[sl, 0], lst_x[sl, 1], lst_x[sl, 2] = q0, q1, q2
             lst_r[sl] = radius
             if not ((h + d) * (1.0 + 1e-9) < radius):
                 n_l = lcap + 1  # the particles moved too far for any list: from the buckets
         if n_l > lcap:
-            m, bi, best = _scan_one(q0, q1, q2, reach, row_skin, origin, cs, dims, cell_start,
-                                    False, s, h, kind, sxa, sxb, sflag, check_flags, order, ok1,
-                                    ok2, pair_i, pair_w, b * cap, cap)  # fmt: skip
+            m, bi, best = _scan_one(q0, q1, q2, reach, bk, qy, pair_i, pair_w, b * cap, cap)
         else:
             m = 0
             best = np.inf
@@ -705,8 +868,7 @@ def scan_lists(b0, b1, bx, s, h, skin, row_skin, kind, origin, cs, dims, cell_st
                         pair_w[p0 + m] = _w_q(kind, math.sqrt(d2) * inv_h, sigma)
                     m += 1
         if bi < 0 or best >= h2:
-            bi, best = nearest_moving(q0, q1, q2, s, skin, origin, cs, dims, cell_start, sxa, sxb,
-                                      sflag, check_flags, order, ok1, ok2)  # fmt: skip
+            bi, best = nearest_moving(q0, q1, q2, bk, qy)
         pair_n[b] = m
         near[b] = bi
         near_d2[b] = best
@@ -733,18 +895,24 @@ def compact_slots(n, status, slot, free, n_free):
 
 
 @njit(cache=True)
-def region_check(nb, near, near_d2, h, status, s, alpha_a, alpha_b, cga, cgb, theta1, theta2,
-                 cnt):  # fmt: skip
+def region_check(nb, pr, h, status, s, un, theta1, theta2, cnt):
     """Step 1: delete bubbles whose nearest particle is outside the small region; count ``n_i``.
 
     A live bubble whose nearest particle ``i`` has ``alpha_g >= theta1`` or ``c_g >= theta2`` at
     ``s``, or is no nearer than the kernel radius ``h`` (the bubble has left the liquid: it rose
     above the free surface, where no particle is), or does not exist, gets status 2; every other
-    live bubble adds 1 to ``cnt[i]`` (``n_i``).
+    live bubble adds 1 to ``cnt[i]`` (``n_i``). ``pr`` is the scan (:class:`Pairs`), ``un`` the
+    particles (:class:`Union`).
 
     Returns:
         The number deleted.
     """
+    near = pr.near
+    near_d2 = pr.near_d2
+    alpha_a = un.alpha_a
+    alpha_b = un.alpha_b
+    cga = un.cga
+    cgb = un.cgb
     r = 1.0 - s
     h2 = h * h
     gone = 0
@@ -767,8 +935,7 @@ def region_check(nb, near, near_d2, h, status, s, alpha_a, alpha_b, cga, cgb, th
 
 
 @njit(cache=True, parallel=True)
-def estimate(b0, b1, status, volume, cap, pair_n, pair_i, pair_w, a, mark, touched, part_lo,
-             n_touched):  # fmt: skip
+def estimate(b0, b1, status, volume, pr, est):
     """Eq. 5: ``a_i += sum_b V_b W(x_i - x_b, h)`` over the live bubbles ``b0 <= b < b1``.
 
     The particles are split into index ranges ``part_lo[p] <= i < part_lo[p + 1]``, summed in
@@ -777,10 +944,21 @@ def estimate(b0, b1, status, volume, cap, pair_n, pair_i, pair_w, a, mark, touch
     are marked and listed in ``touched[part_lo[p] : part_lo[p] + n_touched[p]]``.
 
     Args:
-        cap, pair_n, pair_i, pair_w: Pairs as :func:`scan` leaves them (``pair_n <= cap``).
-        a: The estimate, (n,) float64, updated.
-        mark, touched, part_lo, n_touched: The touched particles, updated.
+        b0, b1: The bubbles to add.
+        status: Bubble status, (>= b1,) int8.
+        volume: Bubble volumes, (>= b1,) m^3.
+        pr: Pairs as :func:`scan` leaves them (``pair_n <= cap``).
+        est: The estimate and the touched particles (:class:`Estimate`), updated.
     """
+    cap = pr.cap
+    pair_n = pr.pair_n
+    pair_i = pr.pair_i
+    pair_w = pr.pair_w
+    a = est.a
+    mark = est.mark
+    touched = est.touched
+    part_lo = est.part_lo
+    n_touched = est.n_touched
     n_parts = part_lo.shape[0] - 1
     for p in prange(n_parts):
         lo = part_lo[p]
@@ -804,14 +982,22 @@ def estimate(b0, b1, status, volume, cap, pair_n, pair_i, pair_w, a, mark, touch
 
 
 @njit(cache=True)
-def estimate_serial(b0, b1, status, volume, cap, pair_n, pair_i, pair_w, a, mark, touched,
-                    part_lo, n_touched):  # fmt: skip
+def estimate_serial(b0, b1, status, volume, pr, est):
     """:func:`estimate` in one pass over the pairs, for one thread: the same sums in the same
     order and the same touched lists (each particle goes to the list of its range), bit for bit.
 
     :func:`estimate` reads every pair once per particle range; on one thread that is
     ``ESTIMATE_PARTS`` times the reading for nothing.
     """
+    cap = pr.cap
+    pair_n = pr.pair_n
+    pair_i = pr.pair_i
+    pair_w = pr.pair_w
+    a = est.a
+    mark = est.mark
+    touched = est.touched
+    part_lo = est.part_lo
+    n_touched = est.n_touched
     n_parts = part_lo.shape[0] - 1
     for b in range(b0, b1):
         if status[b] != ALIVE:
@@ -831,15 +1017,20 @@ def estimate_serial(b0, b1, status, volume, cap, pair_n, pair_i, pair_w, a, mark
 
 
 @njit(cache=True)
-def volume_change(nb, near, status, volume, s, alpha_a, alpha_b, vol_a, vol_b, a, cnt):
+def volume_change(nb, near, status, volume, s, un, a, cnt):
     """Eq. 6: ``V_b += (alphabar_i - a_i) V_i / n_i`` for each live bubble with nearest particle i.
 
     ``alphabar_i`` is the particle's gas fraction and ``V_i`` its volume at ``s``, ``a_i`` the
-    Eq. 5 estimate and ``n_i = cnt[i]``. A bubble left with ``V_b <= 0`` gets status 1.
+    Eq. 5 estimate and ``n_i = cnt[i]`` (``un``: the particles, :class:`Union`). A bubble left
+    with ``V_b <= 0`` gets status 1.
 
     Returns:
         The number deleted.
     """
+    alpha_a = un.alpha_a
+    alpha_b = un.alpha_b
+    vol_a = un.vol_a
+    vol_b = un.vol_b
     r = 1.0 - s
     gone = 0
     for b in range(nb):
@@ -856,17 +1047,24 @@ def volume_change(nb, near, status, volume, s, alpha_a, alpha_b, vol_a, vol_b, a
 
 
 @njit(cache=True)
-def spawn_decisions(cand, n_cand, s, ok1, ok2, flag, alpha_a, alpha_b, cga, cgb, vol_a, vol_b,
-                    theta1, theta2, eps, min_volume, a, spawn_i, spawn_v):  # fmt: skip
+def spawn_decisions(cand, n_cand, s, ok1, ok2, un, theta1, theta2, eps, min_volume, a, spawn_i,
+                    spawn_v):  # fmt: skip
     """Eq. 7 and Eq. 8: the particles that spawn a bubble, in candidate order.
 
     A present small-region particle ``i`` with ``alphabar_i - a_i > eps alphabar_i`` (Eq. 7)
     spawns a bubble of volume ``(alphabar_i - a_i) V_i`` (Eq. 8) if that is at least
-    ``min_volume``.
+    ``min_volume`` (``un``: the particles, :class:`Union`; ``cand[:n_cand]``: the candidates).
 
     Returns:
         The number of spawns written to ``spawn_i`` (particle) and ``spawn_v`` (volume, m^3).
     """
+    flag = un.flag
+    alpha_a = un.alpha_a
+    alpha_b = un.alpha_b
+    cga = un.cga
+    cgb = un.cgb
+    vol_a = un.vol_a
+    vol_b = un.vol_b
     r = 1.0 - s
     m = 0
     for c in range(n_cand):
@@ -888,9 +1086,14 @@ def spawn_decisions(cand, n_cand, s, ok1, ok2, flag, alpha_a, alpha_b, cga, cgb,
 
 
 @njit(cache=True)
-def reset(touched, part_lo, n_touched, a, mark, keep_marks):
-    """Zero the estimate of the touched particles and, unless ``keep_marks``, their marks and the
-    touched lists."""
+def reset(est, keep_marks):
+    """Zero the estimate (:class:`Estimate`) of the touched particles and, unless
+    ``keep_marks``, their marks and the touched lists."""
+    a = est.a
+    mark = est.mark
+    touched = est.touched
+    part_lo = est.part_lo
+    n_touched = est.n_touched
     for p in range(part_lo.shape[0] - 1):
         lo = part_lo[p]
         for t in range(lo, lo + n_touched[p]):
@@ -913,9 +1116,15 @@ def reset_counts(nb, near, cnt):
 
 @njit(cache=True)
 def place_spawned(n0, m, spawn_i, spawn_v, s, xa, xb, offset, use_offset, next_id, birth_time,
-                  bubble_id, bubble_x, bubble_v, bubble_volume, bubble_birth, status):  # fmt: skip
-    """Append the ``m`` spawned bubbles at rows ``n0..n0+m``: at ``x_i(s)`` (+ ``offset`` rows),
-    ids from ``next_id``, born at ``birth_time``, velocity 0 until advected."""
+                  rows, status):  # fmt: skip
+    """Append the ``m`` spawned bubbles at rows ``n0..n0+m`` of ``rows`` (:class:`BubbleRows`):
+    at ``x_i(s)`` (+ ``offset`` rows), ids from ``next_id``, born at ``birth_time``, velocity 0
+    until advected."""
+    bubble_id = rows.bubble_id
+    bubble_x = rows.bubble_x
+    bubble_v = rows.bubble_v
+    bubble_volume = rows.bubble_volume
+    bubble_birth = rows.bubble_birth
     r = 1.0 - s
     for j in range(m):
         i = spawn_i[j]
@@ -933,8 +1142,7 @@ def place_spawned(n0, m, spawn_i, spawn_v, s, xa, xb, offset, use_offset, next_i
 
 
 @njit(cache=True)
-def residual(cand, n_cand, mark, s, ok1, ok2, flag, alpha_a, alpha_b, cga, cgb, vol_a, vol_b,
-             theta1, theta2, a):  # fmt: skip
+def residual(cand, n_cand, mark, s, ok1, ok2, un, theta1, theta2, a):
     """Eq. 1 residual ``sum_i |alphabar_i - a_i| V_i / sum_i alphabar_i V_i`` over the present
     small-region particles.
 
@@ -946,6 +1154,13 @@ def residual(cand, n_cand, mark, s, ok1, ok2, flag, alpha_a, alpha_b, cga, cgb, 
         ``(residual, gas)``: the residual (0 where there is no gas) and ``sum alphabar_i V_i``
         over those particles, m^3.
     """
+    flag = un.flag
+    alpha_a = un.alpha_a
+    alpha_b = un.alpha_b
+    cga = un.cga
+    cgb = un.cgb
+    vol_a = un.vol_a
+    vol_b = un.vol_b
     r = 1.0 - s
     num = 0.0
     den = 0.0
@@ -970,15 +1185,23 @@ def residual(cand, n_cand, mark, s, ok1, ok2, flag, alpha_a, alpha_b, cga, cgb, 
 
 
 @njit(cache=True, parallel=True)
-def advect(nb, near, status, s, ua, ub, dt, sph_mode, cap, pair_n, pair_i, pair_w, vol_a, vol_b,
-           bubble_x, bubble_v):  # fmt: skip
+def advect(nb, status, s, dt, sph_mode, pr, un, bubble_x, bubble_v):
     """Step 5: ``x_b += dt u_b`` (forward Euler), ``bubble_v = u_b``.
 
     ``u_b`` is the advecting velocity of the bubble's nearest particle at ``s`` or, with
     ``sph_mode``, the Shepard-normalised SPH interpolation
     ``sum_j V_j u_j W_bj / sum_j V_j W_bj`` over the bubble's pairs (the nearest particle's where
-    it has none).
+    it has none). ``pr``: the scan (:class:`Pairs`); ``un``: the particles (:class:`Union`).
     """
+    cap = pr.cap
+    pair_i = pr.pair_i
+    pair_w = pr.pair_w
+    pair_n = pr.pair_n
+    near = pr.near
+    ua = un.ua
+    ub = un.ub
+    vol_a = un.vol_a
+    vol_b = un.vol_b
     r = 1.0 - s
     for b in prange(nb):
         if status[b] != ALIVE:
@@ -1011,12 +1234,18 @@ def advect(nb, near, status, s, ua, ub, dt, sph_mode, cap, pair_n, pair_i, pair_
 
 
 @njit(cache=True)
-def compact(n, status, bubble_id, bubble_x, bubble_v, bubble_volume, bubble_birth):
-    """Drop the bubbles with a status other than 0, keeping the order of the rest.
+def compact(n, status, rows):
+    """Drop the bubbles (:class:`BubbleRows`) with a status other than 0, keeping the order of the
+    rest.
 
     Returns:
         The number kept (now rows ``0..kept``).
     """
+    bubble_id = rows.bubble_id
+    bubble_x = rows.bubble_x
+    bubble_v = rows.bubble_v
+    bubble_volume = rows.bubble_volume
+    bubble_birth = rows.bubble_birth
     m = 0
     for b in range(n):
         if status[b] != ALIVE:
@@ -1034,9 +1263,16 @@ def compact(n, status, bubble_id, bubble_x, bubble_v, bubble_volume, bubble_birt
 
 
 @njit(cache=True)
-def compact_pairs(n, status, cap, pair_n, pair_i, pair_w, near, near_d2):
-    """Move the scan results of the bubbles with status 0 down as :func:`compact` moves the
-    bubbles (run it before :func:`compact`, which resets the statuses)."""
+def compact_pairs(n, status, pr):
+    """Move the scan results (:class:`Pairs`) of the bubbles with status 0 down as
+    :func:`compact` moves the bubbles (run it before :func:`compact`, which resets the
+    statuses)."""
+    cap = pr.cap
+    pair_i = pr.pair_i
+    pair_w = pr.pair_w
+    pair_n = pr.pair_n
+    near = pr.near
+    near_d2 = pr.near_d2
     m = 0
     for b in range(n):
         if status[b] != ALIVE:
