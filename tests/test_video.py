@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vfbubbles.io.ply import StatsCsv, frame_name, write_bubbles_ply
-from vfbubbles.models.eulerian.model import STATS_COLUMNS
+from vfbubbles.models.base import STATS_COLUMNS
 from vfbubbles.viz import camera, run_inputs, stats_plot, video
 
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -115,6 +116,12 @@ class BubbleModel(Protocol):
 
     #: ``"eulerian"`` or ``"lagrangian"``: the name recorded in ``run.json`` and checkpoints.
     name: str
+    #: Called after every correction with the step's fields and its Eq. 1 residual, or None.
+    on_step: Callable[[Any, float], None] | None
+
+    def start(self) -> None:
+        """Forget the previous frame: the next ``advance`` is a first frame (spawn, no advection)."""
+        ...
 
     def advance(self, index: int, frame: Any, copy: bool = True) -> FrameResult:
         """Advance the bubbles to stored (or primary-step) frame ``index`` and return them.
@@ -137,3 +144,29 @@ class BubbleModel(Protocol):
     def restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
         """Load a checkpoint written by :meth:`state`."""
         ...
+
+
+def drive(
+    model: BubbleModel,
+    frames: Iterable[tuple[int, Any]],
+    on_step: Callable[[Any, float], None] | None = None,
+    previous: tuple[int, Any] | None = None,
+    copy: bool = True,
+) -> Iterator[FrameResult]:
+    """Run ``model`` over a frame sequence, yielding its result at every frame.
+
+    Args:
+        model: The bubble model (fresh, or restored from a checkpoint).
+        frames: ``(index, frame)`` pairs in increasing time; read lazily.
+        on_step: Set as the model's ``on_step`` for the run.
+        previous: The ``(index, frame)`` the model's bubbles stand at (a resumed run); None: the
+            first frame spawns.
+        copy: Whether results hold copies (False: views valid until the next frame).
+    """
+    model.on_step = on_step
+    if previous is None:
+        model.start()
+    else:
+        model.begin_at(*previous)
+    for index, frame in frames:
+        yield model.advance(index, frame, copy)

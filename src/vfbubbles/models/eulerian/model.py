@@ -38,7 +38,7 @@ import numpy as np
 
 from vfbubbles.core.frames import FrameError, GridFrame, UniformGrid
 from vfbubbles.models import base
-from vfbubbles.models.base import STATS_COLUMNS, FrameResult, StepCounts
+from vfbubbles.models.base import STATS_COLUMNS, FrameResult, StepCounts, drive
 from vfbubbles.models.bubbles import Bubbles
 from vfbubbles.models.eulerian import kernels as k
 from vfbubbles.models.eulerian.simd import simd_default
@@ -596,14 +596,7 @@ def run_eulerian(
     Yields:
         A ``FrameResult`` per frame.
     """
-    model = model or EulerianBubbleModel(grid, params)
-    model.on_step = on_step
-    if previous is None:
-        model.start()
-    else:
-        model.begin_at(*previous)
-    for index, frame in frames:
-        yield model.advance(index, frame, copy)
+    yield from drive(model or EulerianBubbleModel(grid, params), frames, on_step, previous, copy)
 
 
 def _accumulate(total: StepCounts, step: StepCounts) -> None:
