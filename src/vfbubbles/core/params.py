@@ -371,7 +371,7 @@ def check_table(
         ParamError: unknown key, missing required key, wrong type, bound, choice or check.
     """
     if not isinstance(table, dict):
-        raise ParamError(prefix or "(table)", table, describe(cls), where, wrong_type=True)
+        raise ParamError(prefix or "the table", table, describe(cls), where, wrong_type=True)
     hints = typing.get_type_hints(cls)
     flds = dataclasses.fields(cls)
     known = [
