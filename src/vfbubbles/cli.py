@@ -13,48 +13,55 @@ from vfbubbles import __version__
 log = logging.getLogger("vfbubbles")
 
 
+#: The bubble-model options: flag, argparse keywords and what the option does; the defaults come
+#: from the parameter classes (``_model_default``), where they are written once.
+_BUBBLE_OPTIONS = (
+    ("theta1", {"type": float}, "gas volume fraction between small and medium bubbles"),
+    ("theta2", {"type": float},
+     "gas mass fraction at which a cell is gas region, where bubbles pop"),
+    ("velocity", {"choices": ["auto", "liquid", "gas", "nearest", "sph"]},
+     "velocity that moves the bubbles; auto: gas when the data has it; particle data also: "
+     "nearest (= liquid, the nearest particle's), sph (SPH-interpolated)"),
+    ("substeps", {"type": int}, "secondary steps per stored frame"),
+    ("eps", {"type": float}, "particle data: control factor of Eq. 7 in [0, 1)"),
+    ("kernel", {"choices": ["cubic", "wendland2"]}, "particle data: SPH kernel of Eq. 5"),
+    ("spawn_jitter", {"type": float, "metavar": "FRACTION"},
+     "particle data: spawn within this fraction of h of the particle (0: the paper)"),
+    ("min_volume", {"type": float, "metavar": "M3"},
+     "smallest bubble spawned, m^3 (default: 1e-4 of a cell; 0 spawns every deficit)"),
+    ("seed", {"type": int}, "seed of every random choice"),
+)  # fmt: skip
+
+
+def _model_default(name: str) -> str:
+    """``"default X"``, or ``"default X grid, Y particles"`` where the two models differ; empty
+    where the default is None (the option's text says what None means)."""
+    import dataclasses
+    import enum
+
+    from vfbubbles import EulerianParams, LagrangianParams
+
+    found = []
+    for cls, data in ((EulerianParams, "grid"), (LagrangianParams, "particles")):
+        for f in dataclasses.fields(cls):
+            if f.name == name and f.default is not None:
+                value = f.default.value if isinstance(f.default, enum.Enum) else f.default
+                found.append((f"{value:g}" if isinstance(value, float) else str(value), data))
+    if not found:
+        return ""
+    if len({v for v, _ in found}) == 1:
+        return f"default {found[0][0]}"
+    return "default " + ", ".join(f"{v} {data}" for v, data in found)
+
+
 def _bubble_options(p: argparse.ArgumentParser, config: bool = True) -> None:
     g = p.add_argument_group(
-        "bubble model (grid data: vfbubbles.EulerianParams; particle data: vfbubbles.lagrangian.LagrangianParams)"
+        "bubble model (grid data: vfbubbles.EulerianParams; particle data: vfbubbles.LagrangianParams)"
     )
-    g.add_argument(
-        "--theta1",
-        type=float,
-        help="gas volume fraction between small and medium bubbles (default 0.3)",
-    )
-    g.add_argument(
-        "--theta2",
-        type=float,
-        help="gas mass fraction at which a cell is gas region, where bubbles pop (default 0.1)",
-    )
-    g.add_argument(
-        "--velocity",
-        choices=["auto", "liquid", "gas", "nearest", "sph"],
-        help="velocity that moves the bubbles; auto: gas when the data has it (default auto); particle "
-        "data also: nearest (= liquid, the nearest particle's), sph (SPH-interpolated)",
-    )
-    g.add_argument(
-        "--substeps",
-        type=int,
-        help="secondary steps per stored frame (default 5 grid, 8 particles)",
-    )
-    g.add_argument(
-        "--eps", type=float, help="particle data: control factor of Eq. 7 in [0, 1) (default 0.5)"
-    )
-    g.add_argument(
-        "--kernel",
-        choices=["cubic", "wendland2"],
-        help="particle data: SPH kernel of Eq. 5 (default cubic)",
-    )
-    g.add_argument("--spawn-jitter", type=float, metavar="FRACTION",
-                   help="particle data: spawn within this fraction of h of the particle (default 0, the paper)")  # fmt: skip
-    g.add_argument(
-        "--min-volume",
-        type=float,
-        metavar="M3",
-        help="smallest bubble spawned, m^3 (default 1e-4 of a cell; 0 spawns every deficit)",
-    )
-    g.add_argument("--seed", type=int, help="seed of every random choice (default 0)")
+    for name, kwargs, what in _BUBBLE_OPTIONS:
+        default = _model_default(name)
+        g.add_argument(f"--{name.replace('_', '-')}", help=f"{what} ({default})" if default else what,
+                       **kwargs)  # fmt: skip
     if config:
         g.add_argument(
             "--config",
