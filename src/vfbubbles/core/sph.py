@@ -49,12 +49,22 @@ def kernel_code(kernel: str | int) -> int:
 
 
 @njit(cache=True, inline="always")
-def w_cubic(r, h):
-    """Cubic spline ``W(r, h)`` with support radius ``h`` (3D), 1/m^3."""
-    q = r / h
-    if q >= 1.0:
-        return 0.0
-    sigma = 8.0 / (math.pi * h * h * h)
+def kernel_sigma(kind, h):
+    """Normalisation of ``W`` for support radius ``h`` (m): ``8 / (pi h^3)`` (cubic) or
+    ``21 / (2 pi h^3)`` (Wendland C2), 1/m^3."""
+    if kind == WENDLAND2:
+        return 21.0 / (2.0 * math.pi * h * h * h)
+    return 8.0 / (math.pi * h * h * h)
+
+
+@njit(cache=True, inline="always")
+def kernel_w_q(kind, q, sigma):
+    """``W`` at ``q = r / h < 1`` given ``sigma = kernel_sigma(kind, h)``: the kernel with its
+    constant hoisted out of a loop over many ``q`` at one ``h``, 1/m^3."""
+    if kind == WENDLAND2:
+        t = 1.0 - q
+        t2 = t * t
+        return sigma * t2 * t2 * (1.0 + 4.0 * q)
     if q <= 0.5:
         return sigma * (1.0 - 6.0 * q * q + 6.0 * q * q * q)
     t = 1.0 - q
@@ -62,53 +72,25 @@ def w_cubic(r, h):
 
 
 @njit(cache=True, inline="always")
-def dw_cubic(r, h):
-    """``dW/dr`` of the cubic spline, 1/m^4."""
-    q = r / h
-    if q >= 1.0:
-        return 0.0
-    sigma = 8.0 / (math.pi * h * h * h * h)
-    if q <= 0.5:
-        return sigma * (18.0 * q * q - 12.0 * q)
-    t = 1.0 - q
-    return -sigma * 6.0 * t * t
-
-
-@njit(cache=True, inline="always")
-def w_wendland2(r, h):
-    """Wendland C2 ``W(r, h)`` with support radius ``h`` (3D), 1/m^3."""
-    q = r / h
-    if q >= 1.0:
-        return 0.0
-    t = 1.0 - q
-    t2 = t * t
-    return 21.0 / (2.0 * math.pi * h * h * h) * t2 * t2 * (1.0 + 4.0 * q)
-
-
-@njit(cache=True, inline="always")
-def dw_wendland2(r, h):
-    """``dW/dr`` of Wendland C2, 1/m^4: ``-210 / (pi h^4) q (1 - q)^3``."""
-    q = r / h
-    if q >= 1.0:
-        return 0.0
-    t = 1.0 - q
-    return -210.0 / (math.pi * h * h * h * h) * q * t * t * t
-
-
-@njit(cache=True, inline="always")
 def kernel_w(kind, r, h):
-    """``W(r, h)`` of kernel ``kind`` (``CUBIC`` or ``WENDLAND2``)."""
-    if kind == WENDLAND2:
-        return w_wendland2(r, h)
-    return w_cubic(r, h)
+    """``W(r, h)`` of kernel ``kind`` (``CUBIC`` or ``WENDLAND2``), support radius ``h``, 1/m^3."""
+    q = r / h
+    return 0.0 if q >= 1.0 else kernel_w_q(kind, q, kernel_sigma(kind, h))
 
 
 @njit(cache=True, inline="always")
 def kernel_dw(kind, r, h):
-    """``dW/dr`` of kernel ``kind``."""
+    """``dW/dr`` of kernel ``kind``, 1/m^4 (Wendland C2: ``-210 / (pi h^4) q (1 - q)^3``)."""
+    q = r / h
+    if q >= 1.0:
+        return 0.0
+    t = 1.0 - q
     if kind == WENDLAND2:
-        return dw_wendland2(r, h)
-    return dw_cubic(r, h)
+        return -210.0 / (math.pi * h * h * h * h) * q * t * t * t
+    sigma = 8.0 / (math.pi * h * h * h * h)
+    if q <= 0.5:
+        return sigma * (18.0 * q * q - 12.0 * q)
+    return -sigma * 6.0 * t * t
 
 
 @njit(cache=True)
@@ -248,6 +230,38 @@ def axis_range(q, r, o, inv, n):
     return lo, hi
 
 
+@njit(cache=True, inline="always")
+def ring_bounds(q0, q1, q2, origin, inv, dims):
+    """The rings of cells a nearest-point search walks: ``(cx, cy, cz, m0, m_max)``.
+
+    ``(cx, cy, cz)`` is the query's (unclamped) cell; ring ``m`` is the cells at Chebyshev
+    distance ``m`` from it. Rings nearer than ``m0`` hold no cell of the grid and none holds one
+    beyond ``m_max``.
+    """
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    cx = cell_coord(q0, origin[0], inv)
+    cy = cell_coord(q1, origin[1], inv)
+    cz = cell_coord(q2, origin[2], inv)
+    m0 = max(max(-cx, cx - (nx - 1)), max(max(-cy, cy - (ny - 1)), max(-cz, cz - (nz - 1))))
+    m0 = max(m0, 0)
+    m_max = max(max(abs(cx), abs(cx - (nx - 1))),
+                max(max(abs(cy), abs(cy - (ny - 1))), max(abs(cz), abs(cz - (nz - 1)))))  # fmt: skip
+    return cx, cy, cz, m0, m_max
+
+
+@njit(cache=True, inline="always")
+def ring_run(cz, m, nz, full, run):
+    """The z-cells ``[za, zb]`` (empty where ``za > zb``) of run ``run`` of a z-row on ring ``m``
+    around z-cell ``cz``: with ``full`` the whole row is on the ring (one run), else only its two
+    end cells ``cz - m`` and ``cz + m`` are (runs 0 and 1)."""
+    if full:
+        return max(cz - m, 0), min(cz + m, nz - 1)
+    za = cz - m if run == 0 else cz + m
+    if za < 0 or za > nz - 1:
+        return 1, 0
+    return za, za
+
+
 #: Relative slack of every pruning test: a point is assigned to its cell by rounded arithmetic,
 #: so cells are pruned only when clearly out of reach (the distance test itself is exact).
 SLACK = 1e-9
@@ -322,14 +336,8 @@ def nearest_one(q0, q1, q2, origin, cs, dims, cell_start, order, pts):
     bi = -1
     if cell_start[nx * ny * nz] == 0:
         return bi, best
-    cx = cell_coord(q0, ox, inv)
-    cy = cell_coord(q1, oy, inv)
-    cz = cell_coord(q2, oz, inv)
     # Rings nearer than the grid hold no cell; the farthest ring holding one ends the search.
-    m0 = max(max(-cx, cx - (nx - 1)), max(max(-cy, cy - (ny - 1)), max(-cz, cz - (nz - 1))))
-    m0 = max(m0, 0)
-    m_max = max(max(abs(cx), abs(cx - (nx - 1))),
-                max(max(abs(cy), abs(cy - (ny - 1))), max(abs(cz), abs(cz - (nz - 1)))))  # fmt: skip
+    cx, cy, cz, m0, m_max = ring_bounds(q0, q1, q2, origin, inv, dims)
     for m in range(m0, m_max + 1):
         if m >= 1 and bi >= 0:
             bound = (m - 1) * cs * (1.0 - SLACK)
@@ -344,22 +352,9 @@ def nearest_one(q0, q1, q2, origin, cs, dims, cell_start, order, pts):
                 if g2 > best:
                     continue
                 row = (ix * ny + iy) * nz
-                if ex or abs(iy - cy) == m:
-                    zs = (max(cz - m, 0), min(cz + m, nz - 1))  # the whole row is on the ring
-                    n_runs = 1
-                else:
-                    zs = (cz - m, cz + m)  # only the row's two end cells are on the ring
-                    n_runs = 2
-                for run in range(n_runs):
-                    if n_runs == 1:
-                        za, zb = zs[0], zs[1]
-                    else:
-                        za = zs[run]
-                        zb = za
-                        if za < 0 or za > nz - 1:
-                            continue
-                    if za > zb:
-                        continue
+                full = ex or abs(iy - cy) == m  # the whole row is on the ring, or its two ends
+                for run in range(1 if full else 2):
+                    za, zb = ring_run(cz, m, nz, full, run)
                     for iz in range(za, zb + 1):
                         gz = axis_gap(q2, oz + iz * cs, oz + (iz + 1) * cs)
                         if g2 + gz * gz * (1.0 - SLACK) > best:

@@ -62,7 +62,26 @@ class GrowableRows:
 
 
 @dataclass
-class Bubbles(GrowableRows):
+class BubbleCore(GrowableRows):
+    """The rows every bubble set has: count, id, position, velocity and volume.
+
+    Attributes:
+        n: Number of rows in use.
+        bubble_id: Unique id, never reused within a run, (capacity,) int64.
+        bubble_x: Position, (capacity, 3) float64, m.
+        bubble_v: Velocity the bubble moved with over its last step, (capacity, 3) float64, m/s.
+        bubble_volume: Volume, (capacity,) float64, m^3, > 0 for live bubbles.
+    """
+
+    n: int
+    bubble_id: np.ndarray
+    bubble_x: np.ndarray
+    bubble_v: np.ndarray
+    bubble_volume: np.ndarray
+
+
+@dataclass
+class Bubbles(BubbleCore):
     """The live bubbles of a secondary simulation; the first ``n`` rows of each array are in use.
 
     Attributes:
@@ -81,11 +100,6 @@ class Bubbles(GrowableRows):
         next_id: Id the next spawned bubble gets.
     """
 
-    n: int
-    bubble_id: np.ndarray
-    bubble_x: np.ndarray
-    bubble_v: np.ndarray
-    bubble_volume: np.ndarray
     bubble_kind: np.ndarray
     bubble_birth: np.ndarray
     bubble_alpha_prev: np.ndarray

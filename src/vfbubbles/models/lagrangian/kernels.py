@@ -19,6 +19,13 @@ at their positions for a reference weight ``s0``; at another ``s`` no particle i
 substep of a frame unless particles move far (``lagrangian`` then rebuilds them more often), and
 slow regions are searched with a small skin however fast the flow is elsewhere.
 
+Arguments come in named tuples (:class:`Union`, :class:`Buckets`, :class:`Pairs`, ...). Inside a
+parallel loop numba (0.68) loses writes into an array reached through a named tuple (by
+unpacking it, by attribute inside the loop, or by an inlined helper), so the parallel kernels
+take each array they write out of its tuple, one assignment a line, before the loop, or write in
+a helper that is a call of its own (``_union_row``, ``_store_scan``); reading through the
+tuples is safe.
+
 Bubble status codes: 0 alive, 1 deleted because its volume reached zero (Eq. 6), 2 deleted because
 its nearest particle is not in the small-bubble region (``alpha_g >= theta1`` or
 ``c_g >= theta2``) or is at least ``h`` away (the bubble left the liquid).
@@ -48,11 +55,14 @@ from scipy import ndimage
 from vfbubbles.core.categories import BubbleKind
 from vfbubbles.core.sph import (
     SLACK,
-    WENDLAND2,
     axis_gap,
     axis_range,
     cell_coord,
     counting_sort,
+    kernel_sigma,
+    kernel_w_q,
+    ring_bounds,
+    ring_run,
 )
 
 #: Bubble status codes (see the module docstring).
@@ -191,6 +201,34 @@ def _present(f, ok1, ok2):
 def _is_small(ag, cg, theta1, theta2):
     """Small-bubble region (Sec. 3.1, ``categories.categorize``): ``alpha_g < theta1``, ``c_g < theta2``."""
     return ag < theta1 and cg < theta2
+
+
+@njit(cache=True, inline="always")
+def _blend(qa, qb, i, r, s):
+    """``r qa[i] + s qb[i]``: particle ``i``'s quantity at blend weight ``s`` (``r = 1 - s``)."""
+    return r * qa[i] + s * qb[i]
+
+
+@njit(cache=True, inline="always")
+def _fractions_at(un, i, r, s):
+    """``(alpha_g, c_g)`` of union particle ``i`` (:class:`Union`) at blend weight ``s``."""
+    return _blend(un.alpha_a, un.alpha_b, i, r, s), _blend(un.cga, un.cgb, i, r, s)
+
+
+@njit(cache=True, inline="always")
+def _candidate_at(i, un, ok1, ok2, r, s):
+    """``(i, alpha_g, c_g)`` of union particle ``i`` at blend weight ``s``, or ``(-1, 0, 0)``
+    where it does not exist at ``s`` (presence tests ``ok1``, ``ok2``)."""
+    if not _present(un.flag[i], ok1, ok2):
+        return -1, 0.0, 0.0
+    ag, cg = _fractions_at(un, i, r, s)
+    return i, ag, cg
+
+
+@njit(cache=True, inline="always")
+def _volume_at(un, i, r, s):
+    """Volume of union particle ``i`` at blend weight ``s``, m^3."""
+    return _blend(un.vol_a, un.vol_b, i, r, s)
 
 
 @njit(cache=True, parallel=True)
@@ -454,41 +492,20 @@ def bucket_moving(xa, xb, flag, s0, s_lo, s_hi, cell, bk):
             (``ix * ny + iy``), the farthest any of its particles gets from its bucketed position
             within ``[s_lo, s_hi]``.
     """
-    origin = bk.origin
-    cs = bk.cs
-    dims = bk.dims
-    cell_start = bk.cell_start
-    order = bk.order
-    sxa = bk.sxa
-    sxb = bk.sxb
-    sflag = bk.sflag
-    gather_flags = bk.check_flags
-    row_skin = bk.row_skin
-    _assign_moving(xa, xb, s0, origin, 1.0 / cs, dims, cell)
-    counting_sort(cell, dims[0] * dims[1] * dims[2], cell_start, order)
-    _gather_moving(order, xa, xb, flag, sxa, sxb, sflag, gather_flags)
-    _row_skin(cell_start, sxa, sxb, s0, s_lo, s_hi, dims[0] * dims[1], dims[2], row_skin)
-
-
-@njit(cache=True, inline="always")
-def _w_q(kind, q, sigma):
-    """``W`` at ``q = r / h < 1`` given ``sigma`` (``8 / (pi h^3)`` cubic, ``21 / (2 pi h^3)``
-    Wendland C2): the ``sph`` kernels with the constants hoisted out of the loop."""
-    if kind == WENDLAND2:
-        t = 1.0 - q
-        t2 = t * t
-        return sigma * t2 * t2 * (1.0 + 4.0 * q)
-    if q <= 0.5:
-        return sigma * (1.0 - 6.0 * q * q + 6.0 * q * q * q)
-    t = 1.0 - q
-    return sigma * 2.0 * t * t * t
-
-
-@njit(cache=True, inline="always")
-def _sigma(kind, h):
-    if kind == WENDLAND2:
-        return 21.0 / (2.0 * math.pi * h * h * h)
-    return 8.0 / (math.pi * h * h * h)
+    _assign_moving(xa, xb, s0, bk.origin, 1.0 / bk.cs, bk.dims, cell)
+    counting_sort(cell, bk.dims[0] * bk.dims[1] * bk.dims[2], bk.cell_start, bk.order)
+    _gather_moving(bk.order, xa, xb, flag, bk.sxa, bk.sxb, bk.sflag, bk.check_flags)
+    _row_skin(
+        bk.cell_start,
+        bk.sxa,
+        bk.sxb,
+        s0,
+        s_lo,
+        s_hi,
+        bk.dims[0] * bk.dims[1],
+        bk.dims[2],
+        bk.row_skin,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -525,7 +542,7 @@ def _scan_one(q0, q1, q2, reach, bk, qy, pair_i, pair_w, base, cap):
     reach2 = reach * reach
     h2 = h * h
     inv_h = 1.0 / h
-    sigma = _sigma(kind, h)
+    sigma = kernel_sigma(kind, h)
     r = 1.0 - s
     x0, x1 = axis_range(q0, reach, ox, inv, nx)
     y0, y1 = axis_range(q1, reach, oy, inv, ny)
@@ -563,7 +580,7 @@ def _scan_one(q0, q1, q2, reach, bk, qy, pair_i, pair_w, base, cap):
                 if d2 < h2:
                     if m < cap:
                         pair_i[base + m] = order[k]
-                        pair_w[base + m] = _w_q(kind, math.sqrt(d2) * inv_h, sigma)
+                        pair_w[base + m] = kernel_w_q(kind, math.sqrt(d2) * inv_h, sigma)
                     m += 1
     return m, bi, best
 
@@ -577,74 +594,58 @@ def nearest_moving(q0, q1, q2, bk, qy):
     least ``(m - 1) cs - skin`` away. Ties go to the lower particle index; ``(-1, inf)`` when no
     particle is present.
     """
-    origin = bk.origin
-    cs = bk.cs
-    dims = bk.dims
-    cell_start = bk.cell_start
-    order = bk.order
-    sxa = bk.sxa
-    sxb = bk.sxb
-    sflag = bk.sflag
-    check_flags = bk.check_flags
-    s = qy.s
-    skin = qy.skin
-    ok1 = qy.ok1
-    ok2 = qy.ok2
-    nx, ny, nz = dims[0], dims[1], dims[2]
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    inv = 1.0 / cs
-    r = 1.0 - s
-    skin = skin * (1.0 + SLACK) + SLACK * cs  # pruning with slack (``sph.SLACK``)
+    nx, ny, nz = bk.dims[0], bk.dims[1], bk.dims[2]
+    ox, oy, oz = bk.origin[0], bk.origin[1], bk.origin[2]
+    inv = 1.0 / bk.cs
+    r = 1.0 - qy.s
+    skin = qy.skin * (1.0 + SLACK) + SLACK * bk.cs  # pruning with slack (``sph.SLACK``)
     best = np.inf
     best_d = np.inf
     bi = -1
-    if cell_start[nx * ny * nz] == 0:
+    if bk.cell_start[nx * ny * nz] == 0:
         return bi, best
-    cx = cell_coord(q0, ox, inv)
-    cy = cell_coord(q1, oy, inv)
-    cz = cell_coord(q2, oz, inv)
-    m0 = max(max(-cx, cx - (nx - 1)), max(max(-cy, cy - (ny - 1)), max(-cz, cz - (nz - 1))))
-    m0 = max(m0, 0)
-    m_max = max(max(abs(cx), abs(cx - (nx - 1))),
-                max(max(abs(cy), abs(cy - (ny - 1))), max(abs(cz), abs(cz - (nz - 1)))))  # fmt: skip
+    cx, cy, cz, m0, m_max = ring_bounds(q0, q1, q2, bk.origin, inv, bk.dims)
     for m in range(m0, m_max + 1):
-        if m >= 1 and bi >= 0 and best_d < (m - 1) * cs - skin:
+        if m >= 1 and bi >= 0 and best_d < (m - 1) * bk.cs - skin:
             break
         for ix in range(max(cx - m, 0), min(cx + m, nx - 1) + 1):
-            gx = axis_gap(q0, ox + ix * cs, ox + (ix + 1) * cs)
+            gx = axis_gap(q0, ox + ix * bk.cs, ox + (ix + 1) * bk.cs)
             ex = abs(ix - cx) == m
             for iy in range(max(cy - m, 0), min(cy + m, ny - 1) + 1):
-                gy = axis_gap(q1, oy + iy * cs, oy + (iy + 1) * cs)
+                gy = axis_gap(q1, oy + iy * bk.cs, oy + (iy + 1) * bk.cs)
                 if math.sqrt(gx * gx + gy * gy) - skin > best_d:
                     continue
                 row = (ix * ny + iy) * nz
                 full = ex or abs(iy - cy) == m
-                n_runs = 1 if full else 2
-                for run in range(n_runs):
-                    if full:
-                        za, zb = max(cz - m, 0), min(cz + m, nz - 1)
-                    else:
-                        za = cz - m if run == 0 else cz + m
-                        zb = za
-                        if za < 0 or za > nz - 1:
-                            continue
+                for run in range(1 if full else 2):
+                    za, zb = ring_run(cz, m, nz, full, run)
                     for iz in range(za, zb + 1):
-                        gz = axis_gap(q2, oz + iz * cs, oz + (iz + 1) * cs)
+                        gz = axis_gap(q2, oz + iz * bk.cs, oz + (iz + 1) * bk.cs)
                         if math.sqrt(gx * gx + gy * gy + gz * gz) - skin > best_d:
                             continue
-                        for k in range(cell_start[row + iz], cell_start[row + iz + 1]):
-                            if check_flags and not _present(sflag[k], ok1, ok2):
+                        for k in range(bk.cell_start[row + iz], bk.cell_start[row + iz + 1]):
+                            if bk.check_flags and not _present(bk.sflag[k], qy.ok1, qy.ok2):
                                 continue
-                            dx = r * sxa[k, 0] + s * sxb[k, 0] - q0
-                            dy = r * sxa[k, 1] + s * sxb[k, 1] - q1
-                            dz = r * sxa[k, 2] + s * sxb[k, 2] - q2
+                            dx = r * bk.sxa[k, 0] + qy.s * bk.sxb[k, 0] - q0
+                            dy = r * bk.sxa[k, 1] + qy.s * bk.sxb[k, 1] - q1
+                            dz = r * bk.sxa[k, 2] + qy.s * bk.sxb[k, 2] - q2
                             d2 = dx * dx + dy * dy + dz * dz
-                            i = order[k]
+                            i = bk.order[k]
                             if d2 < best or (d2 == best and i < bi):
                                 best = d2
                                 best_d = math.sqrt(d2)
                                 bi = i
     return bi, best
+
+
+@njit(cache=True)
+def _store_scan(pr, b, n_pairs, nearest, d2):
+    """Bubble ``b``'s pair count, nearest particle and its squared distance into ``pr``
+    (:class:`Pairs`). A call of its own, not inlined: numba (0.68) drops writes made inside a
+    parallel loop into arrays of a named tuple (see the module docstring)."""
+    pr.pair_n[b] = n_pairs
+    pr.near[b] = nearest
+    pr.near_d2[b] = d2
 
 
 @njit(cache=True, parallel=True)
@@ -673,17 +674,12 @@ def scan(b0, b1, bx, qy, bk, pr):
     cap = pr.cap
     pair_i = pr.pair_i
     pair_w = pr.pair_w
-    pair_n = pr.pair_n
-    near = pr.near
-    near_d2 = pr.near_d2
     for b in prange(b0, b1):
         q0, q1, q2 = bx[b, 0], bx[b, 1], bx[b, 2]
         m, bi, best = _scan_one(q0, q1, q2, reach, bk, qy, pair_i, pair_w, b * cap, cap)
         if bi < 0 or best >= h * h:
             bi, best = nearest_moving(q0, q1, q2, bk, qy)
-        pair_n[b] = m
-        near[b] = bi
-        near_d2[b] = best
+        _store_scan(pr, b, m, bi, best)
 
 
 @njit(cache=True, parallel=True)
@@ -724,36 +720,30 @@ def _collect_one(q0, q1, q2, radius, grid, lst_i, base, lcap):
     """Every particle (present or not) whose reference position (``grid``, :class:`RefGrid`) is
     nearer than ``radius`` to a query, in bucket order, to ``lst_i[base:]`` (the first ``lcap``).
     Returns how many there are."""
-    origin = grid.origin
-    cs = grid.cs
-    dims = grid.dims
-    cell_start = grid.cell_start
-    px = grid.x
-    order = grid.order
-    inv = 1.0 / cs
-    nx, ny, nz = dims[0], dims[1], dims[2]
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    reach = radius * (1.0 + SLACK) + SLACK * cs
+    inv = 1.0 / grid.cs
+    nx, ny, nz = grid.dims[0], grid.dims[1], grid.dims[2]
+    ox, oy, oz = grid.origin[0], grid.origin[1], grid.origin[2]
+    reach = radius * (1.0 + SLACK) + SLACK * grid.cs
     reach2 = reach * reach
     rad2 = radius * radius
     x0, x1 = axis_range(q0, reach, ox, inv, nx)
     y0, y1 = axis_range(q1, reach, oy, inv, ny)
     m = 0
     for ix in range(x0, x1 + 1):
-        gx = axis_gap(q0, ox + ix * cs, ox + (ix + 1) * cs)
+        gx = axis_gap(q0, ox + ix * grid.cs, ox + (ix + 1) * grid.cs)
         for iy in range(y0, y1 + 1):
-            gy = axis_gap(q1, oy + iy * cs, oy + (iy + 1) * cs)
+            gy = axis_gap(q1, oy + iy * grid.cs, oy + (iy + 1) * grid.cs)
             if gx * gx + gy * gy > reach2:
                 continue
             z0, z1 = axis_range(q2, reach, oz, inv, nz)
             row = (ix * ny + iy) * nz
-            for k in range(cell_start[row + z0], cell_start[row + z1 + 1]):
-                dx = px[k, 0] - q0
-                dy = px[k, 1] - q1
-                dz = px[k, 2] - q2
+            for k in range(grid.cell_start[row + z0], grid.cell_start[row + z1 + 1]):
+                dx = grid.x[k, 0] - q0
+                dy = grid.x[k, 1] - q1
+                dz = grid.x[k, 2] - q2
                 if dx * dx + dy * dy + dz * dz < rad2:
                     if m < lcap:
-                        lst_i[base + m] = order[k]
+                        lst_i[base + m] = grid.order[k]
                     m += 1
     return m
 
@@ -802,9 +792,6 @@ def scan_lists(b0, b1, bx, qy, bk, pr, xs, flag, shift, radius, grid, ls):
     cap = pr.cap
     pair_i = pr.pair_i
     pair_w = pr.pair_w
-    pair_n = pr.pair_n
-    near = pr.near
-    near_d2 = pr.near_d2
     slot = ls.slot
     lcap = ls.lcap
     lst_i = ls.lst_i
@@ -814,7 +801,7 @@ def scan_lists(b0, b1, bx, qy, bk, pr, xs, flag, shift, radius, grid, ls):
     reach = h + qy.skin
     h2 = h * h
     inv_h = 1.0 / h
-    sigma = _sigma(kind, h)
+    sigma = kernel_sigma(kind, h)
     inv_cs = 1.0 / cs
     nx, ny, nz = dims[0], dims[1], dims[2]
     expired = 0
@@ -865,13 +852,11 @@ def scan_lists(b0, b1, bx, qy, bk, pr, xs, flag, shift, radius, grid, ls):
                 if d2 < h2:
                     if m < cap:
                         pair_i[p0 + m] = i
-                        pair_w[p0 + m] = _w_q(kind, math.sqrt(d2) * inv_h, sigma)
+                        pair_w[p0 + m] = kernel_w_q(kind, math.sqrt(d2) * inv_h, sigma)
                     m += 1
         if bi < 0 or best >= h2:
             bi, best = nearest_moving(q0, q1, q2, bk, qy)
-        pair_n[b] = m
-        near[b] = bi
-        near_d2[b] = best
+        _store_scan(pr, b, m, bi, best)
     return expired
 
 
@@ -907,25 +892,18 @@ def region_check(nb, pr, h, status, s, un, theta1, theta2, cnt):
     Returns:
         The number deleted.
     """
-    near = pr.near
-    near_d2 = pr.near_d2
-    alpha_a = un.alpha_a
-    alpha_b = un.alpha_b
-    cga = un.cga
-    cgb = un.cgb
     r = 1.0 - s
     h2 = h * h
     gone = 0
     for b in range(nb):
         if status[b] != ALIVE:
             continue
-        i = near[b]
-        if i < 0 or near_d2[b] >= h2:
+        i = pr.near[b]
+        if i < 0 or pr.near_d2[b] >= h2:
             status[b] = DEL_REGION
             gone += 1
             continue
-        ag = r * alpha_a[i] + s * alpha_b[i]
-        cg = r * cga[i] + s * cgb[i]
+        ag, cg = _fractions_at(un, i, r, s)
         if _is_small(ag, cg, theta1, theta2):
             cnt[i] += 1
         else:
@@ -950,30 +928,25 @@ def estimate(b0, b1, status, volume, pr, est):
         pr: Pairs as :func:`scan` leaves them (``pair_n <= cap``).
         est: The estimate and the touched particles (:class:`Estimate`), updated.
     """
-    cap = pr.cap
-    pair_n = pr.pair_n
-    pair_i = pr.pair_i
-    pair_w = pr.pair_w
     a = est.a
     mark = est.mark
     touched = est.touched
-    part_lo = est.part_lo
     n_touched = est.n_touched
-    n_parts = part_lo.shape[0] - 1
+    n_parts = est.part_lo.shape[0] - 1
     for p in prange(n_parts):
-        lo = part_lo[p]
-        hi = part_lo[p + 1]
+        lo = est.part_lo[p]
+        hi = est.part_lo[p + 1]
         t = lo + n_touched[p]
         for b in range(b0, b1):
             if status[b] != ALIVE:
                 continue
             vb = volume[b]
-            p0 = b * cap
-            for q in range(p0, p0 + pair_n[b]):
-                i = pair_i[q]
+            p0 = b * pr.cap
+            for q in range(p0, p0 + pr.pair_n[b]):
+                i = pr.pair_i[q]
                 if i < lo or i >= hi:
                     continue
-                a[i] += vb * pair_w[q]
+                a[i] += vb * pr.pair_w[q]
                 if not mark[i]:
                     mark[i] = True
                     touched[t] = i
@@ -989,31 +962,27 @@ def estimate_serial(b0, b1, status, volume, pr, est):
     :func:`estimate` reads every pair once per particle range; on one thread that is
     ``ESTIMATE_PARTS`` times the reading for nothing.
     """
+    n_parts = est.part_lo.shape[0] - 1
     cap = pr.cap
-    pair_n = pr.pair_n
-    pair_i = pr.pair_i
-    pair_w = pr.pair_w
-    a = est.a
-    mark = est.mark
-    touched = est.touched
-    part_lo = est.part_lo
-    n_touched = est.n_touched
-    n_parts = part_lo.shape[0] - 1
     for b in range(b0, b1):
-        if status[b] != ALIVE:
-            continue
-        vb = volume[b]
-        p0 = b * cap
-        for q in range(p0, p0 + pair_n[b]):
-            i = pair_i[q]
-            a[i] += vb * pair_w[q]
-            if not mark[i]:
-                mark[i] = True
-                p = 0
-                while p < n_parts - 1 and i >= part_lo[p + 1]:
-                    p += 1
-                touched[part_lo[p] + n_touched[p]] = i
-                n_touched[p] += 1
+        if status[b] == ALIVE:
+            vb = volume[b]
+            for q in range(b * cap, b * cap + pr.pair_n[b]):
+                i = pr.pair_i[q]
+                est.a[i] += vb * pr.pair_w[q]
+                if not est.mark[i]:
+                    est.mark[i] = True
+                    _touch(est, i, n_parts)
+
+
+@njit(cache=True, inline="always")
+def _touch(est, i, n_parts):
+    """List particle ``i`` (:class:`Estimate`) as touched, in the list of its index range."""
+    p = 0
+    while p < n_parts - 1 and i >= est.part_lo[p + 1]:
+        p += 1
+    est.touched[est.part_lo[p] + est.n_touched[p]] = i
+    est.n_touched[p] += 1
 
 
 @njit(cache=True)
@@ -1027,18 +996,14 @@ def volume_change(nb, near, status, volume, s, un, a, cnt):
     Returns:
         The number deleted.
     """
-    alpha_a = un.alpha_a
-    alpha_b = un.alpha_b
-    vol_a = un.vol_a
-    vol_b = un.vol_b
     r = 1.0 - s
     gone = 0
     for b in range(nb):
         if status[b] != ALIVE:
             continue
         i = near[b]
-        vi = r * vol_a[i] + s * vol_b[i]
-        ag = r * alpha_a[i] + s * alpha_b[i]
+        vi = _volume_at(un, i, r, s)
+        ag = _blend(un.alpha_a, un.alpha_b, i, r, s)
         volume[b] += (ag - a[i]) * vi / cnt[i]
         if volume[b] <= 0.0:
             status[b] = DEL_VOLUME
@@ -1058,26 +1023,15 @@ def spawn_decisions(cand, n_cand, s, ok1, ok2, un, theta1, theta2, eps, min_volu
     Returns:
         The number of spawns written to ``spawn_i`` (particle) and ``spawn_v`` (volume, m^3).
     """
-    flag = un.flag
-    alpha_a = un.alpha_a
-    alpha_b = un.alpha_b
-    cga = un.cga
-    cgb = un.cgb
-    vol_a = un.vol_a
-    vol_b = un.vol_b
     r = 1.0 - s
     m = 0
     for c in range(n_cand):
-        i = cand[c]
-        if not _present(flag[i], ok1, ok2):
-            continue
-        ag = r * alpha_a[i] + s * alpha_b[i]
-        cg = r * cga[i] + s * cgb[i]
-        if not _is_small(ag, cg, theta1, theta2):
+        i, ag, cg = _candidate_at(cand[c], un, ok1, ok2, r, s)
+        if i < 0 or not _is_small(ag, cg, theta1, theta2):
             continue
         deficit = ag - a[i]
         if deficit > eps * ag:
-            v = deficit * (r * vol_a[i] + s * vol_b[i])
+            v = deficit * _volume_at(un, i, r, s)
             if v >= min_volume and v > 0.0:
                 spawn_i[m] = i
                 spawn_v[m] = v
@@ -1089,20 +1043,15 @@ def spawn_decisions(cand, n_cand, s, ok1, ok2, un, theta1, theta2, eps, min_volu
 def reset(est, keep_marks):
     """Zero the estimate (:class:`Estimate`) of the touched particles and, unless
     ``keep_marks``, their marks and the touched lists."""
-    a = est.a
-    mark = est.mark
-    touched = est.touched
-    part_lo = est.part_lo
-    n_touched = est.n_touched
-    for p in range(part_lo.shape[0] - 1):
-        lo = part_lo[p]
-        for t in range(lo, lo + n_touched[p]):
-            i = touched[t]
-            a[i] = 0.0
+    for p in range(est.part_lo.shape[0] - 1):
+        lo = est.part_lo[p]
+        for t in range(lo, lo + est.n_touched[p]):
+            i = est.touched[t]
+            est.a[i] = 0.0
             if not keep_marks:
-                mark[i] = False
+                est.mark[i] = False
         if not keep_marks:
-            n_touched[p] = 0
+            est.n_touched[p] = 0
 
 
 @njit(cache=True)
@@ -1120,11 +1069,6 @@ def place_spawned(n0, m, spawn_i, spawn_v, s, xa, xb, offset, use_offset, next_i
     """Append the ``m`` spawned bubbles at rows ``n0..n0+m`` of ``rows`` (:class:`BubbleRows`):
     at ``x_i(s)`` (+ ``offset`` rows), ids from ``next_id``, born at ``birth_time``, velocity 0
     until advected."""
-    bubble_id = rows.bubble_id
-    bubble_x = rows.bubble_x
-    bubble_v = rows.bubble_v
-    bubble_volume = rows.bubble_volume
-    bubble_birth = rows.bubble_birth
     r = 1.0 - s
     for j in range(m):
         i = spawn_i[j]
@@ -1133,11 +1077,11 @@ def place_spawned(n0, m, spawn_i, spawn_v, s, xa, xb, offset, use_offset, next_i
             p = r * xa[i, c] + s * xb[i, c]
             if use_offset:
                 p += offset[j, c]
-            bubble_x[b, c] = p
-            bubble_v[b, c] = 0.0
-        bubble_volume[b] = spawn_v[j]
-        bubble_id[b] = next_id + j
-        bubble_birth[b] = birth_time
+            rows.bubble_x[b, c] = p
+            rows.bubble_v[b, c] = 0.0
+        rows.bubble_volume[b] = spawn_v[j]
+        rows.bubble_id[b] = next_id + j
+        rows.bubble_birth[b] = birth_time
         status[b] = ALIVE
 
 
@@ -1154,33 +1098,21 @@ def residual(cand, n_cand, mark, s, ok1, ok2, un, theta1, theta2, a):
         ``(residual, gas)``: the residual (0 where there is no gas) and ``sum alphabar_i V_i``
         over those particles, m^3.
     """
-    flag = un.flag
-    alpha_a = un.alpha_a
-    alpha_b = un.alpha_b
-    cga = un.cga
-    cgb = un.cgb
-    vol_a = un.vol_a
-    vol_b = un.vol_b
     r = 1.0 - s
     num = 0.0
     den = 0.0
     for c in range(n_cand):
-        i = cand[c]
-        if not _present(flag[i], ok1, ok2):
-            continue
-        ag = r * alpha_a[i] + s * alpha_b[i]
-        cg = r * cga[i] + s * cgb[i]
-        if ag > 0.0 and _is_small(ag, cg, theta1, theta2):
-            vi = r * vol_a[i] + s * vol_b[i]
+        i, ag, cg = _candidate_at(cand[c], un, ok1, ok2, r, s)
+        if i >= 0 and ag > 0.0 and _is_small(ag, cg, theta1, theta2):
+            vi = _volume_at(un, i, r, s)
             num += abs(ag - a[i]) * vi
             den += ag * vi
-    for i in range(alpha_a.shape[0]):
+    for i in range(un.alpha_a.shape[0]):
         if not mark[i]:
             continue
-        ag = r * alpha_a[i] + s * alpha_b[i]
-        cg = r * cga[i] + s * cgb[i]
+        ag, cg = _fractions_at(un, i, r, s)
         if ag == 0.0 and _is_small(ag, cg, theta1, theta2):
-            num += a[i] * (r * vol_a[i] + s * vol_b[i])
+            num += a[i] * _volume_at(un, i, r, s)
     return (num / den if den > 0.0 else 0.0), den
 
 
@@ -1193,36 +1125,27 @@ def advect(nb, status, s, dt, sph_mode, pr, un, bubble_x, bubble_v):
     ``sum_j V_j u_j W_bj / sum_j V_j W_bj`` over the bubble's pairs (the nearest particle's where
     it has none). ``pr``: the scan (:class:`Pairs`); ``un``: the particles (:class:`Union`).
     """
-    cap = pr.cap
-    pair_i = pr.pair_i
-    pair_w = pr.pair_w
-    pair_n = pr.pair_n
-    near = pr.near
-    ua = un.ua
-    ub = un.ub
-    vol_a = un.vol_a
-    vol_b = un.vol_b
     r = 1.0 - s
     for b in prange(nb):
         if status[b] != ALIVE:
             continue
-        i = near[b]
-        u0 = r * ua[i, 0] + s * ub[i, 0]
-        u1 = r * ua[i, 1] + s * ub[i, 1]
-        u2 = r * ua[i, 2] + s * ub[i, 2]
+        i = pr.near[b]
+        u0 = r * un.ua[i, 0] + s * un.ub[i, 0]
+        u1 = r * un.ua[i, 1] + s * un.ub[i, 1]
+        u2 = r * un.ua[i, 2] + s * un.ub[i, 2]
         if sph_mode:
             wsum = 0.0
             v0 = 0.0
             v1 = 0.0
             v2 = 0.0
-            p0 = b * cap
-            for p in range(p0, p0 + pair_n[b]):
-                j = pair_i[p]
-                w = (r * vol_a[j] + s * vol_b[j]) * pair_w[p]
+            p0 = b * pr.cap
+            for p in range(p0, p0 + pr.pair_n[b]):
+                j = pr.pair_i[p]
+                w = _volume_at(un, j, r, s) * pr.pair_w[p]
                 wsum += w
-                v0 += w * (r * ua[j, 0] + s * ub[j, 0])
-                v1 += w * (r * ua[j, 1] + s * ub[j, 1])
-                v2 += w * (r * ua[j, 2] + s * ub[j, 2])
+                v0 += w * (r * un.ua[j, 0] + s * un.ub[j, 0])
+                v1 += w * (r * un.ua[j, 1] + s * un.ub[j, 1])
+                v2 += w * (r * un.ua[j, 2] + s * un.ub[j, 2])
             if wsum > 0.0:
                 u0, u1, u2 = v0 / wsum, v1 / wsum, v2 / wsum
         bubble_x[b, 0] += dt * u0
@@ -1241,22 +1164,17 @@ def compact(n, status, rows):
     Returns:
         The number kept (now rows ``0..kept``).
     """
-    bubble_id = rows.bubble_id
-    bubble_x = rows.bubble_x
-    bubble_v = rows.bubble_v
-    bubble_volume = rows.bubble_volume
-    bubble_birth = rows.bubble_birth
     m = 0
     for b in range(n):
         if status[b] != ALIVE:
             continue
         if m != b:
-            bubble_id[m] = bubble_id[b]
+            rows.bubble_id[m] = rows.bubble_id[b]
             for c in range(3):
-                bubble_x[m, c] = bubble_x[b, c]
-                bubble_v[m, c] = bubble_v[b, c]
-            bubble_volume[m] = bubble_volume[b]
-            bubble_birth[m] = bubble_birth[b]
+                rows.bubble_x[m, c] = rows.bubble_x[b, c]
+                rows.bubble_v[m, c] = rows.bubble_v[b, c]
+            rows.bubble_volume[m] = rows.bubble_volume[b]
+            rows.bubble_birth[m] = rows.bubble_birth[b]
         status[m] = ALIVE
         m += 1
     return m
@@ -1267,25 +1185,19 @@ def compact_pairs(n, status, pr):
     """Move the scan results (:class:`Pairs`) of the bubbles with status 0 down as
     :func:`compact` moves the bubbles (run it before :func:`compact`, which resets the
     statuses)."""
-    cap = pr.cap
-    pair_i = pr.pair_i
-    pair_w = pr.pair_w
-    pair_n = pr.pair_n
-    near = pr.near
-    near_d2 = pr.near_d2
     m = 0
     for b in range(n):
         if status[b] != ALIVE:
             continue
         if m != b:
-            q0 = b * cap
-            t0 = m * cap
-            for q in range(pair_n[b]):
-                pair_i[t0 + q] = pair_i[q0 + q]
-                pair_w[t0 + q] = pair_w[q0 + q]
-            pair_n[m] = pair_n[b]
-            near[m] = near[b]
-            near_d2[m] = near_d2[b]
+            q0 = b * pr.cap
+            t0 = m * pr.cap
+            for q in range(pr.pair_n[b]):
+                pr.pair_i[t0 + q] = pr.pair_i[q0 + q]
+                pr.pair_w[t0 + q] = pr.pair_w[q0 + q]
+            pr.pair_n[m] = pr.pair_n[b]
+            pr.near[m] = pr.near[b]
+            pr.near_d2[m] = pr.near_d2[b]
         m += 1
 
 

@@ -84,10 +84,11 @@ from vfbubbles.models.base import (
     FrameResult,
     StepCounts,
     check_model_params,
+    drive,
     parse_enum,
     stats_row,
 )
-from vfbubbles.models.bubbles import GrowableRows
+from vfbubbles.models.bubbles import BubbleCore, Bubbles
 from vfbubbles.models.lagrangian import kernels as k
 from vfbubbles.models.lagrangian.segment import FrameData, Segment, frame_data
 from vfbubbles.models.lagrangian.workspace import ESTIMATE_PARTS, LIST_SKIN, ScanWorkspace
@@ -193,8 +194,9 @@ class LagrangianParams:
 
 
 @dataclass
-class SmallBubbles(GrowableRows):
-    """The live small bubbles; the first ``n`` rows of each array are in use.
+class SmallBubbles(BubbleCore):
+    """The live small bubbles; the first ``n`` rows of each array are in use (the rows of
+    ``BubbleCore`` and the birth times).
 
     Attributes:
         n: Number of live bubbles.
@@ -206,22 +208,15 @@ class SmallBubbles(GrowableRows):
         next_id: Id the next spawned bubble gets.
     """
 
-    n: int
-    bubble_id: np.ndarray
-    bubble_x: np.ndarray
-    bubble_v: np.ndarray
-    bubble_volume: np.ndarray
     bubble_birth: np.ndarray
     next_id: int = 0
 
+    _ARRAYS: ClassVar[tuple[str, ...]] = (
+        "bubble_id", "bubble_x", "bubble_v", "bubble_volume", "bubble_birth",
+    )  # fmt: skip
     _LAYOUT: ClassVar[dict[str, tuple[tuple[int, ...], Any]]] = {
-        "bubble_id": ((), np.int64),
-        "bubble_x": ((3,), np.float64),
-        "bubble_v": ((3,), np.float64),
-        "bubble_volume": ((), np.float64),
-        "bubble_birth": ((), np.float64),
+        name: Bubbles._LAYOUT[name] for name in _ARRAYS
     }
-    _ARRAYS = tuple(_LAYOUT)
 
     def rows(self) -> k.BubbleRows:
         """The arrays as the kernels read them (all rows)."""
@@ -670,11 +665,4 @@ def run_lagrangian(
         ``bubbles`` (copies) hold the small (kind 0) then the medium (kind 1) bubbles, ``stats``
         one ``STATS_COLUMNS`` row, ``large`` the large particles.
     """
-    model = model or LagrangianBubbleModel(phases, params)
-    model.on_step = on_step
-    if previous is None:
-        model.start()
-    else:
-        model.begin_at(*previous)
-    for index, frame in frames:
-        yield model.advance(index, frame)
+    yield from drive(model or LagrangianBubbleModel(phases, params), frames, on_step, previous)
