@@ -46,6 +46,7 @@ from vfbubbles.solvers.sph import kernels as K
 from vfbubbles.solvers.sph.dfsph import DfsphPressure
 from vfbubbles.solvers.sph.mixture import Mixture
 from vfbubbles.solvers.sph.model import SphModel, lattice_number_density
+from vfbubbles.solvers.sph.neighbours import NeighbourCache
 from vfbubbles.solvers.sph.params import SphParams, validate
 from vfbubbles.solvers.sph.pressure import PressureSolver, WcsphPressure
 from vfbubbles.solvers.sph.sources import emit_gas, initial_lattice
@@ -169,7 +170,7 @@ class SphSolver:
         re-ordered by cell where due)."""
         self.pressure.find_neighbours(self.reorder)
 
-    def neighbour_lists(self):
+    def neighbour_lists(self) -> NeighbourCache:
         """The CSR neighbour lists of the current particles (``neighbours.NeighbourCache``;
         after :meth:`find_neighbours`)."""
         return self.pressure.csr_lists()

@@ -30,7 +30,9 @@ CARRIED = ("x", "v", "a", "alpha", "id", "v_mix")
 class ParticleState:
     """The fluid particles, struct of arrays (n particles, K phases; all float64 unless said).
 
-    Construct with the carried arrays; the rest is allocated by :meth:`allocate_scratch`.
+    Args:
+        x, v, a, alpha, id, v_mix: The carried arrays (:data:`CARRIED`), as documented below;
+            the rest is allocated by :meth:`allocate_scratch`.
     """
 
     #: Positions, (n, 3) float64, m.
@@ -91,7 +93,8 @@ class ParticleState:
     #: Per-particle flag (escaping), (n,) uint8.
     flag: np.ndarray
 
-    def __init__(self, x, v, a, alpha, id, v_mix) -> None:
+    def __init__(self, x: np.ndarray, v: np.ndarray, a: np.ndarray, alpha: np.ndarray,
+                 id: np.ndarray, v_mix: np.ndarray) -> None:  # fmt: skip
         self.x, self.v, self.a, self.alpha, self.id, self.v_mix = x, v, a, alpha, id, v_mix
         self.allocate_scratch()
 
