@@ -1,9 +1,9 @@
 """Numba kernels of the Lagrangian bubble model (paper Sec. 4.1, Eqs. 5-8, Algorithm 1).
 
-Plain arrays in, plain arrays out; no I/O and no configuration inside. Each kernel has a plain-NumPy
+Arrays (plain, or grouped in named tuples) in, arrays out; no I/O and no configuration inside. Each kernel has a plain-NumPy
 reference in ``vfbubbles.models.lagrangian.reference`` that the tests compare it against.
 
-Particles between two stored frames A and B (``vfbubbles.lagrangian`` builds these arrays) are the
+Particles between two stored frames A and B (``segment.Segment`` builds these arrays) are the
 union of both frames' particles, matched by id, each with its two end states: position ``xa, xb``,
 advecting velocity ``ua, ub``, gas volume fraction ``alpha_a, alpha_b``, gas mass fraction
 ``cg_a, cg_b`` and volume ``vol_a, vol_b`` (``V_i = m_i / rho0_i``). At blend weight ``s`` in
@@ -30,7 +30,7 @@ Bubble status codes: 0 alive, 1 deleted because its volume reached zero (Eq. 6),
 its nearest particle is not in the small-bubble region (``alpha_g >= theta1`` or
 ``c_g >= theta2``) or is at least ``h`` away (the bubble left the liquid).
 
-One secondary step (``lagrangian.LagrangianBubbleModel.step``):
+One secondary step (``model.LagrangianBubbleModel.step``):
 
 1. :func:`scan` (parallel): for each bubble the nearest present particle and the kernel weights
    ``W(x_i - x_b, h)`` of every particle within ``h`` (the "pairs"); bubbles do not move until the

@@ -431,9 +431,8 @@ class LagrangianBubbleModel:
         view = None if on_step is None else self._step_view(seg, s, n_all, time)
         res, _ = self._residual(seg, s)
         w.reset(False)
-        if advect:  # step 5
-            k.advect(n_all, w.status, s, float(dt), self.work.sph_velocity, w.pairs(), seg.union,
-                     self.small.bubble_x, self.small.bubble_v)  # fmt: skip
+        if advect:
+            self._advect(seg, s, dt, n_all)  # step 5
         w.compact(self.small, n_all)
         counts.eq1_residual = max(counts.eq1_residual, res)
         if view is not None:
@@ -509,6 +508,12 @@ class LagrangianBubbleModel:
         d = self.rng.standard_normal((m, 3))
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), TINY_NORM)
         return d * (self.params.spawn_jitter * h * np.cbrt(self.rng.random(m)))[:, None]
+
+    def _advect(self, seg: Segment, s: float, dt: float, n_all: int) -> None:
+        """Step 5: the live bubbles move for ``dt`` s with their particles' velocity."""
+        w, b = self.work, self.small
+        k.advect(n_all, w.status, s, float(dt), w.sph_velocity, w.pairs(), seg.union, b.bubble_x,
+                 b.bubble_v)  # fmt: skip
 
     def _step_view(self, seg: Segment, s: float, n_all: int, time: float) -> LagrangianStep:
         """What ``on_step`` sees (its residual filled in after the step)."""
