@@ -86,9 +86,9 @@ class DfsphFields:
         self.block_top = self.block_lo[1:] - 1
 
     @property
-    def blocks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def blocks(self) -> D.Blocks:
         """The pair loops' block arguments ``(block_lo, block_bot, block_top, acc)``."""
-        return self.block_lo, self.block_bot, self.block_top, self.acc
+        return D.Blocks(self.block_lo, self.block_bot, self.block_top, self.acc)
 
 
 class PairRows:
@@ -128,8 +128,12 @@ class DfsphPressure:
         self.lists = NeighbourCache(model)
         # the fused neighbour pass walks a slab grid of the walls
         self.boundary_rows = RowGrid.build(model.boundary_x, model.h)
-        self.boundary_rows_volume = model.boundary_volume[self.boundary_rows.order].copy()
-        self.boundary_rows_near = self.boundary_rows.reach_mask()
+        self.walls = D.Walls(
+            self.boundary_rows.slabs(),
+            model.boundary_volume[self.boundary_rows.order].copy(),
+            self.boundary_rows.reach_mask(),
+        )
+        self.kernel = D.KernelConsts(model.kind, model.h, model.vk)
         self.rows = PairRows()
         self.fields = DfsphFields(particles.count)
         self.rebuilds = DFSPH_REORDER_EVERY  # list rebuilds since the last re-ordering
@@ -160,18 +164,17 @@ class DfsphPressure:
             self.rebuilds = 0
         rank = np.empty(n, dtype=np.int64)
         rank[grid.order] = np.arange(n, dtype=np.int64)
-        b, rows = self.boundary_rows, self.rows
+        rows = self.rows
+        fluid = D.FluidParticles(s.x, rank, s.v)
+        slabs = grid.slabs()
         while True:
             f = self.fields
             cap = rows.cap
             rows.room(n)
-            D.dfsph_neighbours(m.kind, m.h, m.vk, s.x, rank, grid.origin, grid.cell_size,
-                               grid.slab, grid.dims, grid.cell_start, grid.order, grid.points,
-                               b.origin, b.cell_size, b.slab, b.dims, b.cell_start, b.points,
-                               self.boundary_rows_volume, self.boundary_rows_near, cap,
-                               f.block_lo, f.block_bot, f.block_top, f.acc, rows.j, rows.grad,
-                               f.m, f.gsum, f.gb, f.factor, f.count, s.n, s.inv_n, s.v,
-                               f.div)  # fmt: skip
+            D.dfsph_neighbours(self.kernel, fluid, slabs, self.walls, f.blocks,
+                               D.PairOut(cap, rows.j, rows.grad, f.m),
+                               D.DensityOut(f.gsum, f.gb, f.factor, f.count, s.n, s.inv_n,
+                                            f.div))  # fmt: skip
             most = int(f.m.max()) if n else 0
             if most <= cap:
                 break

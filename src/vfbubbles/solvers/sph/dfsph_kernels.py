@@ -19,6 +19,7 @@ particles with fewer than ``min_count`` neighbours), and
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -32,7 +33,67 @@ from vfbubbles.solvers.sph.kernels import (
     shape_w,
     sigma,
 )
-from vfbubbles.solvers.sph.rowgrid import column_span, walk_bounds
+from vfbubbles.solvers.sph.rowgrid import SlabGrid, column_span, walk_bounds
+
+# -- argument groups of the neighbour pass (numba-supported named tuples) ------------------------
+# Inside a parallel loop numba (0.68) loses writes into an array reached through a named tuple
+# (see ``models.lagrangian.kernels``), so the parallel kernels take every array out of its tuple,
+# one assignment a line, before the loop; the loop bodies are those of plain arrays.
+
+
+class KernelConsts(NamedTuple):
+    """The SPH kernel of the pass."""
+
+    kind: int  #: ``core.sph`` kernel code.
+    h: float  #: Support radius, m.
+    v0: float  #: Rest volume ``V0`` of a fluid particle (``SphModel.vk``), m^3.
+
+
+class FluidParticles(NamedTuple):
+    """The fluid particles the pass reads (n particles, in the particle order)."""
+
+    x: np.ndarray  #: Positions, (n, 3) float64, m.
+    rank: np.ndarray  #: Each particle's row in the slab grid's sorted order, (n,) int64.
+    v: np.ndarray  #: Velocities, (n, 3) float64, m/s.
+
+
+class Walls(NamedTuple):
+    """The boundary particles of the pass."""
+
+    grid: SlabGrid  #: Their slab grid.
+    volume: np.ndarray  #: Boundary volumes ``psi_b`` in the grid's sorted order, (nb,) float64,
+    #: m^3.
+    near: np.ndarray  #: ``RowGrid.reach_mask`` of the grid, (nx, ny, nz) uint8.
+
+
+class Blocks(NamedTuple):
+    """The fixed particle blocks of the pair loops (B blocks, n particles)."""
+
+    lo: np.ndarray  #: First particle of each block, (B + 1,) int64.
+    bot: np.ndarray  #: Lowest particle each block reaches through its pairs, (B,) int64.
+    top: np.ndarray  #: Highest particle each block reaches, (B,) int64.
+    acc: np.ndarray  #: The blocks' accumulators (zero between kernels), (B, n, >= 7) float64.
+
+
+class PairOut(NamedTuple):
+    """The pair rows the pass writes (row ``i`` at ``i cap``)."""
+
+    cap: int  #: Room per particle.
+    j: np.ndarray  #: Other end of each pair, (n cap,) int32.
+    grad: np.ndarray  #: ``g_ij = V0 grad_i W_ij``, (n cap, 3) float32, 1/m.
+    m: np.ndarray  #: Pairs found per particle (``> cap``: the row overflowed), (n,) int64.
+
+
+class DensityOut(NamedTuple):
+    """The per-particle sums the pass writes (n particles)."""
+
+    gsum: np.ndarray  #: ``G_i``, (n, 3) float64, 1/m.
+    gb: np.ndarray  #: ``sum_b psi_b grad_i W_ib``, (n, 3) float64, 1/m.
+    factor: np.ndarray  #: DFSPH factor (0: out of the solve), (n,) float64, m^2.
+    count: np.ndarray  #: Neighbours, fluid and wall, (n,) int64.
+    n: np.ndarray  #: Relative number density ``n_i``, (n,) float64.
+    inv_n: np.ndarray  #: ``1 / n_i``, (n,) float64.
+    div: np.ndarray  #: ``Dn_i/Dt``, (n,) float64, 1/s.
 
 
 @njit(cache=True, inline="always")
@@ -99,12 +160,37 @@ def _find_pairs(q0, q1, q2, ki, h, h2, base, cap, origin, cs, slab, dims, cell_s
 
 
 @njit(cache=True, parallel=True)
-def pair_pass(kind, h, v0, particle_x, particle_rank, origin, cs, slab, dims, cell_start, order,
-              pts, cap, block_lo, block_bot, block_top, acc, pair_j, pair_grad, particle_m,
-              particle_v):  # fmt: skip
+def pair_pass(kc, fluid, grid, blocks, rows):
     """The fluid half of :func:`dfsph_neighbours`: the pair rows, each particle's fluid sums
     into its block's accumulator (components 0-6: kernel sum, ``G_i``, ``sum |g_ij|^2``, pair
-    count, ``Dn_i/Dt``) and the blocks' particle ranges."""
+    count, ``Dn_i/Dt``) and the blocks' particle ranges.
+
+    Args:
+        kc: The kernel (:class:`KernelConsts`).
+        fluid: Positions, grid ranks and velocities (:class:`FluidParticles`).
+        grid: The fluid's slab grid (:class:`SlabGrid`).
+        blocks: Blocks and accumulators (:class:`Blocks`); ``bot``, ``top`` are written.
+        rows: Output, the pair rows (:class:`PairOut`).
+    """
+    kind, h, v0 = kc.kind, kc.h, kc.v0
+    particle_x = fluid.x
+    particle_rank = fluid.rank
+    particle_v = fluid.v
+    origin = grid.origin
+    cs = grid.cs
+    slab = grid.slab
+    dims = grid.dims
+    cell_start = grid.cell_start
+    order = grid.order
+    pts = grid.points
+    block_lo = blocks.lo
+    block_bot = blocks.bot
+    block_top = blocks.top
+    acc = blocks.acc
+    cap = rows.cap
+    pair_j = rows.j
+    pair_grad = rows.grad
+    particle_m = rows.m
     h2 = h * h
     inv_h = 1.0 / h
     sgd = sigma(kind, h) * inv_h
@@ -165,12 +251,38 @@ def pair_pass(kind, h, v0, particle_x, particle_rank, origin, cs, slab, dims, ce
 
 
 @njit(cache=True, parallel=True)
-def gather_pass(kind, h, v0, particle_x, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts,
-                b_volume, b_near, block_bot, block_top, acc, particle_gsum, particle_gb,
-                particle_factor, particle_count, particle_n, particle_inv_n, particle_v,
-                particle_div):  # fmt: skip
+def gather_pass(kc, fluid, walls, blocks, out):
     """The second half of :func:`dfsph_neighbours`: each particle's block sums (clearing the
-    accumulators) and wall sums, into the outputs."""
+    accumulators) and wall sums, into the outputs.
+
+    Args:
+        kc: The kernel (:class:`KernelConsts`).
+        fluid: Positions and velocities (:class:`FluidParticles`; ``rank`` is not read).
+        walls: The boundary particles (:class:`Walls`).
+        blocks: Blocks and accumulators after :func:`pair_pass` (:class:`Blocks`).
+        out: Output, the per-particle sums (:class:`DensityOut`).
+    """
+    kind, h, v0 = kc.kind, kc.h, kc.v0
+    particle_x = fluid.x
+    particle_v = fluid.v
+    b_origin = walls.grid.origin
+    b_cs = walls.grid.cs
+    b_slab = walls.grid.slab
+    b_dims = walls.grid.dims
+    b_cell_start = walls.grid.cell_start
+    b_pts = walls.grid.points
+    b_volume = walls.volume
+    b_near = walls.near
+    block_bot = blocks.bot
+    block_top = blocks.top
+    acc = blocks.acc
+    particle_gsum = out.gsum
+    particle_gb = out.gb
+    particle_factor = out.factor
+    particle_count = out.count
+    particle_n = out.n
+    particle_inv_n = out.inv_n
+    particle_div = out.div
     sg = sigma(kind, h)
     sgd = sg * (1.0 / h)
     for i in prange(particle_x.shape[0]):
@@ -199,41 +311,39 @@ def gather_pass(kind, h, v0, particle_x, b_origin, b_cs, b_slab, b_dims, b_cell_
         particle_div[i] = dv + b0 * particle_v[i, 0] + b1 * particle_v[i, 1] + b2 * particle_v[i, 2]
 
 
-def dfsph_neighbours(kind, h, v0, particle_x, particle_rank, origin, cs, slab, dims, cell_start,
-                     order, pts, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts, b_volume,
-                     b_near, cap, block_lo, block_bot, block_top, acc, pair_j, pair_grad, particle_m,
-                     particle_gsum, particle_gb, particle_factor, particle_count, particle_n,
-                     particle_inv_n, particle_v, particle_div):  # fmt: skip
+def dfsph_neighbours(
+    kc: KernelConsts,
+    fluid: FluidParticles,
+    grid: SlabGrid,
+    walls: Walls,
+    blocks: Blocks,
+    rows: PairOut,
+    out: DensityOut,
+) -> None:
     """The neighbour search, number density and DFSPH factor in one pass over slab grids
-    (``rowgrid.RowGrid``: cell edge ``cs``, slab thickness ``slab``) of the fluid (``order``
-    maps its sorted points ``pts`` to particles, ``particle_rank`` back) and the boundary
-    (``b_volume``: the boundary volumes in its sorted order; ``b_near``: its
-    ``RowGrid.reach_mask``).
+    (``rowgrid.RowGrid``, as :class:`SlabGrid`) of the fluid (``grid.order`` maps its sorted
+    points to particles, ``fluid.rank`` back) and the boundary (``walls``: its volumes in its
+    sorted order and its ``RowGrid.reach_mask``).
 
     Each pair of fluid particles within ``h`` of each other is found and stored once, by the
     one earlier in the grid's order (in a column, only the sorted points after the particle's
-    own are searched): particle i's pairs are ``pair_j[i cap : i cap + particle_m[i]]`` (int32)
-    with their gradients ``g_ij`` (pair_grad, (n cap, 3) float32 1/m), and every kernel that uses
-    them gives each pair's share to both particles (``g_ji = -g_ij``). A particle with more than
-    ``cap`` pairs reports its full count in ``particle_m`` (the caller grows ``cap`` and
-    repeats). The particles are taken in fixed blocks (``block_lo``, (B + 1,)); the other
-    end's shares go to the block's accumulator ``acc[b]`` ((B, n, >= 7) scratch, all zero
-    between kernels: each reader clears what it read), and the range of particles each block
-    touched is written to ``block_bot``, ``block_top`` (B,) for the kernels of the step.
+    own are searched): particle i's pairs are ``rows.j[i cap : i cap + rows.m[i]]`` with their
+    gradients ``g_ij`` (``rows.grad``), and every kernel that uses them gives each pair's share
+    to both particles (``g_ji = -g_ij``). A particle with more than ``cap`` pairs reports its
+    full count in ``rows.m`` (the caller grows ``cap`` and repeats). The particles are taken in
+    fixed blocks (``blocks.lo``); the other end's shares go to the block's accumulator
+    ``blocks.acc[b]`` (scratch, all zero between kernels: each reader clears what it read), and
+    the range of particles each block touched is written to ``blocks.bot``, ``blocks.top`` for
+    the kernels of the step.
 
-    Also ``G_i`` (particle_gsum), ``sum_b psi_b grad_i W_ib`` (particle_gb), the DFSPH factor
+    Also (``out``, :class:`DensityOut`) ``G_i``, ``sum_b psi_b grad_i W_ib``, the DFSPH factor
     ``1 / (|G_i|^2 + sum_j |g_ij|^2)``, the neighbour count (fluid and boundary), the relative
-    number density ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (particle_n; self included),
-    ``1 / n_i`` and, from the velocities ``particle_v``, its rate of change ``Dn_i/Dt`` of the
-    module docstring (particle_div, (n,) 1/s: the divergence solve's first source).
+    number density ``n_i = V0 sum_j W_ij + sum_b psi_b W_ib`` (self included), ``1 / n_i`` and,
+    from the velocities ``fluid.v``, its rate of change ``Dn_i/Dt`` of the module docstring
+    (the divergence solve's first source).
     """
-    pair_pass(kind, h, v0, particle_x, particle_rank, origin, cs, slab, dims, cell_start, order,
-              pts, cap, block_lo, block_bot, block_top, acc, pair_j, pair_grad, particle_m,
-              particle_v)  # fmt: skip
-    gather_pass(kind, h, v0, particle_x, b_origin, b_cs, b_slab, b_dims, b_cell_start, b_pts,
-                b_volume, b_near, block_bot, block_top, acc, particle_gsum, particle_gb,
-                particle_factor, particle_count, particle_n, particle_inv_n, particle_v,
-                particle_div)  # fmt: skip
+    pair_pass(kc, fluid, grid, blocks, rows)
+    gather_pass(kc, fluid, walls, blocks, out)
 
 
 @njit(cache=True)

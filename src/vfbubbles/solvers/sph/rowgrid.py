@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -22,6 +23,19 @@ from vfbubbles.core import sph
 
 #: Slabs per cell along z.
 SUB = 8
+
+
+class SlabGrid(NamedTuple):
+    """A ``rowgrid.RowGrid`` as the kernels walk it (``RowGrid.slabs``)."""
+
+    origin: np.ndarray  #: Lower corner of cell (0, 0, 0), (3,) float64, m.
+    cs: float  #: Cell edge in x and y, m.
+    slab: float  #: Slab thickness along z, m.
+    dims: np.ndarray  #: Cells along x, y and slabs along z, (3,) int64.
+    cell_start: np.ndarray  #: Slab ``c`` holds sorted points ``cell_start[c]:cell_start[c+1]``,
+    #: (nx ny nzs + 1,) int64.
+    order: np.ndarray  #: Point of each sorted row, (n,) int64.
+    points: np.ndarray  #: The points in sorted order, (n, 3) float64, m.
 
 
 @njit(cache=True, parallel=True)
@@ -115,3 +129,10 @@ class RowGrid(sph.CellGrid):
     def slab(self) -> float:
         """Slab thickness along z, m."""
         return self.cell_size / self.sub
+
+    def slabs(self) -> SlabGrid:
+        """The grid as the DFSPH kernels walk it (its arrays, not copies)."""
+        return SlabGrid(
+            self.origin, self.cell_size, self.slab, self.dims, self.cell_start, self.order,
+            self.points,
+        )  # fmt: skip
