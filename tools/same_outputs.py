@@ -84,7 +84,9 @@ def main() -> int:
             a, b = digests(tmp / "base" / case), digests(tmp / "work" / case)
             differ = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
             same &= not differ
-            print(f"{case}: {len(a)} files, " + ("same" if not differ else f"differ: {differ[:10]}"))
+            print(
+                f"{case}: {len(a)} files, " + ("same" if not differ else f"differ: {differ[:10]}")
+            )
     finally:
         subprocess.run(["git", "worktree", "remove", "--force", str(base_tree)], cwd=ROOT)
         shutil.rmtree(tmp, ignore_errors=True)
