@@ -4,7 +4,6 @@ scene files, parameter validation, resume and the coupled-mode callback. Tiny pa
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 import tomllib
@@ -31,16 +30,7 @@ from vfbubbles.solvers.sph import (
 from vfbubbles.solvers.sph import dfsph_kernels as D
 from vfbubbles.solvers.sph import kernels as K
 from vfbubbles.solvers.sph.scenes import SCENES, scene_path
-
-
-def deep_merge(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = deep_merge(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
+from vfbubbles.workflow.scene import deep_merge
 
 
 def tank(r=0.01, n=(8, 8, 8), top=1.6, phases=None, alpha=None, blocks=None, **kw) -> SphParams:
