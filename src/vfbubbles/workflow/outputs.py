@@ -10,12 +10,15 @@
   face (``bubble_id``). Bubbles are neither moved nor resized.
 
 Every file is written atomically; with ``resume=True`` frames whose file exists are kept.
+:func:`timed_outputs` runs these stages and the USD stage for a run folder whose bubbles are
+written, each timed and with its progress bar (:func:`stage`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -24,8 +27,12 @@ import numpy as np
 from vfbubbles.core.frames import GridFrame, ParticleFrame
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply, write_mesh_ply
+from vfbubbles.workflow.scene import Outputs
 
 log = logging.getLogger("vfbubbles")
+
+#: A stage's progress callback: ``(done, total)``.
+Progress = Callable[[int, int], None]
 
 
 def frame_surface(
@@ -194,3 +201,64 @@ def _per_frame(
         if progress:
             progress(n, len(indices))
     return paths
+
+
+def stage(name: str, progress, seconds: dict[str, float], fn):
+    """Run ``fn(bar)`` with the stage's progress callback, timing it into ``seconds[name]``."""
+    bar = progress(name) if progress else None
+    t0 = time.perf_counter()
+    try:
+        return fn(bar)
+    finally:
+        seconds[name] = time.perf_counter() - t0
+        if bar is not None and hasattr(bar, "close"):
+            bar.close()
+
+
+def timed_outputs(
+    out: Path,
+    cache,
+    outputs: Outputs,
+    theta2: float,
+    fps: float | None,
+    up: str = "z",
+    resume: bool = False,
+    progress: Callable[[str], Progress | None] | None = None,
+    seconds: dict[str, float] | None = None,
+) -> dict[str, Path]:
+    """Surfaces, foam and the USD stage of a run folder whose bubbles are written.
+
+    Args:
+        out: The run folder (``bubbles/`` written).
+        cache: The frame source the bubbles were made from.
+        outputs: What to write.
+        theta2: The bubble model's ``theta2`` (gas samples of particle data).
+        fps: Frames per second of the USD stage; None to take it from the frame times.
+        up: Vertical axis, ``"x"``, ``"y"`` or ``"z"``.
+        resume: Keep files of an earlier run.
+        progress: Called with a stage name; returns its ``(done, total)`` callback or None.
+        seconds: Filled with wall seconds per stage.
+
+    Returns:
+        Output name -> path for what was written.
+    """
+    from vfbubbles.io.usd import write_usd
+
+    seconds = {} if seconds is None else seconds
+    indices = [i for i, _ in rf.frame_files(Path(out) / rf.BUBBLES, "ply")]
+
+    def run(name, fn):
+        return stage(name, progress, seconds, fn)
+
+    written = {}
+    if outputs.surfaces:
+        run("surfaces", lambda bar: write_surfaces(out, cache, indices, outputs.surface_threshold,
+                                                   theta2, resume, bar))  # fmt: skip
+        written["surfaces"] = out / rf.SURFACES
+    if outputs.foam:
+        run("foam", lambda bar: write_foam(out, cache, indices, resume=resume, progress=bar))
+        written["foam"] = out / rf.FOAM
+    if outputs.usd:
+        written["usd"] = run("usd", lambda bar: write_usd(out, fps=fps, up_axis=up.upper(),
+                                                          progress=bar))  # fmt: skip
+    return written

@@ -297,8 +297,8 @@ def run_bubbles(
         options: The other keyword arguments of :func:`add_bubbles` (params, frames, times,
             resume, gas, cell_size, field_map, densities, open_faces, smoothing_length, config).
     """
+    from vfbubbles.workflow.outputs import stage, timed_outputs
     from vfbubbles.workflow.scene import Outputs
-    from vfbubbles.workflow.scene_run import stage, timed_outputs
 
     outputs = Outputs() if outputs is None else outputs
     if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import logging
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +23,8 @@ import numpy as np
 
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io.ply import atomic_write_bytes
-from vfbubbles.workflow.scene import Outputs, Scene, SolverKind
+from vfbubbles.workflow.outputs import Progress, stage, timed_outputs
+from vfbubbles.workflow.scene import Scene, SolverKind
 
 log = logging.getLogger("vfbubbles")
 
@@ -33,8 +33,6 @@ RENDER_JSON = "render.json"
 
 #: Stages of a run, in order.
 STAGES = ("simulate", "bubbles", "surfaces", "foam", "usd", "render")
-
-Progress = Callable[[int, int], None]
 
 
 @dataclass
@@ -57,18 +55,6 @@ class SceneRunSummary:
     seconds: dict[str, float] = field(default_factory=dict)
     primary: dict = field(default_factory=dict)
     stats: list[dict] = field(default_factory=list)
-
-
-def stage(name: str, progress, seconds: dict[str, float], fn):
-    """Run ``fn(bar)`` with the stage's progress callback, timing it into ``seconds[name]``."""
-    bar = progress(name) if progress else None
-    t0 = time.perf_counter()
-    try:
-        return fn(bar)
-    finally:
-        seconds[name] = time.perf_counter() - t0
-        if bar is not None and hasattr(bar, "close"):
-            bar.close()
 
 
 def simulate_primary(
@@ -219,56 +205,6 @@ def run_scene(
                      lambda bar: render_outputs(out, camera, scene.fps, progress=bar))  # fmt: skip
     summary.written.update(written)
     return summary
-
-
-def timed_outputs(
-    out: Path,
-    cache,
-    outputs: Outputs,
-    theta2: float,
-    fps: float | None,
-    up: str = "z",
-    resume: bool = False,
-    progress: Callable[[str], Progress | None] | None = None,
-    seconds: dict[str, float] | None = None,
-) -> dict[str, Path]:
-    """Surfaces, foam and the USD stage of a run folder whose bubbles are written.
-
-    Args:
-        out: The run folder (``bubbles/`` written).
-        cache: The frame source the bubbles were made from.
-        outputs: What to write.
-        theta2: The bubble model's ``theta2`` (gas samples of particle data).
-        fps: Frames per second of the USD stage; None to take it from the frame times.
-        up: Vertical axis, ``"x"``, ``"y"`` or ``"z"``.
-        resume: Keep files of an earlier run.
-        progress: Called with a stage name; returns its ``(done, total)`` callback or None.
-        seconds: Filled with wall seconds per stage.
-
-    Returns:
-        Output name -> path for what was written.
-    """
-    from vfbubbles.io.usd import write_usd
-    from vfbubbles.workflow.outputs import write_foam, write_surfaces
-
-    seconds = {} if seconds is None else seconds
-    indices = [i for i, _ in rf.frame_files(Path(out) / rf.BUBBLES, "ply")]
-
-    def run(name, fn):
-        return stage(name, progress, seconds, fn)
-
-    written = {}
-    if outputs.surfaces:
-        run("surfaces", lambda bar: write_surfaces(out, cache, indices, outputs.surface_threshold,
-                                                   theta2, resume, bar))  # fmt: skip
-        written["surfaces"] = out / rf.SURFACES
-    if outputs.foam:
-        run("foam", lambda bar: write_foam(out, cache, indices, resume=resume, progress=bar))
-        written["foam"] = out / rf.FOAM
-    if outputs.usd:
-        written["usd"] = run("usd", lambda bar: write_usd(out, fps=fps, up_axis=up.upper(),
-                                                          progress=bar))  # fmt: skip
-    return written
 
 
 def render_outputs(
