@@ -13,6 +13,17 @@ from vfbubbles import __version__
 log = logging.getLogger("vfbubbles")
 
 
+def _count(text: str) -> int | float:
+    """A count as typed: an integer, or a number such as ``1e3`` (kept as the number when it is
+    not a whole one, so the model's check names its bounds: ``substeps = 1e+21: expected an
+    integer in [1, 10000]``)."""
+    try:
+        return int(text)
+    except ValueError:
+        value = float(text)  # argparse reports a ValueError here as an invalid value
+    return int(value) if value.is_integer() else value
+
+
 #: The bubble-model options: flag, argparse keywords and what the option does; the defaults come
 #: from the parameter classes (``_model_default``), where they are written once.
 _BUBBLE_OPTIONS = (
@@ -22,7 +33,7 @@ _BUBBLE_OPTIONS = (
     ("velocity", {"choices": ["auto", "liquid", "gas", "nearest", "sph"]},
      "velocity that moves the bubbles; auto: gas when the data has it; particle data also: "
      "nearest (= liquid, the nearest particle's), sph (SPH-interpolated)"),
-    ("substeps", {"type": int}, "secondary steps per stored frame"),
+    ("substeps", {"type": _count}, "secondary steps per stored frame"),
     ("eps", {"type": float}, "particle data: control factor of Eq. 7 in [0, 1)"),
     ("kernel", {"choices": ["cubic", "wendland2"]}, "particle data: SPH kernel of Eq. 5"),
     ("spawn_jitter", {"type": float, "metavar": "FRACTION"},
@@ -536,23 +547,33 @@ COMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: returns the exit status (0 ok, 2 bad input or options)."""
+    """Entry point: returns the exit status, one of ``vfbubbles.core.failures`` (0 ok, 2 bad
+    input or options, 3 no space, 4 read-only or permission denied, 5 not a folder, 6 out of
+    memory, 7 corrupt checkpoint, 130 interrupted). Every failure is one line on stderr; ``-v``
+    prints its traceback too."""
     args = build_parser().parse_args(argv)
     level = logging.ERROR if args.quiet else logging.DEBUG if args.verbose else logging.INFO
     logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr, force=True)
-    from vfbubbles.core.frames import FrameError
-
     try:
         return COMMANDS[args.command](args)
-    except (FrameError, ValueError, FileExistsError, FileNotFoundError, OverflowError) as e:
-        print(f"vfbubbles {args.command}: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(
-            f"vfbubbles {args.command}: interrupted; finished frames are kept (--resume continues)",
-            file=sys.stderr,
-        )
-        return 130
+    except (Exception, KeyboardInterrupt) as e:
+        return _report_failure(args, e)
+
+
+def _report_failure(args, e: BaseException) -> int:
+    """Print the one line of ``e`` on stderr (after its traceback with ``-v``); returns its exit
+    code."""
+    from vfbubbles.core.failures import INTERRUPTED, failure
+
+    f = failure(e, getattr(args, "out", None))
+    if args.verbose:
+        import traceback
+
+        traceback.print_exception(e, file=sys.stderr)
+    message = " ".join(f.message.split("\n"))
+    label = "" if f.code == INTERRUPTED else "error: "
+    print(f"vfbubbles {args.command}: {label}{message}", file=sys.stderr)
+    return f.code
 
 
 if __name__ == "__main__":

@@ -10,17 +10,20 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from vfbubbles.core.failures import MAX_SUBSTEPS, check_count
+
 
 def check_model_params(
     theta1: float, theta2: float, substeps: int, min_volume: float | None
 ) -> None:
-    """The checks both bubble models' parameters share (raises ``ValueError`` naming the field)."""
+    """The checks both bubble models' parameters share (raises ``ValueError`` naming the field;
+    ``substeps`` at most ``core.failures.MAX_SUBSTEPS``)."""
     if not 0.0 < theta1 <= 1.0:
         raise ValueError(f"theta1 = {theta1}: expected a gas volume fraction in (0, 1]")
     if not 0.0 < theta2 <= 1.0:
         raise ValueError(f"theta2 = {theta2}: expected a gas mass fraction in (0, 1]")
-    if int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"substeps = {substeps}: expected an integer >= 1")
+    # bounded above: a typo such as 1e21 would otherwise run for ever
+    check_count(substeps, "substeps", 1, MAX_SUBSTEPS)
     if min_volume is not None and not (min_volume >= 0 and math.isfinite(min_volume)):
         raise ValueError(f"min_volume = {min_volume}: expected a volume >= 0 m^3")
 

@@ -10,12 +10,14 @@ uninterrupted one. Every file is written atomically.
 from __future__ import annotations
 
 import json
+import zipfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from vfbubbles.core.failures import CheckpointError
 from vfbubbles.core.frames import FrameError
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io.ply import (
@@ -85,7 +87,12 @@ class BubbleFrameWriter:
 
     def resume(self, model: BubbleModel) -> int | None:
         """Load the checkpoint of an earlier run of the same ``run`` into ``model`` and its rows
-        into :attr:`stats`; returns the frame it stands at, or None where there is none."""
+        into :attr:`stats`; returns the frame it stands at, or None where there is none.
+
+        Raises:
+            core.failures.CheckpointError: the checkpoint is truncated or corrupt.
+            FrameError: it was written by a run of another source, frames or parameters.
+        """
         path = self.checkpoint
         if path is None or not path.exists():
             return None
@@ -94,9 +101,12 @@ class BubbleFrameWriter:
             meta = json.loads(str(arrays.pop("meta")))
             same = meta["run"] == json.loads(json.dumps(self.run))
             frame, state, rows = int(meta["frame"]), meta["state"], meta["rows"]
-        except (OSError, ValueError, KeyError, TypeError) as e:
-            raise FrameError(
-                f"{path}: unreadable checkpoint ({e}); delete it to start afresh"
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as e:
+            if isinstance(e, OSError) and e.errno is not None:
+                raise  # permission, disk: the command names it by its errno
+            # truncated or corrupt: one clean error (exit code CORRUPT), never a traceback
+            raise CheckpointError(
+                f"unreadable checkpoint ({e}); delete it to start afresh ({path})"
             ) from None
         if not same:
             raise FrameError(

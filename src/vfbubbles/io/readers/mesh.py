@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from vfbubbles.core.failures import check_cells
 from vfbubbles.core.frames import FrameError, UniformGrid
 
 
@@ -123,7 +124,13 @@ def uniform_mapping(mesh: BoxMesh, rtol: float = 1e-6) -> tuple[UniformGrid, np.
 
 def resample_grid(mesh: BoxMesh, cell_size: float | np.ndarray | None = None) -> UniformGrid:
     """The uniform grid over a mesh's bounding box, cells at most ``cell_size`` (default: the
-    smallest source cell along each axis), stretched slightly so a whole number of cells fits."""
+    smallest source cell along each axis), stretched slightly so a whole number of cells fits.
+
+    Raises:
+        ValueError: a cell size that is not > 0.
+        core.failures.SizeError: the grid would have more cells than ``core.failures.MAX_CELLS``
+            or than the memory available holds (checked before anything is allocated).
+    """
     lo = mesh.cell_lo.min(axis=0)
     hi = mesh.cell_hi.max(axis=0)
     want = (
@@ -131,10 +138,21 @@ def resample_grid(mesh: BoxMesh, cell_size: float | np.ndarray | None = None) ->
         if cell_size is None
         else np.broadcast_to(np.asarray(cell_size, dtype=np.float64), (3,))
     )
-    if np.any(want <= 0):
+    if not np.all(want > 0):  # NaN too
         raise ValueError(f"cell size {want.tolist()}: expected > 0 m")
-    shape = np.maximum(1, np.ceil((hi - lo) / want * (1 - 1e-9)).astype(np.int64))
+    # the count is checked as floats first: a tiny cell size overflows any integer type
+    counts = np.maximum(1.0, np.ceil((hi - lo) / want * (1 - 1e-9)))
+    asked = f"cell_size {_sizes(want)} m" if cell_size is not None else "the smallest source cell"
+    check_cells(float(np.prod(counts)), asked)
+    shape = counts.astype(np.int64)
     return UniformGrid(lo, (hi - lo) / shape, tuple(int(s) for s in shape))
+
+
+def _sizes(want: np.ndarray) -> str:
+    """A cell size for a message: ``1e-05``, or ``[0.1, 0.1, 0.2]`` where the axes differ."""
+    if np.all(want == want[0]):
+        return f"{want[0]:g}"
+    return "[" + ", ".join(f"{w:g}" for w in want) + "]"
 
 
 def _axis_overlaps(lo, hi, g0, dx, n):
