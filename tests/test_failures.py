@@ -191,3 +191,21 @@ def test_failure_maps_every_kind_to_one_line():
         assert f.code == code, (exc, f)
         assert words in f.message, (exc, f)
         assert "\n" not in f.message
+
+
+@pytest.mark.parametrize(
+    ("exc", "code", "words"),
+    [(KeyboardInterrupt(), failures.INTERRUPTED, "interrupted"),
+     (RuntimeError("a bug"), failures.INTERNAL, "error: RuntimeError: a bug")],
+)  # fmt: skip
+def test_interrupts_and_bugs_are_one_line_too(exc, code, words, capsys, monkeypatch):
+    from vfbubbles import cli
+
+    def raising(args):
+        raise exc
+
+    monkeypatch.setitem(cli.COMMANDS, "scenes", raising)
+    assert main(["scenes"]) == code
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("vfbubbles scenes: ") and words in err, err
+    assert "\n" not in err and "Traceback" not in err
