@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from vfbubbles.core import sph
+from vfbubbles.core.failures import CheckpointError
 from vfbubbles.io.cache import FrameCache
 from vfbubbles.solvers.sph import (
     DomainParams,
@@ -413,7 +414,7 @@ def test_resume_refuses_a_checkpoint_that_does_not_fit(tmp_path):
     assert FrameCache.open(out).attrs == attrs  # the cache is left as it was
     ckpt = tmp_path / ".state" / "c.sphsolver.npz"
     ckpt.write_bytes(b"not an npz")
-    with pytest.raises(ValueError, match="unreadable solver checkpoint"):
+    with pytest.raises(CheckpointError, match="corrupt solver checkpoint"):
         simulate_sph(p, out, n_frames=3, fps=50.0, resume=True)
     ckpt.unlink()
     with pytest.raises(ValueError, match="no solver checkpoint"):

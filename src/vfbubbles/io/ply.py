@@ -10,6 +10,7 @@ import csv
 import io
 import os
 import tempfile
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import numpy as np
 from plyfile import PlyData, PlyElement, PlyElementParseError
 
 from vfbubbles.core.categories import BubbleKind
+from vfbubbles.core.failures import CheckpointError
 
 # re-exported for the modules that import it from here; the name's home is io.runfolder
 from vfbubbles.io.runfolder import frame_name as frame_name
@@ -87,9 +89,10 @@ def resume_checkpoint(
         raise ValueError(f"{out}: cannot resume: no solver checkpoint {path} (run without resume)")
     try:
         st = read_npz(path)
-    except (OSError, ValueError) as e:
-        raise ValueError(
-            f"{out}: cannot resume: unreadable solver checkpoint {path} ({e}); run without resume"
+    except (ValueError, EOFError, zipfile.BadZipFile) as e:  # OS errors keep their errno
+        raise CheckpointError(
+            f"{out}: cannot resume: truncated or corrupt solver checkpoint {path} ({e}); "
+            "run without resume"
         ) from None
     if str(st.get(key)) != expected:
         raise ValueError(
