@@ -116,6 +116,8 @@ class SourceOptions:
         open_faces: Faces of the domain where bubbles leave (VTK and EnSight hold no boundary
             types; OpenFOAM cases and our caches say it themselves).
         smoothing_length: SPH kernel support radius (m) for particle files without an ``h`` field.
+        allow_outside: Let a series file (``.pvd``, ``.series``, EnSight ``.case``) name files
+            by absolute paths or outside its own folder; default: such entries are refused.
     """
 
     gas: str | None = None
@@ -124,6 +126,7 @@ class SourceOptions:
     densities: dict[str, float] | None = None
     open_faces: list[str] | None = None
     smoothing_length: float | None = None
+    allow_outside: bool = False
 
     def refuse(self, where: str, kind: str, *names: str) -> None:
         """Raise when one of the options ``names`` is set: it does not apply to ``kind``."""
@@ -172,7 +175,8 @@ def open_source(path: str | os.PathLike, options: SourceOptions | None = None, *
         from vfbubbles.io.readers.vtk import VTKSeries
 
         return VTKSeries(p, gas=o.gas, cell_size=o.cell_size, field_map=o.field_map,
-                         densities=o.densities, open_faces=o.open_faces)  # fmt: skip
+                         densities=o.densities, open_faces=o.open_faces,
+                         allow_outside=o.allow_outside)  # fmt: skip
     raise FrameError(
         f"{p}: not a frame sequence vfbubbles reads; expected one of: {', '.join(SOURCE_KINDS)}"
     )

@@ -33,6 +33,7 @@ from vfbubbles.io.readers.mesh import (
     resample_grid,
     uniform_mapping,
 )
+from vfbubbles.io.readers.text import printable, printable_names
 
 log = logging.getLogger("vfbubbles")
 
@@ -70,7 +71,7 @@ def _read(path: Path, key=None):
     except KeyError:
         raise FrameError(f"{path}: has no entry {key!r}") from None
     except Exception as e:  # foamlib raises its parser's exceptions on a corrupt file
-        raise FrameError(f"{path}: cannot be parsed ({type(e).__name__}: {str(e)[:120]})") from None
+        raise FrameError(f"{path}: cannot be parsed ({type(e).__name__}: {printable(e)})") from None
 
 
 def _check_complete(path: Path) -> None:
@@ -87,6 +88,36 @@ def _check_complete(path: Path) -> None:
     if body.count(b"(") != body.count(b")") or body.count(b"{") != body.count(b"}"):
         raise FrameError(f"{path}: truncated or corrupt (unbalanced brackets); expected a complete "
                          "OpenFOAM file")  # fmt: skip
+    _check_list_counts(path, body)
+
+
+#: A field's list, ``internalField nonuniform List<scalar> 1875 (``: keyword, type, count.
+_NONUNIFORM_LIST = re.compile(rb"(\w+)\s+nonuniform\s+List<(\w+)>\s*(\d+)\s*\(")
+#: The end of a list of vectors (or tensors): the last value's ``)`` and the list's.
+_GROUPS_END = re.compile(rb"\)\s*\)")
+
+
+def _check_list_counts(path: Path, body: bytes) -> None:
+    """Each ``nonuniform List<...> N (...)`` of an ASCII field file must hold N values.
+
+    foamlib does not check the count: a short list comes back as a ragged tuple (numpy then
+    fails with "inhomogeneous shape") or takes its parser minutes. ``body`` is the file without
+    comments; scalar lists hold numbers, others hold one ``( ... )`` group per value.
+    """
+    for m in _NONUNIFORM_LIST.finditer(body):
+        start = m.end()
+        if m.group(2) == b"scalar":
+            end = body.find(b")", start)
+            held = len(body[start:end].split())
+        else:
+            close = _GROUPS_END.search(body, start)
+            end = close.end() if close else len(body)
+            held = body.count(b"(", start, end)
+        count = int(m.group(3))
+        if held != count:
+            raise FrameError(f"{path}: the list holds {held} values, its count says {count} "
+                             f"({printable(m.group(1))} of field {path.name} at time "
+                             f"{path.parent.name})")  # fmt: skip
 
 
 class OpenFOAMCase:
@@ -157,7 +188,8 @@ class OpenFOAMCase:
             names = list(names)
         names = tuple(str(n) for n in names)
         if len(names) < 2:
-            raise FrameError(f"{f}: 'phases' lists {list(names)}, expected at least two phases")
+            raise FrameError(f"{f}: 'phases' lists [{printable_names(names)}], expected at least "
+                             "two phases")  # fmt: skip
         return names
 
     def _scan_times(self) -> list[tuple[float, Path]]:
@@ -254,7 +286,8 @@ class OpenFOAMCase:
         except (KeyError, TypeError) as e:
             raise FrameError(f"{f}: incomplete thermophysical properties (missing {e})") from None
         raise FrameError(
-            f"{f}: equation of state {eos!r} is not supported (rhoConst, perfectFluid, perfectGas)"
+            f"{f}: equation of state '{printable(eos)}' is not supported (rhoConst, perfectFluid, "
+            "perfectGas)"
         )
 
     def _density(self, phase: str, p, T) -> np.ndarray | float:
@@ -290,7 +323,13 @@ class OpenFOAMCase:
             if required:
                 raise FrameError(f"{f}: field {name} is missing at time {d.name}")
             return None
-        v = np.asarray(_read(f, "internalField"), dtype=np.float64)
+        try:
+            v = np.asarray(_read(f, "internalField"), dtype=np.float64)
+        except (ValueError, TypeError) as e:  # a ragged or non-numeric list foamlib let through
+            if isinstance(e, FrameError):
+                raise
+            raise FrameError(f"{f}: field {name} at time {d.name} is not a list of numbers "
+                             f"({printable(e)})") from None  # fmt: skip
         n = self.mesh.n_cells
         want = (n,) if n_comp == 1 else (n, n_comp)
         if v.ndim == 0 or (v.shape == (n_comp,) and n_comp > 1):

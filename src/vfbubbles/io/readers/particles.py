@@ -31,6 +31,7 @@ import numpy as np
 
 from vfbubbles.core.frames import FrameError, ParticleFrame
 from vfbubbles.core.phases import Phases
+from vfbubbles.io.readers.text import printable
 
 log = logging.getLogger("vfbubbles")
 
@@ -75,7 +76,9 @@ def _read_table(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray, float | 
             ply = PlyData.read(str(path))
             v = ply["vertex"].data
         except Exception as e:  # plyfile raises several kinds on a corrupt file
-            raise FrameError(f"{path}: not a readable PLY file ({type(e).__name__}: {e})") from None
+            raise FrameError(
+                f"{path}: not a readable PLY file ({type(e).__name__}: {printable(e)})"
+            ) from None
         cols = {name: np.asarray(v[name], dtype=np.float64) for name in v.dtype.names}
         for want in "xyz":
             if want not in cols:
@@ -84,14 +87,16 @@ def _read_table(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray, float | 
         time = None
         for c in ply.comments:
             if c.startswith("time "):
-                time = float(c.split()[1])
+                time = _comment_time(path, c)
         return cols, x, time
     import pyvista as pv
 
     try:
         mesh = pv.read(str(path))
     except Exception as e:
-        raise FrameError(f"{path}: not a readable VTK file ({type(e).__name__}: {e})") from None
+        raise FrameError(
+            f"{path}: not a readable VTK file ({type(e).__name__}: {printable(e)})"
+        ) from None
     if mesh.n_points == 0 and path.stat().st_size > 0:
         raise FrameError(f"{path}: the VTK reader found no points (truncated or corrupt file?)")
     cols = {}
@@ -103,6 +108,16 @@ def _read_table(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray, float | 
         if key in mesh.field_data:
             time = float(np.asarray(mesh.field_data[key]).ravel()[0])
     return cols, np.asarray(mesh.points, dtype=np.float64), time
+
+
+def _comment_time(path: Path, comment: str) -> float:
+    """The time (s) a PLY comment ``time 0.04`` gives."""
+    try:
+        return float(comment.split()[1])
+    except (ValueError, IndexError):
+        raise FrameError(
+            f"{path}: PLY comment '{printable(comment)}' does not give a time; expected 'time SECONDS'"
+        ) from None
 
 
 class ParticleFiles:

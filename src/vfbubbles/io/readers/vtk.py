@@ -52,6 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from vfbubbles.core.frames import Boundary, FrameError, GridFrame
+from vfbubbles.io.readers.text import printable_names
 from vfbubbles.io.readers.vtk_fields import (
     GAS_NAMES,
     LIQUID_NAMES,
@@ -111,6 +112,7 @@ class VTKSeries:
         field_map: dict[str, str] | None = None,
         densities: dict[str, float] | None = None,
         open_faces: Iterable[str] | None = None,
+        allow_outside: bool = False,
     ) -> None:
         """Open a series and read its first frame's mesh and field names.
 
@@ -127,6 +129,8 @@ class VTKSeries:
                 are guessed, not over ``field_map``.
             open_faces: Faces of the grid (``"y+"``, ...) where bubbles leave the domain;
                 default none (VTK files carry no boundary types).
+            allow_outside: Follow files that a series (``.pvd``, ``.series``, ``.case``) names
+                by an absolute path or outside its own folder (``../``); default: refuse them.
 
         Raises:
             FrameError: the file or a file it names is missing, unreadable or empty, holds no box
@@ -146,7 +150,7 @@ class VTKSeries:
         for k, v in self._densities.items():
             if not (np.isfinite(v) and v > 0):
                 raise FrameError(f"{self.path}: density of {k} is {v}, expected > 0 kg/m3")
-        self.format, self._entries, self._ensight = scan_index(self.path)
+        self.format, self._entries, self._ensight = scan_index(self.path, allow_outside)
         if not self._entries:
             raise FrameError(f"{self.path}: lists no files; expected at least one frame")
         order = np.argsort([t for t, _ in self._entries], kind="stable")
@@ -384,7 +388,8 @@ class VTKSeries:
             ("times", f"{len(t)}: {t[0]:g} .. {t[-1]:g} s"),
             (
                 "fields",
-                f"cell data: {' '.join(cell) or 'none'}; point data: {' '.join(point) or 'none'}",
+                f"cell data: {printable_names(cell, ' ') or 'none'}; point data: "
+                f"{printable_names(point, ' ') or 'none'}",
             ),
             ("bubble model uses", ", ".join(uses)),
         ]

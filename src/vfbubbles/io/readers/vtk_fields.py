@@ -17,6 +17,7 @@ import numpy as np
 
 from vfbubbles.core.frames import FrameError
 from vfbubbles.core.phases import Phases
+from vfbubbles.io.readers.text import printable_names
 from vfbubbles.io.readers.vtk_files import Volume
 from vfbubbles.io.readers.vtk_mesh import SourceMesh
 
@@ -138,7 +139,7 @@ def resolve_fields(
             found.
     """
     avail = available_fields(ds)
-    listing = ", ".join(sorted(avail)) or "none"
+    listing = printable_names(sorted(avail)) or "none"
     fmap = _checked_field_map(avail, dict(field_map), where, listing)
     consts = {k.lower(): v for k, v in densities.items()}
     a_g, a_l, gas_name, liquid_name = _fractions(avail, fmap, gas, consts, read_first, where)
@@ -196,7 +197,7 @@ def _fractions(avail, fmap, gas, consts, read_first, where):
         if a_g is None and gas_name is None and liquid_name.lower() not in LIQUID_NAMES:
             liquid_name = a_l = None  # one fraction, not a liquid's: which is it?
     if a_g is None and a_l is None:
-        listing = ", ".join(sorted(avail)) or "none"
+        listing = printable_names(sorted(avail)) or "none"
         raise FrameError(f"{where}: no gas volume fraction found (tried alpha_g, alpha.air, "
                          f"alpha.gas, alpha.<phase>); fields: {listing}; name it with "
                          "field_map alpha_g=FIELD or gas=NAME")  # fmt: skip
@@ -261,7 +262,7 @@ def _velocities(avail, fmap, gas_name: str, liquid_name: str, where: str) -> dic
                                 f"{liquid_name}.Velocity", "U", "Velocity"]))  # fmt: skip
     u_liquid = fmap.get("u_liquid") or lookup_field(avail, tried, vec)
     if u_liquid is None:
-        vectors = ", ".join(sorted(n for n, k in avail.items() if k == 3)) or "none"
+        vectors = printable_names(sorted(n for n, k in avail.items() if k == 3)) or "none"
         raise FrameError(f"{where}: no liquid velocity found (tried {', '.join(tried)}); "
                          f"vector fields: {vectors}; name it with field_map u_liquid=FIELD")  # fmt: skip
     u_gas = fmap.get("u_gas") or lookup_field(
@@ -347,7 +348,7 @@ def read_field(
         if not required:
             return None
         raise FrameError(f"{where}: field {name} ({key}) is missing {at}; fields there: "
-                         f"{', '.join(sorted(available_fields(ds))) or 'none'}")  # fmt: skip
+                         f"{printable_names(sorted(available_fields(ds))) or 'none'}")  # fmt: skip
     n = mesh.n_cells
     if v.ndim == 2 and v.shape[1] == 1 and n_comp == 1:
         v = v[:, 0]

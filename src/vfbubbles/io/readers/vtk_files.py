@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from vfbubbles.core.frames import FrameError
+from vfbubbles.io.readers.text import is_outside, printable
 
 #: One-dataset files and the VTK reader class of each.
 FILE_READERS = {
@@ -35,10 +36,6 @@ FILE_READERS = {
 }
 #: File suffixes ``VTKSeries`` opens (``.series`` after a data suffix, as in ``.vtu.series``).
 SUFFIXES = (".pvd", ".series", ".case", *FILE_READERS)
-#: Longest VTK or parser message quoted in an error, characters.
-_QUOTE = 200
-_QUOTE_EXCEPTION = 160
-
 #: The frames of a series index: ``[(time (s), files of the frame)]``, in file order.
 Entries = list[tuple[float, list[Path]]]
 
@@ -58,8 +55,7 @@ def vtk_failure(catcher) -> str | None:
     events += [e for e in catcher.warning_events if "error" in str(e.alert).lower()]
     if not events:
         return None
-    text = " ".join(str(events[0].alert).split())
-    return text[:_QUOTE]
+    return printable(" ".join(str(events[0].alert).split()))
 
 
 def read_file(path: Path, where: str):
@@ -85,9 +81,7 @@ def read_file(path: Path, where: str):
             reader.Update()
             data = reader.GetOutputDataObject(0)
     except Exception as e:  # a VTK failure raised through pyvista
-        raise FrameError(
-            f"{where}: unreadable ({type(e).__name__}: {str(e)[:_QUOTE_EXCEPTION]})"
-        ) from None
+        raise FrameError(f"{where}: unreadable ({type(e).__name__}: {printable(e)})") from None
     bad = vtk_failure(catcher)
     if bad is not None:
         raise FrameError(f"{where}: truncated or corrupt; VTK: {bad}")
@@ -182,43 +176,58 @@ def pick_volume(parts: list[tuple[Path, object]], where: str) -> Volume:
     return Volume(merged, vols[0][2], " + ".join(n or f.name for n, _, f in vols), skipped)
 
 
-def scan_index(p: Path) -> tuple[str, Entries, object | None]:
+def scan_index(p: Path, allow_outside: bool = False) -> tuple[str, Entries, object | None]:
     """What a file is and the frames it lists.
 
     Args:
         p: A ``.pvd``, ``.*.series``, ``.case`` or single VTK file.
+        allow_outside: Follow entries that are absolute paths or climb out of ``p``'s folder
+            (``../``); by default they are refused, so that a series file cannot make a run
+            read files elsewhere.
 
     Returns:
         ``(format, entries, ensight)``: the format (``"pvd"``, ``"series"``, ``"ensight"``,
         ``"file"``), the frames in file order, and the open EnSight reader (None for VTK files).
 
     Raises:
-        FrameError: not a readable index, or it names a file that does not exist.
+        FrameError: not a readable index, it names a file that does not exist, or (unless
+            ``allow_outside``) one outside its folder.
     """
     suffix = p.suffix.lower()
     if suffix == ".pvd":
-        return "pvd", _scan_pvd(p), None
+        return "pvd", _scan_pvd(p, allow_outside), None
     if suffix == ".series":
-        return "series", _scan_series(p), None
+        return "series", _scan_series(p, allow_outside), None
     if suffix == ".case":
-        return ("ensight", *_scan_ensight(p))
+        return ("ensight", *_scan_ensight(p, allow_outside))
     if suffix in FILE_READERS:
         return "file", [(0.0, [p])], None
     raise FrameError(f"{p}: not a VTK or EnSight file; expected one of {list(SUFFIXES)}")
 
 
-def _check_listed(index_file: Path, i: int, t: float, f: Path) -> None:
-    """Entry ``i`` (at time ``t``, s) of ``index_file`` must name an existing file ``f``."""
+def _check_inside(index_file: Path, what: str, name: str, allow_outside: bool) -> None:
+    """Refuse ``name`` (``what`` of ``index_file``) when it lies outside the file's folder."""
+    if not allow_outside and is_outside(name):
+        raise FrameError(f"{index_file}: {what} names '{printable(name)}', outside the folder of "
+                         f"the series file ({index_file.parent}); refused (allow it with "
+                         "--allow-outside)")  # fmt: skip
+
+
+def _listed(index_file: Path, i: int, t: float, name: str, allow_outside: bool) -> Path:
+    """The file entry ``i`` (at time ``t``, s) of ``index_file`` names: inside, and existing."""
+    _check_inside(index_file, f"entry {i} (time {t:g})", name, allow_outside)
+    f = (index_file.parent / name).resolve()
     if not f.is_file():
         raise FrameError(f"{index_file}: entry {i} (time {t:g}) names {f}, which does not exist")
+    return f
 
 
-def _scan_pvd(path: Path) -> Entries:
+def _scan_pvd(path: Path, allow_outside: bool) -> Entries:
     """The frames of a ParaView collection; several parts of one timestep are one frame."""
     try:
         root = ET.parse(path).getroot()
     except (ET.ParseError, OSError) as e:
-        raise FrameError(f"{path}: not a readable ParaView collection ({e})") from None
+        raise FrameError(f"{path}: not a readable ParaView collection ({printable(e)})") from None
     sets = root.findall(".//DataSet")
     if root.tag != "VTKFile" or not sets:
         raise FrameError(f"{path}: expected a VTKFile of type Collection with DataSet "
@@ -230,36 +239,56 @@ def _scan_pvd(path: Path) -> Entries:
             t = float(d.get("timestep", i))
         except ValueError:
             raise FrameError(f"{path}: DataSet entry {i} has timestep "
-                             f"{d.get('timestep')!r}, expected a number") from None  # fmt: skip
+                             f"'{printable(d.get('timestep'))}', expected a number") from None  # fmt: skip
         if not name:
             raise FrameError(f"{path}: DataSet entry {i} has no file attribute")
-        f = (path.parent / name).resolve()
-        _check_listed(path, i, t, f)
-        frames.setdefault(t, []).append(f)
+        frames.setdefault(t, []).append(_listed(path, i, t, name, allow_outside))
     return list(frames.items())
 
 
-def _scan_series(path: Path) -> Entries:
+def _scan_series(path: Path, allow_outside: bool) -> Entries:
     """The frames of a ParaView JSON file series."""
     try:
         doc = json.loads(path.read_text())
-        files = doc["files"]
-        out = []
-        for i, e in enumerate(files):
-            f = (path.parent / str(e["name"])).resolve()
-            t = float(e.get("time", i))
-            _check_listed(path, i, t, f)
-            out.append((t, [f]))
-    except (ValueError, KeyError, TypeError, OSError) as e:
+        listed = [(float(e.get("time", i)), str(e["name"])) for i, e in enumerate(doc["files"])]
+    except (ValueError, KeyError, TypeError, AttributeError, OSError) as e:
         raise FrameError(f"{path}: not a readable ParaView file series ({type(e).__name__}: "
-                         f"{e}); expected {{\"file-series-version\": \"1.0\", \"files\": "
+                         f"{printable(e)}); expected {{\"file-series-version\": \"1.0\", \"files\": "
                          "[{\"name\": ..., \"time\": ...}]}") from None  # fmt: skip
-    return out
+    return [(t, [_listed(path, i, t, name, allow_outside)]) for i, (t, name) in enumerate(listed)]
 
 
-def _scan_ensight(path: Path) -> tuple[Entries, object]:
+#: Sections of an EnSight case file whose lines end in a file name (or a ``*`` pattern).
+_ENSIGHT_FILE_SECTIONS = ("GEOMETRY", "VARIABLE")
+#: Words an EnSight GEOMETRY line may end in after its file name.
+_ENSIGHT_FLAGS = ("change_coords_only", "cstep")
+
+
+def _ensight_files(path: Path) -> list[str]:
+    """The file names (patterns) the GEOMETRY and VARIABLE lines of an EnSight case name."""
+    names = []
+    section = ""
+    for line in path.read_text(errors="replace").splitlines():
+        text = line.split("#", 1)[0].strip()
+        if text and ":" not in text:
+            section = text.upper()
+        elif section in _ENSIGHT_FILE_SECTIONS and ":" in text:
+            words = [w for w in text.split(":", 1)[1].split() if w.lower() not in _ENSIGHT_FLAGS]
+            if words:
+                names.append(words[-1])
+    return names
+
+
+def _scan_ensight(path: Path, allow_outside: bool) -> tuple[Entries, object]:
     """The frames of an EnSight case (its first time set) and the open VTK reader."""
     from vtkmodules.vtkIOEnSight import vtkGenericEnSightReader
+
+    try:
+        names = _ensight_files(path)
+    except OSError as e:
+        raise FrameError(f"{path}: not a readable EnSight case ({printable(e)})") from None
+    for name in names:
+        _check_inside(path, "a GEOMETRY or VARIABLE line", name, allow_outside)
 
     r = vtkGenericEnSightReader()
     r.SetCaseFileName(str(path))
@@ -289,9 +318,7 @@ def read_ensight(r, time: float, where: str):
         with vtk_errors() as catcher:
             r.Update()
     except Exception as e:
-        raise FrameError(
-            f"{where}: unreadable ({type(e).__name__}: {str(e)[:_QUOTE_EXCEPTION]})"
-        ) from None
+        raise FrameError(f"{where}: unreadable ({type(e).__name__}: {printable(e)})") from None
     bad = vtk_failure(catcher)
     if bad:
         raise FrameError(f"{where}: an EnSight file is missing, truncated or corrupt; VTK: {bad}")
