@@ -95,6 +95,8 @@ def _source_options(p: argparse.ArgumentParser) -> None:
                    "them (VTK, EnSight, particle files), e.g. water=1000,air=1.2")  # fmt: skip
     g.add_argument("--open", metavar="FACES", help="faces where bubbles leave the domain, for data without boundary "
                    "types (VTK, EnSight), e.g. y-,y+ (default: all walls)")  # fmt: skip
+    g.add_argument("--allow-outside", action="store_true", help="let a .pvd, .series or EnSight .case "
+                   "file name files outside its own folder (refused by default)")  # fmt: skip
     g.add_argument("--smoothing-length", type=float, metavar="M", help="SPH kernel radius of particle files "
                    "without an 'h' field, m")  # fmt: skip
     g.add_argument("--cell-size", type=float, metavar="M", help="resample onto a uniform grid of this cell size, m "
@@ -334,7 +336,7 @@ def cmd_bubbles(args) -> int:
         frames=parse_slice(args.frames) if args.frames else None,
         times=parse_time_range(args.times) if args.times else None,
         smoothing_length=args.smoothing_length, gas=args.gas, cell_size=args.cell_size,
-        **_source_values(args),
+        allow_outside=args.allow_outside, **_source_values(args),
     )  # fmt: skip
     s = r.bubbles
     last = s.stats[-1]
@@ -353,7 +355,8 @@ def cmd_info(args) -> int:
     from vfbubbles.io.readers import describe, open_source
 
     src = open_source(
-        args.source, gas=args.gas, cell_size=args.cell_size, **_source_values(args),
+        args.source, gas=args.gas, cell_size=args.cell_size, allow_outside=args.allow_outside,
+        **_source_values(args),
         smoothing_length=args.smoothing_length,
     )  # fmt: skip
     lines = describe(src)

@@ -176,6 +176,7 @@ def add_bubbles(
     open_faces: list[str] | None = None,
     smoothing_length: float | None = None,
     config: str | os.PathLike | None = None,
+    allow_outside: bool = False,
 ) -> RunSummary:
     """Add bubbles to a stored simulation and write its outputs.
 
@@ -199,14 +200,16 @@ def add_bubbles(
         densities: Phase densities for sources without them, kg/m^3 (see ``open_source``).
         open_faces: Open domain faces for sources without boundary types (see ``open_source``).
         smoothing_length: SPH kernel radius of particle files without an ``h`` field, m.
-        config: A TOML parameter file (see ``vfbubbles.config``).
+        config: A TOML parameter file (see ``vfbubbles.workflow.config``).
+        allow_outside: Let a series file (``.pvd``, ``.series``, EnSight ``.case``) name files
+            outside its own folder (see ``open_source``).
 
     Returns:
         A ``RunSummary``.
     """
     cache = open_source(
         source, gas=gas, cell_size=cell_size, field_map=field_map, densities=densities,
-        open_faces=open_faces, smoothing_length=smoothing_length,
+        open_faces=open_faces, smoothing_length=smoothing_length, allow_outside=allow_outside,
     )  # fmt: skip
     params = resolve_params(cache.kind, params, config)
     picked = select_frames(cache.indices, cache.times, frames, times)
