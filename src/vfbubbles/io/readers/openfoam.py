@@ -91,8 +91,13 @@ def _check_complete(path: Path) -> None:
     _check_list_counts(path, body)
 
 
-#: A field's list, ``internalField nonuniform List<scalar> 1875 (``: keyword, type, count.
-_NONUNIFORM_LIST = re.compile(rb"(\w+)\s+nonuniform\s+List<(\w+)>\s*(\d+)\s*\(")
+#: A field's list, ``nonuniform List<scalar> 1875 (``: type, count. (Searched from the literal
+#: word: a pattern that starts with the keyword's ``\w+`` is tried at every digit of the data.)
+_NONUNIFORM_LIST = re.compile(rb"nonuniform\s+List<(\w+)>\s*(\d+)\s*\(")
+#: The keyword before a list (``internalField``, ``value``), at the end of the text before it.
+_KEYWORD = re.compile(rb"(\w+)\s*$")
+#: How far before ``nonuniform`` its keyword is looked for, bytes.
+_KEYWORD_REACH = 200
 #: The end of a list of vectors (or tensors): the last value's ``)`` and the list's.
 _GROUPS_END = re.compile(rb"\)\s*\)")
 
@@ -106,17 +111,19 @@ def _check_list_counts(path: Path, body: bytes) -> None:
     """
     for m in _NONUNIFORM_LIST.finditer(body):
         start = m.end()
-        if m.group(2) == b"scalar":
+        if m.group(1) == b"scalar":
             end = body.find(b")", start)
             held = len(body[start:end].split())
         else:
             close = _GROUPS_END.search(body, start)
             end = close.end() if close else len(body)
             held = body.count(b"(", start, end)
-        count = int(m.group(3))
+        count = int(m.group(2))
         if held != count:
+            key = _KEYWORD.search(body, max(m.start() - _KEYWORD_REACH, 0), m.start())
+            entry = printable(key.group(1)) if key else "a list"
             raise FrameError(f"{path}: the list holds {held} values, its count says {count} "
-                             f"({printable(m.group(1))} of field {path.name} at time "
+                             f"({entry} of field {path.name} at time "
                              f"{path.parent.name})")  # fmt: skip
 
 
