@@ -13,6 +13,7 @@ import pytest
 import pyvista as pv
 
 from vfbubbles import FrameError
+from vfbubbles.cli import main
 from vfbubbles.io.readers import open_source
 from vfbubbles.io.readers.openfoam import OpenFOAMCase
 from vfbubbles.io.readers.particles import ParticleFiles
@@ -164,6 +165,14 @@ def test_series_entries_outside_their_folder_are_refused_unless_allowed(outside,
     s = VTKSeries(path, densities=DENSITIES, allow_outside=True)
     assert len(s) == 2 and s.frame(1).cell_alpha_g.mean() == pytest.approx(0.25)
     assert len(open_source(path, densities=DENSITIES, allow_outside=True)) == 2
+
+
+def test_cli_allow_outside_follows_the_entry_only_when_asked(outside, capsys):
+    path = str(outside["pvd relative"])
+    assert main(["info", path, "--densities", "water=1000,air=1.2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "outside the folder" in err and "Traceback" not in err
+    assert main(["info", path, "--densities", "water=1000,air=1.2", "--allow-outside"]) == 0
 
 
 def test_series_entries_inside_their_folder_are_read(tmp_path):
