@@ -209,3 +209,28 @@ def test_interrupts_and_bugs_are_one_line_too(exc, code, words, capsys, monkeypa
     err = capsys.readouterr().err.strip()
     assert err.startswith("vfbubbles scenes: ") and words in err, err
     assert "\n" not in err and "Traceback" not in err
+
+
+def test_scene_frames_and_coupled_steps_are_bounded(tmp_path, capsys):
+    too_many = str(failures.MAX_FRAMES + 1)
+    assert main(["demo", "pipe", "--out", str(tmp_path), "--frames", too_many, "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"frames = {too_many}" in err and "Traceback" not in err
+    args = ["simulate", "soap", "--out", str(tmp_path / "s"), "--coupled", "--coupled-steps"]
+    assert main([*args, str(failures.MAX_SUBSTEPS + 1), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "coupled steps per frame" in err and f"[1, {failures.MAX_SUBSTEPS}]" in err
+
+
+def test_a_scene_grid_beyond_the_cell_bound_is_refused_before_allocating(tmp_path, capsys):
+    from importlib import resources
+
+    text = resources.files("vfbubbles.workflow.scenes").joinpath("pipe.toml").read_text()
+    assert "cells = [20, 20, 100]" in text
+    scene = tmp_path / "huge.toml"
+    scene.write_text(text.replace("cells = [20, 20, 100]", "cells = [20000, 20000, 100000]"))
+    t0 = time.perf_counter()
+    assert main(["simulate", str(scene), "--out", str(tmp_path / "o"), "--quality", "full"]) == 6
+    assert time.perf_counter() - t0 < AT_ONCE_S
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "cells = [20000, 20000, 100000]" in err and "4e+13 cells" in err

@@ -49,6 +49,9 @@ INTERRUPTED = 130
 #: low enough that a typo (``1e21``) is refused at once instead of running for ever.
 MAX_SUBSTEPS = 10_000
 
+#: Most stored frames a scene run writes (an hour at 25 fps): a typo is refused at once.
+MAX_FRAMES = 100_000
+
 #: Most cells of a grid resampled from another simulator's mesh (about 2000 x 1000 x 100; a
 #: frame of such a grid takes tens of GB with the bubble model's fields).
 MAX_CELLS = 200_000_000

@@ -31,6 +31,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from vfbubbles.core.failures import MAX_FRAMES, MAX_SUBSTEPS
 from vfbubbles.core.params import ParamError, from_table, param
 from vfbubbles.workflow.config import ConfigError
 from vfbubbles.workflow.config import params_from_dict as bubble_params_from_dict
@@ -67,16 +68,17 @@ class SceneTable:
     Attributes:
         solver: The primary solver.
         fps: Stored frames per simulated second, 1/s, > 0.
-        frames: Number of frames at ``--quality full``, >= 1.
+        frames: Number of frames at ``--quality full``, 1 to ``core.failures.MAX_FRAMES``.
         description: One line on what the scene shows.
-        steps_per_frame: Minimum primary steps per frame, >= 1, or None for the solver's own.
+        steps_per_frame: Minimum primary steps per frame, 1 to ``core.failures.MAX_SUBSTEPS``, or
+            None for the solver's own.
     """
 
     solver: SolverKind
     fps: float = param(unit="1/s", bounds="> 0")
-    frames: int = param(bounds=">= 1")
+    frames: int = param(bounds=f"[1, {MAX_FRAMES}]")
     description: str = ""
-    steps_per_frame: int | None = param(None, bounds=">= 1")
+    steps_per_frame: int | None = param(None, bounds=f"[1, {MAX_SUBSTEPS}]")
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vfbubbles.core.failures import MAX_FRAMES, MAX_SUBSTEPS, check_count
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io.ply import atomic_write_bytes
 from vfbubbles.workflow.outputs import Progress, stage, timed_outputs
@@ -62,9 +63,7 @@ def simulate_primary(
     progress: Progress | None = None,
 ) -> dict:  # fmt: skip
     """Run the scene's primary solver into the frame cache ``out``; returns its summary dict."""
-    n = scene.frames if frames is None else frames
-    if n < 1:
-        raise ValueError(f"frames = {n}: expected at least 1")
+    n = check_count(scene.frames if frames is None else frames, "frames", 1, MAX_FRAMES)
     mod = scene.solver_module()
     if scene.solver is SolverKind.GRID:
         steps = scene.steps_per_frame or 1
@@ -96,8 +95,8 @@ def simulate_coupled(
 
     if scene.solver is not SolverKind.SPH:
         raise ValueError(f"{scene.name}: coupled mode needs an SPH scene, not {scene.solver}")
-    if steps_per_frame is not None and steps_per_frame < 1:
-        raise ValueError(f"coupled steps per frame = {steps_per_frame}: expected >= 1")
+    if steps_per_frame is not None:
+        check_count(steps_per_frame, "coupled steps per frame", 1, MAX_SUBSTEPS)
     interval = 1.0 / (scene.fps * steps_per_frame) if steps_per_frame else 0.0
     mod = scene.solver_module()
     n = scene.frames if frames is None else frames

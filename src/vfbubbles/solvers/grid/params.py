@@ -24,8 +24,10 @@ Table layout (every sub-table optional except ``domain``)::
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field
 
+from vfbubbles.core.failures import check_cells
 from vfbubbles.core.frames import FACES
 from vfbubbles.core.params import ParamError, from_table, param
 
@@ -90,6 +92,10 @@ class DomainParams:
     size: tuple[float, float, float] = param(unit="m", bounds="> 0")
     cells: tuple[int, int, int] = param(bounds=">= 1")
     origin: tuple[float, float, float] = param((0.0, 0.0, 0.0), unit="m")
+
+    def validate(self) -> None:
+        # a typo in ``cells`` is refused before anything is allocated (``SizeError``, exit 6)
+        check_cells(math.prod(float(n) for n in self.cells), f"cells = {list(self.cells)}")
 
     @property
     def cell_size(self) -> tuple[float, float, float]:
