@@ -1,6 +1,6 @@
 """Water-front position of the built-in SPH dam break, written as CSV, against Martin & Moyce.
 
-Runs the ``dambreak`` scene (``vfbubbles.sphsolver.dambreak_params``: SPlisHSPlasH's
+Runs the ``dambreak`` scene (``vfbubbles.solvers.sph.dambreak_params``: SPlisHSPlasH's
 DamBreakModel geometry, a 1 m water cube released in a 4 x 3 x 1.5 m box, y up) and records the
 front: the largest x of a fluid particle plus one particle radius, measured from the column's
 back face (x = -1.95 m; the column stands 0.05 m from the box's wall and 0.05 m above its floor,

@@ -1,7 +1,7 @@
 """Eulerian secondary simulation cost per frame on the paper's Fig. 6 grid.
 
 A 20 x 20 x 100 grid with the gas fraction near 0.3 and a swirling, rising flow
-(``vfbubbles.synthetic``), run until the live bubble count is steady (at least 139,000, the
+(``vfbubbles.solvers.synthetic``), run until the live bubble count is steady (at least 139,000, the
 paper's Fig. 6 count), then timed over frames of 5 substeps each: correction (Eq. 9, Eq. 10,
 deletion, spawning), advection, the time interpolation of the fields and the per-frame
 statistics. Reading the frames and writing files are outside the timing.

@@ -1,13 +1,13 @@
 """Cost of the primary (grid solver) and of the bubble model per frame on the pipe scene (Fig. 6).
 
-The ``pipe`` scene (``src/vfbubbles/scenes/pipe.toml``: 20 x 20 x 100 cells, water:gas 7:3 at
-the inlet, a box obstacle) is run with ``vfbubbles.gridsolver.GridSolver`` at 25 frames/s and at
+The ``pipe`` scene (``src/vfbubbles/workflow/scenes/pipe.toml``: 20 x 20 x 100 cells, water:gas 7:3 at
+the inlet, a box obstacle) is run with ``vfbubbles.solvers.grid.GridSolver`` at 25 frames/s and at
 least 5 solver steps a frame (more where the CFL limit asks: the step count is printed). After
 ``--warmup`` frames (numba compiled, the flow past the obstacle set up), ``--frames`` frames are
 timed: the solver steps plus the frame's cell-centre fields (``GridSolver.frame``); writing the
 cache is not timed.
 
-The Eulerian bubble model (``vfbubbles.eulerian.run_eulerian`` with the scene's ``[bubbles]``
+The Eulerian bubble model (``vfbubbles.models.eulerian.model.run_eulerian`` with the scene's ``[bubbles]``
 parameters, 5 substeps a frame) then runs over all those frames, its numba kernels warmed on a
 throw-away model first, and is timed over the same frames (bubbles as views, ``copy=False``, as
 ``benchmarks/eulerian_secondary.py`` does).

@@ -1,10 +1,10 @@
 """Cost of the Lagrangian bubble model coupled to the built-in SPH solver, on the soap scene.
 
-``vfbubbles.sphsolver.simulate_sph`` runs the scene ``src/vfbubbles/scenes/soap.toml`` (its
-``[solver]`` table through ``vfbubbles.sphsolver.params_from_dict``, with the ``[preview]`` tables
-deep-merged over the file at ``--quality preview``, the default: ``vfbubbles.scene.load_scene``)
+``vfbubbles.solvers.sph.simulate_sph`` runs the scene ``src/vfbubbles/workflow/scenes/soap.toml`` (its
+``[solver]`` table through ``vfbubbles.solvers.sph.params_from_dict``, with the ``[preview]`` tables
+deep-merged over the file at ``--quality preview``, the default: ``vfbubbles.workflow.scene.load_scene``)
 into a temporary frame cache. Its ``on_step`` callback feeds every primary step's particles to
-``vfbubbles.coupled.CoupledBubbles`` (the scene's ``[bubbles]`` parameters, one secondary step
+``vfbubbles.models.coupled.CoupledBubbles`` (the scene's ``[bubbles]`` parameters, one secondary step
 per primary step: ``run_lagrangian`` with ``substeps = 1`` over the primary steps), which does
 Eqs. 5-8, the advection, the output test, the medium and large bubbles and the statistics.
 

@@ -2,7 +2,7 @@
 
 The scene is SPlisHSPlasH's bundled ``DamBreakModel.json`` at particle radius 0.0125 m (about
 59,000 particles): a 1 x 1 x 1 m water block at the left wall of a 4 x 3 x 1.5 m box, gravity
--9.81 m/s^2 along y. Ours is ``vfbubbles.sphsolver.SphSolver(dambreak_params(0.0125))``; both
+-9.81 m/s^2 along y. Ours is ``vfbubbles.solvers.sph.SphSolver(dambreak_params(0.0125))``; both
 geometries are printed so a reader sees whether they match.
 
 Each solver runs ``--seconds`` of simulated time from rest. Timed: from the end of the first step

@@ -1,13 +1,13 @@
 """Our bubble column against OpenFOAM's (twoPhaseEulerFoam bubbleColumn tutorial), 5-20 s.
 
-Runs the ``column`` scene (``src/vfbubbles/scenes/column.toml``: the tutorial's geometry, inlet,
+Runs the ``column`` scene (``src/vfbubbles/workflow/scenes/column.toml``: the tutorial's geometry, inlet,
 water density, viscosities and bubble diameter; its air is the tutorial's at the column's 350 K
 and mean pressure, entering with the tutorial's mass flux, because our gas is incompressible and
 isothermal while OpenFOAM's heats from 300 K to the water's 350 K in the first cells) with
-``vfbubbles.gridsolver.simulate_grid`` into a temporary cache, frames every 0.5 s as OpenFOAM
+``vfbubbles.solvers.grid.simulate_grid`` into a temporary cache, frames every 0.5 s as OpenFOAM
 wrote them, and reads both with the same code:
 ours with ``FrameCache``, OpenFOAM's ``shared/data/openfoam/bubbleColumn2D`` with
-``vfbubbles.readers.open_source``.
+``vfbubbles.io.readers.open_source``.
 
 Definitions, identical for both, per frame, then averaged over the frames at 5 s <= t <= 20 s
 (the tutorial's transient start is over by 5 s):

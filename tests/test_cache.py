@@ -1,4 +1,4 @@
-"""Tests of the on-disk frame cache (vfbubbles.cache)."""
+"""Tests of the on-disk frame cache (vfbubbles.io.cache)."""
 
 from __future__ import annotations
 

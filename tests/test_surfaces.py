@@ -1,4 +1,4 @@
-"""Tests of the liquid surface of grid data (vfbubbles.surfaces)."""
+"""Tests of the liquid surface of grid data (vfbubbles.geometry.surfaces)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""VTK and EnSight sources (``vfbubbles.readers.vtk.VTKSeries``): files written here from the real
+"""VTK and EnSight sources (``vfbubbles.io.readers.vtk.VTKSeries``): files written here from the real
 OpenFOAM case in shared/data (its mesh as VTK hexahedra in OpenFOAM's cell order, its fields as
 cell data) must give the frames the OpenFOAM reader gives; bad files must be named clearly."""
 

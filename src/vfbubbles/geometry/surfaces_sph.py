@@ -16,7 +16,7 @@ ACM TOG 32(1), 2013 (YT13). Steps (:func:`particle_surface`):
    node grid padded by empty nodes, ``V_j = m_j / rho_j``, ``P`` the normalised
    ``315 / (64 pi) (1 - q^2)^3`` (so ``phi`` is about 1 inside the liquid);
 5. marching cubes (scikit-image) at ``phi = iso``, oriented as
-   :func:`vfbubbles.surfaces.liquid_surface`: closed, normals from the liquid into the gas, cavities
+   :func:`vfbubbles.geometry.surfaces.liquid_surface`: closed, normals from the liquid into the gas, cavities
    (large bubbles, see ``gas_mask``) are inner components of negative signed volume.
 
 Departures from YT13, each needed for a closed surface that keeps the liquid volume:
@@ -288,7 +288,7 @@ def particle_surface(
     Returns:
         ``(vertices, faces)``: (m, 3) float64 m, (k, 3) int64, wound counter-clockwise seen from
         the gas (normals from the liquid into the gas), the conventions of
-        :func:`vfbubbles.surfaces.liquid_surface`; both empty without liquid particles.
+        :func:`vfbubbles.geometry.surfaces.liquid_surface`; both empty without liquid particles.
 
     Raises:
         ValueError: on wrong shapes, non-finite values, bad parameters or a colour grid beyond

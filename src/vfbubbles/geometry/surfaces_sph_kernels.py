@@ -5,8 +5,8 @@ kernels", ACM Transactions on Graphics 32(1), article 5, 2013 (below "YT13"); eq
 refer to that paper. :mod:`vfbubbles.surfaces_sph` drives these kernels and documents the
 parameters; everything here works on plain float64/int64 arrays.
 
-Neighbour statistics walk the uniform cell grid of :class:`vfbubbles.sph.CellGrid` (points sorted by
-cell, cells of one z-row contiguous) with the same row pruning as :func:`vfbubbles.sph.radius_count`.
+Neighbour statistics walk the uniform cell grid of :class:`vfbubbles.core.sph.CellGrid` (points sorted by
+cell, cells of one z-row contiguous) with the same row pruning as :func:`vfbubbles.core.sph.radius_count`.
 The colour field is evaluated plane by plane: particles are sorted by the first grid plane their
 ellipsoid's bounding box reaches, and each x-plane of grid nodes (one ``prange`` iteration) sums the
 particles whose box spans it, so no two threads ever write the same node.
@@ -147,7 +147,7 @@ def neighbour_moments(r, origin, cs, dims, cell_start, order, pts, mean, cov, co
 
     Args:
         r: Neighbourhood radius, m.
-        origin, cs, dims, cell_start, order, pts: The :class:`vfbubbles.sph.CellGrid` of the
+        origin, cs, dims, cell_start, order, pts: The :class:`vfbubbles.core.sph.CellGrid` of the
             particles (``pts``: positions in cell order, (n, 3) float64, m).
         mean: Output ``x_i^w``, (n, 3) float64, m, in cell order.
         cov: Output ``C_i``, (n, 3, 3) float64, m^2, in cell order.

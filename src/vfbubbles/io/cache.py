@@ -110,7 +110,9 @@ UNITS = {
     },
 }
 
-_EXPECTED = "a vfbubbles cache (a Zarr v3 group directory written by vfbubbles.cache.CacheWriter)"
+_EXPECTED = (
+    "a vfbubbles cache (a Zarr v3 group directory written by vfbubbles.io.cache.CacheWriter)"
+)
 
 
 def _frame_name(index: int) -> str:

@@ -2,7 +2,7 @@
 
 ``add_bubbles`` is what ``vfbubbles bubbles`` calls. It writes into ``OUT/``:
 
-- ``bubbles/frame_NNNNNN.ply``: the bubbles of each frame (see ``writers.PLY_PROPERTIES``);
+- ``bubbles/frame_NNNNNN.ply``: the bubbles of each frame (see ``io.ply.PLY_PROPERTIES``);
 - ``stats.csv``: one row per frame (see ``models.base.STATS_COLUMNS``);
 - ``run.json``: the source, the parameters and the velocity used;
 - ``.state/checkpoint.npz``: the bubble model's state after the last finished frame, so that
@@ -43,7 +43,7 @@ class RunSummary:
         stats: Every ``stats.csv`` row of the run (resumed rows included).
         velocity: Velocity that advected the bubbles (``"liquid"`` or ``"gas"``).
         params: The bubble-model parameters used (``EulerianParams`` / ``LagrangianParams``).
-        source: The opened frame source (``vfbubbles.readers.open_source``), for the meshes.
+        source: The opened frame source (``vfbubbles.io.readers.open_source``), for the meshes.
     """
 
     out: Path
@@ -185,7 +185,7 @@ def add_bubbles(
 
     Args:
         source: A vfbubbles frame cache, an OpenFOAM case, a VTK or EnSight file, or a particle
-            file pattern (see ``vfbubbles.readers``).
+            file pattern (see ``vfbubbles.io.readers``).
         out: Output folder (created).
         params: ``EulerianParams`` / ``LagrangianParams``, or a dict of overrides on top of
             ``config``; defaults when None.

@@ -4,7 +4,7 @@ A scene file has these tables (the shipped ones are in ``vfbubbles/scenes/``)::
 
     [scene]
     description = "one line"
-    solver = "grid"           # "grid" (vfbubbles.gridsolver) or "sph" (vfbubbles.sphsolver)
+    solver = "grid"           # "grid" (vfbubbles.solvers.grid) or "sph" (vfbubbles.solvers.sph)
     fps = 25.0                # stored frames per simulated second
     frames = 100              # number of frames at --quality full
     steps_per_frame = 5       # grid solver: minimum solver steps per frame (optional)
@@ -116,7 +116,7 @@ class Scene:
         solver_params: The solver's parameter object (``GridSolverParams`` / ``SphParams``).
         bubble_params: ``EulerianParams`` or ``LagrangianParams``.
         outputs: What is written beside the bubbles.
-        render: Camera settings for the renderer (``vfbubbles.render.camera_from_dict`` keys).
+        render: Camera settings for the renderer (``vfbubbles.viz.render.camera_from_dict`` keys).
     """
 
     name: str

@@ -4,7 +4,7 @@
 writes, stage by stage (each stage's files atomically, so ``resume=True`` continues an interrupted
 run where it stopped):
 
-1. ``flow.zarr``: the primary simulation's frame cache (``gridsolver`` or ``sphsolver``);
+1. ``flow.zarr``: the primary simulation's frame cache (``solvers.grid`` or ``solvers.sph``);
 2. ``bubbles/``, ``stats.csv``, ``run.json``: the bubble model (``pipeline.add_bubbles``);
 3. ``surfaces/``, ``foam/``: per-frame meshes (``outputs``);
 4. ``scene.usdc``: one USD stage of the whole run (``usd.write_usd``);

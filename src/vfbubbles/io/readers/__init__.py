@@ -5,9 +5,9 @@ Every source has the same face: ``kind`` (``"grid"``), ``grid``, ``phases``, ``i
 
 | what the path is | reader |
 | --- | --- |
-| a vfbubbles frame cache (Zarr folder) | ``vfbubbles.cache.FrameCache`` |
-| an OpenFOAM case folder | ``vfbubbles.readers.openfoam.OpenFOAMCase`` (foamlib) |
-| a VTK or EnSight file: ``.pvd``, ``.vtu.series`` (any ``.series``), ``.vtu``, ``.vti``, ``.vtk``, ``.vtm``, ``.case``, ... | ``vfbubbles.readers.vtk.VTKSeries`` (pyvista) |
+| a vfbubbles frame cache (Zarr folder) | ``vfbubbles.io.cache.FrameCache`` |
+| an OpenFOAM case folder | ``vfbubbles.io.readers.openfoam.OpenFOAMCase`` (foamlib) |
+| a VTK or EnSight file: ``.pvd``, ``.vtu.series`` (any ``.series``), ``.vtu``, ``.vti``, ``.vtk``, ``.vtm``, ``.case``, ... | ``vfbubbles.io.readers.vtk.VTKSeries`` (pyvista) |
 """
 
 from __future__ import annotations

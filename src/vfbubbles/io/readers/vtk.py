@@ -19,7 +19,7 @@ Mesh: image data (``.vti``) is a uniform grid already and is mapped directly (ce
 ``i + nx (j + ny k)``). Any other mesh must be made of axis-aligned boxes (``VTK_HEXAHEDRON`` or
 ``VTK_VOXEL`` cells whose 8 points are the corners of their bounding box); it is mapped exactly
 onto a uniform grid by cell centres when its cells are one lattice, and resampled conservatively
-otherwise (``vfbubbles.readers.mesh``), as OpenFOAM meshes are. EnSight stores single precision:
+otherwise (``vfbubbles.io.readers.mesh``), as OpenFOAM meshes are. EnSight stores single precision:
 its meshes are mapped with a tolerance of that precision. The mesh must be the same at every frame.
 VTK files carry no boundary types: every face of the grid is a wall unless ``open_faces`` names it.
 

@@ -4,7 +4,7 @@ Notation: fluid particles i, j with the common kernel volume ``V0`` (m^3: the pa
 divided by the lattice's kernel sum, so that sums are 1 on the initial lattice), boundary
 particles b with volumes ``psi_b`` (Akinci et al. 2012; they sample the solid on the fluid's
 lattice, so ``psi_b = V0``), kernel ``W`` of support ``h``
-(``vfbubbles.sph``), ``grad_i W_ij = grad W(x_i - x_j)``. Neighbour lists are CSR arrays
+(``vfbubbles.core.sph``), ``grad_i W_ij = grad W(x_i - x_j)``. Neighbour lists are CSR arrays
 (``offsets``, ``nbr``) from :func:`build_neighbours`, holding every particle within ``h + skin``
 (self included); kernels test ``r < h`` themselves.
 
@@ -27,7 +27,7 @@ from vfbubbles.core.sph import WENDLAND2, kernel_dw, radius_count, radius_fill
 
 @njit(cache=True, inline="always")
 def shape_w(kind, q):
-    """Dimensionless kernel shape ``f(q)``, ``W(r, h) = sigma(h) f(r / h)`` (``vfbubbles.sph``).
+    """Dimensionless kernel shape ``f(q)``, ``W(r, h) = sigma(h) f(r / h)`` (``vfbubbles.core.sph``).
 
     Written without branches on ``q`` (the cubic as ``2 max(1 - q, 0)^3 - 8 max(1/2 - q, 0)^3``):
     in the pair loops ``q`` is random, and mispredicted branches cost more than the arithmetic.
@@ -60,7 +60,7 @@ def sigma(kind, h):
 
 @njit(cache=True, parallel=True)
 def build_neighbours(queries, r, origin, cs, dims, cell_start, order, pts):
-    """CSR lists of the points (of a sorted ``vfbubbles.sph`` grid) within ``r`` of each query.
+    """CSR lists of the points (of a sorted ``vfbubbles.core.sph`` grid) within ``r`` of each query.
 
     Returns:
         ``(offsets, nbr)``: (nq + 1,) int64 and (total,) int64 point indices.

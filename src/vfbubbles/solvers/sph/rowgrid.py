@@ -1,6 +1,6 @@
 """A cell grid whose cells are split into thin slabs along z, for the DFSPH neighbour pass.
 
-The cells are those of ``vfbubbles.sph.CellGrid`` (cubes of edge ``cell_size`` over the points'
+The cells are those of ``vfbubbles.core.sph.CellGrid`` (cubes of edge ``cell_size`` over the points'
 bounding box, rows of cells along z contiguous), each cut into ``sub`` slabs of height
 ``cell_size / sub`` along z, bucketed by the same stable counting sort. The points of one
 (x, y) column are then sorted by slab, so a query of radius ``r`` visits, in each of the 3 x 3

@@ -5,7 +5,7 @@ One step (symplectic Euler, adaptive time step):
 1. neighbours and pressure forces, by the pressure solver chosen once from
    ``SphParams.pressure`` (``pressure.PressureSolver``):
 
-   * ``"wcsph"`` (``pressure.WcsphPressure``): Verlet lists (cell grid of ``vfbubbles.sph``;
+   * ``"wcsph"`` (``pressure.WcsphPressure``): Verlet lists (cell grid of ``vfbubbles.core.sph``;
      radius ``h + skin``, rebuilt when a particle has moved half the skin, particles then
      re-ordered by cell for memory locality); number density, Tait pressure, surface normal
      (``kernels.density_pressure``); the step ``dt = min(max_dt, cfl 2r / (c_max + v_max),
