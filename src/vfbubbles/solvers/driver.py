@@ -78,10 +78,12 @@ class Checkpoint:
         atomic_write_npz(self.path, {**arrays, **extra})
 
 
-def open_cache(out: Path, resuming: bool, **cache: object) -> CacheWriter:
-    """The frame-cache writer at ``out``: appending when ``resuming``, else replacing a cache
-    there (``cache``: the ``CacheWriter`` keyword arguments: kind, phases, grid, attrs)."""
-    return CacheWriter(out, **cache) if resuming else CacheWriter(out, **cache, overwrite=True)
+def open_cache(out: Path, resume: bool, **cache: object) -> CacheWriter:
+    """The frame-cache writer at ``out``: appending to the cache there when ``resume``, else
+    replacing any (``cache``: the ``CacheWriter`` keyword arguments: kind, phases, grid, attrs)."""
+    if resume and is_cache(out):
+        return CacheWriter(out, **cache)
+    return CacheWriter(out, **cache, overwrite=True)
 
 
 def run_frames(

@@ -38,15 +38,14 @@ import numpy as np
 
 from vfbubbles.core.frames import FrameError, GridFrame, UniformGrid
 from vfbubbles.models import base
-from vfbubbles.models.base import STATS_COLUMNS, FrameResult, StepCounts, drive
+from vfbubbles.models.base import FrameResult, StepCounts, drive
 from vfbubbles.models.bubbles import Bubbles
 from vfbubbles.models.eulerian import kernels as k
 from vfbubbles.models.eulerian.simd import simd_default
 
-# Re-exported: modules and tests that took them from here before models/base.py held them.
 __all__ = [
-    "STATS_COLUMNS", "CellFields", "EulerianBubbleModel", "EulerianParams", "Removal", "StepCounts",
-    "VelocitySource", "blend_fields", "eq1_residual", "resolve_velocity", "run_eulerian",
+    "CellFields", "EulerianBubbleModel", "EulerianParams", "Removal", "VelocitySource",
+    "blend_fields", "eq1_residual", "resolve_velocity", "run_eulerian",
 ]  # fmt: skip
 
 #: Default ``min_volume``, as a fraction of the cell volume (see ``EulerianParams``).

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from vfbubbles.io.cache import is_cache
 from vfbubbles.solvers.driver import FRAME_INDEX, Checkpoint, open_cache, run_frames
 from vfbubbles.solvers.grid.params import GridSolverParams
 from vfbubbles.solvers.grid.solver import GridSolver
@@ -112,7 +111,7 @@ def simulate_grid(
         for key in ("steps", "cg_iterations"):
             summary[key] = [int(v) for v in summary[key]]
         first = int(state[FRAME_INDEX]) + 1
-    writer = open_cache(out, resume and is_cache(out), kind="grid", phases=solver.phases,
+    writer = open_cache(out, resume, kind="grid", phases=solver.phases,
                         grid=solver.grid, attrs=attrs)  # fmt: skip
     reports: list = []
     clock = [_time.perf_counter()]  # start of the frame being made, s
@@ -122,11 +121,12 @@ def simulate_grid(
         reports[:] = solver.advance_to(t_end, int(steps_per_frame))
 
     def after(i: int) -> dict[str, np.ndarray]:
-        gas_in = sum(r.gas_in for r in reports) if i else 0.0
-        gas_out = sum(r.gas_out for r in reports) if i else 0.0
-        clipped = sum(r.clipped for r in reports) if i else 0.0
-        _append(summary, solver.time if i else 0.0, gas_in, gas_out, solver.gas_volume(), clipped,
-                reports if i else [], _time.perf_counter() - clock[0])  # fmt: skip
+        # frame 0 had no advance: no reports, so its sums are 0 and its time the solver's 0
+        gas_in = sum(r.gas_in for r in reports)
+        gas_out = sum(r.gas_out for r in reports)
+        clipped = sum(r.clipped for r in reports)
+        _append(summary, solver.time, gas_in, gas_out, solver.gas_volume(), clipped, reports,
+                _time.perf_counter() - clock[0])  # fmt: skip
         return {
             f"summary_{key}": np.asarray(summary[key], dtype=np.float64) for key in SUMMARY_KEYS
         }

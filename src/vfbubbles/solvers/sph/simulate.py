@@ -11,7 +11,6 @@ import numpy as np
 
 from vfbubbles.core.frames import ParticleFrame, UniformGrid
 from vfbubbles.core.phases import Phases
-from vfbubbles.io.cache import is_cache
 from vfbubbles.solvers.driver import FRAME_INDEX, Checkpoint, open_cache, run_frames
 from vfbubbles.solvers.sph.params import SphParams
 from vfbubbles.solvers.sph.solver import SphSolver
@@ -87,7 +86,7 @@ def simulate_sph(
     checkpoint = Checkpoint(checkpoint_path(out), "digest", digest, "other solver parameters")
     state = checkpoint.load(out, resume)
     solver = SphSolver(params, settle=state is None)  # a resumed run loads its settled state
-    writer = open_cache(out, resume and is_cache(out), kind="particles", phases=phases_of(params),
+    writer = open_cache(out, resume, kind="particles", phases=phases_of(params),
                         grid=domain_grid(params), attrs=attrs)  # fmt: skip
     t0 = _time.perf_counter()
     start, steps0 = 0, 0
