@@ -74,11 +74,18 @@ def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> 
     atomic_write_bytes(path, buf.getvalue())
 
 
-def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Every array of an ``.npz`` file, read into memory (``OSError``/``ValueError`` when it is
-    missing or unreadable)."""
-    with np.load(path) as z:
-        return {name: z[name] for name in z.files}
+def read_npz(path: str | os.PathLike, what: str = "file") -> dict[str, np.ndarray]:
+    """Every array of an ``.npz`` file, read into memory.
+
+    Raises:
+        CheckpointError: it is truncated or corrupt; the message names ``what`` and ``path``.
+        OSError: it cannot be read (missing, permission): its ``errno`` names the cause.
+    """
+    try:
+        with np.load(path) as z:
+            return {name: z[name] for name in z.files}
+    except (ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise CheckpointError(f"truncated or corrupt {what} {path} ({e})") from None
 
 
 def resume_checkpoint(
@@ -93,12 +100,9 @@ def resume_checkpoint(
     if not path.is_file():
         raise ValueError(f"{out}: cannot resume: no solver checkpoint {path} (run without resume)")
     try:
-        st = read_npz(path)
-    except (ValueError, EOFError, zipfile.BadZipFile) as e:  # OS errors keep their errno
-        raise CheckpointError(
-            f"{out}: cannot resume: truncated or corrupt solver checkpoint {path} ({e}); "
-            "run without resume"
-        ) from None
+        st = read_npz(path, "solver checkpoint")
+    except CheckpointError as e:  # OS errors keep their errno
+        raise CheckpointError(f"{out}: cannot resume: {e}; run without resume") from None
     if str(st.get(key)) != expected:
         raise ValueError(
             f"{out}: cannot resume: checkpoint {path} was written with {mismatch} "

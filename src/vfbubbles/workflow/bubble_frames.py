@@ -10,7 +10,6 @@ uninterrupted one. Every file is written atomically.
 from __future__ import annotations
 
 import json
-import zipfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -97,14 +96,14 @@ class BubbleFrameWriter:
         if path is None or not path.exists():
             return None
         try:
-            arrays = read_npz(path)
+            arrays = read_npz(path, "checkpoint")  # OS errors keep their errno
             meta = json.loads(str(arrays.pop("meta")))
             same = meta["run"] == json.loads(json.dumps(self.run))
             frame, state, rows = int(meta["frame"]), meta["state"], meta["rows"]
-        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as e:
-            if isinstance(e, OSError) and e.errno is not None:
-                raise  # permission, disk: the command names it by its errno
-            # truncated or corrupt: one clean error (exit code CORRUPT), never a traceback
+        except CheckpointError as e:  # truncated or corrupt
+            raise CheckpointError(f"{e}; delete it to start afresh") from None
+        except (ValueError, KeyError, TypeError) as e:
+            # readable but not ours: one clean error (exit code CORRUPT), never a traceback
             raise CheckpointError(
                 f"unreadable checkpoint ({e}); delete it to start afresh ({path})"
             ) from None
