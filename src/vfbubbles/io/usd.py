@@ -26,8 +26,11 @@ and Hydra's motion blur apply it.
 Time codes are the frame indices, ``timeCodesPerSecond``/``framesPerSecond`` the frame rate,
 ``metersPerUnit`` 1. A frame with no bubbles, or without a surface / foam file, gets empty arrays
 at its time code (and the empty extent), so nothing from a neighbouring frame shows through.
-The layer's ``customLayerData["vfbubbles"]`` records the package version, the output folder,
-the frame indices and their times (s), and ``run.json``'s model / source when present.
+The layer's ``customLayerData["vfbubbles"]`` records the package version, the frame indices and
+their times (s), and ``run.json``'s model / source / velocity when present (``source`` as
+``run.json`` has it). No path of the run folder or of the file being written goes into the stage
+(nor its folder's name), so its bytes depend only on the run folder's content: the same run
+written anywhere, or a run folder moved and its stage rewritten, gives the same ``scene.usdc``.
 """
 
 from __future__ import annotations
@@ -261,7 +264,9 @@ def write_usd(
     is written to a temporary file in the destination folder (``.scene.<pid>.<random>.tmp.usdc``,
     saved every few million elements so memory stays bounded) and renamed into place, so an
     interrupted or failed write leaves any earlier stage untouched and no temporary file (short of
-    the process being killed). See the module docstring for the prims and attributes.
+    the process being killed). The crate file does not record the name it was saved under, and
+    nothing in the stage names a path, so the bytes depend only on the run folder's content and
+    the arguments. See the module docstring for the prims and attributes.
 
     Args:
         out_dir: The run's output folder.
@@ -337,7 +342,6 @@ def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, pro
     stage.SetDefaultPrim(world.GetPrim())
     info = {
         "version": __version__,
-        "output": str(out.resolve()),
         "frames": Vt.IntArray(list(frames)),
         "times": Vt.DoubleArray([float(t) for t in times]),
     }
@@ -348,7 +352,8 @@ def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, pro
         pass
     layer = stage.GetRootLayer()
     layer.customLayerData = {"vfbubbles": info}
-    layer.comment = f"vfbubbles {__version__}: bubbles, liquid surface and foam of {out.name}"
+    # no folder name or path here: the stage's bytes must not depend on where the run lies
+    layer.comment = f"vfbubbles {__version__}: bubbles, liquid surface and foam of a run"
 
     UsdGeom.Scope.Define(stage, "/World/Looks")
     inst = _define_instancer(stage) if bubbles else None

@@ -5,8 +5,11 @@ The names of the folder are those of :mod:`vfbubbles.io.runfolder`:
 - :func:`bubble_files`: the bubble frame files of a run, by index;
 - :func:`frame_inputs`: the bubble, surface and foam files of one frame;
 - :func:`bubble_extent`: the box around the bubbles of some frames (when no domain is known);
-- :func:`domain_of_run`, :func:`obstacles_of_run`: the grid and the solid cells of the source the
-  run was made from (``run.json``), when it is still there;
+- :func:`domain_of_run`, :func:`obstacles_of_run`: the grid and the solid cells of the run, from
+  the run folder itself (``run.json``'s ``domain`` and ``obstacles.npy``, see
+  :mod:`vfbubbles.io.run_domain`), so a moved run folder keeps them; for runs that did not record
+  them, from the source the run was made from (``run.json``'s ``source``, a relative path being
+  relative to the run folder), when it is still there;
 - :func:`domain_box`: the box the pictures show.
 """
 
@@ -23,6 +26,7 @@ import numpy as np
 
 from vfbubbles.core.frames import FrameError, UniformGrid
 from vfbubbles.io.ply import read_bubbles_ply
+from vfbubbles.io.run_domain import DOMAIN, grid_from_record, read_obstacles
 from vfbubbles.io.runfolder import (
     BUBBLES,
     FOAM,
@@ -98,42 +102,87 @@ def bubble_extent(plys: list[Path]) -> tuple[np.ndarray, np.ndarray]:
     return lo - pad, hi + pad
 
 
-def _run_source(out_dir: Path):
-    """The source of a run (``run.json``'s ``source``), opened; None when it is not there."""
+def _run_record(out_dir: Path) -> dict[str, Any]:
+    """``OUT/run.json`` read; empty when it is missing or unreadable (a run without a record)."""
+    try:
+        run = json.loads((out_dir / RUN_JSON).read_text())
+    except (OSError, ValueError):
+        return {}
+    return run if isinstance(run, dict) else {}
+
+
+def _recorded_grid(out_dir: Path, run: dict[str, Any]) -> UniformGrid | None:
+    """The grid of ``run.json``'s ``domain``; None when the run did not record one.
+
+    Raises:
+        FrameError: The record is malformed (the message names ``run.json``).
+    """
+    record = run.get(DOMAIN)
+    return None if record is None else grid_from_record(record, f"{out_dir / RUN_JSON}: {DOMAIN}")
+
+
+def _run_source(out_dir: Path, run: dict[str, Any]):
+    """The source of a run (``run.json``'s ``source``), opened; None when it is not there.
+
+    A relative ``source`` is relative to the run folder (a scene run's ``flow.zarr``), not to the
+    working directory, so it is found wherever the run folder lies.
+    """
     from vfbubbles.io.cache import FrameCache, is_cache
     from vfbubbles.io.readers import open_source
 
-    try:
-        source = json.loads((out_dir / RUN_JSON).read_text())["source"]
-    except (OSError, ValueError, KeyError, TypeError):
+    source = run.get("source")
+    if not isinstance(source, str) or not source:
         return None
+    path = out_dir / source  # an absolute source stays as it is
     try:
-        return FrameCache.open(source) if is_cache(source) else open_source(source)
+        return FrameCache.open(path) if is_cache(path) else open_source(path)
     except (FrameError, OSError, ValueError) as e:
-        log.warning(
-            "render: cannot open the run's source %s (%s); no obstacles or domain", source, e
-        )
+        log.warning("render: cannot open the run's source %s (%s); no obstacles or domain", path, e)
         return None
 
 
 def domain_of_run(out_dir: str | os.PathLike) -> UniformGrid | None:
-    """The grid of the source a run was made from (``OUT/run.json``), when it is still there."""
-    src = _run_source(Path(out_dir))
+    """The grid a run was made on: ``run.json``'s ``domain`` when recorded, else the grid of the
+    source it names, when that is still there (None otherwise).
+
+    Raises:
+        FrameError: ``run.json``'s ``domain`` is malformed.
+    """
+    out = Path(out_dir)
+    run = _run_record(out)
+    grid = _recorded_grid(out, run)
+    if grid is not None:
+        return grid
+    src = _run_source(out, run)
     return None if src is None else getattr(src, "grid", None)
 
 
 def obstacles_of_run(out_dir: str | os.PathLike) -> tuple[UniformGrid, np.ndarray] | None:
-    """The solid cells of a run's source (first frame), for the ``obstacles`` of
+    """The solid cells of a run (first frame), for the ``obstacles`` of
     :func:`vfbubbles.viz.render.render_frames`.
+
+    A run that recorded its ``domain`` in ``run.json`` keeps its solid cells in
+    ``OUT/obstacles.npy`` (none there: no solid cell), so the answer does not depend on where the
+    run folder lies or whether its source still exists. Older runs: the source's first frame.
 
     Args:
         out_dir: Run folder holding ``run.json``.
 
     Returns:
-        ``(grid, cell_solid)`` (bool ``grid.shape``), or None when the source is gone, has no grid
-        or no solid cell.
+        ``(grid, cell_solid)`` (bool ``grid.shape``), or None when there is no solid cell, or
+        the run recorded no domain and its source is gone or has no grid.
+
+    Raises:
+        FrameError: ``run.json``'s ``domain`` is malformed.
+        CheckpointError: ``obstacles.npy`` is corrupt or not a bool mask of the grid's shape.
     """
-    src = _run_source(Path(out_dir))
+    out = Path(out_dir)
+    run = _run_record(out)
+    grid = _recorded_grid(out, run)
+    if grid is not None:
+        solid = read_obstacles(out, grid.shape)
+        return None if solid is None or not solid.any() else (grid, solid)
+    src = _run_source(out, run)
     grid = None if src is None else getattr(src, "grid", None)
     if grid is None or getattr(src, "kind", "grid") != "grid":  # particle data: no solid cells
         return None
@@ -157,7 +206,7 @@ def domain_box(
     """The domain box of the pictures: the first of these that is known.
 
     Args:
-        out_dir: Run folder (its ``run.json`` names the source, whose grid is the domain).
+        out_dir: Run folder (:func:`domain_of_run`: its recorded domain, else its source's grid).
         domain: A grid or ``(lo, hi)`` (m), or None.
         obstacles: ``(grid, bool cell mask)`` (the grid is the domain) or a pyvista mesh (its
             bounds widen the bubbles' box), or None.
@@ -165,7 +214,8 @@ def domain_box(
 
     Returns:
         ``(lo, hi)``: lower and upper corner, (3,) float64, m: ``domain``, else the obstacles'
-        grid, else the run's source grid, else the box around the bubbles (and an obstacle mesh).
+        grid, else the run's grid (:func:`domain_of_run`), else the box around the bubbles (and an
+        obstacle mesh).
     """
     if isinstance(domain, UniformGrid):
         return domain.origin.copy(), domain.upper
