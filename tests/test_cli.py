@@ -11,6 +11,7 @@ import pytest
 
 from vfbubbles import GridFrame, Phases, UniformGrid
 from vfbubbles.cli import main
+from vfbubbles.core.failures import FINISHED_WORK
 from vfbubbles.io.cache import CacheWriter, FrameCache
 from vfbubbles.io.ply import StatsCsv, read_bubbles_ply
 from vfbubbles.workflow import pipeline
@@ -168,10 +169,10 @@ def test_resume_with_other_parameters_is_refused(cache, tmp_path, capsys):
     assert bubbles(cache, out, "--frames", "0:2") == 0
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     capsys.readouterr()
-    assert bubbles(cache, out, "--frames", "0:2", "--resume", "--seed", "3") == 2
+    assert bubbles(cache, out, "--frames", "0:2", "--resume", "--seed", "3") == FINISHED_WORK
     err = capsys.readouterr().err
-    assert "checkpoint" in err and "other source, frames or parameters" in err
-    assert "Traceback" not in err
+    assert "params.seed 0 -> 3" in err and "--overwrite" in err and "--extend" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
 
 

@@ -8,6 +8,7 @@ import tomllib
 import numpy as np
 import pytest
 
+from vfbubbles.core.failures import FinishedWorkError
 from vfbubbles.io.ply import StatsCsv, read_bubbles_ply
 from vfbubbles.workflow.scene import load_scene, scenes_dir
 from vfbubbles.workflow.scene_run import run_scene, up_axis
@@ -67,7 +68,9 @@ def test_pipe_primary_only_then_resume(tmp_path):
     out = tmp_path / "pipe"
     s = run_scene(load_scene("pipe"), out, frames=2, bubbles=False)
     assert set(s.written) == {"flow"} and not (out / "bubbles").exists()
-    s = run_scene(load_scene("pipe"), out, frames=3, pictures=False, resume=True)
+    with pytest.raises(FinishedWorkError, match="2 frames, this one asks 3"):
+        run_scene(load_scene("pipe"), out, frames=3, pictures=False, resume=True)
+    s = run_scene(load_scene("pipe"), out, frames=3, pictures=False, extend=True)
     assert [r["frame"] for r in s.stats] == [0, 1, 2]
     assert s.primary["resumed_from"] == 2  # the first frame computed by this call
 

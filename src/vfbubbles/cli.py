@@ -129,6 +129,22 @@ def build_parser() -> argparse.ArgumentParser:
     return top
 
 
+def _run_mode_options(p: argparse.ArgumentParser, extend: bool = False) -> None:
+    """``--resume`` / ``--extend`` / ``--overwrite``: what to do with the work already in OUT
+    (``workflow.run_modes``); without one, OUT must be new, empty or hold this same run."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true",
+                   help="continue the run in OUT: check every finished file, make what is "
+                   "missing or corrupt, go on after the last finished frame")  # fmt: skip
+    if extend:
+        g.add_argument("--extend", action="store_true",
+                       help="add the frames after the last one of the run in OUT (same "
+                       "source and parameters); equals one run over all of them")  # fmt: skip
+    g.add_argument("--overwrite", action="store_true",
+                   help="replace the run in OUT: it is moved aside and deleted only once "
+                   "this run finishes")  # fmt: skip
+
+
 def _bubbles_command(sub, verbosity: argparse.ArgumentParser) -> None:
     """``vfbubbles bubbles``."""
     b = sub.add_parser("bubbles", parents=[verbosity], help="add bubbles to a stored simulation",
@@ -152,9 +168,7 @@ def _bubbles_command(sub, verbosity: argparse.ArgumentParser) -> None:
         metavar="START:STOP",
         help="frames to use, a Python slice over the stored frames (5:8 is 5, 6, 7)",
     )
-    b.add_argument(
-        "--resume", action="store_true", help="continue an interrupted run into the same OUT"
-    )
+    _run_mode_options(b, extend=True)
     _source_options(b)
     _bubble_options(b)
     o = b.add_argument_group("outputs beside the bubbles")
@@ -208,7 +222,7 @@ def _demo_command(sub, verbosity: argparse.ArgumentParser) -> None:
     d.add_argument("scene", nargs="?", help="scene to run (default: soap)")
     d.add_argument("--out", type=Path, default=Path("out"), help="output root (default out/)")
     d.add_argument("--frames", type=int, help="number of frames (default: the scene's preview)")
-    d.add_argument("--resume", action="store_true", help="continue an interrupted demo")
+    _run_mode_options(d, extend=True)
     _bubble_options(d, config=False)
 
 
@@ -264,7 +278,7 @@ def _scene_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-bubbles", action="store_true",
                    help="only the primary simulation (OUT/flow.zarr)")  # fmt: skip
     p.add_argument("--no-pictures", action="store_true", help="no frames, video or stats plot")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted run into OUT")
+    _run_mode_options(p, extend=True)
     p.add_argument("--coupled", action="store_true",
                    help="SPH scenes: run the bubble model inside the primary loop, at every solver step")  # fmt: skip
     p.add_argument("--coupled-steps", type=int, metavar="N",
@@ -333,6 +347,7 @@ def cmd_bubbles(args) -> int:
     r = run_bubbles(
         args.source, args.out, outputs, args.up, _stage_bars(args.quiet),
         params=_overrides(args), config=args.config, resume=args.resume,
+        extend=args.extend, overwrite=args.overwrite,
         frames=parse_slice(args.frames) if args.frames else None,
         times=parse_time_range(args.times) if args.times else None,
         smoothing_length=args.smoothing_length, gas=args.gas, cell_size=args.cell_size,
@@ -484,7 +499,8 @@ def cmd_simulate(args) -> int:
     t0 = time.perf_counter()
     scene = _with_overrides(load_scene(args.scene, args.quality), args)
     s = run_scene(scene, args.out, frames=args.frames, bubbles=not args.no_bubbles,
-                  pictures=not args.no_pictures, resume=args.resume,
+                  pictures=not args.no_pictures, resume=args.resume, extend=args.extend,
+                  overwrite=args.overwrite,
                   progress=_stage_bars(args.quiet), coupled=args.coupled,
                   coupled_steps=args.coupled_steps)  # fmt: skip
     if not args.quiet:
@@ -531,6 +547,7 @@ def cmd_demo(args) -> int:
         t0 = time.perf_counter()
         sc = _with_overrides(load_scene(scene, "preview"), args)
         s = run_scene(sc, args.out / sc.name, frames=args.frames, resume=args.resume,
+                      extend=args.extend, overwrite=args.overwrite,
                       progress=_stage_bars(args.quiet))  # fmt: skip
         if not args.quiet:
             print("\n".join(_scene_summary(s, t0)))

@@ -15,6 +15,9 @@ code name                   meaning
 5    :data:`NOT_A_FOLDER`   a path is a file where a folder is needed, or the other way
 6    :data:`NO_MEMORY`      out of memory, or a size refused before allocating it
 7    :data:`CORRUPT`        a truncated or corrupt checkpoint or output file
+8    :data:`BUSY`           another run holds the output folder (its pid and host named)
+9    :data:`FINISHED_WORK`  the output folder holds a run of other frames or parameters
+                            (``--resume``, ``--extend`` or ``--overwrite`` say what to do)
 130  :data:`INTERRUPTED`    interrupted (Ctrl-C); finished frames are kept
 ==== ====================== =========================================================
 
@@ -43,6 +46,8 @@ NOT_PERMITTED = 4
 NOT_A_FOLDER = 5
 NO_MEMORY = 6
 CORRUPT = 7
+BUSY = 8
+FINISHED_WORK = 9
 INTERRUPTED = 130
 
 #: Most secondary steps per stored frame: far above any useful value (the paper uses 5 to 8),
@@ -80,6 +85,17 @@ class CheckpointError(FrameError):
     """A checkpoint that cannot be read (truncated, corrupt): the message names the file. A
     ``FrameError``, so code that catches bad input catches it too; the command exits with
     :data:`CORRUPT`."""
+
+
+class FolderBusy(RuntimeError):
+    """The run folder is locked by another run that is still alive (exit :data:`BUSY`); the
+    message names its pid and host."""
+
+
+class FinishedWorkError(RuntimeError):
+    """The run folder holds finished work of another run that this one would replace or mix
+    with (exit :data:`FINISHED_WORK`); the message says what differs and names ``--resume``,
+    ``--extend`` and ``--overwrite``."""
 
 
 class SizeError(MemoryError):
@@ -188,6 +204,10 @@ def failure(e: BaseException, where: Path | None = None) -> Failure:
         return Failure(INTERRUPTED, "interrupted; finished frames are kept (--resume continues)")
     if isinstance(e, CheckpointError):
         return Failure(CORRUPT, str(e))
+    if isinstance(e, FolderBusy):
+        return Failure(BUSY, str(e))
+    if isinstance(e, FinishedWorkError):
+        return Failure(FINISHED_WORK, str(e))
     if isinstance(e, MemoryError):
         return Failure(NO_MEMORY, str(e) or "out of memory")
     if isinstance(e, (ValueError, OverflowError)):

@@ -7,6 +7,7 @@ interrupted run never leaves a half-written file behind.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import os
 import tempfile
@@ -45,8 +46,9 @@ UMASK = os.umask(0)
 os.umask(UMASK)
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same directory and a rename."""
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> str:
+    """Write ``data`` to ``path`` through a temporary file in the same directory and a rename;
+    returns the SHA-256 of ``data`` (hex), for the run folder's manifest."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -55,6 +57,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
             f.write(data)
         os.chmod(tmp, 0o666 & ~UMASK)  # mkstemp makes 0600; give what open() would
         os.replace(tmp, path)
+        return hashlib.sha256(data).hexdigest()
     except OSError as e:
         Path(tmp).unlink(missing_ok=True)
         if e.errno is not None and e.filename is None:  # a full disk fails on write: name the file
@@ -156,9 +159,9 @@ def bubbles_ply_bytes(bubbles: dict[str, np.ndarray], time: float) -> bytes:
     return buf.getvalue()
 
 
-def write_bubbles_ply(path: str | os.PathLike, bubbles: dict[str, np.ndarray], time: float) -> None:
-    """Write one frame's bubbles as PLY, atomically."""
-    atomic_write_bytes(path, bubbles_ply_bytes(bubbles, time))
+def write_bubbles_ply(path: str | os.PathLike, bubbles: dict[str, np.ndarray], time: float) -> str:
+    """Write one frame's bubbles as PLY, atomically; returns the file's SHA-256 (hex)."""
+    return atomic_write_bytes(path, bubbles_ply_bytes(bubbles, time))
 
 
 def read_bubbles_ply(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], float]:
@@ -193,6 +196,10 @@ class StatsCsv:
     def append(self, row: dict) -> None:
         """Add one row and rewrite the file."""
         self.rows.append(row)
+        self.write()
+
+    def write(self) -> None:
+        """Write the file from :attr:`rows`."""
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=self.columns, lineterminator="\n")
         w.writeheader()
@@ -267,9 +274,10 @@ def write_mesh_ply(
     f: np.ndarray,
     comment: str = "vfbubbles mesh",
     face_fields: dict[str, np.ndarray] | None = None,
-) -> None:
-    """Write a triangle mesh as binary PLY, atomically (see :func:`mesh_ply_bytes`)."""
-    atomic_write_bytes(path, mesh_ply_bytes(v, f, comment, face_fields))
+) -> str:
+    """Write a triangle mesh as binary PLY, atomically (see :func:`mesh_ply_bytes`); returns
+    the file's SHA-256 (hex)."""
+    return atomic_write_bytes(path, mesh_ply_bytes(v, f, comment, face_fields))
 
 
 def read_mesh_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:

@@ -32,7 +32,8 @@ obstacles are pushed back in depth (polygon offset) where the surface lies on th
 
 One off-screen ``pyvista.Plotter`` draws all the frames of a call (:class:`FrameRenderer`); the
 per-frame data replaces the data of the same actors. Outputs: ``OUT/frames/frame_NNNNNN.png``
-(written atomically; a PNG at least as new as all of its inputs is kept unless ``force``); the
+(written atomically and recorded in the run folder's manifest; a PNG at least as new as all of
+its inputs and with the bytes the manifest records is kept unless ``force``); the
 video is :func:`vfbubbles.viz.video.write_video` of those frames. The camera is
 :mod:`vfbubbles.viz.camera`'s, the files and box of a run come from :mod:`vfbubbles.viz.run_inputs`
 and the obstacle walls from :mod:`vfbubbles.viz.meshes`.
@@ -57,7 +58,7 @@ import numpy as np
 from vfbubbles.core.categories import BubbleKind
 from vfbubbles.core.frames import UniformGrid
 from vfbubbles.io.ply import atomic_write_bytes, read_bubbles_ply, read_mesh_ply
-from vfbubbles.io.runfolder import BUBBLES, FOAM, FRAMES, SURFACES, frame_name
+from vfbubbles.io.runfolder import BUBBLES, FOAM, FRAMES, SURFACES, RunFolder, frame_name
 from vfbubbles.viz.camera import (
     AXIS_NAMES,
     SIZE,
@@ -558,10 +559,13 @@ def render_frames(
                 f"render: no bubble file for frame(s) {missing[:10]} in {out_dir / BUBBLES}"
             )
     pngs = [out_dir / FRAMES / frame_name(i, PNG) for i in indices]
+    manifest = RunFolder.of(out_dir).manifest
     todo = [
         (i, png)
         for i, png in zip(indices, pngs, strict=True)
-        if force or not _up_to_date(png, frame_inputs(out_dir, i).values())
+        if force
+        or not _up_to_date(png, frame_inputs(out_dir, i).values())
+        or not manifest.verified(FRAMES, png)  # deleted, truncated or altered since drawn
     ]
     total = len(indices)
     done = total - len(todo)
@@ -572,7 +576,8 @@ def render_frames(
     lo, hi = domain_box(out_dir, domain, obstacles, [plys[i] for i in indices])
     with FrameRenderer(lo, hi, camera, up, size, obstacles) as r:
         for i, png in todo:
-            atomic_write_bytes(png, _encode_png(draw_frame(r, out_dir, i)))
+            digest = atomic_write_bytes(png, _encode_png(draw_frame(r, out_dir, i)))
+            manifest.record(FRAMES, png, digest)
             done += 1
             if progress:
                 progress(done, total)

@@ -4,7 +4,8 @@ Any ``models.base.BubbleModel`` (Eulerian or Lagrangian) gives a ``FrameResult``
 :class:`BubbleFrameWriter` turns each into ``OUT/bubbles/frame_NNNNNN.ply`` and a ``stats.csv``
 row and, offline, a checkpoint of the model (``OUT/.state/checkpoint.npz``) after every frame,
 so that a resumed run continues after the last finished frame and gives the same files as an
-uninterrupted one. Every file is written atomically.
+uninterrupted one. Every file is written atomically, and each bubble file is recorded with its
+checksum in the run folder's manifest (``io.runfolder.Manifest``) once written.
 """
 
 from __future__ import annotations
@@ -37,6 +38,15 @@ def write_run_json(out: Path, run: dict) -> None:
     atomic_write_bytes(out / rf.RUN_JSON, (json.dumps(run, indent=2) + "\n").encode())
 
 
+def same_run_but_frames(checkpointed: dict, run: dict) -> bool:
+    """Whether a checkpoint of the run ``checkpointed`` can continue ``run``: the same source
+    and parameters, and its frames the start of ``run``'s (an extended run goes on from the
+    checkpoint of the shorter one)."""
+    a, b = json.loads(json.dumps(checkpointed)), json.loads(json.dumps(run))
+    fa, fb = a.pop("frames", []), b.pop("frames", [])
+    return a == b and fb[: len(fa)] == fa
+
+
 class BubbleFrameWriter:
     """Writes the frames of one bubble model into the run folder ``out``.
 
@@ -50,8 +60,9 @@ class BubbleFrameWriter:
         stats: The ``stats.csv`` rows so far (resumed rows included).
     """
 
-    def __init__(self, out: Path, run: dict, checkpoint: bool = True) -> None:
-        self.out = Path(out)
+    def __init__(self, out: Path | rf.RunFolder, run: dict, checkpoint: bool = True) -> None:
+        self.folder = out if isinstance(out, rf.RunFolder) else rf.RunFolder(out)
+        self.out = self.folder.path
         self.run = run
         self.checkpoint = self.out / CHECKPOINT if checkpoint else None
         self.stats = StatsCsv(self.out / rf.STATS_CSV, STATS_COLUMNS)
@@ -76,8 +87,9 @@ class BubbleFrameWriter:
         """
         index = result.index if index is None else index
         row = result.stats if index == result.index else dict(result.stats, frame=index)
-        path = self.out / rf.BUBBLES / rf.frame_name(index, "ply")
-        write_bubbles_ply(path, result.bubbles, result.time)
+        path = self.folder.frame_path(rf.BUBBLES, index)
+        digest = write_bubbles_ply(path, result.bubbles, result.time)
+        self.folder.manifest.record(rf.BUBBLES, path, digest)
         self.stats.append(row)
         if model is not None and self.checkpoint is not None:
             arrays, state = model.state()
@@ -85,8 +97,9 @@ class BubbleFrameWriter:
             atomic_write_npz(self.checkpoint, {"meta": np.array(json.dumps(meta)), **arrays})
 
     def resume(self, model: BubbleModel) -> int | None:
-        """Load the checkpoint of an earlier run of the same ``run`` into ``model`` and its rows
-        into :attr:`stats`; returns the frame it stands at, or None where there is none.
+        """Load the checkpoint of an earlier run of the same ``run`` (or of its first frames:
+        :func:`same_run_but_frames`) into ``model`` and its rows into :attr:`stats`; returns the
+        frame it stands at, or None where there is none.
 
         Raises:
             core.failures.CheckpointError: the checkpoint is truncated or corrupt.
@@ -98,7 +111,7 @@ class BubbleFrameWriter:
         try:
             arrays = read_npz(path, "checkpoint")  # OS errors keep their errno
             meta = json.loads(str(arrays.pop("meta")))
-            same = meta["run"] == json.loads(json.dumps(self.run))
+            same = same_run_but_frames(meta["run"], self.run)
             frame, state, rows = int(meta["frame"]), meta["state"], meta["rows"]
         except CheckpointError as e:  # truncated or corrupt
             raise CheckpointError(f"{e}; delete it to start afresh") from None
@@ -107,7 +120,7 @@ class BubbleFrameWriter:
             raise CheckpointError(
                 f"unreadable checkpoint ({e}); delete it to start afresh ({path})"
             ) from None
-        if not same:
+        if not same or frame not in self.run["frames"]:
             raise FrameError(
                 f"{path}: the earlier run used other source, frames or parameters; "
                 "use a new output folder or start afresh (resume off)"

@@ -9,7 +9,9 @@
   clipped by its neighbours' radical planes (``foam.foam_mesh``), with the owning bubble's id per
   face (``bubble_id``). Bubbles are neither moved nor resized.
 
-Every file is written atomically; with ``resume=True`` frames whose file exists are kept.
+Every file is written atomically and recorded, with its checksum, in the run folder's manifest
+(``io.runfolder.Manifest``); with ``resume=True`` a frame whose file the manifest records and
+whose bytes match is kept, and any other is made again.
 :func:`timed_outputs` runs these stages and the USD stage for a run folder whose bubbles are
 written, each timed and with its progress bar (:func:`stage`).
 """
@@ -67,7 +69,7 @@ def frame_surface(
 
 
 def write_surfaces(
-    out: str | Path,
+    out: str | Path | rf.RunFolder,
     cache,
     indices: Sequence[int],
     threshold: float | None = None,
@@ -83,18 +85,18 @@ def write_surfaces(
         indices: Frame indices.
         threshold: See :func:`frame_surface`.
         theta2: See :func:`frame_surface`.
-        resume: Keep existing files.
+        resume: Keep the finished files (recorded in the manifest, bytes unchanged).
         progress: Called with ``(done, total)`` after each frame.
 
     Returns:
         The files, in frame order.
     """
 
-    def one(i: int, path: Path) -> None:
+    def one(i: int, path: Path) -> str:
         v, f = frame_surface(cache, cache.frame(i), threshold, theta2)
-        write_mesh_ply(path, v, f, "vfbubbles liquid surface")
+        return write_mesh_ply(path, v, f, "vfbubbles liquid surface")
 
-    return _per_frame(Path(out) / rf.SURFACES, indices, resume, progress, one)
+    return _per_frame(out, rf.SURFACES, indices, resume, progress, one)
 
 
 def foam_depth_default(radii: np.ndarray) -> float:
@@ -135,7 +137,7 @@ def free_surface_vertices(vertices: np.ndarray, cache, index: int) -> np.ndarray
 
 
 def write_foam(
-    out: str | Path,
+    out: str | Path | rf.RunFolder,
     cache,
     indices: Sequence[int],
     depth: float | None = None,
@@ -155,7 +157,7 @@ def write_foam(
         indices: Frame indices.
         depth: Foam layer depth below the surface, m; None for :func:`foam_depth_default`.
         subdivisions: Icosphere subdivisions per bubble (1: 80 triangles, 2: 320).
-        resume: Keep existing files.
+        resume: Keep the finished files (recorded in the manifest, bytes unchanged).
         progress: Called with ``(done, total)`` after each frame.
 
     Returns:
@@ -163,9 +165,9 @@ def write_foam(
     """
     from vfbubbles.geometry.foam import foam_mesh, foam_selection
 
-    out = Path(out)
+    out = rf.RunFolder.of(out).path
 
-    def one(i: int, path: Path) -> None:
+    def one(i: int, path: Path) -> str:
         cols, _ = read_bubbles_ply(out / rf.BUBBLES / rf.frame_name(i, "ply"))
         x = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
         r = cols["radius"].astype(np.float64)
@@ -176,27 +178,32 @@ def write_foam(
         d = foam_depth_default(r) if depth is None else depth
         pick = foam_selection(x, r, sv, d if sv is not None else None)
         v, f, owner = foam_mesh(x[pick], r[pick], cols["id"][pick].astype(np.int64), subdivisions)
-        write_mesh_ply(path, v, f, "vfbubbles foam", {"bubble_id": owner})
+        return write_mesh_ply(path, v, f, "vfbubbles foam", {"bubble_id": owner})
 
-    return _per_frame(out / rf.FOAM, indices, resume, progress, one)
+    return _per_frame(out, rf.FOAM, indices, resume, progress, one)
 
 
 def _per_frame(
-    folder: Path,
+    out: str | Path | rf.RunFolder,
+    stage: str,
     indices: Sequence[int],
     resume: bool,
     progress: Callable[[int, int], None] | None,
-    make: Callable[[int, Path], None],
+    make: Callable[[int, Path], str],
 ) -> list[Path]:
-    """``make(index, path)`` for each frame's file in ``folder`` (kept with ``resume`` when it
-    exists); files of other frames are removed. Returns the files in frame order."""
+    """``make(index, path)`` (which returns the file's SHA-256) for each frame's file of
+    ``stage`` in the run folder ``out``, each recorded in the manifest; with ``resume`` a file
+    the manifest verifies is kept. Files of other frames are removed. Returns the files in frame
+    order."""
+    run = rf.RunFolder.of(out)
+    folder = run.stage_dir(stage)
     folder.mkdir(parents=True, exist_ok=True)
     rf.remove_other_frames(folder, "ply", indices)
     paths = []
     for n, i in enumerate(indices, 1):
-        path = folder / rf.frame_name(i, "ply")
-        if not (resume and path.exists()):
-            make(i, path)
+        path = run.frame_path(stage, i)
+        if not (resume and run.manifest.verified(stage, path)):
+            run.manifest.record(stage, path, make(i, path))
         paths.append(path)
         if progress:
             progress(n, len(indices))
@@ -213,6 +220,18 @@ def stage(name: str, progress, seconds: dict[str, float], fn):
         seconds[name] = time.perf_counter() - t0
         if bar is not None and hasattr(bar, "close"):
             bar.close()
+
+
+def output_identities(outputs: Outputs) -> dict[str, dict]:
+    """The parameters each per-frame mesh stage's files are made with, as the manifest records
+    them (a resumed run must ask for the same: ``run_modes.check_identities``). The USD stage is
+    one file made from all the others: it is made again whenever they or its settings change."""
+    ids: dict[str, dict] = {}
+    if outputs.surfaces:
+        ids[rf.SURFACES] = {"threshold": outputs.surface_threshold}
+    if outputs.foam:
+        ids[rf.FOAM] = {"depth": None, "subdivisions": 1}
+    return ids
 
 
 def timed_outputs(
@@ -235,30 +254,53 @@ def timed_outputs(
         theta2: The bubble model's ``theta2`` (gas samples of particle data).
         fps: Frames per second of the USD stage; None to take it from the frame times.
         up: Vertical axis, ``"x"``, ``"y"`` or ``"z"``.
-        resume: Keep files of an earlier run.
+        resume: Keep the finished files of an earlier run (checked against the manifest); the
+            USD stage is kept when it and every file it was made from are unchanged.
         progress: Called with a stage name; returns its ``(done, total)`` callback or None.
         seconds: Filled with wall seconds per stage.
 
     Returns:
         Output name -> path for what was written.
     """
-    from vfbubbles.io.usd import write_usd
-
     seconds = {} if seconds is None else seconds
-    indices = [i for i, _ in rf.frame_files(Path(out) / rf.BUBBLES, "ply")]
+    folder = rf.RunFolder.of(out)
+    out = folder.path
+    indices = [i for i, _ in rf.frame_files(out / rf.BUBBLES, "ply")]
+    for name, identity in output_identities(outputs).items():
+        folder.manifest.set_identity(name, identity)
 
     def run(name, fn):
         return stage(name, progress, seconds, fn)
 
     written = {}
     if outputs.surfaces:
-        run("surfaces", lambda bar: write_surfaces(out, cache, indices, outputs.surface_threshold,
-                                                   theta2, resume, bar))  # fmt: skip
+        run("surfaces", lambda bar: write_surfaces(folder, cache, indices,
+                                                   outputs.surface_threshold, theta2, resume,
+                                                   bar))  # fmt: skip
         written["surfaces"] = out / rf.SURFACES
     if outputs.foam:
-        run("foam", lambda bar: write_foam(out, cache, indices, resume=resume, progress=bar))
+        run("foam", lambda bar: write_foam(folder, cache, indices, resume=resume, progress=bar))
         written["foam"] = out / rf.FOAM
     if outputs.usd:
-        written["usd"] = run("usd", lambda bar: write_usd(out, fps=fps, up_axis=up.upper(),
-                                                          progress=bar))  # fmt: skip
+        written["usd"] = run("usd", lambda bar: write_stage(folder, fps, up, resume, bar))
     return written
+
+
+def write_stage(folder: rf.RunFolder, fps: float | None, up: str, resume: bool, progress) -> Path:
+    """``OUT/scene.usdc`` (``io.usd.write_usd``), recorded in the manifest with a digest of
+    every file it is made from; with ``resume`` an unchanged stage of unchanged files is kept."""
+    from vfbubbles.io.usd import write_usd
+
+    path = folder.path / rf.USD_STAGE
+    m = folder.manifest
+    stats = folder.stats_csv
+    inputs = m.inputs_digest([rf.BUBBLES, rf.SURFACES, rf.FOAM]) + f" fps={fps} up={up}"
+    inputs += rf.file_digest(stats) if stats.exists() else ""
+    if resume and m.verified("usd", path) and m.identity("usd_inputs") == inputs:
+        if progress is not None:
+            progress(1, 1)
+        return path
+    write_usd(folder.path, fps=fps, up_axis=up.upper(), progress=progress)
+    m.record("usd", path)
+    m.set_identity("usd_inputs", inputs)
+    return path

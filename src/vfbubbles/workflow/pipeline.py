@@ -22,13 +22,16 @@ import numpy as np
 
 from vfbubbles import __version__
 from vfbubbles.core.frames import FrameError
+from vfbubbles.io import runfolder as rf
 from vfbubbles.io.readers import open_source
+from vfbubbles.io.run_domain import DOMAIN, domain_record, write_obstacles
 from vfbubbles.models.base import BubbleModel
 from vfbubbles.models.eulerian.model import (
     EulerianBubbleModel,
     resolve_velocity,
 )
 from vfbubbles.workflow.bubble_frames import BubbleFrameWriter, write_frames, write_run_json
+from vfbubbles.workflow.run_modes import check_identities, mode_of, plan_run, run_session
 
 log = logging.getLogger("vfbubbles")
 
@@ -177,6 +180,8 @@ def add_bubbles(
     smoothing_length: float | None = None,
     config: str | os.PathLike | None = None,
     allow_outside: bool = False,
+    extend: bool = False,
+    overwrite: bool = False,
 ) -> RunSummary:
     """Add bubbles to a stored simulation and write its outputs.
 
@@ -190,8 +195,10 @@ def add_bubbles(
         params: ``EulerianParams`` / ``LagrangianParams``, or a dict of overrides on top of
             ``config``; defaults when None.
         frames: Which of the available frames, as a Python slice over their positions.
-        resume: Continue after the last finished frame of an earlier run into ``out`` with the
-            same source, parameters and frames; start afresh when there is none.
+        resume: Continue the run in ``out`` (same source, parameters and frames): finished
+            bubble files are checked against the manifest, and the model goes on after the last
+            finished frame (or again from the first, where a finished file is missing or
+            corrupt); start afresh when ``out`` holds no run. See ``workflow.run_modes``.
         progress: Called after each frame with ``(done, total, stats_row)``.
         times: Keep the frames with ``times.start <= t < times.stop`` (s).
         gas: Gas phase name; default the lighter phase.
@@ -203,9 +210,17 @@ def add_bubbles(
         config: A TOML parameter file (see ``vfbubbles.workflow.config``).
         allow_outside: Let a series file (``.pvd``, ``.series``, EnSight ``.case``) name files
             outside its own folder (see ``open_source``).
+        extend: Add the frames of ``frames`` / ``times`` that follow the last frame of the run
+            in ``out`` (same source and parameters); equals one run over all of them.
+        overwrite: Replace the run in ``out``: it is moved aside and deleted once this one
+            finishes (``run_bubbles``: once its meshes and stage are written too).
 
     Returns:
         A ``RunSummary``.
+
+    Raises:
+        core.failures.FinishedWorkError: ``out`` holds another run and no flag says what to do.
+        core.failures.FolderBusy: another run is writing into ``out``.
     """
     cache = open_source(
         source, gas=gas, cell_size=cell_size, field_map=field_map, densities=densities,
@@ -221,46 +236,76 @@ def add_bubbles(
             f"{source}: {what} select no frame of the {len(cache)} present "
             f"(times {cache.times[0]:g} .. {cache.times[-1]:g} s)"
         )
-    out = Path(out)
     first = cache.frame(picked[0])
     model, use_gas, min_volume = open_model(cache, params, first, f"{source} frame {picked[0]}")
-    run = {
-        "vfbubbles": __version__,
-        "model": model.name,
-        "source": str(Path(source).resolve()),
-        "source_kind": type(cache).__name__,
-        "gas": cache.phases.gas_name,
-        "cell_size": None if cache.grid is None else cache.grid.cell_size.tolist(),
-        "field_map": field_map,
-        "densities": densities,
-        "open_faces": open_faces,
-        "frames": picked,
-        "params": params.to_dict(),
-        "velocity": "gas" if use_gas else "liquid",
-        "min_volume_m3": min_volume,
-    }
-    writer = BubbleFrameWriter(out, run)
-    todo = picked
-    done = writer.resume(model) if resume else None
-    if done is not None:
-        todo = picked[picked.index(done) + 1 :]
-        model.begin_at(done, cache.frame(done))
-        log.info("resuming after frame %d: %d frames left", done, len(todo))
-    out.mkdir(parents=True, exist_ok=True)
+    with run_session(out) as folder:
+        run = {
+            "vfbubbles": __version__,
+            "model": model.name,
+            "source": folder.relative(source),
+            "source_kind": type(cache).__name__,
+            "gas": cache.phases.gas_name,
+            "cell_size": None if cache.grid is None else cache.grid.cell_size.tolist(),
+            DOMAIN: None if cache.grid is None else domain_record(cache.grid),
+            "field_map": field_map,
+            "densities": densities,
+            "open_faces": open_faces,
+            "frames": picked,
+            "params": params.to_dict(),
+            "velocity": "gas" if use_gas else "liquid",
+            "min_volume_m3": min_volume,
+        }
+        plan = plan_run(folder, run, mode_of(resume, extend, overwrite), list(cache.indices))
+        if overwrite:
+            folder.move_aside()
+        run["frames"] = picked = plan.frames
+        writer = BubbleFrameWriter(folder, run)
+        done = None if plan.action == "fresh" else _resume_point(writer, model, folder)
+        if done is None and plan.action != "fresh":
+            model = open_model(cache, params, first, f"{source} frame {picked[0]}")[0]
+        todo = picked if done is None else picked[picked.index(done) + 1 :]
+        if done is not None:
+            model.begin_at(done, cache.frame(done))
+            log.info("resuming after frame %d: %d frames left", done, len(todo))
+        folder.path.mkdir(parents=True, exist_ok=True)
+        if done is None:
+            writer.clear(keep=picked)
+        write_run_json(folder.path, run)
+        # the domain and the obstacles travel with the run folder (the renderer's, not the source's)
+        write_obstacles(folder.path, first.cell_solid if cache.kind == "grid" else None)
+
+        def lazily():
+            for i in todo:
+                yield i, (first if i == picked[0] else cache.frame(i))
+
+        def report(result) -> None:
+            if progress:
+                progress(len(writer.stats.rows), len(picked), result.stats)
+
+        written = write_frames(model, lazily(), writer, progress=report)
+        if not todo:
+            writer.stats.write()  # nothing left to run: stats.csv as the rows say
+    return RunSummary(folder.path, written, writer.stats.rows, run["velocity"], params, cache)
+
+
+def _resume_point(writer: BubbleFrameWriter, model: BubbleModel, folder) -> int | None:
+    """The frame to continue after: the checkpoint's, when every bubble file up to it is the
+    one recorded in the manifest; None (start again from the first frame) when there is no
+    checkpoint or a finished file is missing, truncated or altered."""
+    done = writer.resume(model)
     if done is None:
-        writer.clear(keep=picked)
-    write_run_json(out, run)
-
-    def lazily():
-        for i in todo:
-            yield i, (first if i == picked[0] else cache.frame(i))
-
-    def report(result) -> None:
-        if progress:
-            progress(len(writer.stats.rows), len(picked), result.stats)
-
-    written = write_frames(model, lazily(), writer, progress=report)
-    return RunSummary(out, written, writer.stats.rows, run["velocity"], params, cache)
+        return None
+    frames = writer.run["frames"]
+    for i in frames[: frames.index(done) + 1]:
+        path = folder.frame_path(rf.BUBBLES, i)
+        if not folder.manifest.verified(rf.BUBBLES, path):
+            log.warning(
+                "%s is missing or not the file this run wrote: the bubbles are made again "
+                "from frame %d", path, frames[0],
+            )  # fmt: skip
+            writer.stats.rows = []
+            return None
+    return done
 
 
 @dataclass
@@ -300,25 +345,29 @@ def run_bubbles(
         options: The other keyword arguments of :func:`add_bubbles` (params, frames, times,
             resume, gas, cell_size, field_map, densities, open_faces, smoothing_length, config).
     """
-    from vfbubbles.workflow.outputs import stage, timed_outputs
+    from vfbubbles.workflow.outputs import output_identities, stage, timed_outputs
     from vfbubbles.workflow.scene import Outputs
 
     outputs = Outputs() if outputs is None else outputs
     if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:
         raise ValueError(f"surface_threshold = {outputs.surface_threshold}: expected (0, 1)")
+    mode = mode_of(*(bool(options.get(k)) for k in ("resume", "extend", "overwrite")))
     seconds: dict[str, float] = {}
 
     def bubbles(bar) -> RunSummary:
         return add_bubbles(source, out, progress=bar, **options)
 
-    s = stage("bubbles", stage_progress, seconds, bubbles)
-    grid = s.source.grid
-    if up is None:
-        from vfbubbles.viz.camera import AXIS_NAMES, view_axes
+    with run_session(out) as folder:
+        # refused before any work: meshes or a stage made with other settings
+        check_identities(folder, output_identities(outputs), mode)
+        s = stage("bubbles", stage_progress, seconds, bubbles)
+        grid = s.source.grid
+        if up is None:
+            from vfbubbles.viz.camera import AXIS_NAMES, view_axes
 
-        up = "z" if grid is None else AXIS_NAMES[view_axes(None, grid.origin, grid.upper)[2]]
-    written: dict[str, Path] = {}
-    if outputs.surfaces or outputs.foam or outputs.usd:
-        written = timed_outputs(s.out, s.source, outputs, s.params.theta2, None, up,
-                                options.get("resume", False), stage_progress, seconds)  # fmt: skip
+            up = "z" if grid is None else AXIS_NAMES[view_axes(None, grid.origin, grid.upper)[2]]
+        written: dict[str, Path] = {}
+        if outputs.surfaces or outputs.foam or outputs.usd:
+            written = timed_outputs(folder, s.source, outputs, s.params.theta2, None, up, True,
+                                    stage_progress, seconds)  # fmt: skip
     return BubblesRunSummary(s, written, up)

@@ -25,12 +25,13 @@ from vfbubbles.core.failures import MAX_FRAMES, MAX_SUBSTEPS, check_count
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io.ply import atomic_write_bytes
 from vfbubbles.workflow.outputs import Progress, stage, timed_outputs
+from vfbubbles.workflow.run_modes import Mode, differences, mode_of, refusal, run_session
 from vfbubbles.workflow.scene import Scene, SolverKind
 
 log = logging.getLogger("vfbubbles")
 
 #: The camera of a scene run, kept for ``vfbubbles render``.
-RENDER_JSON = "render.json"
+RENDER_JSON = rf.RENDER_JSON
 
 #: Stages of a run, in order.
 STAGES = ("simulate", "bubbles", "surfaces", "foam", "usd", "render")
@@ -144,6 +145,8 @@ def run_scene(
     progress: Callable[[str], Progress | None] | None = None,
     coupled: bool = False,
     coupled_steps: int | None = None,
+    overwrite: bool = False,
+    extend: bool = False,
 ) -> SceneRunSummary:
     """Run a scene end to end.
 
@@ -153,28 +156,91 @@ def run_scene(
         frames: Number of frames (frame 0 is the initial state); default the scene's.
         bubbles: Run the bubble model and everything after it; False stops after the primary.
         pictures: Render frames, video and the statistics plot.
-        resume: Continue an interrupted run into the same ``out``.
+        resume: Continue the run in ``out`` (the same scene, settings and frames): every stage
+            checks its finished files and makes what is missing or corrupt. Without it, ``out``
+            must be new, empty or hold this same run (which is then completed); another run
+            there is refused (``workflow.run_modes``).
         progress: Called with a stage name (``STAGES``); returns that stage's
             ``(done, total)`` callback or None.
         coupled: SPH scenes: run the bubble model inside the primary loop, one secondary step
             per primary step (:func:`simulate_coupled`), instead of afterwards on the frames.
         coupled_steps: With ``coupled``: secondary steps per frame instead of one per primary
             step (the paper: 8).
+        overwrite: Replace the run in ``out``: it is moved aside and deleted once this one
+            finishes.
+        extend: Continue the run in ``out`` (the same scene and settings) to more frames: the
+            primary solver goes on from its last frame, the bubble model from its.
 
     Returns:
         A ``SceneRunSummary``.
+
+    Raises:
+        core.failures.FinishedWorkError: ``out`` holds another run and no flag says what to do.
+        core.failures.FolderBusy: another run is writing into ``out``.
     """
+    if coupled and (resume or not bubbles):
+        raise ValueError("coupled mode runs primary and bubbles together from the start: "
+                         "no --resume or --no-bubbles with it")  # fmt: skip
+    with run_session(out) as folder:
+        identity = scene_identity(scene, frames, coupled, coupled_steps)
+        mode = mode_of(resume=resume, extend=extend, overwrite=overwrite)
+        resume = _scene_plan(folder, identity, mode)
+        if coupled and resume:
+            raise refusal(folder, "a coupled scene run, which cannot be continued")
+        folder.manifest.set_identity("scene", identity)
+        return _run_scene(scene, folder.path, frames, bubbles, pictures, resume, progress,
+                          coupled, coupled_steps, mode is Mode.EXTEND)  # fmt: skip
+
+
+def scene_identity(scene: Scene, frames: int | None, coupled: bool, coupled_steps) -> dict:
+    """What makes two scene runs the same run: the scene, its solver parameters, the frames,
+    the coupling, the outputs and the camera (the bubble parameters are in ``run.json``)."""
+    import dataclasses
+    import hashlib
+
+    solver = hashlib.sha256(repr(scene.solver_params).encode()).hexdigest()
+    return {"scene": scene.name, "quality": str(scene.quality), "fps": scene.fps,
+            "frames": scene.frames if frames is None else frames,
+            "steps_per_frame": scene.steps_per_frame, "solver_params_sha256": solver,
+            "coupled": coupled, "coupled_steps": coupled_steps,
+            "outputs": dataclasses.asdict(scene.outputs), "render": scene.render}  # fmt: skip
+
+
+def _scene_plan(folder, identity: dict, mode) -> bool:
+    """Whether the scene run continues the work in ``folder`` (else it starts from nothing);
+    refuses another run's work, or moves it aside with ``overwrite``."""
+    if mode is Mode.OVERWRITE:
+        folder.move_aside()
+        return False
+    recorded = folder.manifest.identity("scene")
+    if recorded is None:
+        foreign = folder.foreign_entries()
+        if foreign or folder.has_work() or (folder.path / rf.FLOW).exists():
+            what = ", ".join(foreign[:3]) if foreign else "output files of an unknown run"
+            raise refusal(folder, what)
+        return False
+    diff = differences(recorded, identity, ignore=("frames",))
+    if diff:
+        raise refusal(folder, f"a scene run with other settings ({'; '.join(diff[:3])})")
+    old, new = recorded["frames"], identity["frames"]
+    if new != old and not (mode is Mode.EXTEND and new > old):
+        raise refusal(folder, f"a scene run of {old} frames, this one asks {new}")
+    if mode is Mode.FRESH:
+        log.info("%s holds this same scene run: checking and completing it", folder.path)
+    return True
+
+
+def _run_scene(
+    scene: Scene, out: Path, frames, bubbles, pictures, resume, progress, coupled, coupled_steps,
+    extend,
+) -> SceneRunSummary:  # fmt: skip
+    """:func:`run_scene` in its locked folder, ``resume`` decided."""
     from vfbubbles.io.cache import FrameCache
     from vfbubbles.workflow.pipeline import add_bubbles
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     summary = SceneRunSummary(out, scene)
     flow = out / "flow.zarr"
     if coupled:
-        if resume or not bubbles:
-            raise ValueError("coupled mode runs primary and bubbles together from the start: "
-                             "no --resume or --no-bubbles with it")  # fmt: skip
         summary.primary, summary.stats, bubble_s = stage(
             "simulate", progress, summary.seconds,
             lambda bar: simulate_coupled(scene, out, flow, frames, bar, coupled_steps))  # fmt: skip
@@ -188,13 +254,15 @@ def run_scene(
         if not bubbles:
             return summary
         run = stage("bubbles", progress, summary.seconds, lambda bar: add_bubbles(
-            flow, out, scene.bubble_params, resume=resume, progress=bar))  # fmt: skip
+            flow, out, scene.bubble_params, resume=resume and not extend, extend=extend,
+            progress=bar))  # fmt: skip
         summary.stats = run.stats
     summary.written["bubbles"] = out / rf.BUBBLES
     summary.written["stats"] = out / rf.STATS_CSV
     cache = FrameCache.open(flow)
+    # finished meshes are kept where the manifest vouches for them (a fresh folder has none)
     written = timed_outputs(out, cache, scene.outputs, scene.bubble_params.theta2, scene.fps,
-                            up_axis(scene), resume, progress, summary.seconds)  # fmt: skip
+                            up_axis(scene), True, progress, summary.seconds)  # fmt: skip
     summary.written.update(written)
     if not pictures:
         return summary
@@ -228,13 +296,16 @@ def render_outputs(
     Returns:
         ``frames``, ``video``, ``stats_plot`` paths.
     """
-    import json
+    with run_session(out) as folder:
+        return _render_outputs(folder.path, camera, fps, size, force, progress)
 
+
+def _render_outputs(out: Path, camera, fps, size, force, progress) -> dict:
+    """:func:`render_outputs` in its locked folder."""
     from vfbubbles.viz.render import camera_from_dict, obstacles_of_run, render_frames
     from vfbubbles.viz.stats_plot import plot_stats
     from vfbubbles.viz.video import write_video
 
-    out = Path(out)
     saved = out / RENDER_JSON
     if camera is None and saved.exists():
         camera = json.loads(saved.read_text())
