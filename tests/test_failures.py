@@ -234,3 +234,27 @@ def test_a_scene_grid_beyond_the_cell_bound_is_refused_before_allocating(tmp_pat
     assert time.perf_counter() - t0 < AT_ONCE_S
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "cells = [20000, 20000, 100000]" in err and "4e+13 cells" in err
+
+
+def test_an_sph_scene_beyond_the_particle_bound_is_refused_before_allocating(tmp_path, capsys):
+    from importlib import resources
+
+    text = resources.files("vfbubbles.workflow.scenes").joinpath("soap.toml").read_text()
+    assert "particle_radius = 0.0025 " in text and "particle_radius = 0.005 " in text
+    scene = tmp_path / "huge.toml"
+    scene.write_text(text.replace("particle_radius = 0.0025 ", "particle_radius = 0.00001 "))
+    t0 = time.perf_counter()
+    out = tmp_path / "o"
+    assert main(["simulate", str(scene), "--out", str(out), "--quality", "full"]) == 6
+    assert time.perf_counter() - t0 < AT_ONCE_S
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "particle_radius 1e-05 m" in err and "particles allowed" in err
+    assert not out.exists()
+
+
+def test_check_particles_against_the_memory_available():
+    failures.check_particles(1000, "a lattice", available=10**9)
+    with pytest.raises(failures.SizeError, match=r"up to 1e\+06 particles \(160 MB\).*1 MB"):
+        failures.check_particles(1e6, "a lattice", available=10**6)
+    with pytest.raises(failures.SizeError, match="particles allowed"):
+        failures.check_particles(failures.MAX_PARTICLES + 1.0, "a lattice", available=10**15)

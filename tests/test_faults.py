@@ -530,3 +530,63 @@ def test_a_failed_picture_write_exits_cleanly_and_resume_completes(
     assert_nothing_half_written(out, scene_reference)
     assert main(resume) == 0, capsys.readouterr().err
     assert_same_outputs(out, scene_reference)
+
+
+# ---- found while writing these tests --------------------------------------------------------
+
+
+def test_full_disk_in_the_usd_stage_exits_3_naming_the_stage(reference, small_disk, capsys):
+    """A full disk while USD saves the stage (``pxr.Tf.ErrorException``, not an OSError) is exit 3
+    naming the stage."""
+    ref, _ = reference
+    usd_kib = (ref / rf.USD_STAGE).stat().st_blocks // 2
+    mount_tmpfs(small_disk, disk_use_kib(ref) - usd_kib // 2)  # full halfway through the stage
+    out = small_disk / "run"
+    rc = bubbles(out)
+    err = capsys.readouterr().err
+    assert rc == failures.NO_SPACE, err
+    assert_one_line(err, "bubbles", "no space left on", out)
+
+
+def test_resume_removes_the_temporary_files_of_a_killed_run(reference, tmp_path, capsys):
+    """The temporary file of a run killed while writing the stage is removed by the next run."""
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "vfbubbles", "bubbles", str(FIXTURE), "--out", str(out), "-q"]
+    kill_during(argv, started(out, "usd"), 0.0)
+    assert temporary_files(out)  # the killed run's
+    assert bubbles(out, "--resume") == 0, capsys.readouterr().err
+    assert temporary_files(out) == []
+
+
+def test_video_on_a_full_disk_is_not_replaced_by_a_truncated_one(
+    scene_reference, small_disk, capsys
+):
+    """A video ffmpeg could not finish (full disk) never replaces the good one: exit 3, one
+    line, the old video kept."""
+    mount_tmpfs(small_disk, 64 * 1024)
+    out = small_disk / "run"
+    shutil.copytree(scene_reference, out)
+    used = os.statvfs(small_disk)
+    used_kib = (used.f_blocks - used.f_bfree) * used.f_frsize // 1024
+    mount_tmpfs(small_disk, used_kib + 100, remount=True)  # less than the video, more than the plot
+    r = subprocess.run(
+        [sys.executable, "-m", "vfbubbles", "render", str(out), "-q"],
+        capture_output=True,
+        text=True,
+    )
+    assert (out / rf.VIDEO).read_bytes() == (scene_reference / rf.VIDEO).read_bytes()
+    assert r.returncode == failures.NO_SPACE, r.stderr
+    assert_one_line(r.stderr, "render", "no space left on", out)
+
+
+def test_stats_png_does_not_depend_on_the_folder_name(tmp_path, scene_reference):
+    """stats.png does not depend on the run folder's name (its title is the run's source)."""
+    from vfbubbles.viz.stats_plot import plot_stats
+
+    pngs = []
+    for name in ("run", "another_name"):
+        d = tmp_path / name
+        d.mkdir()
+        shutil.copy(scene_reference / rf.STATS_CSV, d / rf.STATS_CSV)
+        pngs.append(plot_stats(d).read_bytes())
+    assert pngs[0] == pngs[1]

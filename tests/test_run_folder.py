@@ -254,20 +254,22 @@ def test_other_run_is_refused_and_folder_unchanged(run03, cache, tmp_path, capsy
     assert lock_text(out) == ""
 
 
-@pytest.mark.parametrize("flag", [[], ["--resume"], ["--extend"]],
-                         ids=["no-flag", "resume", "extend"])  # fmt: skip
+@pytest.mark.parametrize("flag", [[], ["--resume"], ["--extend"], ["--overwrite"]],
+                         ids=["no-flag", "resume", "extend", "overwrite"])  # fmt: skip
 def test_folder_that_is_not_a_run_is_refused(cache, tmp_path, capsys, flag):
+    """No mode moves or deletes the user's own files (not even a lock file is left)."""
     out = tmp_path / "mine"
     out.mkdir()
     (out / "notes.txt").write_text("not a run's\n")
     (out / "data").mkdir()
     (out / "data" / "x.csv").write_text("1,2\n")
-    before = files_of(out, skip=(".lock",))
+    before = files_of(out, skip=())
     capsys.readouterr()
     assert bubbles(cache, out, "--frames", "0:3", *flag) == FINISHED_WORK
     line = one_line(capsys.readouterr().err)
     assert "notes.txt" in line and str(out) in line
     assert_unchanged(out, before)
+    assert not (out / ".lock").exists()
 
 
 def test_bad_input_into_new_folder_leaves_nothing(tmp_path, capsys):
@@ -474,6 +476,23 @@ def test_scene_extend_equals_direct_run(tmp_path):
     assert_same_files(out, direct)  # every file: bubbles, meshes, stage, flow.zarr
 
 
+def test_scene_resume_recomputes_a_damaged_flow_cache(tmp_path):
+    """A chunk of the primary simulation's cache deleted or altered after the run: --resume runs
+    the primary solver again (nothing else changes), and an intact cache is not simulated again."""
+    scene = load_scene("pipe")
+    out, direct = tmp_path / "out", tmp_path / "direct"
+    run_scene(scene, direct, frames=2, pictures=False)
+    run_scene(scene, out, frames=2, pictures=False)
+    s = run_scene(scene, out, frames=2, pictures=False, resume=True)
+    assert s.primary["resumed_from"] == 2  # whole: nothing simulated again
+    chunks = sorted(p for p in (out / "flow.zarr").rglob("*") if p.is_file() and p.stat().st_size)
+    chunks[len(chunks) // 2].write_bytes(b"\0" * chunks[len(chunks) // 2].stat().st_size)
+    chunks[-1].unlink()
+    s = run_scene(scene, out, frames=2, pictures=False, resume=True)
+    assert s.primary["resumed_from"] == 0  # simulated again from the first frame
+    assert_same_files(out, direct)
+
+
 # -- 8. the lock itself ------------------------------------------------------------------------
 
 #: A process that tries the lock of a folder (argv[1]): prints "busy: MESSAGE" or "free".
@@ -561,3 +580,25 @@ def test_finished_folder_locked_elsewhere_is_left_alone(run03, cache, tmp_path, 
     finally:
         holder.stdin.close()
         holder.wait(timeout=PROCESS_TIMEOUT)
+
+
+# ---- found while writing these tests ----------------------------------------------------------
+
+
+def test_bad_input_leaves_no_created_parent_folder(tmp_path, capsys):
+    """A refused run into OUT whose parents do not exist removes OUT but not the parents that
+    RunLock.acquire's mkdir(parents=True) created."""
+    (tmp_path / "outs").mkdir()
+    out = tmp_path / "outs" / "missing" / "parent" / "new"
+    assert bubbles(tmp_path / "no_such_case", out) == BAD_INPUT
+    assert list((tmp_path / "outs").iterdir()) == []
+
+
+def test_extend_after_a_damaged_frame_equals_one_long_run(run03, run05, cache, tmp_path, capsys):
+    """--extend on a run with a missing bubble file restarts the model from frame 0 but feeds it
+    the first *asked* frame (3) as frame 0: exit 2, 'frame 1: time 0.05 s is not after frame 0
+    (0.15 s)'. Expected: the missing frame made again, then the extension: equal to 0:5."""
+    out = copy_run(run03, tmp_path / "out")
+    (out / "bubbles" / "frame_000001.ply").unlink()
+    assert bubbles(cache, out, "--frames", "3:5", "--extend") == 0, capsys.readouterr().err
+    assert_same_files(out, run05)

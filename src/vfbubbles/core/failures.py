@@ -22,9 +22,10 @@ code name                   meaning
 ==== ====================== =========================================================
 
 Limits (each error that refuses a count names the bound): at most :data:`MAX_SUBSTEPS`
-secondary steps per stored frame, and at most :data:`MAX_CELLS` cells in a resampled grid, or
+secondary steps per stored frame, at most :data:`MAX_CELLS` cells in a resampled grid, or
 fewer where :data:`BYTES_PER_CELL` per cell exceeds the memory available
-(:func:`available_memory`).
+(:func:`available_memory`), and at most :data:`MAX_PARTICLES` particles in an SPH scene (at
+:data:`BYTES_PER_PARTICLE` each, within the memory available).
 """
 
 from __future__ import annotations
@@ -65,6 +66,15 @@ MAX_CELLS = 200_000_000
 #: fraction, mass fraction, a velocity, the model's deficit and volume fields). A lower bound,
 #: so a size refused for memory could never have run.
 BYTES_PER_CELL = 64
+
+#: Most particles of a scene's SPH lattice (fluid and boundary): far above what the built-in
+#: solver runs in a day on a workstation, low enough that a typo is refused at once.
+MAX_PARTICLES = 50_000_000
+
+#: Bytes a particle takes at the least in the SPH solver: position, velocity, mixture velocity
+#: (3 float64 each), density, pressure, mass, volume and two phase fractions (float64 each),
+#: id (int64). A lower bound, so a count refused for memory could never have run.
+BYTES_PER_PARTICLE = 160
 
 #: What each OS error number means, in words, and its exit code.
 _ERRNO = {
@@ -154,10 +164,34 @@ def check_cells(n_cells: float, what: str, available: int | None = None) -> None
         SizeError: more than :data:`MAX_CELLS` cells, or more than ``available`` bytes at
             :data:`BYTES_PER_CELL` each; the message names the count and its size.
     """
-    size = n_cells * BYTES_PER_CELL
-    asked = f"{what} gives {n_cells:.2g} cells ({human_bytes(size)})"
-    if not math.isfinite(n_cells) or n_cells > MAX_CELLS:
-        raise SizeError(f"{asked}: more than the {MAX_CELLS:,} cells allowed")
+    _check_size(n_cells, "cells", f"{what} gives", MAX_CELLS, BYTES_PER_CELL, available)
+
+
+def check_particles(n_particles: float, what: str, available: int | None = None) -> None:
+    """Refuse an SPH lattice of ``n_particles`` particles before allocating it.
+
+    Args:
+        n_particles: The particle count asked for (a float: it may be far beyond any integer).
+        what: What asked for it, e.g. ``"soap.toml: particle_radius 1e-06 m"``.
+        available: Bytes of memory available; default :func:`available_memory`.
+
+    Raises:
+        SizeError: more than :data:`MAX_PARTICLES`, or more than ``available`` bytes at
+            :data:`BYTES_PER_PARTICLE` each; the message names the count and its size.
+    """
+    _check_size(n_particles, "particles", f"{what} gives up to", MAX_PARTICLES,
+                BYTES_PER_PARTICLE, available)  # fmt: skip
+
+
+def _check_size(
+    n: float, unit: str, asked: str, most: int, each: int, available: int | None
+) -> None:
+    """Refuse ``n`` items (``unit``) of ``each`` bytes: more than ``most``, or more bytes than
+    ``available`` (default :func:`available_memory`); ``asked`` starts the message."""
+    size = n * each
+    asked = f"{asked} {n:.2g} {unit} ({human_bytes(size)})"
+    if not math.isfinite(n) or n > most:
+        raise SizeError(f"{asked}: more than the {most:,} {unit} allowed")
     available = available_memory() if available is None else available
     if available is not None and size > available:
         raise SizeError(f"{asked}: more than the {human_bytes(available)} of memory available")

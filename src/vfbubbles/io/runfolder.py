@@ -126,6 +126,7 @@ class Manifest:
         self.folder = Path(folder)
         self.path = self.folder / STATE / MANIFEST
         self.files: dict[str, dict[str, str]] = {}
+        self.inputs: dict[str, dict[str, str]] = {}
         self.identities: dict[str, Any] = {}
         self._load()
 
@@ -142,6 +143,7 @@ class Manifest:
                     self.identities[stage] = entry["identity"]
                 else:
                     self.files.setdefault(stage, {})[entry["file"]] = str(entry["sha256"])
+                    self.inputs.setdefault(stage, {})[entry["file"]] = entry.get("inputs")
             except (ValueError, KeyError, TypeError):
                 continue  # a line cut short by a killed run, or not ours
 
@@ -162,12 +164,21 @@ class Manifest:
         """``path`` relative to the run folder, as the manifest names it."""
         return Path(os.path.relpath(Path(path), self.folder)).as_posix()
 
-    def record(self, stage: str, path: str | os.PathLike, digest: str | None = None) -> None:
-        """Record a finished file of ``stage`` (its digest computed when not given)."""
+    def record(
+        self,
+        stage: str,
+        path: str | os.PathLike,
+        digest: str | None = None,
+        inputs: str | None = None,
+    ) -> None:
+        """Record a finished file of ``stage`` (its digest computed when not given), and
+        ``inputs``: a digest of the files it was made from, where it was made from others."""
         digest = file_digest(path) if digest is None else digest
         name = self.relative(path)
         self.files.setdefault(stage, {})[name] = digest
-        self._append({"stage": stage, "file": name, "sha256": digest})
+        self.inputs.setdefault(stage, {})[name] = inputs
+        entry = {"stage": stage, "file": name, "sha256": digest}
+        self._append(entry if inputs is None else {**entry, "inputs": inputs})
 
     def set_identity(self, stage: str, identity: Any) -> None:
         """Record the parameters ``stage``'s files are made with."""
@@ -188,11 +199,14 @@ class Manifest:
         """The recorded SHA-256 of a file of ``stage``, or None."""
         return self.files.get(stage, {}).get(self.relative(path))
 
-    def verified(self, stage: str, path: str | os.PathLike) -> bool:
+    def verified(self, stage: str, path: str | os.PathLike, inputs: str | None = None) -> bool:
         """Whether ``path`` is a finished file of ``stage``: recorded, present and with the
-        recorded bytes (a missing, truncated or altered file is not)."""
+        recorded bytes (a missing, truncated or altered file is not), and made from the same
+        ``inputs`` (as :meth:`record` was given) where they are given."""
         want = self.digest(stage, path)
         if want is None:
+            return False
+        if inputs is not None and self.inputs.get(stage, {}).get(self.relative(path)) != inputs:
             return False
         try:
             return file_digest(path) == want
@@ -404,9 +418,12 @@ class RunFolder:
         return sorted(p.name for p in self.path.iterdir()
                       if p.name not in OWN_NAMES and not _is_temporary(p.name))  # fmt: skip
 
-    def has_work(self) -> bool:
-        """Whether the folder holds any finished output of a run."""
-        if self.manifest.has_work() or self.run_json.exists():
+    def has_work(self, stages: Iterable[str] | None = None) -> bool:
+        """Whether the folder holds finished output of a run (of ``stages`` only, where given:
+        the bubbles of a scene run start after its primary simulation has finished)."""
+        recorded = self.manifest.files
+        names = recorded if stages is None else stages
+        if any(recorded.get(stage) for stage in names) or self.run_json.exists():
             return True
         return any(frame_files(self.path / d, "ply") for d in (BUBBLES, SURFACES, FOAM))
 
@@ -433,6 +450,24 @@ class RunFolder:
         else:
             os.replace(staging, self.previous)
         self._manifest = None
+
+    def remove_temporaries(self) -> list[Path]:
+        """Delete the temporary files that killed runs left (an atomic write's ``.NAME.XXXX.tmp``,
+        the USD stage's and the video's) in the folder, its stage folders and ``.state/``.
+        Only called with the lock held: no live run is writing them. Returns what was removed."""
+        removed = []
+        for folder in (self.path, self.state, *(self.path / d for d in (BUBBLES, SURFACES,
+                                                                       FOAM, FRAMES))):  # fmt: skip
+            if not folder.is_dir():
+                continue
+            for p in folder.iterdir():
+                if _is_temporary(p.name) and p.is_file():
+                    p.unlink(missing_ok=True)
+                    removed.append(p)
+        if removed:
+            log.info("%s: removed %d temporary file(s) of an interrupted run", self.path,
+                     len(removed))  # fmt: skip
+        return removed
 
     def drop_previous(self) -> None:
         """Delete the run an ``--overwrite`` replaced, now that the new one is finished."""

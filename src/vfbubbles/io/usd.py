@@ -36,6 +36,7 @@ written anywhere, or a run folder moved and its stage rewritten, gives the same 
 from __future__ import annotations
 
 import csv
+import errno
 import json
 import math
 import os
@@ -44,7 +45,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdShade, Vt
 
 from vfbubbles import __version__
 from vfbubbles.core.categories import BubbleKind
@@ -323,11 +324,36 @@ def write_usd(
         stage.GetRootLayer().Save()
         stage = None  # release the layer (closing the file) before the rename
         os.replace(tmp, dest)
+    except Tf.ErrorException as e:  # USD reports a failed write as text, not as an OSError
+        stage = None
+        tmp.unlink(missing_ok=True)
+        raise usd_os_error(e, dest) from None
     except BaseException:
         stage = None
         tmp.unlink(missing_ok=True)
         raise
     return dest
+
+
+#: The C library's words for the write errors USD passes on in its messages, and their errno.
+_USD_ERRNO = {
+    "no space left": errno.ENOSPC,
+    "disk quota": errno.EDQUOT,
+    "read-only file system": errno.EROFS,
+    "permission denied": errno.EACCES,
+}
+
+
+def usd_os_error(e: Exception, dest: Path) -> OSError:
+    """An ``OSError`` naming ``dest`` for a USD write error (``pxr.Tf.ErrorException``): its
+    errno read from the message (no space, quota, read-only, permission), else ``EIO`` with the
+    message's first line."""
+    text = " ".join(str(e).split())
+    low = text.lower()
+    for words, number in _USD_ERRNO.items():
+        if words in low:
+            return OSError(number, os.strerror(number), str(dest))
+    return OSError(errno.EIO, f"cannot write the USD stage: {text[:200]}", str(dest))
 
 
 def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, progress) -> None:

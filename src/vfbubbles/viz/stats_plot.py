@@ -34,6 +34,24 @@ DEFAULT_FLOOR = 1e-16
 Column = Callable[[str], "np.ndarray | None"]
 
 
+def run_title(out_dir: Path) -> str:
+    """What the run is, for a title: the scene's name, else the source's (``run.json``), else
+    ``"vfbubbles run"``; never the run folder's name, so the picture does not depend on where the
+    run was written."""
+    import json
+
+    from vfbubbles.io.runfolder import RUN_JSON, RunFolder
+
+    scene = RunFolder.of(out_dir).manifest.identity("scene")
+    if isinstance(scene, dict) and scene.get("scene"):
+        return str(scene["scene"])
+    try:
+        run = json.loads((Path(out_dir) / RUN_JSON).read_text())
+        return str(run.get("scene") or Path(str(run["source"])).name)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return "vfbubbles run"
+
+
 def plot_stats(out_dir: str | os.PathLike) -> Path:
     """Plot ``out_dir/stats.csv`` to ``out_dir/stats.png`` (atomically).
 
@@ -81,7 +99,7 @@ def plot_stats(out_dir: str | os.PathLike) -> Path:
         ax.grid(True, alpha=0.3)
         if ax.get_lines():
             ax.legend(fontsize=9)
-    fig.suptitle(f"{out_dir.name}: {len(rows)} frames")
+    fig.suptitle(f"{run_title(out_dir)}: {len(rows)} frames")
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", facecolor="white")

@@ -59,18 +59,45 @@ def write_video(out_dir: str | os.PathLike, fps: float = 25.0) -> Path:
             codec="libx264",
             pixelformat="yuv420p",
             macro_block_size=1,
-            ffmpeg_log_level="error",
+            ffmpeg_log_level="quiet",  # its failures are found below and said in one line
         )
         try:
             for p in frames:
                 writer.append_data(fit_image(rgb_image(iio.imread(p)), h, w))
         finally:
             writer.close()
+        check_video(tmp, len(frames), final)
         os.replace(tmp, final)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     return final
+
+
+def check_video(path: Path, n_frames: int, final: Path) -> None:
+    """Refuse a video that ffmpeg did not finish (it reports a full disk on closing the file
+    only on its own stderr): ``path`` must decode to ``n_frames`` frames; else an ``OSError``
+    naming ``final``, ``ENOSPC`` where the disk is full."""
+    import errno
+    import shutil
+
+    import imageio.v2 as iio
+
+    try:
+        with iio.get_reader(path, format="FFMPEG") as r:
+            count = r.count_frames()
+    except (OSError, RuntimeError, ValueError, IndexError):
+        count = -1
+    if count == n_frames:
+        return
+    if shutil.disk_usage(path.parent).free < VIDEO_SPACE_MARGIN:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(final))
+    raise OSError(errno.EIO, f"ffmpeg wrote an incomplete video ({count} of {n_frames} "
+                  "frames)", str(final))  # fmt: skip
+
+
+#: Free bytes below which an unfinished video is put down to a full disk.
+VIDEO_SPACE_MARGIN = 1 << 20
 
 
 def rgb_image(img: np.ndarray) -> np.ndarray:

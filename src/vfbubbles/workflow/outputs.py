@@ -180,7 +180,13 @@ def write_foam(
         v, f, owner = foam_mesh(x[pick], r[pick], cols["id"][pick].astype(np.int64), subdivisions)
         return write_mesh_ply(path, v, f, "vfbubbles foam", {"bubble_id": owner})
 
-    return _per_frame(out, rf.FOAM, indices, resume, progress, one)
+    def inputs(i: int) -> str:
+        """The foam of a frame is made from its bubbles and its surface."""
+        m = rf.RunFolder.of(out).manifest
+        return "/".join(str(m.digest(stage, rf.RunFolder.of(out).frame_path(stage, i)))
+                        for stage in (rf.BUBBLES, rf.SURFACES))  # fmt: skip
+
+    return _per_frame(out, rf.FOAM, indices, resume, progress, one, inputs)
 
 
 def _per_frame(
@@ -190,10 +196,12 @@ def _per_frame(
     resume: bool,
     progress: Callable[[int, int], None] | None,
     make: Callable[[int, Path], str],
+    inputs: Callable[[int], str] | None = None,
 ) -> list[Path]:
     """``make(index, path)`` (which returns the file's SHA-256) for each frame's file of
-    ``stage`` in the run folder ``out``, each recorded in the manifest; with ``resume`` a file
-    the manifest verifies is kept. Files of other frames are removed. Returns the files in frame
+    ``stage`` in the run folder ``out``, each recorded in the manifest with ``inputs(index)``
+    (a digest of the files it is made from); with ``resume`` a file the manifest verifies, made
+    from the same inputs, is kept. Files of other frames are removed. Returns the files in frame
     order."""
     run = rf.RunFolder.of(out)
     folder = run.stage_dir(stage)
@@ -202,8 +210,9 @@ def _per_frame(
     paths = []
     for n, i in enumerate(indices, 1):
         path = run.frame_path(stage, i)
-        if not (resume and run.manifest.verified(stage, path)):
-            run.manifest.record(stage, path, make(i, path))
+        made_from = None if inputs is None else inputs(i)
+        if not (resume and run.manifest.verified(stage, path, made_from)):
+            run.manifest.record(stage, path, make(i, path), made_from)
         paths.append(path)
         if progress:
             progress(n, len(indices))

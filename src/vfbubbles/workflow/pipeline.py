@@ -31,7 +31,7 @@ from vfbubbles.models.eulerian.model import (
     resolve_velocity,
 )
 from vfbubbles.workflow.bubble_frames import BubbleFrameWriter, write_frames, write_run_json
-from vfbubbles.workflow.run_modes import check_identities, mode_of, plan_run, run_session
+from vfbubbles.workflow.run_modes import Mode, check_identities, mode_of, plan_run, run_session
 
 log = logging.getLogger("vfbubbles")
 
@@ -236,9 +236,13 @@ def add_bubbles(
             f"{source}: {what} select no frame of the {len(cache)} present "
             f"(times {cache.times[0]:g} .. {cache.times[-1]:g} s)"
         )
-    first = cache.frame(picked[0])
-    model, use_gas, min_volume = open_model(cache, params, first, f"{source} frame {picked[0]}")
+    mode = mode_of(resume, extend, overwrite)
     with run_session(out) as folder:
+        # an extended run starts where the run it extends started: its first frame decides the
+        # velocity and min_volume, as in one long run
+        start = _start_frame(folder, picked, mode)
+        first = cache.frame(start)
+        model, use_gas, min_volume = open_model(cache, params, first, f"{source} frame {start}")
         run = {
             "vfbubbles": __version__,
             "model": model.name,
@@ -255,14 +259,14 @@ def add_bubbles(
             "velocity": "gas" if use_gas else "liquid",
             "min_volume_m3": min_volume,
         }
-        plan = plan_run(folder, run, mode_of(resume, extend, overwrite), list(cache.indices))
-        if overwrite:
+        plan = plan_run(folder, run, mode, list(cache.indices))
+        if mode is Mode.OVERWRITE:
             folder.move_aside()
         run["frames"] = picked = plan.frames
         writer = BubbleFrameWriter(folder, run)
         done = None if plan.action == "fresh" else _resume_point(writer, model, folder)
         if done is None and plan.action != "fresh":
-            model = open_model(cache, params, first, f"{source} frame {picked[0]}")[0]
+            model = open_model(cache, params, first, f"{source} frame {start}")[0]
         todo = picked if done is None else picked[picked.index(done) + 1 :]
         if done is not None:
             model.begin_at(done, cache.frame(done))
@@ -286,6 +290,17 @@ def add_bubbles(
         if not todo:
             writer.stats.write()  # nothing left to run: stats.csv as the rows say
     return RunSummary(folder.path, written, writer.stats.rows, run["velocity"], params, cache)
+
+
+def _start_frame(folder, picked: list[int], mode) -> int:
+    """The first frame of the run: that of the run being extended with ``extend``, else the
+    first frame picked."""
+    if mode is Mode.EXTEND:
+        earlier = folder.earlier_run()
+        frames = [] if earlier is None else earlier.get("frames") or []
+        if frames and isinstance(frames[0], int) and frames[0] < picked[0]:
+            return frames[0]
+    return picked[0]
 
 
 def _resume_point(writer: BubbleFrameWriter, model: BubbleModel, folder) -> int | None:

@@ -31,6 +31,10 @@ from vfbubbles.io.runfolder import LOCK, RunFolder
 
 log = logging.getLogger("vfbubbles")
 
+#: The stages whose files come from the bubble model's run (``run.json``): a folder holding them
+#: without a ``run.json`` holds work of an unknown run.
+BUBBLE_STAGES = ("bubbles", "surfaces", "foam", "usd", "frames")
+
 #: How the flags are spelled in messages.
 FLAGS = "--resume continues it, --extend adds frames after its last, --overwrite replaces it"
 
@@ -127,17 +131,12 @@ def plan_run(
             the mode does not allow what this run would do.
     """
     frames = list(run["frames"])
+    refuse_foreign(folder)  # never moved aside, never deleted: not a run's files
     if mode is Mode.OVERWRITE:
         return Plan("fresh", frames)
     earlier = folder.earlier_run()
     if earlier is None:
-        foreign = folder.foreign_entries()
-        if foreign:
-            raise FinishedWorkError(
-                f"{folder.path} is not a vfbubbles run folder (it holds {', '.join(foreign[:3])}"
-                f"{', ...' if len(foreign) > 3 else ''}): write to a new or empty --out"
-            )
-        if folder.has_work():
+        if folder.has_work(stages=BUBBLE_STAGES):
             raise refusal(folder, "output files without a run.json")
         return Plan("fresh", frames)
     old = [int(i) for i in earlier.get("frames", [])]
@@ -154,6 +153,17 @@ def plan_run(
             folder, f"a {what} of {frames_text(old)}, this one asks {frames_text(frames)}"
         )
     return Plan("continue", extended_frames(folder, old, frames, list(indices)))
+
+
+def refuse_foreign(folder: RunFolder) -> None:
+    """Refuse a folder that holds files no run writes (the user's own): no mode may move or
+    delete them."""
+    foreign = folder.foreign_entries()
+    if foreign:
+        raise FinishedWorkError(
+            f"{folder.path} is not a vfbubbles run folder (it holds {', '.join(foreign[:3])}"
+            f"{', ...' if len(foreign) > 3 else ''}): write to a new or empty --out"
+        )
 
 
 def extended_frames(folder: RunFolder, old: list[int], asked: list[int], indices: list[int]):
@@ -199,13 +209,15 @@ def run_session(out: str | os.PathLike) -> Iterator[RunFolder]:
         core.failures.FolderBusy: another live run holds the folder.
     """
     folder = RunFolder(out)
-    created = not folder.path.exists()
+    created = _missing_folders(folder.path)
+    new_lock = not (folder.path / LOCK).exists()
     try:
         with folder.lock:
             key = os.path.realpath(folder.path)
             outer = key not in RunFolder.open_runs
             if outer:
                 RunFolder.open_runs[key] = folder
+                folder.remove_temporaries()  # a killed run's: nobody else writes here now
             try:
                 yield RunFolder.open_runs[key]
                 if outer:
@@ -214,15 +226,28 @@ def run_session(out: str | os.PathLike) -> Iterator[RunFolder]:
                 if outer:
                     del RunFolder.open_runs[key]
     except BaseException:
-        if created:
-            _remove_if_unused(folder)
+        if new_lock:
+            _remove_if_unused(folder, created)
         raise
 
 
-def _remove_if_unused(folder: RunFolder) -> None:
-    """Remove a folder this run created and wrote nothing into but its lock (a run refused
-    for bad input leaves nothing behind)."""
+def _missing_folders(path) -> list:
+    """``path`` and those of its parents that do not exist yet, deepest first."""
+    missing = []
+    p = os.path.abspath(path)
+    while not os.path.exists(p) and p != os.path.dirname(p):
+        missing.append(p)
+        p = os.path.dirname(p)
+    return missing
+
+
+def _remove_if_unused(folder: RunFolder, created: list) -> None:
+    """After a failed run that brought the lock file (and ``created`` folders): remove what it
+    made where it wrote nothing else, so a run refused for bad input leaves nothing behind."""
     with contextlib.suppress(OSError):
         if {p.name for p in folder.path.iterdir()} <= {LOCK}:
             (folder.path / LOCK).unlink(missing_ok=True)
-            folder.path.rmdir()
+            for p in created:
+                os.rmdir(p)
+        elif folder.foreign_entries() and not folder.has_work():
+            (folder.path / LOCK).unlink(missing_ok=True)  # the user's folder: as it was

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,14 @@ from vfbubbles.core.failures import MAX_FRAMES, MAX_SUBSTEPS, check_count
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io.ply import atomic_write_bytes
 from vfbubbles.workflow.outputs import Progress, stage, timed_outputs
-from vfbubbles.workflow.run_modes import Mode, differences, mode_of, refusal, run_session
+from vfbubbles.workflow.run_modes import (
+    Mode,
+    differences,
+    mode_of,
+    refusal,
+    refuse_foreign,
+    run_session,
+)
 from vfbubbles.workflow.scene import Scene, SolverKind
 
 log = logging.getLogger("vfbubbles")
@@ -122,6 +130,30 @@ def simulate_coupled(
     return primary, writer.stats.rows, model.seconds
 
 
+#: The manifest's stage of the primary simulation's frame cache.
+SIMULATE = "simulate"
+
+
+def record_flow(folder: rf.RunFolder, flow: Path) -> None:
+    """Record every file of the finished frame cache ``flow`` in the manifest (stage
+    ``simulate``), so that a later run can tell a whole cache from a damaged one."""
+    for path in sorted(p for p in flow.rglob("*") if p.is_file()):
+        if folder.manifest.digest(SIMULATE, path) != (digest := rf.file_digest(path)):
+            folder.manifest.record(SIMULATE, path, digest)
+
+
+def flow_is_whole(folder: rf.RunFolder, flow: Path) -> bool:
+    """Whether every file the manifest records of the frame cache ``flow`` is there with its
+    bytes; a damaged cache is simulated again from the first frame (the solver keeps no state of
+    the frames before its last), which gives the same bytes."""
+    for name in folder.manifest.files.get(SIMULATE, {}):
+        if not folder.manifest.verified(SIMULATE, folder.path / name):
+            log.warning("%s is missing or altered: the primary simulation runs again",
+                        folder.path / name)  # fmt: skip
+            return False
+    return True
+
+
 def up_axis(scene: Scene) -> str:
     """The scene's vertical axis: ``[render] up``, else the axis gravity lies along, else z."""
     if "up" in scene.render:
@@ -209,15 +241,14 @@ def scene_identity(scene: Scene, frames: int | None, coupled: bool, coupled_step
 def _scene_plan(folder, identity: dict, mode) -> bool:
     """Whether the scene run continues the work in ``folder`` (else it starts from nothing);
     refuses another run's work, or moves it aside with ``overwrite``."""
+    refuse_foreign(folder)  # never moved aside, never deleted: not a run's files
     if mode is Mode.OVERWRITE:
         folder.move_aside()
         return False
     recorded = folder.manifest.identity("scene")
     if recorded is None:
-        foreign = folder.foreign_entries()
-        if foreign or folder.has_work() or (folder.path / rf.FLOW).exists():
-            what = ", ".join(foreign[:3]) if foreign else "output files of an unknown run"
-            raise refusal(folder, what)
+        if folder.has_work() or (folder.path / rf.FLOW).exists():
+            raise refusal(folder, "output files of an unknown run")
         return False
     diff = differences(recorded, identity, ignore=("frames",))
     if diff:
@@ -248,8 +279,14 @@ def _run_scene(
         summary.seconds["simulate"] -= bubble_s
         summary.written["flow"] = flow
     else:
+        folder = rf.RunFolder.of(out)
+        again = resume and not flow_is_whole(folder, flow)
+        if again:  # ours (the manifest records it), and damaged past what its reader can tell
+            shutil.rmtree(flow)
         summary.primary = stage("simulate", progress, summary.seconds,
-                                 lambda bar: simulate_primary(scene, flow, frames, resume, bar))  # fmt: skip
+                                 lambda bar: simulate_primary(scene, flow, frames,
+                                                              resume and not again, bar))  # fmt: skip
+        record_flow(folder, flow)
         summary.written["flow"] = flow
         if not bubbles:
             return summary

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from vfbubbles.core.failures import check_particles
 from vfbubbles.core.params import ParamError, from_table, param
 
 Vec3 = tuple[float, float, float]
@@ -403,3 +404,8 @@ def validate(p: SphParams, where: str = "SphParams") -> None:
                         f"a liquid phase other than a and b, one of {liquids}, or \"\"")  # fmt: skip
     if p.min_dt > p.max_dt:
         raise _fail(where, "min_dt", p.min_dt, f"<= max_dt ({p.max_dt} s)")
+    # a typo in particle_radius is refused before the lattice is allocated (SizeError, exit 6):
+    # the domain box padded by the boundary layers bounds fluid and boundary particles together
+    pad = 2.0 * math.ceil(p.support / p.spacing) * p.spacing
+    lattice = math.prod((h - lo + pad) / p.spacing for lo, h in zip(dom.lo, dom.hi, strict=True))
+    check_particles(lattice, f"{where}: particle_radius {p.particle_radius:g} m")
