@@ -247,13 +247,7 @@ def add_bubbles(
             "vfbubbles": __version__,
             "model": model.name,
             "source": folder.relative(source),
-            "source_kind": type(cache).__name__,
-            "gas": cache.phases.gas_name,
-            "cell_size": None if cache.grid is None else cache.grid.cell_size.tolist(),
-            DOMAIN: None if cache.grid is None else domain_record(cache.grid),
-            "field_map": field_map,
-            "densities": densities,
-            "open_faces": open_faces,
+            **_source_record(cache, field_map, densities, open_faces),
             "frames": picked,
             "params": params.to_dict(),
             "velocity": "gas" if use_gas else "liquid",
@@ -290,6 +284,20 @@ def add_bubbles(
         if not todo:
             writer.stats.write()  # nothing left to run: stats.csv as the rows say
     return RunSummary(folder.path, written, writer.stats.rows, run["velocity"], params, cache)
+
+
+def _source_record(cache, field_map, densities, open_faces) -> dict:
+    """What ``run.json`` says of the source beside its path: reader, gas, grid and the options
+    that told the reader how to read it."""
+    return {
+        "source_kind": type(cache).__name__,
+        "gas": cache.phases.gas_name,
+        "cell_size": None if cache.grid is None else cache.grid.cell_size.tolist(),
+        DOMAIN: None if cache.grid is None else domain_record(cache.grid),
+        "field_map": field_map,
+        "densities": densities,
+        "open_faces": open_faces,
+    }
 
 
 def _start_frame(folder, picked: list[int], mode) -> int:
