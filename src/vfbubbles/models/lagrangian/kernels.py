@@ -26,9 +26,12 @@ take each array they write out of its tuple, one assignment a line, before the l
 a helper that is a call of its own (``_union_row``, ``_store_scan``); reading through the
 tuples is safe.
 
-Bubble status codes: 0 alive, 1 deleted because its volume reached zero (Eq. 6), 2 deleted because
-its nearest particle is not in the small-bubble region (``alpha_g >= theta1`` or
-``c_g >= theta2``) or is at least ``h`` away (the bubble left the liquid).
+Bubble status codes: 0 alive, 1 deleted because its volume reached zero (Eq. 6) or, in the
+persistent correction, its particle's gas went away (dissolved), 2 deleted because its nearest
+particle is not in the small-bubble region (``alpha_g >= theta1`` or ``c_g >= theta2``) or is at
+least ``h`` away (the bubble left the liquid: popped), 3 (persistent correction only) merged: its
+nearest particle turned medium (``alpha_g >= theta1``, ``c_g < theta2``), whose medium bubble
+holds the particle's gas.
 
 One secondary step (``model.LagrangianBubbleModel.step``):
 
@@ -41,6 +44,12 @@ One secondary step (``model.LagrangianBubbleModel.step``):
    and 8), serial in a fixed order where they are not split by particle;
 3. the spawned bubbles are scanned and added to the estimate, and :func:`residual` measures Eq. 1;
 4. :func:`advect` (parallel).
+
+The persistent correction (``LagrangianParams.correction = "persistent"``) replaces step 2's
+Eq. 6-8 by :func:`region_split` (step 1 with the deletion reasons apart),
+:func:`persistent_correction` (each particle's bubbles scaled to its gas, a bubble spawned where
+a particle has none) and :func:`persistent_residual` (Eq. 1 per particle); Eq. 5 and
+:func:`residual` are then only the diagnostic ``eq5_l1``.
 """
 
 from __future__ import annotations
@@ -66,7 +75,7 @@ from vfbubbles.core.sph import (
 )
 
 #: Bubble status codes (see the module docstring).
-ALIVE, DEL_VOLUME, DEL_REGION = 0, 1, 2
+ALIVE, DEL_VOLUME, DEL_REGION, DEL_MERGED = 0, 1, 2, 3
 
 #: ``BubbleKind`` values as plain integers, the form numba kernels compare with.
 SMALL, MEDIUM, LARGE = int(BubbleKind.SMALL), int(BubbleKind.MEDIUM), int(BubbleKind.LARGE)
@@ -1037,6 +1046,142 @@ def spawn_decisions(cand, n_cand, s, ok1, ok2, un, theta1, theta2, eps, min_volu
                 spawn_v[m] = v
                 m += 1
     return m
+
+
+@njit(cache=True)
+def region_split(nb, pr, h, status, s, un, theta1, theta2):
+    """Step 1 of the persistent correction: :func:`region_check` with the reasons apart.
+
+    A live bubble whose nearest particle is at least ``h`` away or absent (it left the liquid) or
+    has ``c_g >= theta2`` at ``s`` (the large-bubble / gas region) pops (status 2); one whose
+    nearest particle has ``alpha_g >= theta1`` (medium) merges into that particle's medium bubble
+    (status 3). ``n_i`` is not counted (the persistent correction does not read it).
+
+    Returns:
+        ``(popped, merged)``: the numbers deleted for each reason.
+    """
+    r = 1.0 - s
+    h2 = h * h
+    popped = 0
+    merged = 0
+    for b in range(nb):
+        if status[b] != ALIVE:
+            continue
+        i = pr.near[b]
+        if i < 0 or pr.near_d2[b] >= h2:
+            status[b] = DEL_REGION
+            popped += 1
+            continue
+        ag, cg = _fractions_at(un, i, r, s)
+        if cg >= theta2:
+            status[b] = DEL_REGION
+            popped += 1
+        elif ag >= theta1:
+            status[b] = DEL_MERGED
+            merged += 1
+    return popped, merged
+
+
+@njit(cache=True)
+def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, theta1, theta2,
+                          min_volume, vsum, spawn_i, spawn_v):  # fmt: skip
+    """The persistent correction: Eq. 1 on each small-region particle's local volume.
+
+    After :func:`region_split` every live bubble's nearest particle ``i = near[b]`` is a present
+    small-region particle. With ``G_i = alphabar_i V_i`` (gas fraction and volume at ``s``) and
+    ``S_i`` the sum of the volumes of the live bubbles whose nearest particle is ``i`` (summed in
+    bubble order): where ``G_i > 0`` those bubbles are scaled by ``G_i / S_i`` (they keep their
+    shares of the particle's gas); where ``G_i = 0`` they dissolve (status 1). A present
+    small-region candidate particle (``cand[:n_cand]``, in order) with ``S_i = 0`` and
+    ``G_i >= min_volume`` (and ``> 0``) spawns one bubble of ``G_i``; a smaller deficit is left
+    for a later step.
+
+    Args:
+        nb: Bubbles ``0..nb`` (status, volume, nearest particle).
+        near: Nearest particle per bubble, (>= nb,) int64.
+        status: Bubble status, (>= nb,) int8, updated.
+        volume: Bubble volumes, (>= nb,) m^3, updated.
+        s: Blend weight; ``un``: the particles (:class:`Union`).
+        cand, n_cand: The particles that may spawn (``candidates``).
+        theta1, theta2: Category thresholds.
+        min_volume: Smallest spawned bubble, m^3.
+        vsum: Per-particle scratch, (n_u,) float64, zero on entry and on return.
+        spawn_i, spawn_v: Outputs: particle and volume (m^3) of each spawn, (>= n_cand,).
+
+    Returns:
+        ``(dissolved, m)``: bubbles deleted because their particle has no gas, and spawns.
+    """
+    r = 1.0 - s
+    ok1 = s < 0.5
+    ok2 = s >= 0.5
+    for b in range(nb):
+        if status[b] == ALIVE:
+            vsum[near[b]] += volume[b]
+    dissolved = 0
+    for b in range(nb):
+        if status[b] != ALIVE:
+            continue
+        i = near[b]
+        g = _blend(un.alpha_a, un.alpha_b, i, r, s) * _volume_at(un, i, r, s)
+        if g > 0.0:
+            volume[b] *= g / vsum[i]
+        else:
+            status[b] = DEL_VOLUME
+            dissolved += 1
+    m = 0
+    for c in range(n_cand):
+        i, ag, cg = _candidate_at(cand[c], un, ok1, ok2, r, s)
+        if i < 0 or vsum[i] != 0.0 or not _is_small(ag, cg, theta1, theta2):
+            continue
+        g = ag * _volume_at(un, i, r, s)
+        if g > 0.0 and g >= min_volume:
+            spawn_i[m] = i
+            spawn_v[m] = g
+            m += 1
+    for b in range(nb):
+        if near[b] >= 0:
+            vsum[near[b]] = 0.0
+    return dissolved, m
+
+
+@njit(cache=True)
+def persistent_residual(nb, near, status, volume, m, spawn_i, spawn_v, s, un, cand, n_cand,
+                        theta1, theta2, vsum):  # fmt: skip
+    """Eq. 1 per particle, ``sum_i |S_i - G_i| / sum_i G_i`` over the present small-region
+    particles (``G_i = alphabar_i V_i``, ``S_i`` the volume of the bubbles that belong to
+    ``i``), right after :func:`persistent_correction`: the live bubbles ``0..nb`` belong to
+    their nearest particle, the ``m`` spawned ones to the particle that spawned them.
+
+    Live bubbles only belong to small-region particles with gas, all candidates
+    (``cand[:n_cand]``), so the sums run over the candidates in index order (the normalisation
+    of the grid's ``eulerian.kernels.eq1_residual``). ``vsum``: per-particle scratch, zero on
+    entry and on return.
+
+    Returns:
+        ``(residual, gas)``: the residual (0 where there is no gas) and ``sum G_i``, m^3.
+    """
+    r = 1.0 - s
+    ok1 = s < 0.5
+    ok2 = s >= 0.5
+    for b in range(nb):
+        if status[b] == ALIVE:
+            vsum[near[b]] += volume[b]
+    for j in range(m):
+        vsum[spawn_i[j]] += spawn_v[j]
+    num = 0.0
+    den = 0.0
+    for c in range(n_cand):
+        i, ag, cg = _candidate_at(cand[c], un, ok1, ok2, r, s)
+        if i >= 0 and _is_small(ag, cg, theta1, theta2):
+            g = ag * _volume_at(un, i, r, s)
+            num += abs(vsum[i] - g)
+            den += g
+    for b in range(nb):
+        if near[b] >= 0:
+            vsum[near[b]] = 0.0
+    for j in range(m):
+        vsum[spawn_i[j]] = 0.0
+    return (num / den if den > 0.0 else 0.0), den
 
 
 @njit(cache=True)

@@ -85,6 +85,7 @@ from vfbubbles.models.base import (
     StepCounts,
     check_model_params,
     drive,
+    median_age,
     parse_enum,
     stats_row,
 )
@@ -100,6 +101,7 @@ __all__ = [
     "MEDIUM_ID_BIT",
     "STATS_COLUMNS",
     "LagrangianBubbleModel",
+    "LagrangianCorrection",
     "LagrangianFrameResult",
     "LagrangianParams",
     "LagrangianStep",
@@ -132,6 +134,13 @@ class LagrangianVelocity(StrEnum):
     SPH = "sph"  # SPH interpolation of the velocity "auto" picks, at the bubble
 
 
+class LagrangianCorrection(StrEnum):
+    """How a secondary step makes the bubbles' volumes follow the particles' gas."""
+
+    PAPER = "paper"  # Eqs. 5-8 of the paper: kernel-estimate shares and spawns
+    PERSISTENT = "persistent"  # Eq. 1 on each particle's local volume; bubbles grow and shrink
+
+
 @dataclass(frozen=True)
 class LagrangianParams:
     """Parameters of the Lagrangian bubble model (SI units).
@@ -156,6 +165,19 @@ class LagrangianParams:
         spawn_jitter: Spawn bubbles up to this fraction of ``h`` from ``x_i``, uniformly in a ball
             (an extension: it keeps bubbles spawned at one particle from overlapping). 0, the
             paper's choice, spawns exactly at ``x_i``.
+        correction: How each step makes the small bubbles follow the gas (``LagrangianCorrection``).
+            ``"paper"`` (the default for now): Eqs. 5-8, each bubble changed by an equal share of
+            its particle's Eq. 5 deficit and bubbles spawned where the estimate falls short by
+            ``eps``; the bubbles carry about the small region's gas, not each particle's.
+            ``"persistent"``: Eq. 1 on the paper's Lagrangian local volume: a small bubble belongs
+            to its nearest particle, and after every correction the bubbles of each small-region
+            particle ``i`` sum to exactly ``alphabar_i V_i``: they are scaled by
+            ``alphabar_i V_i / sum_b V_b`` (grow or shrink, weighted by volume), dissolve where
+            the particle has no gas, and one bubble of ``alphabar_i V_i`` is spawned at a particle
+            with none (a deficit below ``min_volume`` is carried to the next step). A bubble thus
+            lives while its gas does and ends for a reason (popped, merged into a medium bubble,
+            dissolved); Eq. 5 is then only the diagnostic ``eq5_l1`` and ``eps`` is not used. The
+            written frame gets one more correction, so the written bubbles hold Eq. 1 too.
     """
 
     theta1: float = 0.3
@@ -167,10 +189,13 @@ class LagrangianParams:
     seed: int = 0
     kernel: str = "cubic"
     spawn_jitter: float = 0.0
+    correction: LagrangianCorrection = LagrangianCorrection.PAPER
 
     def __post_init__(self) -> None:
         velocity = parse_enum(LagrangianVelocity, self.velocity, "velocity")
         object.__setattr__(self, "velocity", velocity)
+        correction = parse_enum(LagrangianCorrection, self.correction, "correction")
+        object.__setattr__(self, "correction", correction)
         check_model_params(self.theta1, self.theta2, self.substeps, self.min_volume)
         if not 0.0 <= self.eps < 1.0:
             raise ValueError(f"eps = {self.eps}: expected a control factor in [0, 1)")
@@ -190,6 +215,7 @@ class LagrangianParams:
         """Plain form for metadata."""
         d = asdict(self)
         d["velocity"] = str(self.velocity)
+        d["correction"] = str(self.correction)
         return d
 
 
@@ -335,7 +361,7 @@ class LagrangianBubbleModel:
         if prev is None:
             seg = self.segment(cur, cur)
             self.step(seg, 0.0, 0.0, counts, advect=False, on_step=self.on_step)
-            res_out, _ = self.settle(seg, 0.0, counts)
+            res_out, gas_out = self.settle(seg, 0.0, counts)
         else:
             if not frame.time > prev.frame.time:
                 raise FrameError(
@@ -347,9 +373,9 @@ class LagrangianBubbleModel:
             dt = (frame.time - prev.frame.time) / n_sub
             for j in range(n_sub):
                 self.step(seg, j / n_sub, dt, counts, advect=True, on_step=self.on_step)
-            res_out, _ = self.settle(seg, 1.0, counts)
+            res_out, gas_out = self.settle(seg, 1.0, counts)
         self._prev = cur
-        return self._frame_result(cur, counts, res_out)
+        return self._frame_result(cur, counts, res_out, gas_out)
 
     def begin_at(self, index: int, frame: ParticleFrame) -> None:
         """Resume: the (restored) bubbles stand at frame ``index``; the next :meth:`advance`
@@ -369,9 +395,10 @@ class LagrangianBubbleModel:
             self.min_volume = self.params.resolved_min_volume(frame)
 
     def _frame_result(
-        self, cur: FrameData, counts: StepCounts, res_out: float
+        self, cur: FrameData, counts: StepCounts, res_out: float, small_gas: float
     ) -> LagrangianFrameResult:
-        """The bubbles (small, then medium) and the stats row of a written frame."""
+        """The bubbles (small, then medium) and the stats row of a written frame
+        (``small_gas``: the small region's gas volume, m^3)."""
         medium, large = self.medium_and_large(cur)
         small = self.small.view()
         bubbles = {name: np.concatenate([small[name], medium[name]]) for name in small}
@@ -379,7 +406,8 @@ class LagrangianBubbleModel:
         time = float(cur.frame.time)
         volume = float(small["volume"].sum() + medium["volume"].sum())
         stats = stats_row(cur.index, time, int(small["id"].size), int(medium["id"].size), volume,
-                          gas, res_out, counts)  # fmt: skip
+                          gas, res_out, counts, float(small["volume"].sum()), small_gas,
+                          median_age(time, bubbles["birth"], bubbles["kind"]))  # fmt: skip
         return LagrangianFrameResult(cur.index, cur.frame.time, bubbles, stats, large)
 
     # -- frames and segments -------------------------------------------------------------------
@@ -410,6 +438,8 @@ class LagrangianBubbleModel:
         Returns:
             The Eq. 1 residual right after step 4 (with the spawned bubbles).
         """
+        if self.params.correction == LagrangianCorrection.PERSISTENT:
+            return self._step_persistent(seg, s, dt, counts, advect, on_step)
         w = self.work
         nb = self.small.n
         skin = w.begin(seg, s, nb)
@@ -423,7 +453,10 @@ class LagrangianBubbleModel:
         m, spawn_i, spawn_v = self._spawn_decisions(seg, s, nb)  # step 4: Eq. 5 again, Eqs. 7, 8
         counts.spawned += m
         counts.deleted_volume += int(gone_volume)
+        # the paper's region rule deletes the bubble: popped, whichever region it reached (it
+        # does not hold its particle's gas, so it does not merge)
         counts.deleted_region += int(gone_region)
+        counts.deleted_popped += int(gone_region)
         time = (1.0 - s) * seg.t_a + s * seg.t_b
         if m:
             self._place_spawned(seg, s, nb, m, spawn_i, spawn_v, time, skin)
@@ -435,10 +468,71 @@ class LagrangianBubbleModel:
             self._advect(seg, s, dt, n_all)  # step 5
         w.compact(self.small, n_all)
         counts.eq1_residual = max(counts.eq1_residual, res)
+        counts.eq5_l1 = _worst(counts.eq5_l1, res)  # the paper's residual is Eq. 5's distance
         if view is not None:
             view.eq1_residual = res
             on_step(view, res)
         return res
+
+    def _step_persistent(
+        self, seg: Segment, s: float, dt: float, counts: StepCounts, advect: bool,
+        on_step: Callable[[LagrangianStep, float], None] | None,
+    ) -> float:  # fmt: skip
+        """:meth:`step` with the persistent correction (``LagrangianParams.correction``): the
+        scan, :meth:`_correct_persistent`, Eq. 5's distance (``eq5_l1``), the advection."""
+        w = self.work
+        nb = self.small.n
+        skin = w.begin(seg, s, nb)
+        self._scan_or_reuse(seg, s, nb, skin)
+        time = (1.0 - s) * seg.t_a + s * seg.t_b
+        res, _, m = self._correct_persistent(seg, s, nb, counts, time, skin)
+        n_all = nb + m
+        w.estimate(0, n_all, self.small.bubble_volume)  # Eq. 5, the diagnostic only
+        l1, _ = self._residual(seg, s)
+        view = None if on_step is None else self._step_view(seg, s, n_all, time)
+        w.reset(False)
+        if advect:
+            self._advect(seg, s, dt, n_all)
+        w.compact(self.small, n_all)
+        counts.eq5_l1 = _worst(counts.eq5_l1, l1)
+        if view is not None:
+            view.eq1_residual = res
+            on_step(view, res)
+        return res
+
+    def _correct_persistent(
+        self, seg: Segment, s: float, nb: int, counts: StepCounts, time: float, skin: float
+    ) -> tuple[float, float, int]:
+        """The persistent correction at ``s`` of the ``nb`` scanned bubbles: the region test
+        (popped, merged), each small-region particle's bubbles scaled to its gas (dissolved
+        where it has none), a bubble spawned at each particle with gas and no bubble (rows
+        ``nb..nb+m``, scanned); counted in ``counts``.
+
+        Returns:
+            ``(eq1_residual, small-region gas volume m^3, m spawned)``.
+        """
+        p, w, b = self.params, self.work, self.small
+        popped, merged = k.region_split(nb, w.pairs(), seg.h(s), w.status, s, seg.union,
+                                        p.theta1, p.theta2)  # fmt: skip
+        spawn_i = w.buf("spawn_i", max(seg.n_cand, 1), np.int64)
+        spawn_v = w.buf("spawn_v", max(seg.n_cand, 1), np.float64)
+        dissolved, m = k.persistent_correction(nb, w.near, w.status, b.bubble_volume, s,
+                                               seg.union, seg.cand, seg.n_cand, p.theta1,
+                                               p.theta2, self.min_volume, w.vsum, spawn_i,
+                                               spawn_v)  # fmt: skip
+        res, gas = k.persistent_residual(nb, w.near, w.status, b.bubble_volume, m, spawn_i,
+                                         spawn_v, s, seg.union, seg.cand, seg.n_cand, p.theta1,
+                                         p.theta2, w.vsum)  # fmt: skip
+        m = int(m)
+        if m:
+            self._place_spawned(seg, s, nb, m, spawn_i, spawn_v, time, skin, estimate=False)
+        counts.spawned += m
+        counts.deleted_volume += int(dissolved)
+        counts.deleted_popped += int(popped)
+        counts.deleted_region += int(popped)
+        counts.deleted_merged += int(merged)
+        counts.eq1_residual = max(counts.eq1_residual, float(res))
+        return float(res), float(gas), m
 
     def _scan_or_reuse(self, seg: Segment, s: float, nb: int, skin: float) -> bool:
         """Scan the live bubbles, or take the output test's scan of them where that is this one:
@@ -487,9 +581,10 @@ class LagrangianBubbleModel:
         return int(m), spawn_i, spawn_v
 
     def _place_spawned(self, seg: Segment, s: float, nb: int, m: int, spawn_i: np.ndarray,
-                       spawn_v: np.ndarray, time: float, skin: float) -> None:  # fmt: skip
-        """Step 4 (Eq. 8): the ``m`` spawned bubbles as rows ``nb..nb+m``, scanned and added to
-        the estimate."""
+                       spawn_v: np.ndarray, time: float, skin: float,
+                       estimate: bool = True) -> None:  # fmt: skip
+        """Step 4 (Eq. 8): the ``m`` spawned bubbles as rows ``nb..nb+m``, scanned and (with
+        ``estimate``) added to the estimate."""
         p, w, b = self.params, self.work, self.small
         b.reserve(nb + m)
         w.reserve_bubbles(nb + m, keep=nb)
@@ -501,7 +596,8 @@ class LagrangianBubbleModel:
         if b.next_id >= MEDIUM_ID_BIT:
             raise OverflowError("more than 2^31 small bubbles: ids would meet medium ids")
         w.scan(seg, s, nb, nb + m, skin, b)
-        w.estimate(nb, nb + m, b.bubble_volume)
+        if estimate:
+            w.estimate(nb, nb + m, b.bubble_volume)
 
     def _jitter(self, m: int, h: float) -> np.ndarray:
         """Spawn offsets uniformly in a ball of radius ``spawn_jitter h``, (m, 3) m."""
@@ -546,6 +642,8 @@ class LagrangianBubbleModel:
         Returns:
             ``(eq1_residual_output, small-region gas volume)``.
         """
+        if self.params.correction == LagrangianCorrection.PERSISTENT:
+            return self._settle_persistent(seg, s, counts)
         w = self.work
         nb = self.small.n
         skin = w.begin(seg, s, nb)
@@ -568,6 +666,27 @@ class LagrangianBubbleModel:
         w.carry = (seg.b, self.small, self.small.n) if reuse else None
         w.held = reuse
         counts.deleted_region += gone
+        counts.deleted_popped += gone
+        return res, gas
+
+    def _settle_persistent(self, seg: Segment, s: float, counts: StepCounts) -> tuple[float, float]:
+        """:meth:`settle` with the persistent correction: the written frame gets one correction
+        (no Eq. 5), so the written bubbles hold Eq. 1 on every particle; the next frame's first
+        step may reuse the scan (never an estimate: none is held)."""
+        w = self.work
+        nb = self.small.n
+        skin = w.begin(seg, s, nb)
+        w.scan(seg, s, 0, nb, skin, self.small)
+        time = (1.0 - s) * seg.t_a + s * seg.t_b
+        res, gas, m = self._correct_persistent(seg, s, nb, counts, time, skin)
+        n_all = nb + m
+        reuse = self.reuse_scan and seg.identity and (s == 1.0 or seg.a is seg.b)
+        reuse = reuse and not w.sph_velocity
+        if reuse:
+            k.compact_pairs(n_all, w.status, w.pairs())
+        w.compact(self.small, n_all)
+        w.carry = (seg.b, self.small, self.small.n) if reuse else None
+        w.held = False
         return res, gas
 
     # -- medium and large ----------------------------------------------------------------------
@@ -627,6 +746,11 @@ class LagrangianBubbleModel:
         self.work.drop_held()
         self.work.carry = None
         self.work.lists.forget()
+
+
+def _worst(current: float, value: float) -> float:
+    """The larger of a running worst (NaN before the first) and ``value``."""
+    return value if math.isnan(current) else max(current, value)
 
 
 def resolve_velocity(params: LagrangianParams, frame: ParticleFrame, where: str) -> bool:

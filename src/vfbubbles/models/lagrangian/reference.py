@@ -15,7 +15,7 @@ from vfbubbles.core.frames import ParticleFrame
 from vfbubbles.core.phases import Phases
 
 #: Bubble status codes, as the kernels use them.
-ALIVE, DEL_VOLUME, DEL_REGION = 0, 1, 2
+ALIVE, DEL_VOLUME, DEL_REGION, DEL_MERGED = 0, 1, 2, 3
 #: Particle presence flags: in both frames, only in A, only in B.
 BOTH, ONLY_A, ONLY_B = 0, 1, 2
 
@@ -212,6 +212,96 @@ def step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, eps, min_volume, k
     return dict(
         x=xs, v=u, volume=np.concatenate([vol[alive], v_new[sp]]), spawn_particle=sp,
         n_region=n_region, n_volume=n_volume, residual=res, a=a, alive=alive,
+    )  # fmt: skip
+
+
+def region_split(near, in_liquid, st, theta1, theta2):
+    """Step 1 of the persistent correction: the status of each bubble from its nearest particle
+    ``near`` ((nb,) int, -1: none) and whether a particle is within h (``in_liquid``, (nb,)
+    bool): popped (2) out of the liquid or at ``c_g >= theta2``, merged (3) at a medium
+    particle, else alive (0). ``st`` as :meth:`Particles.at` gives it. Returns (nb,) int8."""
+    j = np.maximum(near, 0)
+    popped = (near < 0) | ~in_liquid | (st["cg"][j] >= theta2)
+    merged = ~popped & (st["alpha"][j] >= theta1)
+    return np.select([popped, merged], [DEL_REGION, DEL_MERGED], ALIVE).astype(np.int8)
+
+
+def persistent_correction(near, volume, status, st, theta1, theta2, min_volume):
+    """The persistent correction (``kernels.persistent_correction`` and ``persistent_residual``).
+
+    Each live bubble (``status == 0``) belongs to its nearest particle ``near``; with
+    ``G_i = alphabar_i V_i`` and ``S_i`` its bubbles' volume, they are scaled by ``G_i / S_i``
+    where ``G_i > 0`` and dissolve where ``G_i = 0``; a present small-region particle with
+    ``S_i = 0`` and ``G_i > 0``, ``G_i >= min_volume`` spawns one bubble of ``G_i``.
+
+    Returns:
+        dict: ``volume`` (nb,) m^3 and ``status`` (nb,) int8 after the correction, ``dissolved``
+        (count), ``spawn_particle`` (in index order) and ``spawn_volume`` m^3, ``residual``
+        ``sum |S_i - G_i| / sum G_i`` over the present small-region particles afterwards (the
+        spawned bubbles counted at their particles) and ``gas`` ``sum G_i`` m^3.
+    """
+    n = st["x"].shape[0]
+    volume = np.asarray(volume, np.float64).copy()
+    status = np.asarray(status, np.int8).copy()
+    alive = status == ALIVE
+    g = st["alpha"] * st["vol"]
+    s_i = np.bincount(near[alive], weights=volume[alive], minlength=n).astype(np.float64)
+    has_gas = g[near[alive]] > 0
+    idx = np.flatnonzero(alive)
+    volume[idx[has_gas]] *= g[near[idx[has_gas]]] / s_i[near[idx[has_gas]]]
+    status[idx[~has_gas]] = DEL_VOLUME
+    keep = st["present"] & small(st["alpha"], st["cg"], theta1, theta2)
+    sp = np.flatnonzero(keep & (s_i == 0) & (g > 0) & (g >= min_volume))
+    alive = status == ALIVE
+    after = np.bincount(near[alive], weights=volume[alive], minlength=n).astype(np.float64)
+    after[sp] += g[sp]
+    gas = g[keep].sum()
+    res = np.abs(after - g)[keep].sum() / gas if gas > 0 else 0.0
+    return dict(volume=volume, status=status, dissolved=int((~has_gas).sum()), spawn_particle=sp,
+                spawn_volume=g[sp], residual=res, gas=gas)  # fmt: skip
+
+
+def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_volume,
+                    kernel="cubic", sph=False, advect=True):  # fmt: skip
+    """One secondary step with the persistent correction, brute force (``model``'s
+    ``correction = "persistent"``): the region test, :func:`persistent_correction`, Eq. 5's
+    distance as a diagnostic and the advection.
+
+    Returns:
+        dict: ``x, v, volume`` of the surviving old bubbles then the spawned ones,
+        ``spawn_particle``, ``n_popped``, ``n_merged``, ``n_dissolved``, ``residual`` (Eq. 1
+        per particle), ``eq5_l1``, ``alive`` (old bubbles kept).
+    """
+    st = parts.at(s)
+    n = st["x"].shape[0]
+    pairs, near = scan(bx, parts.xa, parts.xb, parts.flag, s, h, kernel)
+    in_liquid = np.array([len(p) > 0 for p in pairs], dtype=bool)
+    status = region_split(near, in_liquid, st, theta1, theta2)
+    cor = persistent_correction(near, vol, status, st, theta1, theta2, min_volume)
+    alive = cor["status"] == ALIVE
+    sp = cor["spawn_particle"]
+    new_x = st["x"][sp]
+    new_pairs, new_near = scan(new_x, parts.xa, parts.xb, parts.flag, s, h, kernel)
+    a = estimate(pairs, cor["volume"], alive, n)
+    a = a + estimate(new_pairs, cor["spawn_volume"], np.ones(sp.size, bool), n)
+    l1, _ = residual(a, st, theta1, theta2)
+    xs = np.concatenate([bx[alive], new_x])
+    near_all = np.concatenate([near[alive], new_near])
+    pairs_all = [p for p, k in zip(pairs, alive, strict=True) if k] + new_pairs
+    u = st["u"][near_all]
+    if sph:
+        for j, pb in enumerate(pairs_all):
+            if pb:
+                idx = np.fromiter(pb.keys(), int)
+                w = np.fromiter(pb.values(), float) * st["vol"][idx]
+                u[j] = (w[:, None] * st["u"][idx]).sum(0) / w.sum()
+    if advect:
+        xs = xs + dt * u
+    return dict(
+        x=xs, v=u, volume=np.concatenate([cor["volume"][alive], cor["spawn_volume"]]),
+        spawn_particle=sp, n_popped=int((status == DEL_REGION).sum()),
+        n_merged=int((status == DEL_MERGED).sum()), n_dissolved=cor["dissolved"],
+        residual=cor["residual"], eq5_l1=l1, alive=alive,
     )  # fmt: skip
 
 

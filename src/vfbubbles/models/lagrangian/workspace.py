@@ -237,6 +237,8 @@ class ScanWorkspace:
         a: Eq. 5's estimate, (>= n_u,) float64; 0 between steps but where ``held``.
         mark: Whether a bubble reached the particle, (>= n_u,) bool.
         cnt: ``n_i``, the bubbles whose nearest particle is ``i``, (>= n_u,) int32.
+        vsum: Per-particle bubble volume of the persistent correction, (>= n_u,) float64, m^3;
+            0 between kernel calls.
         touched, part_lo, n_touched: The reached particles per range (``kernels.Estimate``).
         cap: Pair slots per bubble.
         status: Bubble status codes, (>= nb,) int8.
@@ -259,6 +261,7 @@ class ScanWorkspace:
         self.a = np.zeros(0)
         self.mark = np.zeros(0, bool)
         self.cnt = np.zeros(0, np.int32)
+        self.vsum = np.zeros(0)
         self.touched = np.zeros(0, np.int64)
         self.part_lo = np.zeros(ESTIMATE_PARTS + 1, np.int64)
         self.n_touched = np.zeros(ESTIMATE_PARTS, np.int64)
@@ -296,6 +299,8 @@ class ScanWorkspace:
             self.mark = np.zeros(n, bool)
             self.cnt = np.zeros(n, np.int32)
             self.touched = np.zeros(n, np.int64)
+        if self.vsum.shape[0] < n:
+            self.vsum = np.zeros(n)
         self.n_u = n
         # Eq. 5 sums run over ESTIMATE_PARTS fixed particle ranges (deterministic lists).
         self.part_lo = (n * np.arange(ESTIMATE_PARTS + 1, dtype=np.int64)) // ESTIMATE_PARTS
