@@ -50,7 +50,7 @@ def bucket(cell, status, n_cells, permitted=None, bounds=None, counts=None):
 
 
 def correct(volume, alpha_prev, status, cell, cell_alpha, cell_kind, gas, permitted, min_volume,
-            chunk_cells=None):  # fmt: skip
+            chunk_cells=None, persistent=False):  # fmt: skip
     """Run ``bucket_by_cell`` and ``correct_cells`` on copies; returns all outputs."""
     n_cells = gas.size
     volume, alpha_prev, status = volume.copy(), alpha_prev.copy(), status.copy()
@@ -64,14 +64,15 @@ def correct(volume, alpha_prev, status, cell, cell_alpha, cell_kind, gas, permit
     spawn = np.full(n_cells, np.nan)
     after = np.full(n_cells, np.nan)
     holes = np.full(n_live, -1, np.int32)
-    out = np.zeros((chunk_cells.size - 1, 3), np.int64)
+    out = np.zeros((chunk_cells.size - 1, 5), np.int64)
     k.correct_cells(
-        perm, cell_start, cell_alpha, cell_kind, gas, permitted, min_volume, chunk_cells, volume,
-        alpha_prev, kind, status, scaled, work, share, spawn, after, holes, out,
+        perm, cell_start, cell_alpha, cell_kind, gas, permitted, np.zeros(n_cells, bool),
+        min_volume, persistent, chunk_cells, volume, alpha_prev, kind, status, scaled, work,
+        share, spawn, after, holes, out,
     )  # fmt: skip
     starts = cell_start[chunk_cells[:-1]]
     freed = np.concatenate(
-        [holes[a : a + m] for a, m in zip(starts, out[:, 1] + out[:, 2], strict=True)]
+        [holes[a : a + m] for a, m in zip(starts, out[:, 1:].sum(axis=1), strict=True)]
     )
     return dict(volume=volume, alpha_prev=alpha_prev, kind=kind, status=status, scaled=scaled,
                 perm=perm, share=share, spawn=spawn, after=after, holes=freed, out=out)  # fmt: skip
@@ -141,6 +142,49 @@ def test_locate_and_bucket_match_reference(seed):
     np.testing.assert_array_equal(start, want_start)
     assert n_live == want_perm.size and popped == want_popped.sum()
     np.testing.assert_array_equal(got_status, np.where(want_popped, 2, status))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seeds, st.sampled_from([0.0, 1e-3]))
+def test_persistent_correction_matches_reference_and_holds_eq1_per_cell(seed, min_frac):
+    """The persistent Eq. 10: every permitted cell's bubbles sum to its gas (to 1e-9, with
+    min_volume 0), no bubble is deleted but by dissolving, merging or its region, a medium cell
+    keeps one bubble, and the kernel equals the NumPy reference."""
+    rng, shape, n_cells, origin, dx, x, alpha, permitted, volume, alpha_prev = random_case(seed)
+    n = x.shape[0]
+    cell = ref.cell_index(x, origin, dx, shape)
+    kind = rng.integers(0, 2, n_cells).astype(np.int8)
+    gas = alpha * np.prod(dx) * rng.uniform(0, 0.05)
+    gas[rng.uniform(size=n_cells) < 0.1] = 0.0  # some cells lose their gas: bubbles dissolve
+    min_volume = min_frac * np.prod(dx)
+    dead = rng.uniform(size=n) < 0.1
+    status = np.where(dead, 1, 0).astype(np.int8)
+    chunk_cells = np.concatenate([[0], np.sort(rng.integers(0, n_cells + 1, 2)), [n_cells]])
+    got = correct(volume, alpha_prev, status, cell, alpha, kind, gas, permitted, min_volume,
+                  chunk_cells.astype(np.int64), persistent=True)  # fmt: skip
+    live = ~dead
+    r_vol, _, _, r_status, _, r_spawn, r_after, keep = ref.correct(
+        x[live], alpha_prev[live], volume[live], origin, dx, shape, alpha, kind, gas, permitted,
+        min_volume, persistent=True,
+    )  # fmt: skip
+    np.testing.assert_array_equal(got["status"][live], r_status)
+    kept = np.flatnonzero(live)[keep]
+    np.testing.assert_allclose(got["volume"][kept], r_vol[keep], rtol=1e-12)
+    np.testing.assert_allclose(got["spawn"], r_spawn, rtol=1e-12)
+    np.testing.assert_allclose(got["after"][permitted], r_after[permitted], rtol=1e-9, atol=1e-18)
+    alive_after = got["status"] == 0
+    if min_volume == 0.0:  # Eq. 1 on every permitted cell, exactly but for rounding
+        np.testing.assert_allclose(got["after"][permitted], gas[permitted], rtol=1e-9, atol=0)
+        per_cell = np.bincount(cell[alive_after], got["volume"][alive_after], minlength=n_cells)
+        np.testing.assert_allclose((per_cell + got["spawn"])[permitted], gas[permitted],
+                                   rtol=1e-9, atol=0)  # fmt: skip
+    # medium cells hold at most one bubble; no bubble deleted with gas left in a permitted cell
+    n_per_cell = np.bincount(cell[alive_after], minlength=n_cells)
+    assert np.all(n_per_cell[permitted & (kind == 1)] <= 1)
+    scaled = np.zeros(n)
+    scaled[got["perm"]] = got["scaled"]
+    dissolved = (got["status"] == 1) & live & permitted[cell]
+    assert np.all(((gas[cell] == 0) | (scaled <= 0))[dissolved])
 
 
 @settings(max_examples=80, deadline=None)

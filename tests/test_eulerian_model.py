@@ -181,9 +181,10 @@ def test_eq9_scales_volume_when_a_bubble_changes_cell():
                      np.zeros((1, 2), np.int32), start, perm)  # fmt: skip
     # plenty of gas and no spawning: Eq. 10 leaves the scaled volume as it is
     k.correct_cells(perm, start, np.array([0.2, 0.3]), np.zeros(2, np.int8), np.ones(2),
-                    np.array([True, True]), np.inf, np.array([0, 2]), vol, np.array([0.2]),
-                    np.zeros(1, np.int8), status, np.zeros(1), np.zeros(1), np.zeros(2),
-                    np.zeros(2), np.zeros(2), np.zeros(1, np.int32), np.zeros((1, 3), np.int64))  # fmt: skip
+                    np.array([True, True]), np.zeros(2, bool), np.inf, False, np.array([0, 2]),
+                    vol, np.array([0.2]), np.zeros(1, np.int8), status, np.zeros(1), np.zeros(1),
+                    np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(1, np.int32),
+                    np.zeros((1, 5), np.int64))  # fmt: skip
     assert cell[0] == 1 and status[0] == 0
     assert vol[0] == pytest.approx(1.1 * 2e-4, rel=1e-14)
 

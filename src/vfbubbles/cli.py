@@ -41,6 +41,10 @@ _BUBBLE_OPTIONS = (
     ("min_volume", {"type": float, "metavar": "M3"},
      "smallest bubble spawned, m^3 (default: 1e-4 of a cell; 0 spawns every deficit)"),
     ("seed", {"type": int}, "seed of every random choice"),
+    ("correction", {"choices": ["paper", "persistent"]},
+     "how a local volume's bubbles follow its gas: paper (Eq. 10: equal shares of an excess, "
+     "a new bubble per deficit) or persistent (they grow and shrink together; only a local "
+     "volume without bubbles spawns)"),
 )  # fmt: skip
 
 
@@ -289,7 +293,7 @@ def _scene_options(p: argparse.ArgumentParser) -> None:
 def _overrides(args) -> dict:
     """The bubble-model options given on the command line (None where not given)."""
     names = ("theta1", "theta2", "velocity", "substeps", "min_volume", "seed", "eps", "kernel",
-             "spawn_jitter")  # fmt: skip
+             "spawn_jitter", "correction")  # fmt: skip
     return {n: getattr(args, n, None) for n in names}
 
 

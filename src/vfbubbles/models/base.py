@@ -38,13 +38,24 @@ def parse_enum(cls, value, name: str):
 
 @dataclass
 class StepCounts:
-    """What happened to the bubbles over some steps."""
+    """What happened to the bubbles over some steps.
+
+    Every deleted bubble is counted once under its reason: ``deleted_volume`` (dissolved: its
+    gas went away), ``deleted_popped`` (it reached the large-bubble / gas region, or left the
+    liquid), ``deleted_solid`` (its local volume is solid), ``deleted_outflow`` (it left through
+    an open face), ``deleted_merged`` (it merged into the medium bubble of its local volume);
+    ``deleted_region`` is ``deleted_popped + deleted_solid`` (the paper's region rule).
+    """
 
     spawned: int = 0
     deleted_volume: int = 0
     deleted_region: int = 0
     deleted_outflow: int = 0
     eq1_residual: float = 0.0  # worst residual right after a correction
+    deleted_popped: int = 0
+    deleted_solid: int = 0
+    deleted_merged: int = 0
+    eq5_l1: float = math.nan  # particles: L1 distance of the Eq. 5 estimate to the gas
 
 
 @dataclass
@@ -69,6 +80,8 @@ class FrameResult:
 STATS_COLUMNS = (
     "frame", "time", "n_small", "n_medium", "bubble_volume", "gas_volume", "eq1_residual",
     "eq1_residual_output", "spawned", "deleted_volume", "deleted_region", "deleted_outflow",
+    "deleted_popped", "deleted_solid", "deleted_merged", "small_bubble_volume",
+    "small_gas_volume", "median_age", "churn", "eq5_l1",
 )  # fmt: skip
 
 
@@ -81,6 +94,9 @@ def stats_row(
     gas_volume: float,
     residual_output: float,
     counts: StepCounts,
+    small_bubble_volume: float = math.nan,
+    small_gas_volume: float = math.nan,
+    median_age: float = math.nan,
 ) -> dict[str, float | int]:
     """One ``stats.csv`` row (``STATS_COLUMNS``) of a stored frame.
 
@@ -93,6 +109,12 @@ def stats_row(
         gas_volume: Gas volume of the local volumes that may hold bubbles, m^3.
         residual_output: Eq. 1 residual of the bubbles as written.
         counts: What happened over the steps that led to the frame.
+        small_bubble_volume: Sum of the live small bubbles' volumes, m^3.
+        small_gas_volume: Gas volume of the small region's local volumes, m^3.
+        median_age: Median age (time since birth) of the live small bubbles, s; NaN for none.
+
+    ``churn`` is the bubbles spawned since the previous frame over the live ones (0 when none
+    live): near 0 for bubbles that last, 1 when every bubble is replaced every frame.
     """
     return {
         "frame": index,
@@ -107,7 +129,27 @@ def stats_row(
         "deleted_volume": counts.deleted_volume,
         "deleted_region": counts.deleted_region,
         "deleted_outflow": counts.deleted_outflow,
+        "deleted_popped": counts.deleted_popped,
+        "deleted_solid": counts.deleted_solid,
+        "deleted_merged": counts.deleted_merged,
+        "small_bubble_volume": small_bubble_volume,
+        "small_gas_volume": small_gas_volume,
+        "median_age": median_age,
+        "churn": counts.spawned / (n_small + n_medium) if n_small + n_medium else 0.0,
+        "eq5_l1": counts.eq5_l1,
     }
+
+
+def median_age(time: float, birth: np.ndarray, kind: np.ndarray) -> float:
+    """Median of ``time - birth`` over the small (kind 0) bubbles, s; NaN when there are none.
+
+    Args:
+        time: The frame's time, s.
+        birth: Birth time per bubble, (n,) s.
+        kind: ``BubbleKind`` per bubble, (n,).
+    """
+    small = np.asarray(kind) == 0
+    return float(np.median(time - np.asarray(birth)[small])) if small.any() else math.nan
 
 
 class BubbleModel(Protocol):

@@ -13,8 +13,10 @@ from vfbubbles.core.categories import BubbleKind
 
 ALIVE = 0
 DEL_VOLUME = 1  # its volume reached zero
-DEL_REGION = 2  # its cell does not permit bubbles (c_g >= theta2, or solid)
+DEL_REGION = 2  # its cell does not permit bubbles: c_g >= theta2 (popped)
 DEL_OUTFLOW = 3  # it left the domain through an open face
+DEL_SOLID = 4  # its cell is solid
+DEL_MERGED = 5  # merged into the medium bubble of its cell (persistent correction)
 
 # BubbleKind as plain ints for the kernels.
 SMALL = int(BubbleKind.SMALL)

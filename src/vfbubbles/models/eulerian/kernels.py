@@ -40,8 +40,10 @@ from numba import njit, prange, uint64
 from vfbubbles.models.eulerian.constants import (
     ALIVE,
     CENTRE,
+    DEL_MERGED,
     DEL_OUTFLOW,
     DEL_REGION,
+    DEL_SOLID,
     DEL_VOLUME,
     LARGE,
     MEDIUM,
@@ -52,7 +54,7 @@ from vfbubbles.models.eulerian.constants import (
 from vfbubbles.models.eulerian.simd import LANES, advect8, weighted_sum8
 
 __all__ = [
-    "ALIVE", "CELL_CHUNKS", "DEL_OUTFLOW", "DEL_REGION", "DEL_VOLUME", "LARGE", "MEDIUM", "SMALL",
+    "ALIVE", "CELL_CHUNKS", "DEL_MERGED", "DEL_OUTFLOW", "DEL_REGION", "DEL_SOLID", "DEL_VOLUME", "LARGE", "MEDIUM", "SMALL",
     "WALL_INSET", "advect", "blend_fields", "bucket_by_cell", "cell_bubble_volume",
     "correct_cells", "eq1_residual", "gather_sorted", "interpolate_velocity", "locate", "spawn",
 ]  # fmt: skip
@@ -272,24 +274,52 @@ def _water_fill(values, lo, hi, excess, left):
     return share
 
 
+@njit(cache=True, inline="always")
+def _merge_into_largest(perm, lo, hi, scaled, bubble_status, holes, h):
+    """A medium cell keeps one bubble: the largest (the first of equals in run order) takes the
+    others' place; they are deleted as merged. Returns ``(largest's volume, merged, h)``."""
+    big = -1
+    for i in range(lo, hi):
+        if scaled[i] > 0.0 and (big < 0 or scaled[i] > scaled[big]):
+            big = i
+    merged = 0
+    for i in range(lo, hi):
+        if i != big and scaled[i] > 0.0:
+            p = perm[i]
+            bubble_status[p] = DEL_MERGED
+            holes[h] = p
+            h += 1
+            merged += 1
+    return (scaled[big] if big >= 0 else 0.0), merged, h
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def correct_cells(
-    perm, cell_start, cell_alpha, cell_kind, cell_gas_volume, cell_permitted, min_volume,
-    chunk_cells, bubble_volume, bubble_alpha_prev, bubble_kind, bubble_status, scaled, work,
-    cell_share, cell_spawn, cell_after, holes, chunk_out,
+    perm, cell_start, cell_alpha, cell_kind, cell_gas_volume, cell_permitted, cell_solid,
+    min_volume, persistent, chunk_cells, bubble_volume, bubble_alpha_prev, bubble_kind,
+    bubble_status, scaled, work, cell_share, cell_spawn, cell_after, holes, chunk_out,
 ):  # fmt: skip
     """Eq. 9, deletion and Eq. 10 for every cell, from its run of bubbles, applied in place.
 
     For each bubble of a cell (in run order) ``V'_b = (1 + alpha_g,t - alpha_g,t-1) V_b``
     (paper Eq. 9), with ``alpha_g,t-1`` the gas fraction the bubble's cell had at its previous
-    correction; in a cell that does not permit bubbles all are deleted (status 2), and one whose
-    scaled volume is <= 0 is deleted (status 1). Then ``dV = alpha_g V - sum_b V'_b`` (Eq. 10):
-    an excess ``E = -dV`` is shared equally by the cell's bubbles; where a bubble cannot give its
-    share it is deleted and the others share the rest (water filling, :func:`_water_fill`), so
-    the cell ends at exactly ``alpha_g V``. Each survivor gets ``V'_b - share`` as volume, the
-    cell's gas fraction as ``alpha_prev`` (for the next Eq. 9) and the cell's category as kind;
-    one left with ``<= 0`` is deleted (status 1). A deficit ``dV >= min_volume`` (and ``> 0``)
-    is to spawn one bubble of volume ``dV`` (:func:`spawn`).
+    correction; in a cell that does not permit bubbles all are deleted (status ``DEL_SOLID`` in a
+    solid cell, else ``DEL_REGION``: popped), and one whose scaled volume is <= 0 is deleted
+    (``DEL_VOLUME``). Then ``dV = alpha_g V - sum_b V'_b`` (Eq. 10), in one of two ways:
+
+    - paper (``persistent`` False): an excess ``E = -dV`` is shared equally by the cell's
+      bubbles; where a bubble cannot give its share it is deleted and the others share the rest
+      (water filling, :func:`_water_fill`); a deficit ``dV >= min_volume`` (and ``> 0``) spawns
+      one bubble of volume ``dV`` (:func:`spawn`);
+    - persistent: the change goes to the bubbles already there, weighted by volume: each is
+      scaled by ``alpha_g V / sum_b V'_b``, so they grow or shrink together and none is deleted
+      but by its gas going away (``alpha_g = 0``: ``DEL_VOLUME``, dissolved). Only a cell without
+      bubbles spawns, one bubble of its deficit when that is ``>= min_volume``. A medium cell
+      keeps one bubble, the largest; the others merge into it (``DEL_MERGED``).
+
+    Either way the cell ends at exactly ``alpha_g V`` (a deficit below ``min_volume`` aside).
+    Each survivor gets its new volume, the cell's gas fraction as ``alpha_prev`` (for the next
+    Eq. 9) and the cell's category as kind; one left with ``<= 0`` is deleted (``DEL_VOLUME``).
 
     Args:
         perm, cell_start: The runs of :func:`bucket_by_cell`.
@@ -297,24 +327,29 @@ def correct_cells(
         cell_kind: Category per cell (0 small, 1 medium), (n_cells,) int8.
         cell_gas_volume: ``alpha_g V`` per cell, (n_cells,) m^3.
         cell_permitted: Whether a cell may hold bubbles, (n_cells,) bool.
+        cell_solid: Whether a cell is solid, (n_cells,) bool (names the reason of a deletion).
         min_volume: Smallest volume spawned, m^3 (0 spawns every positive deficit).
+        persistent: The persistent correction instead of the paper's (above).
         chunk_cells: Cell bounds of the work chunks, (n_chunks + 1,) int64, ascending.
         bubble_volume, bubble_alpha_prev, bubble_kind, bubble_status: Bubble state, updated.
         scaled, work: Work arrays, (>= n_live,) float64.
-        cell_share: Output volume each surviving bubble of the cell gave up, (n_cells,) m^3.
+        cell_share: Output volume each surviving bubble of the cell gave up (paper), (n_cells,)
+            m^3.
         cell_spawn: Output volume of the bubble to spawn per cell, 0 for none, (n_cells,) m^3.
         cell_after: Output bubble volume per cell after the correction (survivors in run order,
             then the bubble to spawn), (n_cells,) m^3.
         holes: Output: the deleted bubbles of chunk ``ch``, in run order, from position
             ``cell_start[chunk_cells[ch]]`` on, (>= n_live,) int.
-        chunk_out: Output per chunk: bubbles to spawn, deleted with status 1, deleted with
-            status 2, (n_chunks, 3) int64.
+        chunk_out: Output per chunk: bubbles to spawn, deleted with ``DEL_VOLUME``,
+            ``DEL_REGION``, ``DEL_SOLID``, ``DEL_MERGED``, (n_chunks, 5) int64.
     """
     n_chunks = chunk_cells.shape[0] - 1
     for ch in prange(n_chunks):
         n_spawn = 0
         n_volume = 0
         n_region = 0
+        n_solid = 0
+        n_merged = 0
         h = cell_start[chunk_cells[ch]]
         for c in range(chunk_cells[ch], chunk_cells[ch + 1]):
             lo = cell_start[c]
@@ -322,13 +357,18 @@ def correct_cells(
             spawn = 0.0
             after = 0.0
             share = 0.0
+            factor = 1.0
             if not cell_permitted[c]:
+                reason = DEL_SOLID if cell_solid[c] else DEL_REGION
                 for i in range(lo, hi):
                     p = perm[i]
-                    bubble_status[p] = DEL_REGION
+                    bubble_status[p] = reason
                     holes[h] = p
                     h += 1
-                n_region += hi - lo
+                if cell_solid[c]:
+                    n_solid += hi - lo
+                else:
+                    n_region += hi - lo
             else:
                 a = cell_alpha[c]
                 total = 0.0
@@ -344,7 +384,18 @@ def correct_cells(
                         smallest = min(smallest, v)
                 gas = cell_gas_volume[c]
                 dv = gas - total
-                if dv < 0.0:
+                kind = cell_kind[c]
+                if persistent:
+                    if kind == MEDIUM and count > 1:
+                        total, merged, h = _merge_into_largest(perm, lo, hi, scaled,
+                                                               bubble_status, holes, h)  # fmt: skip
+                        n_merged += merged
+                    if total > 0.0:
+                        factor = gas / total
+                    elif dv > 0.0 and dv >= min_volume:
+                        spawn = dv
+                        n_spawn += 1
+                elif dv < 0.0:
                     share = -dv / count
                     if share >= smallest:  # some bubble would reach zero: water filling
                         for i in range(lo, hi):
@@ -354,12 +405,13 @@ def correct_cells(
                 elif dv > 0.0 and dv >= min_volume:
                     spawn = dv
                     n_spawn += 1
-                kind = cell_kind[c]
                 for i in range(lo, hi):
                     v = scaled[i]
                     p = perm[i]
+                    if bubble_status[p] != ALIVE:
+                        continue  # merged
                     if v > 0.0:
-                        v -= share
+                        v = v * factor - share  # factor 1 (paper) leaves v - share exact
                         if v > 0.0:
                             after += v
                             bubble_volume[p] = v
@@ -377,6 +429,8 @@ def correct_cells(
         chunk_out[ch, 0] = n_spawn
         chunk_out[ch, 1] = n_volume
         chunk_out[ch, 2] = n_region
+        chunk_out[ch, 3] = n_solid
+        chunk_out[ch, 4] = n_merged
 
 
 @njit(cache=True, parallel=True)

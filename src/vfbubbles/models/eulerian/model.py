@@ -44,7 +44,7 @@ from vfbubbles.models.eulerian import kernels as k
 from vfbubbles.models.eulerian.simd import simd_default
 
 __all__ = [
-    "CellFields", "EulerianBubbleModel", "EulerianParams", "Removal", "VelocitySource",
+    "CellFields", "Correction", "EulerianBubbleModel", "EulerianParams", "Removal", "VelocitySource",
     "blend_fields", "eq1_residual", "resolve_velocity", "run_eulerian",
 ]  # fmt: skip
 
@@ -74,8 +74,17 @@ class Removal(IntEnum):
     """Why a bubble was deleted (the integer is the kernels' status code)."""
 
     VOLUME = k.DEL_VOLUME  # its volume reached zero (dissolved / absorbed)
-    REGION = k.DEL_REGION  # its cell has c_g >= theta2 (popped at the surface) or is solid
+    REGION = k.DEL_REGION  # its cell has c_g >= theta2 (popped at the surface)
     OUTFLOW = k.DEL_OUTFLOW  # it left the domain through an open face
+    SOLID = k.DEL_SOLID  # its cell is solid
+    MERGED = k.DEL_MERGED  # it merged into the medium bubble of its cell
+
+
+class Correction(StrEnum):
+    """How Eq. 10 corrects the bubbles of a cell (see ``kernels.correct_cells``)."""
+
+    PAPER = "paper"  # equal shares of an excess, one new bubble per deficit (the paper's)
+    PERSISTENT = "persistent"  # bubbles grow and shrink together; only empty cells spawn
 
 
 @dataclass(frozen=True)
@@ -99,6 +108,12 @@ class EulerianParams:
             ``min_volume``, which bounds ``eq1_residual`` by ``min_volume * cells / gas volume``.
             0 spawns every positive deficit and makes Eq. 1 hold to rounding.
         seed: Seed of the one random generator behind every spawn position.
+        correction: ``"paper"``: Eq. 10 as the paper has it (an excess taken in equal shares,
+            deleting the bubbles that cannot pay; a deficit spawns a new bubble), so bubbles that
+            cross cells are replaced often. ``"persistent"``: a change of a cell's gas goes to the
+            bubbles already there, weighted by volume; only a cell without bubbles spawns; a
+            medium cell's bubbles merge into its largest, which keeps its id. Both hold Eq. 1 on
+            every cell.
     """
 
     theta1: float = 0.3
@@ -107,10 +122,14 @@ class EulerianParams:
     substeps: int = 5
     min_volume: float | None = None
     seed: int = 0
+    correction: Correction = Correction.PAPER
 
     def __post_init__(self) -> None:
         object.__setattr__(
             self, "velocity", base.parse_enum(VelocitySource, self.velocity, "velocity")
+        )
+        object.__setattr__(
+            self, "correction", base.parse_enum(Correction, self.correction, "correction")
         )
         base.check_model_params(self.theta1, self.theta2, self.substeps, self.min_volume)
 
@@ -124,6 +143,7 @@ class EulerianParams:
         """Plain form for metadata."""
         d = asdict(self)
         d["velocity"] = str(self.velocity)
+        d["correction"] = str(self.correction)
         return d
 
 
@@ -270,8 +290,8 @@ class EulerianBubbleModel:
         self._uniform = np.zeros((INITIAL_ROWS, 3))
         self._share = np.zeros(n_cells)
         self._spawn = np.zeros(n_cells)
-        # per chunk: spawned, deleted with status 1, deleted with status 2 (``correct_cells``)
-        self._chunk_out = np.zeros((self._n_chunks, 3), np.int64)
+        # per chunk: spawned, deleted as volume, region, solid, merged (``correct_cells``)
+        self._chunk_out = np.zeros((self._n_chunks, 5), np.int64)
         self._cell_volume = np.zeros(n_cells)  # bubble volume per cell, as of the last sort
         self._kind_counts = (0, 0)  # small, medium, as of the last sort
         self._all_permitted = np.ones(n_cells, bool)
@@ -343,7 +363,7 @@ class EulerianBubbleModel:
         self.correct(end, counts)
         if self.on_step:
             self.on_step(end, counts.eq1_residual)
-        counts.deleted_region += self._settle(None)
+        _count_popped(counts, self._settle(None))
         return end
 
     def _substeps(self, index: int, frame: GridFrame, counts: StepCounts) -> CellFields:
@@ -370,7 +390,7 @@ class EulerianBubbleModel:
         end = self._blend(frame, frame, 0.0)
         # Bubbles that the last advection carried into the gas region or onto a solid pop now,
         # as the next correction would delete them, so no written bubble stands where none may.
-        counts.deleted_region += self._settle(end.cell_permitted)
+        _count_popped(counts, self._settle(end.cell_permitted))
         return end
 
     def _stats(self, index: int, f: CellFields, counts: StepCounts) -> dict[str, float | int]:
@@ -378,9 +398,13 @@ class EulerianBubbleModel:
         b = self._bubbles
         residual, gas = k.eq1_residual(self._cell_volume, f.cell_gas_volume, f.cell_permitted)
         n_small, n_medium = self._kind_counts
+        small = b.bubble_kind[: b.n] == k.SMALL
+        small_cells = f.cell_permitted & (f.cell_kind == k.SMALL)
         return base.stats_row(
             index, f.time, n_small, n_medium, float(b.bubble_volume[: b.n].sum()), float(gas),
-            float(residual), counts,
+            float(residual), counts, float(b.bubble_volume[: b.n][small].sum()),
+            float(f.cell_gas_volume[small_cells].sum()),
+            base.median_age(f.time, b.bubble_birth[: b.n], b.bubble_kind[: b.n]),
         )  # fmt: skip
 
     @property
@@ -457,16 +481,17 @@ class EulerianBubbleModel:
         self._holes = _grown(self._holes, n_live)
         k.correct_cells(
             self._perm, self._cell_start, f.cell_alpha, f.cell_kind, f.cell_gas_volume,
-            f.cell_permitted, self.min_volume, chunk_cells, b.bubble_volume, b.bubble_alpha_prev,
-            b.bubble_kind, b.bubble_status, self._scaled, self._work, self._share, self._spawn,
-            cell_after, self._holes, out,
+            f.cell_permitted, f.cell_solid, self.min_volume,
+            self.params.correction is Correction.PERSISTENT, chunk_cells, b.bubble_volume,
+            b.bubble_alpha_prev, b.bubble_kind, b.bubble_status, self._scaled, self._work,
+            self._share, self._spawn, cell_after, self._holes, out,
         )  # fmt: skip
-        n_spawn, n_volume, n_region = (int(t) for t in out.sum(axis=0))
+        n_spawn, n_volume, n_region, n_solid, n_merged = (int(t) for t in out.sum(axis=0))
         first = np.zeros(n_chunks, np.int64)
         np.cumsum(out[:-1, 0], out=first[1:])
         starts = self._cell_start[chunk_cells[:-1]]
         holes = np.concatenate(
-            [self._holes[a : a + m] for a, m in zip(starts, out[:, 1] + out[:, 2], strict=True)]
+            [self._holes[a : a + m] for a, m in zip(starts, out[:, 1:].sum(axis=1), strict=True)]
         )
         n_new = max(0, n_spawn - holes.shape[0])
         b.reserve(n + n_new)
@@ -486,7 +511,10 @@ class EulerianBubbleModel:
         residual, _ = k.eq1_residual(cell_after, f.cell_gas_volume, f.cell_permitted)
         counts.spawned += n_spawn
         counts.deleted_volume += n_volume
-        counts.deleted_region += n_region
+        counts.deleted_region += n_region + n_solid
+        counts.deleted_popped += n_region
+        counts.deleted_solid += n_solid
+        counts.deleted_merged += n_merged
         counts.eq1_residual = max(counts.eq1_residual, float(residual))
         return cell_after
 
@@ -515,7 +543,7 @@ class EulerianBubbleModel:
 
     def remove_forbidden(self, f: CellFields, counts: StepCounts) -> None:
         """Delete bubbles that stand in cells of ``f`` that permit none (they popped)."""
-        counts.deleted_region += self._settle(f.cell_permitted)
+        _count_popped(counts, self._settle(f.cell_permitted))
 
     def _settle(self, permitted: np.ndarray | None) -> int:
         """Drop the holes and order the bubbles by cell (and, given ``permitted``, delete those in
@@ -598,12 +626,22 @@ def run_eulerian(
     yield from drive(model or EulerianBubbleModel(grid, params), frames, on_step, previous, copy)
 
 
+def _count_popped(counts: StepCounts, n: int) -> None:
+    """Count ``n`` bubbles that the last advection carried into the gas region (a static solid
+    holds bubbles out: advection never ends a step in it)."""
+    counts.deleted_region += n
+    counts.deleted_popped += n
+
+
 def _accumulate(total: StepCounts, step: StepCounts) -> None:
     """Add the counts of one substep to a frame's."""
     total.spawned += step.spawned
     total.deleted_volume += step.deleted_volume
     total.deleted_region += step.deleted_region
     total.deleted_outflow += step.deleted_outflow
+    total.deleted_popped += step.deleted_popped
+    total.deleted_solid += step.deleted_solid
+    total.deleted_merged += step.deleted_merged
     total.eq1_residual = max(total.eq1_residual, step.eq1_residual)
 
 

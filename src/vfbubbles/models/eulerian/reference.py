@@ -16,9 +16,11 @@ from vfbubbles.core.categories import BubbleKind, categorize
 from vfbubbles.models.eulerian.constants import (
     ALIVE,
     CENTRE,
+    DEL_MERGED,
     DEL_OUTFLOW,
     DEL_REGION,
     DEL_VOLUME,
+    MEDIUM,
     WALL_INSET,
 )
 
@@ -155,22 +157,68 @@ def cell_corrections(
     return share, spawn
 
 
+def persistent_corrections(
+    volume, cell, status, cell_gas, cell_permitted, cell_kind, min_volume: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The persistent Eq. 10: each cell's bubbles scaled together to hold its gas; a medium cell
+    keeps its largest bubble (the first of equals) and the others merge into it; only a cell
+    without bubbles spawns.
+
+    Args:
+        volume, cell, status: The (scaled) bubbles, as :func:`locate_and_scale` gives them.
+        cell_gas: ``alpha_g V`` per cell, (n_cells,) m^3.
+        cell_permitted: Whether a cell may hold bubbles, (n_cells,) bool.
+        cell_kind: Category per cell, (n_cells,) int8.
+        min_volume: Smallest deficit spawned, m^3.
+
+    Returns:
+        ``(factor, spawn, status)``: the scale of each cell's bubbles, the volume to spawn per
+        cell (0 for none), and the status with the merged bubbles marked ``DEL_MERGED``.
+    """
+    n_cells = cell_gas.size
+    factor = np.ones(n_cells)
+    spawn = np.zeros(n_cells)
+    status = status.copy()
+    for c in range(n_cells):
+        if not cell_permitted[c]:
+            continue
+        mine = np.flatnonzero((status == ALIVE) & (cell == c) & (volume > 0))
+        if cell_kind[c] == MEDIUM and mine.size > 1:
+            big = mine[np.argmax(volume[mine])]
+            status[mine[mine != big]] = DEL_MERGED
+            mine = np.array([big])
+        total = volume[mine].sum()
+        if total > 0:
+            factor[c] = cell_gas[c] / total
+        elif cell_gas[c] > 0 and cell_gas[c] >= min_volume:
+            spawn[c] = cell_gas[c]
+    return factor, spawn, status
+
+
 def correct(x, alpha_prev, volume, origin, dx, shape, cell_alpha, cell_kind, cell_gas, permitted,
-            min_volume):  # fmt: skip
+            min_volume, persistent: bool = False):  # fmt: skip
     """Eq. 9, deletion, Eq. 10 and the update of the survivors, for live bubbles at ``x``.
 
     The arguments are those of :func:`locate_and_scale` and :func:`cell_corrections`, with
-    ``cell_kind`` (n_cells,) int8 the category per cell.
+    ``cell_kind`` (n_cells,) int8 the category per cell; ``persistent`` selects
+    :func:`persistent_corrections` instead of the paper's equal shares.
 
     Returns ``(volume, alpha_prev, kind, status, share, spawn, cell_after, keep)``: the survivors'
     new state (unchanged entries elsewhere; ``kind`` is that of each bubble's cell), status 0
-    alive, 1 volume, 2 region, and which bubbles survive.
+    alive, 1 volume, 2 region, 5 merged, and which bubbles survive.
     """
     scaled, cell, status = locate_and_scale(
         x, alpha_prev, volume, origin, dx, shape, cell_alpha, permitted
     )
-    share, spawn = cell_corrections(scaled, cell, status, cell_gas, permitted, min_volume)
-    v = scaled - share[cell]
+    if persistent:
+        factor, spawn, status = persistent_corrections(
+            scaled, cell, status, cell_gas, permitted, cell_kind, min_volume
+        )
+        share = np.zeros(cell_gas.size)
+        v = scaled * factor[cell]
+    else:
+        share, spawn = cell_corrections(scaled, cell, status, cell_gas, permitted, min_volume)
+        v = scaled - share[cell]
     keep = (status == ALIVE) & (v > 0)
     status = np.where((status == ALIVE) & ~keep, DEL_VOLUME, status).astype(np.int8)
     new_volume = np.where(keep, v, volume)
