@@ -85,6 +85,69 @@ def test_random_flows_law_holds_exactly_with_no_minimum(seed, velocity):
         check_output(grid, frame, params, result)
 
 
+DELETION_REASONS = ("deleted_volume", "deleted_popped", "deleted_solid", "deleted_outflow",
+                    "deleted_merged")  # fmt: skip
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["liquid", "gas"]))
+def test_persistent_correction_holds_eq1_and_accounts_for_every_bubble(seed, velocity):
+    """Persistent correction on random flows, min_volume 0: every cell's bubbles sum to its gas
+    after every correction (1e-9); each frame's live count is the last one's plus the spawned
+    minus the deleted, each deletion under one reason; ids are never reused."""
+    grid, frames = random_sequence(seed, n_frames=4)
+    params = EulerianParams(min_volume=0.0, substeps=3, velocity=velocity, seed=seed,
+                            correction="persistent")  # fmt: skip
+    steps = []
+    results = run(grid, frames, params, steps)
+    assert max(r for _, r in steps) < 1e-9
+    gone: set[int] = set()
+    live_before = 0
+    for (_, frame), result in zip(frames, results, strict=True):
+        check_output(grid, frame, params, result)
+        st_ = result.stats
+        live = st_["n_small"] + st_["n_medium"]
+        assert st_["deleted_region"] == st_["deleted_popped"] + st_["deleted_solid"]
+        deleted = sum(st_[name] for name in DELETION_REASONS)
+        assert live == live_before + st_["spawned"] - deleted
+        ids = set(result.bubbles["id"].tolist())
+        assert not ids & gone, "an id came back"
+        live_before = live
+        gone |= set(range(int(max(ids, default=-1)) + 1)) - ids
+
+
+def test_persistent_bubble_keeps_its_id_through_small_medium_small():
+    """A cell turning medium merges its bubbles into its largest (deleted_merged); the medium
+    bubble goes on as a small one with the same id when the cell turns small again."""
+    grid = uniform_grid((1, 1, 1))
+    params = EulerianParams(min_volume=0.0, substeps=2, correction="persistent")
+    model = EulerianBubbleModel(grid, params)
+    model.start()
+    first = model.advance(0, still(grid, 0.0, 0.1))
+    assert first.bubbles["id"].tolist() == [0]
+    # a second bubble in the cell (as one would arrive with the flow), larger than the first
+    b = model.bubbles
+    arrays, meta = model.state()
+    arrays = {k_: np.concatenate([a, a]) for k_, a in arrays.items()}
+    arrays["bubble_id"][1] = 1
+    arrays["bubble_volume"][1] = 2 * arrays["bubble_volume"][0]
+    meta["next_id"] = 2
+    model.restore(arrays, meta)
+    model.begin_at(0, still(grid, 0.0, 0.1))
+    assert b.n == 1 and model.bubbles.n == 2
+    medium = model.advance(1, still(grid, 0.1, 0.5))
+    assert medium.bubbles["id"].tolist() == [1]  # the largest keeps its id
+    assert medium.bubbles["kind"].tolist() == [BubbleKind.MEDIUM]
+    assert medium.stats["deleted_merged"] == 1
+    # a written frame shows the kind of the last correction, one substep before it: the frame
+    # after the cell turned small shows the bubble small
+    model.advance(2, still(grid, 0.2, 0.1))
+    small = model.advance(3, still(grid, 0.3, 0.1))
+    assert small.bubbles["id"].tolist() == [1] and small.bubbles["kind"].tolist() == [0]
+    assert small.stats["spawned"] == 0
+    np.testing.assert_allclose(small.bubbles["volume"], 0.1 * grid.cell_volume, rtol=1e-12)
+
+
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**32 - 1))
 def test_random_flows_residual_within_minimum_volume_bound(seed):

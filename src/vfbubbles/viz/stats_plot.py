@@ -21,7 +21,7 @@ from vfbubbles.io.ply import StatsCsv, atomic_write_bytes
 from vfbubbles.io.runfolder import STATS_CSV, STATS_PNG
 
 #: Figure size, inches (width, height), and resolution, dots per inch.
-FIGURE_SIZE = (8.0, 9.0)
+FIGURE_SIZE = (8.0, 11.0)
 DPI = 100
 #: Up to this many frames the points are marked as well as joined.
 MARKED_FRAMES = 60
@@ -55,9 +55,10 @@ def run_title(out_dir: Path) -> str:
 def plot_stats(out_dir: str | os.PathLike) -> Path:
     """Plot ``out_dir/stats.csv`` to ``out_dir/stats.png`` (atomically).
 
-    Three panels against time: bubble counts (small, medium, total); bubble and gas volume (m^3);
-    ``eq1_residual`` and ``eq1_residual_output`` on a log axis, zeros drawn at a floor below the
-    smallest positive value. Columns that are missing are left out.
+    Four panels against time: bubble counts (small, medium, total); bubble and gas volume (m^3);
+    how long bubbles last (``churn`` and ``median_age``); ``eq1_residual`` and
+    ``eq1_residual_output`` on a log axis, zeros drawn at a floor below the smallest positive
+    value. Columns that are missing are left out.
 
     Args:
         out_dir: Run folder holding ``stats.csv``.
@@ -90,15 +91,16 @@ def plot_stats(out_dir: str | os.PathLike) -> Path:
 
     fig = Figure(figsize=FIGURE_SIZE, dpi=DPI)
     FigureCanvasAgg(fig)
-    ax_n, ax_v, ax_r = fig.subplots(3, 1, sharex=True)
+    ax_n, ax_v, ax_l, ax_r = fig.subplots(4, 1, sharex=True)
     _counts_panel(ax_n, t, col, style)
     _volume_panel(ax_v, t, col, style)
+    _lifetime_panel(ax_l, t, col, style)
     _residual_panel(ax_r, t, col, style)
     ax_r.set_xlabel(xlabel)
-    for ax in (ax_n, ax_v, ax_r):
+    for ax in (ax_n, ax_v, ax_l, ax_r):
         ax.grid(True, alpha=0.3)
         if ax.get_lines():
-            ax.legend(fontsize=9)
+            ax.legend(fontsize=9, loc="upper left" if ax is ax_l else "best")
     fig.suptitle(f"{run_title(out_dir)}: {len(rows)} frames")
     fig.tight_layout()
     buf = io.BytesIO()
@@ -128,6 +130,21 @@ def _volume_panel(ax: Axes, t: np.ndarray, col: Column, style: dict) -> None:
             ax.plot(t, values, label=label, **style)
     ax.set_ylabel("volume [m$^3$]")
     ax.set_title("bubble and gas volume", fontsize=10)
+
+
+def _lifetime_panel(ax: Axes, t: np.ndarray, col: Column, style: dict) -> None:
+    """How long bubbles last: ``churn`` (spawned over live, left axis) and the small bubbles'
+    ``median_age`` (s, right axis)."""
+    churn, age = col("churn"), col("median_age")
+    if churn is not None:
+        ax.plot(t, churn, label="churn (spawned / live)", color="C3", **style)
+    ax.set_ylabel("churn")
+    ax.set_title("how long bubbles last", fontsize=10)
+    if age is not None and np.isfinite(age).any():
+        twin = ax.twinx()
+        twin.plot(t, age, label="median age", color="C4", **style)
+        twin.set_ylabel("median age [s]")
+        twin.legend(fontsize=9, loc="upper right")
 
 
 def _residual_panel(ax: Axes, t: np.ndarray, col: Column, style: dict) -> None:
