@@ -16,6 +16,7 @@ from vfbubbles.models.base import StepCounts, median_age
 from vfbubbles.models.lagrangian import kernels as k
 from vfbubbles.models.lagrangian import reference as ref
 from vfbubbles.models.lagrangian.model import (
+    KEEP_FRACTION,
     LagrangianBubbleModel,
     LagrangianCorrection,
     LagrangianParams,
@@ -121,6 +122,28 @@ def test_deficits_below_min_volume_are_carried_not_lost():
     assert out[2].stats["eq1_residual_output"] <= EQ1_RTOL
 
 
+def test_bubbles_dissolve_below_half_min_volume_not_below_min_volume():
+    """Hysteresis: a bubble spawns at ``min_volume`` of gas and dissolves below half of it."""
+    x = lattice(3)
+    n = x.shape[0]
+    vol = DX**3
+    min_volume = 0.01 * vol
+    levels = [0.02, 0.008, 0.006, 0.004, 0.02]  # alpha of particle 0, frame by frame
+    frames = []
+    for f, a0 in enumerate(levels):
+        alpha = np.full(n, 0.05)
+        alpha[0] = a0
+        frames.append((f, frame_from(0.04 * f, np.arange(n), x, np.zeros((n, 3)), alpha)))
+    out = run(frames, persistent(min_volume=min_volume, substeps=1))
+    has = [0 in r.bubbles["id"] for r in out]
+    assert has == [True, True, True, False, False]  # kept down to 0.5 min_volume, then gone
+    assert out[3].stats["deleted_volume"] == 1
+    assert out[4].stats["spawned"] == 1  # back above min_volume: a new bubble, a new id
+    assert int(out[4].bubbles["id"].max()) == n
+    expect = 0.004 * vol / (0.004 * vol + 0.05 * vol * (n - 1))
+    assert out[3].stats["eq1_residual_output"] == pytest.approx(expect, rel=1e-9)
+
+
 # -- kernels against the NumPy reference --------------------------------------------------------
 
 
@@ -158,7 +181,7 @@ def test_persistent_step_matches_numpy_reference(seed, s, velocity, min_fraction
     parts = ref.Particles(seg.xa, seg.xb, seg.ua, seg.ub, seg.alpha_a, seg.alpha_b, seg.cga,
                           seg.cgb, seg.vol_a, seg.vol_b, seg.flag)  # fmt: skip
     out = ref.persistent_step(bx, vol, parts, s, dt, seg.h(s), 0.3, 0.1, params.min_volume,
-                              sph=velocity == "sph")  # fmt: skip
+                              KEEP_FRACTION * params.min_volume, sph=velocity == "sph")  # fmt: skip
     b = model.small
     assert b.n == out["x"].shape[0]
     assert counts.deleted_popped == counts.deleted_region == out["n_popped"]
@@ -207,13 +230,14 @@ def test_correction_kernels_match_reference(seed, s, min_fraction):
     assert merged == (want_status == ref.DEL_MERGED).sum()
     volume = rng.uniform(1e-3, 1.0, nb) * DX**3
     min_volume = min_fraction * DX**3
-    want = ref.persistent_correction(near, volume, status, stt, 0.3, 0.1, min_volume)
+    keep = KEEP_FRACTION * min_volume
+    want = ref.persistent_correction(near, volume, status, stt, 0.3, 0.1, min_volume, keep)
     vsum = np.zeros(seg.n)
     spawn_i = np.empty(max(seg.n_cand, 1), np.int64)
     spawn_v = np.empty(max(seg.n_cand, 1))
     dissolved, m = k.persistent_correction(nb, near, status, volume, s, seg.union, seg.cand,
-                                           seg.n_cand, 0.3, 0.1, min_volume, vsum, spawn_i,
-                                           spawn_v)  # fmt: skip
+                                           seg.n_cand, 0.3, 0.1, min_volume, keep, vsum,
+                                           spawn_i, spawn_v)  # fmt: skip
     assert not vsum.any()
     np.testing.assert_array_equal(status, want["status"])
     assert dissolved == want["dissolved"]

@@ -149,7 +149,7 @@ def test_plot_stats(tmp_path: Path) -> None:
     path = stats_plot.plot_stats(tmp_path)
     assert path == tmp_path / "stats.png"
     img = pixels(path)
-    assert img.shape[:2] == (900, 800)  # 8 x 9 inches at dpi 100
+    assert img.shape[:2] == (1100, 800)  # 8 x 11 inches at dpi 100
     assert img.std() > 10.0
     assert (img < 128).any(axis=-1).mean() > 0.005  # lines and text, not an empty canvas
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary

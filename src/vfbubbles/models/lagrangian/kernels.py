@@ -1084,17 +1084,17 @@ def region_split(nb, pr, h, status, s, un, theta1, theta2):
 
 @njit(cache=True)
 def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, theta1, theta2,
-                          min_volume, vsum, spawn_i, spawn_v):  # fmt: skip
+                          min_volume, keep_volume, vsum, spawn_i, spawn_v):  # fmt: skip
     """The persistent correction: Eq. 1 on each small-region particle's local volume.
 
     After :func:`region_split` every live bubble's nearest particle ``i = near[b]`` is a present
     small-region particle. With ``G_i = alphabar_i V_i`` (gas fraction and volume at ``s``) and
     ``S_i`` the sum of the volumes of the live bubbles whose nearest particle is ``i`` (summed in
-    bubble order): where ``G_i > 0`` those bubbles are scaled by ``G_i / S_i`` (they keep their
-    shares of the particle's gas); where ``G_i = 0`` they dissolve (status 1). A present
-    small-region candidate particle (``cand[:n_cand]``, in order) with ``S_i = 0`` and
-    ``G_i >= min_volume`` (and ``> 0``) spawns one bubble of ``G_i``; a smaller deficit is left
-    for a later step.
+    bubble order): where ``G_i > 0`` and ``G_i >= keep_volume`` those bubbles are scaled by
+    ``G_i / S_i`` (they keep their shares of the particle's gas); elsewhere they dissolve
+    (status 1), as does a bubble whose scaled volume underflows to 0. A present small-region
+    candidate particle (``cand[:n_cand]``, in order) with ``S_i = 0`` and ``G_i >= min_volume``
+    (and ``> 0``) spawns one bubble of ``G_i``; a smaller deficit is left for a later step.
 
     Args:
         nb: Bubbles ``0..nb`` (status, volume, nearest particle).
@@ -1105,6 +1105,8 @@ def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, theta1,
         cand, n_cand: The particles that may spawn (``candidates``).
         theta1, theta2: Category thresholds.
         min_volume: Smallest spawned bubble, m^3.
+        keep_volume: A particle with less gas than this (m^3, at most ``min_volume``) keeps no
+            bubble.
         vsum: Per-particle scratch, (n_u,) float64, zero on entry and on return.
         spawn_i, spawn_v: Outputs: particle and volume (m^3) of each spawn, (>= n_cand,).
 
@@ -1123,8 +1125,9 @@ def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, theta1,
             continue
         i = near[b]
         g = _blend(un.alpha_a, un.alpha_b, i, r, s) * _volume_at(un, i, r, s)
-        if g > 0.0:
-            volume[b] *= g / vsum[i]
+        v = volume[b] * (g / vsum[i]) if g > 0.0 and g >= keep_volume else 0.0
+        if v > 0.0:
+            volume[b] = v
         else:
             status[b] = DEL_VOLUME
             dissolved += 1

@@ -121,6 +121,12 @@ LIST_MIN_BUBBLES = 256
 #: Default ``min_volume`` as a fraction of the first frame's mean particle volume.
 MIN_VOLUME_FRACTION = 1e-4
 
+#: Persistent correction: a particle whose gas falls below this fraction of ``min_volume`` keeps
+#: no bubble (they dissolve). Below 1 so that a particle whose gas hovers about ``min_volume``
+#: (where it spawns) does not make its bubble blink; above 0 so that gas fractions down to
+#: rounding noise do not keep bubbles scaled to nothing.
+KEEP_FRACTION = 0.5
+
 #: Smallest norm a jitter direction is divided by (a zero draw stays zero).
 TINY_NORM = 1e-300
 
@@ -174,7 +180,8 @@ class LagrangianParams:
             particle ``i`` sum to exactly ``alphabar_i V_i``: they are scaled by
             ``alphabar_i V_i / sum_b V_b`` (grow or shrink, weighted by volume), dissolve where
             the particle has no gas, and one bubble of ``alphabar_i V_i`` is spawned at a particle
-            with none (a deficit below ``min_volume`` is carried to the next step). A bubble thus
+            with none (a deficit below ``min_volume`` is carried to the next step; a particle
+            with less gas than half ``min_volume`` keeps no bubble: they dissolve). A bubble thus
             lives while its gas does and ends for a reason (popped, merged into a medium bubble,
             dissolved); Eq. 5 is then only the diagnostic ``eq5_l1`` and ``eps`` is not used. The
             written frame gets one more correction, so the written bubbles hold Eq. 1 too.
@@ -516,9 +523,10 @@ class LagrangianBubbleModel:
                                         p.theta1, p.theta2)  # fmt: skip
         spawn_i = w.buf("spawn_i", max(seg.n_cand, 1), np.int64)
         spawn_v = w.buf("spawn_v", max(seg.n_cand, 1), np.float64)
+        keep = KEEP_FRACTION * self.min_volume
         dissolved, m = k.persistent_correction(nb, w.near, w.status, b.bubble_volume, s,
                                                seg.union, seg.cand, seg.n_cand, p.theta1,
-                                               p.theta2, self.min_volume, w.vsum, spawn_i,
+                                               p.theta2, self.min_volume, keep, w.vsum, spawn_i,
                                                spawn_v)  # fmt: skip
         res, gas = k.persistent_residual(nb, w.near, w.status, b.bubble_volume, m, spawn_i,
                                          spawn_v, s, seg.union, seg.cand, seg.n_cand, p.theta1,

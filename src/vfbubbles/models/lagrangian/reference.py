@@ -226,12 +226,13 @@ def region_split(near, in_liquid, st, theta1, theta2):
     return np.select([popped, merged], [DEL_REGION, DEL_MERGED], ALIVE).astype(np.int8)
 
 
-def persistent_correction(near, volume, status, st, theta1, theta2, min_volume):
+def persistent_correction(near, volume, status, st, theta1, theta2, min_volume, keep_volume):
     """The persistent correction (``kernels.persistent_correction`` and ``persistent_residual``).
 
     Each live bubble (``status == 0``) belongs to its nearest particle ``near``; with
     ``G_i = alphabar_i V_i`` and ``S_i`` its bubbles' volume, they are scaled by ``G_i / S_i``
-    where ``G_i > 0`` and dissolve where ``G_i = 0``; a present small-region particle with
+    where ``G_i > 0`` and ``G_i >= keep_volume`` (m^3) and dissolve elsewhere (or where the
+    scaled volume underflows to 0); a present small-region particle with
     ``S_i = 0`` and ``G_i > 0``, ``G_i >= min_volume`` spawns one bubble of ``G_i``.
 
     Returns:
@@ -246,9 +247,12 @@ def persistent_correction(near, volume, status, st, theta1, theta2, min_volume):
     alive = status == ALIVE
     g = st["alpha"] * st["vol"]
     s_i = np.bincount(near[alive], weights=volume[alive], minlength=n).astype(np.float64)
-    has_gas = g[near[alive]] > 0
     idx = np.flatnonzero(alive)
-    volume[idx[has_gas]] *= g[near[idx[has_gas]]] / s_i[near[idx[has_gas]]]
+    gb = g[near[idx]]
+    ok = (gb > 0) & (gb >= keep_volume)
+    scaled = np.where(ok, volume[idx] * (gb / np.where(ok, s_i[near[idx]], 1.0)), 0.0)
+    has_gas = scaled > 0
+    volume[idx[has_gas]] = scaled[has_gas]
     status[idx[~has_gas]] = DEL_VOLUME
     keep = st["present"] & small(st["alpha"], st["cg"], theta1, theta2)
     sp = np.flatnonzero(keep & (s_i == 0) & (g > 0) & (g >= min_volume))
@@ -261,11 +265,11 @@ def persistent_correction(near, volume, status, st, theta1, theta2, min_volume):
                 spawn_volume=g[sp], residual=res, gas=gas)  # fmt: skip
 
 
-def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_volume,
+def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_volume, keep_volume,
                     kernel="cubic", sph=False, advect=True):  # fmt: skip
     """One secondary step with the persistent correction, brute force (``model``'s
-    ``correction = "persistent"``): the region test, :func:`persistent_correction`, Eq. 5's
-    distance as a diagnostic and the advection.
+    ``correction = "persistent"``): the region test, :func:`persistent_correction` (``min_volume``
+    and ``keep_volume`` m^3), Eq. 5's distance as a diagnostic and the advection.
 
     Returns:
         dict: ``x, v, volume`` of the surviving old bubbles then the spawned ones,
@@ -277,7 +281,7 @@ def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_vol
     pairs, near = scan(bx, parts.xa, parts.xb, parts.flag, s, h, kernel)
     in_liquid = np.array([len(p) > 0 for p in pairs], dtype=bool)
     status = region_split(near, in_liquid, st, theta1, theta2)
-    cor = persistent_correction(near, vol, status, st, theta1, theta2, min_volume)
+    cor = persistent_correction(near, vol, status, st, theta1, theta2, min_volume, keep_volume)
     alive = cor["status"] == ALIVE
     sp = cor["spawn_particle"]
     new_x = st["x"][sp]
