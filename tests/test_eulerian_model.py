@@ -22,6 +22,7 @@ from vfbubbles.core.phases import gas_mass_fraction_two_phase
 from vfbubbles.models.base import BubbleModel
 from vfbubbles.models.eulerian import kernels as k
 from vfbubbles.models.eulerian import reference as ref
+from vfbubbles.models.eulerian.model import CELL_MEDIUM
 from vfbubbles.models.eulerian.simd import SIMD_ENV
 from vfbubbles.solvers.synthetic import swirl_frames, swirl_grid
 
@@ -128,14 +129,14 @@ def test_persistent_bubble_keeps_its_id_through_small_medium_small():
     # a second bubble in the cell (as one would arrive with the flow), larger than the first
     b = model.bubbles
     arrays, meta = model.state()
-    arrays = {k_: np.concatenate([a, a]) for k_, a in arrays.items()}
+    arrays = {k_: a if k_ == CELL_MEDIUM else np.concatenate([a, a]) for k_, a in arrays.items()}
     arrays["bubble_id"][1] = 1
     arrays["bubble_volume"][1] = 2 * arrays["bubble_volume"][0]
     meta["next_id"] = 2
     model.restore(arrays, meta)
     model.begin_at(0, still(grid, 0.0, 0.1))
     assert b.n == 1 and model.bubbles.n == 2
-    medium = model.advance(1, still(grid, 0.1, 0.5))
+    medium = model.advance(1, still(grid, 0.1, 0.6))  # medium by its second substep (0.35)
     assert medium.bubbles["id"].tolist() == [1]  # the largest keeps its id
     assert medium.bubbles["kind"].tolist() == [BubbleKind.MEDIUM]
     assert medium.stats["deleted_merged"] == 1
@@ -336,9 +337,10 @@ def test_scalar_advection_gives_the_same_bits(monkeypatch):
     assert EulerianBubbleModel(grid, params).simd
 
 
-def test_protocol_advance_state_restore_resume_as_if_never_stopped():
+@pytest.mark.parametrize("correction", ["paper", "persistent"])
+def test_protocol_advance_state_restore_resume_as_if_never_stopped(correction):
     grid, frames = random_sequence(5, 5)
-    params = EulerianParams(seed=9, substeps=2)
+    params = EulerianParams(seed=9, substeps=2, correction=correction)
     whole = run(grid, frames, params)
     model: BubbleModel = EulerianBubbleModel(grid, params)
     assert model.name == "eulerian"

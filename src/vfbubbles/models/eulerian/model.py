@@ -57,6 +57,12 @@ SPAWN_FLOOR_FRACTION = 1e-12
 INITIAL_ROWS = 1024
 #: Growth factor of the work arrays when they are too small (as ``Bubbles.reserve``).
 GROWTH = 1.5
+#: Hysteresis of the persistent correction at ``theta1``, relative to it: a small cell turns medium
+#: at ``alpha_g >= theta1 (1 + band)``, a medium cell small again below ``theta1 (1 - band)``, so a
+#: cell that hovers at ``theta1`` does not merge and release its bubbles step after step.
+HYSTERESIS_BAND = 0.1
+#: Checkpoint key of the cells the persistent correction holds medium (hysteresis state).
+CELL_MEDIUM = "cell_medium"
 #: Work chunks of cells per thread in the correction: more than one, so that a thread whose
 #: chunk holds fewer bubbles takes another (the results do not depend on the split).
 CHUNKS_PER_THREAD = 2
@@ -272,6 +278,7 @@ class EulerianBubbleModel:
         self._counted: np.ndarray | None = None  # part bounds for which _part_count is valid
         self._has_dead = False  # some bubble in the arrays has a status other than 0
         self.rng = np.random.default_rng(params.seed)
+        self._medium: np.ndarray | None = None  # persistent correction: medium cells, (n_cells,)
         self._origin = grid.origin.copy()
         self._dx = grid.cell_size.copy()
         self._inv_dx = 1.0 / grid.cell_size
@@ -333,6 +340,7 @@ class EulerianBubbleModel:
         """Make the next :meth:`advance` a first frame: it spawns at its frame without advection
         (the bubbles the model holds stay and are corrected there)."""
         self._frames = _FrameCursor()
+        self._medium = None
 
     def begin_at(self, index: int, frame: GridFrame) -> None:
         """Resume: the (restored) bubbles stand at frame ``index``; the next :meth:`advance` takes
@@ -347,10 +355,16 @@ class EulerianBubbleModel:
         # Between frames there are no holes: read the arrays as they are, without the
         # invalidation of the ``bubbles`` property (which allows for a caller moving them).
         b = self.bubbles if self._has_dead else self._bubbles
-        return b.state_arrays(), {"next_id": b.next_id, "rng": self.rng.bit_generator.state}
+        arrays = b.state_arrays()
+        if self._medium is not None:  # the persistent correction's categories (hysteresis)
+            arrays[CELL_MEDIUM] = self._medium.copy()
+        return arrays, {"next_id": b.next_id, "rng": self.rng.bit_generator.state}
 
     def restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
         """Load a checkpoint written by :meth:`state`."""
+        arrays = dict(arrays)
+        medium = arrays.pop(CELL_MEDIUM, None)
+        self._medium = None if medium is None else np.asarray(medium, bool).copy()
         self.bubbles = Bubbles.from_state_arrays(arrays, meta["next_id"])
         self.rng.bit_generator.state = meta["rng"]
 
@@ -479,10 +493,11 @@ class EulerianBubbleModel:
         cell_after = np.empty(n_cells)
         out = self._chunk_out
         self._holes = _grown(self._holes, n_live)
+        persistent = self.params.correction is Correction.PERSISTENT
+        kind = self._categories(f) if persistent else f.cell_kind
         k.correct_cells(
-            self._perm, self._cell_start, f.cell_alpha, f.cell_kind, f.cell_gas_volume,
-            f.cell_permitted, f.cell_solid, self.min_volume,
-            self.params.correction is Correction.PERSISTENT, chunk_cells, b.bubble_volume,
+            self._perm, self._cell_start, f.cell_alpha, kind, f.cell_gas_volume,
+            f.cell_permitted, f.cell_solid, self.min_volume, persistent, chunk_cells, b.bubble_volume,
             b.bubble_alpha_prev, b.bubble_kind, b.bubble_status, self._scaled, self._work,
             self._share, self._spawn, cell_after, self._holes, out,
         )  # fmt: skip
@@ -500,7 +515,7 @@ class EulerianBubbleModel:
         self.rng.random(out=uniform)  # the same numbers as rng.random((n_spawn, 3))
         k.spawn(
             n, holes, chunk_cells, first, self._spawn, uniform, self._origin, self._dx,
-            self._inv_dx, self._shape, f.cell_alpha, f.cell_kind, b.next_id, f.time, b.bubble_x,
+            self._inv_dx, self._shape, f.cell_alpha, kind, b.next_id, f.time, b.bubble_x,
             b.bubble_v, b.bubble_volume, b.bubble_alpha_prev, b.bubble_id, b.bubble_birth,
             b.bubble_kind, b.bubble_cell, b.bubble_status,
         )  # fmt: skip
@@ -517,6 +532,23 @@ class EulerianBubbleModel:
         counts.deleted_merged += n_merged
         counts.eq1_residual = max(counts.eq1_residual, float(residual))
         return cell_after
+
+    def _categories(self, f: CellFields) -> np.ndarray:
+        """The cells' categories with hysteresis at ``theta1`` (:data:`HYSTERESIS_BAND`), from
+        the categories of the previous correction; updates them."""
+        medium_now = f.cell_kind == k.MEDIUM
+        if self._medium is None:
+            self._medium = medium_now.copy()
+            return f.cell_kind
+        t1 = self.params.theta1
+        a = f.cell_alpha
+        medium = np.where(self._medium, a >= t1 * (1 - HYSTERESIS_BAND),
+                          a >= t1 * (1 + HYSTERESIS_BAND))  # fmt: skip
+        kind = f.cell_kind.copy()
+        two = kind != k.LARGE
+        kind[two] = np.where(medium[two], k.MEDIUM, k.SMALL)
+        self._medium = medium & two
+        return kind
 
     def advect(self, f: CellFields, dt: float, counts: StepCounts, velocity: bool = True) -> None:
         """Move the bubbles for ``dt`` seconds with the velocity of ``f``.
