@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Protocol
 
 import numpy as np
@@ -26,6 +27,13 @@ def check_model_params(
     check_count(substeps, "substeps", 1, MAX_SUBSTEPS)
     if min_volume is not None and not (min_volume >= 0 and math.isfinite(min_volume)):
         raise ValueError(f"min_volume = {min_volume}: expected a volume >= 0 m^3")
+
+
+class Correction(StrEnum):
+    """How each correction makes a local volume's bubbles follow its gas (both models)."""
+
+    PAPER = "paper"  # the paper's: grid Eq. 10 (equal shares, a new bubble per deficit); Eqs. 5-8
+    PERSISTENT = "persistent"  # bubbles grow and shrink together; only empty local volumes spawn
 
 
 def parse_enum(cls, value, name: str):

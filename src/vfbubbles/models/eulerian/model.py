@@ -38,7 +38,7 @@ import numpy as np
 
 from vfbubbles.core.frames import FrameError, GridFrame, UniformGrid
 from vfbubbles.models import base
-from vfbubbles.models.base import FrameResult, StepCounts, drive
+from vfbubbles.models.base import Correction, FrameResult, StepCounts, drive
 from vfbubbles.models.bubbles import Bubbles
 from vfbubbles.models.eulerian import kernels as k
 from vfbubbles.models.eulerian.simd import simd_default
@@ -84,13 +84,6 @@ class Removal(IntEnum):
     OUTFLOW = k.DEL_OUTFLOW  # it left the domain through an open face
     SOLID = k.DEL_SOLID  # its cell is solid
     MERGED = k.DEL_MERGED  # it merged into the medium bubble of its cell
-
-
-class Correction(StrEnum):
-    """How Eq. 10 corrects the bubbles of a cell (see ``kernels.correct_cells``)."""
-
-    PAPER = "paper"  # equal shares of an excess, one new bubble per deficit (the paper's)
-    PERSISTENT = "persistent"  # bubbles grow and shrink together; only empty cells spawn
 
 
 @dataclass(frozen=True)

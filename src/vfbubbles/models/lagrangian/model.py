@@ -81,6 +81,7 @@ from vfbubbles.core.frames import FrameError, ParticleFrame
 from vfbubbles.core.phases import Phases
 from vfbubbles.models.base import (
     STATS_COLUMNS,
+    Correction,
     FrameResult,
     StepCounts,
     check_model_params,
@@ -140,11 +141,8 @@ class LagrangianVelocity(StrEnum):
     SPH = "sph"  # SPH interpolation of the velocity "auto" picks, at the bubble
 
 
-class LagrangianCorrection(StrEnum):
-    """How a secondary step makes the bubbles' volumes follow the particles' gas."""
-
-    PAPER = "paper"  # Eqs. 5-8 of the paper: kernel-estimate shares and spawns
-    PERSISTENT = "persistent"  # Eq. 1 on each particle's local volume; bubbles grow and shrink
+#: The grid's and the particles' corrections are one choice (``models.base.Correction``).
+LagrangianCorrection = Correction
 
 
 @dataclass(frozen=True)
