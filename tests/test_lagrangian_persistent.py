@@ -16,7 +16,9 @@ from vfbubbles.models.base import StepCounts, median_age
 from vfbubbles.models.lagrangian import kernels as k
 from vfbubbles.models.lagrangian import reference as ref
 from vfbubbles.models.lagrangian.model import (
+    HYSTERESIS_BAND,
     KEEP_FRACTION,
+    MEDIUM_ID_BIT,
     LagrangianBubbleModel,
     LagrangianCorrection,
     LagrangianParams,
@@ -48,6 +50,21 @@ def kind_of(alpha_g, theta1=0.3, theta2=0.1):
     c_g = alpha_g * 1.2 / (alpha_g * 1.2 + (1 - alpha_g) * 1000.0)
     kind = np.where(alpha_g < theta1, 0, 1)
     kind[c_g >= theta2] = 2
+    return kind
+
+
+def written_kind(frame, result, theta1=0.3, theta2=0.1):
+    """The categories a written frame used, from its medium bubbles (one per medium particle,
+    id ``particle_id | MEDIUM_ID_BIT``); checks they are within the hysteresis band."""
+    alpha_g = frame.particle_alpha[:, 1]
+    plain = kind_of(alpha_g, theta1, theta2)
+    b = result.bubbles
+    med_ids = b["id"][b["kind"] == BubbleKind.MEDIUM]
+    medium = np.isin(np.asarray(frame.particle_id, np.int64) | MEDIUM_ID_BIT, med_ids)
+    assert not np.any(medium & (plain == 2))
+    kind = np.where(plain == 2, 2, np.where(medium, 1, 0))
+    assert np.all(alpha_g[kind == 1] >= theta1 * (1 - HYSTERESIS_BAND))
+    assert np.all(alpha_g[kind == 0] < theta1 * (1 + HYSTERESIS_BAND))
     return kind
 
 
@@ -86,11 +103,12 @@ def test_eq1_holds_on_every_particle_after_every_correction(seed, velocity, chur
         small = b["kind"] == BubbleKind.SMALL
         alpha_g = f.particle_alpha[:, 1]
         gas = alpha_g * f.particle_mass / f.particle_rest_density
-        check_eq1(b["x"][small], b["volume"][small], f.particle_x, gas, kind_of(alpha_g),
+        kind = written_kind(f, r)
+        check_eq1(b["x"][small], b["volume"][small], f.particle_x, gas, kind,
                   f"frame {r.index}")  # fmt: skip
         s = r.stats
         assert s["eq1_residual"] <= EQ1_RTOL and s["eq1_residual_output"] <= EQ1_RTOL
-        assert s["small_gas_volume"] == pytest.approx(gas[kind_of(alpha_g) == 0].sum(), rel=1e-12)
+        assert s["small_gas_volume"] == pytest.approx(gas[kind == 0].sum(), rel=1e-12)
         assert s["small_bubble_volume"] == pytest.approx(b["volume"][small].sum(), rel=1e-12)
         assert s["small_bubble_volume"] == pytest.approx(s["small_gas_volume"], rel=EQ1_RTOL)
         # a bubble of exactly alphabar_i V_i at every gas particle: Eq. 5's distance is not 0
@@ -173,6 +191,8 @@ def test_persistent_step_matches_numpy_reference(seed, s, velocity, min_fraction
     params = persistent(velocity=velocity, min_volume=min_fraction * DX**3)
     nb = int(rng.integers(0, 120))
     model, seg = _model_with_bubbles(seed, nb, rng, params)
+    seg.state[:] = rng.integers(-1, 2, seg.n)  # no history, small or medium before the step
+    state = seg.state.copy()
     bx = model.small.bubble_x[:nb].copy()
     vol = model.small.bubble_volume[:nb].copy()
     dt = 0.01
@@ -181,7 +201,8 @@ def test_persistent_step_matches_numpy_reference(seed, s, velocity, min_fraction
     parts = ref.Particles(seg.xa, seg.xb, seg.ua, seg.ub, seg.alpha_a, seg.alpha_b, seg.cga,
                           seg.cgb, seg.vol_a, seg.vol_b, seg.flag)  # fmt: skip
     out = ref.persistent_step(bx, vol, parts, s, dt, seg.h(s), 0.3, 0.1, params.min_volume,
-                              KEEP_FRACTION * params.min_volume, sph=velocity == "sph")  # fmt: skip
+                              KEEP_FRACTION * params.min_volume, sph=velocity == "sph",
+                              state=state, band=HYSTERESIS_BAND)  # fmt: skip
     b = model.small
     assert b.n == out["x"].shape[0]
     assert counts.deleted_popped == counts.deleted_region == out["n_popped"]
@@ -215,6 +236,12 @@ def test_correction_kernels_match_reference(seed, s, min_fraction):
     parts = ref.Particles(seg.xa, seg.xb, seg.ua, seg.ub, seg.alpha_a, seg.alpha_b, seg.cga,
                           seg.cgb, seg.vol_a, seg.vol_b, seg.flag)  # fmt: skip
     stt = parts.at(s)
+    state = rng.integers(-1, 2, seg.n).astype(np.int8)
+    want_kind, want_state = ref.hysteresis_kinds(stt, state, 0.3, 0.1, HYSTERESIS_BAND)
+    kind = np.empty(seg.n, np.int8)
+    k.hysteresis_kinds(s, seg.union, 0.3, 0.1, HYSTERESIS_BAND, state, kind)
+    np.testing.assert_array_equal(kind, want_kind)
+    np.testing.assert_array_equal(state, want_state)
     nb = int(rng.integers(0, 300))
     present = np.flatnonzero(stt["present"])
     near = rng.choice(present, nb).astype(np.int64)
@@ -223,21 +250,21 @@ def test_correction_kernels_match_reference(seed, s, min_fraction):
     status = np.zeros(nb, np.int8)
     pr = k.Pairs(1, np.zeros(max(nb, 1), np.int32), np.zeros(max(nb, 1)), np.zeros(max(nb, 1),
                  np.int64), near, d2)  # fmt: skip
-    popped, merged = k.region_split(nb, pr, seg.h(s), status, s, seg.union, 0.3, 0.1)
-    want_status = ref.region_split(near, in_liquid, stt, 0.3, 0.1)
+    popped, merged = k.region_split(nb, pr, seg.h(s), status, kind)
+    want_status = ref.region_split(near, in_liquid, kind)
     np.testing.assert_array_equal(status, want_status)
     assert popped == (want_status == ref.DEL_REGION).sum()
     assert merged == (want_status == ref.DEL_MERGED).sum()
     volume = rng.uniform(1e-3, 1.0, nb) * DX**3
     min_volume = min_fraction * DX**3
     keep = KEEP_FRACTION * min_volume
-    want = ref.persistent_correction(near, volume, status, stt, 0.3, 0.1, min_volume, keep)
+    want = ref.persistent_correction(near, volume, status, stt, kind, min_volume, keep)
     vsum = np.zeros(seg.n)
     spawn_i = np.empty(max(seg.n_cand, 1), np.int64)
     spawn_v = np.empty(max(seg.n_cand, 1))
     dissolved, m = k.persistent_correction(nb, near, status, volume, s, seg.union, seg.cand,
-                                           seg.n_cand, 0.3, 0.1, min_volume, keep, vsum,
-                                           spawn_i, spawn_v)  # fmt: skip
+                                           seg.n_cand, kind, min_volume, keep, vsum, spawn_i,
+                                           spawn_v)  # fmt: skip
     assert not vsum.any()
     np.testing.assert_array_equal(status, want["status"])
     assert dissolved == want["dissolved"]
@@ -245,7 +272,7 @@ def test_correction_kernels_match_reference(seed, s, min_fraction):
     np.testing.assert_array_equal(spawn_i[:m], want["spawn_particle"])
     np.testing.assert_allclose(spawn_v[:m], want["spawn_volume"], rtol=1e-12, atol=0)
     res, gas = k.persistent_residual(nb, near, status, volume, m, spawn_i, spawn_v, s, seg.union,
-                                     seg.cand, seg.n_cand, 0.3, 0.1, vsum)  # fmt: skip
+                                     seg.cand, seg.n_cand, kind, vsum)  # fmt: skip
     assert not vsum.any()
     assert gas == pytest.approx(want["gas"], rel=1e-12)
     assert res == pytest.approx(want["residual"], rel=1e-9, abs=1e-15)
@@ -359,6 +386,86 @@ def test_bubbles_carried_with_their_particles_keep_their_ids():
     for r in results[1:]:
         assert r.stats["spawned"] == 0 and r.stats["n_small"] == n
         np.testing.assert_array_equal(r.bubbles["id"], results[0].bubbles["id"])
+
+
+# -- hysteresis at theta1 ---------------------------------------------------------------------
+
+
+def hover_frames(levels, other=0.05, shuffle_seed=None):
+    """Particles at rest on a lattice, all at ``alpha = other`` but particle 0 (id 0), whose
+    alpha is ``levels[f]`` at frame ``f``; with ``shuffle_seed`` the particles' order changes
+    every frame (they are matched by id)."""
+    x = lattice(3)
+    n = x.shape[0]
+    rng = np.random.default_rng(shuffle_seed)
+    frames = []
+    for f, a0 in enumerate(levels):
+        alpha = np.full(n, other)
+        alpha[0] = a0
+        order = rng.permutation(n) if shuffle_seed is not None else np.arange(n)
+        frames.append((f, frame_from(0.04 * f, order, x[order], np.zeros((n, 3)), alpha[order])))
+    return frames
+
+
+@pytest.mark.parametrize("shuffle_seed", [None, 5])
+def test_a_particle_hovering_at_theta1_keeps_its_small_bubble(shuffle_seed):
+    """alpha 0.09, 0.105, 0.095, 0.105 at theta1 = 0.1: never 1.1 theta1, so the particle stays
+    small and its bubble keeps its id and birth (without hysteresis it would merge and respawn)."""
+    frames = hover_frames([0.09, 0.105, 0.095, 0.105], shuffle_seed=shuffle_seed)
+    out = run(frames, persistent(theta1=0.1))
+    (_, f0), r0 = frames[0], out[0]
+    near, _ = ref.nearest(f0.particle_x, r0.bubbles["x"])
+    bid = int(r0.bubbles["id"][np.flatnonzero(f0.particle_id[near] == 0)[0]])
+    for (_, f), r in zip(frames, out, strict=True):
+        b = r.bubbles
+        assert np.all(b["kind"] == BubbleKind.SMALL), r.index  # no medium bubble at all
+        assert bid in b["id"].tolist() and b["birth"][b["id"] == bid][0] == 0.0, r.index
+        near, _ = ref.nearest(f.particle_x, b["x"][b["id"] == bid])
+        assert f.particle_id[near[0]] == 0
+        vol = b["volume"][b["id"] == bid][0]
+        assert vol == pytest.approx(f.particle_alpha[f.particle_id == 0, 1][0] * DX**3, rel=1e-9)
+        if r.index:
+            assert r.stats["spawned"] == 0 and sum(r.stats[x] for x in REASONS) == 0
+        assert r.stats["eq1_residual_output"] <= EQ1_RTOL
+
+
+def test_a_medium_particle_stays_medium_above_09_theta1():
+    """alpha 0.12 then 0.095 at theta1 = 0.1: it turned medium, and 0.095 >= 0.9 theta1 keeps it
+    medium: its medium bubble goes on (same id and birth), no small bubble is spawned at it."""
+    frames = hover_frames([0.12, 0.095, 0.095], shuffle_seed=2)
+    out = run(frames, persistent(theta1=0.1))
+    mid = MEDIUM_ID_BIT | 0
+    for r in out:
+        b = r.bubbles
+        medium = b["kind"] == BubbleKind.MEDIUM
+        np.testing.assert_array_equal(b["id"][medium], [mid])
+        assert b["birth"][medium][0] == 0.0
+        assert r.stats["n_medium"] == 1 and r.stats["n_small"] == 26
+        if r.index:
+            assert r.stats["spawned"] == 0 and sum(r.stats[x] for x in REASONS) == 0
+    # below 0.9 theta1 it turns small: one bubble spawned at it
+    back = run(hover_frames([0.12, 0.095, 0.089]), persistent(theta1=0.1))
+    assert back[2].stats["n_medium"] == 0 and back[2].stats["spawned"] == 1
+
+
+def test_resume_keeps_the_hysteresis_state():
+    """A checkpoint while particle 0 sits in the band as a medium particle: the resumed run
+    equals the uninterrupted one; a checkpoint that lost the categories would not."""
+    frames = hover_frames([0.12, 0.105, 0.105, 0.095], shuffle_seed=4)
+    p = persistent(theta1=0.1)
+    full = run(frames, p)
+    assert all(r.stats["n_medium"] == 1 for r in full)
+    first = LagrangianBubbleModel(PHASES, p)
+    part1 = run(frames[:2], p, model=first)
+    arrays, meta = first.state()
+    resumed = LagrangianBubbleModel(PHASES, p)
+    resumed.restore(arrays, meta)
+    _same(full, part1 + run(frames[2:], p, model=resumed, previous=frames[1]))
+    lost = LagrangianBubbleModel(PHASES, p)
+    lost.restore({**arrays, "medium_id": np.zeros(0, np.int64),
+                  "medium_birth": np.zeros(0)}, meta)  # fmt: skip
+    again = run(frames[2:], p, model=lost, previous=frames[1])
+    assert again[0].stats["n_medium"] == 0 and again[0].stats["spawned"] == 1
 
 
 # -- modes, determinism, checkpoints ----------------------------------------------------------

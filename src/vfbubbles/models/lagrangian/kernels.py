@@ -46,10 +46,12 @@ One secondary step (``model.LagrangianBubbleModel.step``):
 4. :func:`advect` (parallel).
 
 The persistent correction (``LagrangianParams.correction = "persistent"``) replaces step 2's
-Eq. 6-8 by :func:`region_split` (step 1 with the deletion reasons apart),
+Eq. 6-8 by :func:`hysteresis_kinds` (each particle's category with hysteresis at ``theta1``,
+which every later kernel of the step reads), :func:`region_split` (step 1 with the deletion
+reasons apart),
 :func:`persistent_correction` (each particle's bubbles scaled to its gas, a bubble spawned where
 a particle has none) and :func:`persistent_residual` (Eq. 1 per particle); Eq. 5 and
-:func:`residual` are then only the diagnostic ``eq5_l1``.
+:func:`residual_by_kind` are then only the diagnostic ``eq5_l1``.
 """
 
 from __future__ import annotations
@@ -79,6 +81,10 @@ ALIVE, DEL_VOLUME, DEL_REGION, DEL_MERGED = 0, 1, 2, 3
 
 #: ``BubbleKind`` values as plain integers, the form numba kernels compare with.
 SMALL, MEDIUM, LARGE = int(BubbleKind.SMALL), int(BubbleKind.MEDIUM), int(BubbleKind.LARGE)
+#: Category of a particle that does not exist at the current weight (:func:`hysteresis_kinds`).
+ABSENT = -1
+#: Hysteresis state of a particle without history (:func:`hysteresis_kinds`): plain thresholds.
+UNKNOWN = -1
 
 #: Particle presence flags: in both frames, only in A, only in B.
 BOTH, ONLY_A, ONLY_B = 0, 1, 2
@@ -1049,18 +1055,59 @@ def spawn_decisions(cand, n_cand, s, ok1, ok2, un, theta1, theta2, eps, min_volu
 
 
 @njit(cache=True)
-def region_split(nb, pr, h, status, s, un, theta1, theta2):
+def hysteresis_kinds(s, un, theta1, theta2, band, state, kind):
+    """Each particle's category at ``s`` with hysteresis at ``theta1`` (persistent correction).
+
+    A present particle with ``c_g >= theta2`` is large (and its state small). Else a particle
+    whose state is small (0) turns medium only at ``alpha_g >= theta1 (1 + band)``, a medium one
+    (1) turns small only below ``theta1 (1 - band)``; one without history (``UNKNOWN``) is
+    medium at ``alpha_g >= theta1``. A particle absent at ``s`` is ``ABSENT`` and keeps its state.
+
+    Args:
+        s: Blend weight; ``un``: the particles (:class:`Union`).
+        theta1, theta2: Category thresholds; ``band``: the hysteresis half-width, a fraction
+            of ``theta1``.
+        state: Per union particle, (n_u,) int8: ``UNKNOWN``, 0 small or 1 medium at the previous
+            correction; updated.
+        kind: Output, (n_u,) int8: ``SMALL``, ``MEDIUM``, ``LARGE`` or ``ABSENT``.
+    """
+    r = 1.0 - s
+    ok1 = s < 0.5
+    ok2 = s >= 0.5
+    up = theta1 * (1.0 + band)
+    down = theta1 * (1.0 - band)
+    for i in range(state.shape[0]):
+        if not _present(un.flag[i], ok1, ok2):
+            kind[i] = ABSENT
+            continue
+        ag, cg = _fractions_at(un, i, r, s)
+        if cg >= theta2:
+            kind[i] = LARGE
+            state[i] = 0
+            continue
+        st = state[i]
+        if st == UNKNOWN:
+            med = ag >= theta1
+        elif st == 1:
+            med = ag >= down
+        else:
+            med = ag >= up
+        kind[i] = MEDIUM if med else SMALL
+        state[i] = 1 if med else 0
+
+
+@njit(cache=True)
+def region_split(nb, pr, h, status, kind):
     """Step 1 of the persistent correction: :func:`region_check` with the reasons apart.
 
     A live bubble whose nearest particle is at least ``h`` away or absent (it left the liquid) or
-    has ``c_g >= theta2`` at ``s`` (the large-bubble / gas region) pops (status 2); one whose
-    nearest particle has ``alpha_g >= theta1`` (medium) merges into that particle's medium bubble
+    is large (``kind``, :func:`hysteresis_kinds`: the large-bubble / gas region) pops (status
+    2); one whose nearest particle is medium merges into that particle's medium bubble
     (status 3). ``n_i`` is not counted (the persistent correction does not read it).
 
     Returns:
         ``(popped, merged)``: the numbers deleted for each reason.
     """
-    r = 1.0 - s
     h2 = h * h
     popped = 0
     merged = 0
@@ -1068,23 +1115,18 @@ def region_split(nb, pr, h, status, s, un, theta1, theta2):
         if status[b] != ALIVE:
             continue
         i = pr.near[b]
-        if i < 0 or pr.near_d2[b] >= h2:
+        if i < 0 or pr.near_d2[b] >= h2 or kind[i] == LARGE:
             status[b] = DEL_REGION
             popped += 1
-            continue
-        ag, cg = _fractions_at(un, i, r, s)
-        if cg >= theta2:
-            status[b] = DEL_REGION
-            popped += 1
-        elif ag >= theta1:
+        elif kind[i] == MEDIUM:
             status[b] = DEL_MERGED
             merged += 1
     return popped, merged
 
 
 @njit(cache=True)
-def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, theta1, theta2,
-                          min_volume, keep_volume, vsum, spawn_i, spawn_v):  # fmt: skip
+def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, kind, min_volume,
+                          keep_volume, vsum, spawn_i, spawn_v):  # fmt: skip
     """The persistent correction: Eq. 1 on each small-region particle's local volume.
 
     After :func:`region_split` every live bubble's nearest particle ``i = near[b]`` is a present
@@ -1103,7 +1145,7 @@ def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, theta1,
         volume: Bubble volumes, (>= nb,) m^3, updated.
         s: Blend weight; ``un``: the particles (:class:`Union`).
         cand, n_cand: The particles that may spawn (``candidates``).
-        theta1, theta2: Category thresholds.
+        kind: The particles' categories at ``s`` (:func:`hysteresis_kinds`), (n_u,) int8.
         min_volume: Smallest spawned bubble, m^3.
         keep_volume: A particle with less gas than this (m^3, at most ``min_volume``) keeps no
             bubble.
@@ -1133,8 +1175,8 @@ def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, theta1,
             dissolved += 1
     m = 0
     for c in range(n_cand):
-        i, ag, cg = _candidate_at(cand[c], un, ok1, ok2, r, s)
-        if i < 0 or vsum[i] != 0.0 or not _is_small(ag, cg, theta1, theta2):
+        i, ag, _cg = _candidate_at(cand[c], un, ok1, ok2, r, s)
+        if i < 0 or vsum[i] != 0.0 or kind[i] != SMALL:
             continue
         g = ag * _volume_at(un, i, r, s)
         if g > 0.0 and g >= min_volume:
@@ -1149,10 +1191,10 @@ def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, theta1,
 
 @njit(cache=True)
 def persistent_residual(nb, near, status, volume, m, spawn_i, spawn_v, s, un, cand, n_cand,
-                        theta1, theta2, vsum):  # fmt: skip
+                        kind, vsum):  # fmt: skip
     """Eq. 1 per particle, ``sum_i |S_i - G_i| / sum_i G_i`` over the present small-region
-    particles (``G_i = alphabar_i V_i``, ``S_i`` the volume of the bubbles that belong to
-    ``i``), right after :func:`persistent_correction`: the live bubbles ``0..nb`` belong to
+    particles (``kind``, :func:`hysteresis_kinds`; ``G_i = alphabar_i V_i``, ``S_i`` the
+    volume of the bubbles that belong to ``i``), right after :func:`persistent_correction`: the live bubbles ``0..nb`` belong to
     their nearest particle, the ``m`` spawned ones to the particle that spawned them.
 
     Live bubbles only belong to small-region particles with gas, all candidates
@@ -1174,8 +1216,8 @@ def persistent_residual(nb, near, status, volume, m, spawn_i, spawn_v, s, un, ca
     num = 0.0
     den = 0.0
     for c in range(n_cand):
-        i, ag, cg = _candidate_at(cand[c], un, ok1, ok2, r, s)
-        if i >= 0 and _is_small(ag, cg, theta1, theta2):
+        i, ag, _cg = _candidate_at(cand[c], un, ok1, ok2, r, s)
+        if i >= 0 and kind[i] == SMALL:
             g = ag * _volume_at(un, i, r, s)
             num += abs(vsum[i] - g)
             den += g
@@ -1260,6 +1302,32 @@ def residual(cand, n_cand, mark, s, ok1, ok2, un, theta1, theta2, a):
             continue
         ag, cg = _fractions_at(un, i, r, s)
         if ag == 0.0 and _is_small(ag, cg, theta1, theta2):
+            num += a[i] * _volume_at(un, i, r, s)
+    return (num / den if den > 0.0 else 0.0), den
+
+
+@njit(cache=True)
+def residual_by_kind(cand, n_cand, mark, s, un, kind, a):
+    """:func:`residual` with the small region given by ``kind`` (:func:`hysteresis_kinds`, the
+    persistent correction's categories) instead of the plain thresholds; same sums, same order.
+
+    Returns:
+        ``(residual, gas)`` as :func:`residual`.
+    """
+    r = 1.0 - s
+    num = 0.0
+    den = 0.0
+    for c in range(n_cand):
+        i = cand[c]
+        if kind[i] != SMALL:
+            continue
+        ag = _blend(un.alpha_a, un.alpha_b, i, r, s)
+        if ag > 0.0:
+            vi = _volume_at(un, i, r, s)
+            num += abs(ag - a[i]) * vi
+            den += ag * vi
+    for i in range(un.alpha_a.shape[0]):
+        if mark[i] and kind[i] == SMALL and _blend(un.alpha_a, un.alpha_b, i, r, s) == 0.0:
             num += a[i] * _volume_at(un, i, r, s)
     return (num / den if den > 0.0 else 0.0), den
 

@@ -92,11 +92,12 @@ from vfbubbles.models.base import (
 )
 from vfbubbles.models.bubbles import BubbleCore, Bubbles
 from vfbubbles.models.lagrangian import kernels as k
-from vfbubbles.models.lagrangian.segment import FrameData, Segment, frame_data
+from vfbubbles.models.lagrangian.segment import HYSTERESIS_BAND, FrameData, Segment, frame_data
 from vfbubbles.models.lagrangian.workspace import ESTIMATE_PARTS, LIST_SKIN, ScanWorkspace
 
 __all__ = [
     "ESTIMATE_PARTS",
+    "HYSTERESIS_BAND",
     "LIST_MIN_BUBBLES",
     "LIST_SKIN",
     "MEDIUM_ID_BIT",
@@ -182,7 +183,14 @@ class LagrangianParams:
             with less gas than half ``min_volume`` keeps no bubble: they dissolve). A bubble thus
             lives while its gas does and ends for a reason (popped, merged into a medium bubble,
             dissolved); Eq. 5 is then only the diagnostic ``eq5_l1`` and ``eps`` is not used. The
-            written frame gets one more correction, so the written bubbles hold Eq. 1 too.
+            written frame gets one more correction, so the written bubbles hold Eq. 1 too. A
+            particle's category has hysteresis at ``theta1`` (``HYSTERESIS_BAND``, as the grid
+            model's): a small particle turns medium only at ``alpha_g >= theta1 (1 + 0.1)``, a
+            medium one small only below ``theta1 (1 - 0.1)``, in between it keeps its category
+            of the previous correction (followed by particle id; a particle without history,
+            at the first frame or entering, takes the plain threshold). The region split, the
+            small region of the correction and of both residuals, and the written medium
+            bubbles all read that category.
     """
 
     theta1: float = 0.3
@@ -310,8 +318,10 @@ class LagrangianStep:
 class LagrangianBubbleModel:
     """The secondary simulation of Sec. 4.1 (Algorithm 1): a ``base.BubbleModel``.
 
-    State: the small bubbles, the medium bubbles' birth times, the random generator, the resolved
-    ``min_volume`` and the frame the bubbles stand at. The scan's arrays and the candidate lists
+    State: the small bubbles, the medium bubbles' ids and birth times (the ids of the last
+    frame's medium bubbles are also the persistent correction's hysteresis state: which
+    particles were medium), the random generator, the resolved ``min_volume`` and the frame the
+    bubbles stand at. The scan's arrays and the candidate lists
     are in ``work`` (``workspace.ScanWorkspace``).
 
     Attributes:
@@ -346,6 +356,7 @@ class LagrangianBubbleModel:
         self._medium_birth = np.zeros(0)
         self._use_gas: bool | None = None  # the gas velocity advects (resolved at a first frame)
         self._prev: FrameData | None = None  # the frame the bubbles stand at
+        self._kind_out: np.ndarray | None = None  # persistent: the written frame's categories
 
     # -- the BubbleModel protocol --------------------------------------------------------------
 
@@ -404,7 +415,8 @@ class LagrangianBubbleModel:
     ) -> LagrangianFrameResult:
         """The bubbles (small, then medium) and the stats row of a written frame
         (``small_gas``: the small region's gas volume, m^3)."""
-        medium, large = self.medium_and_large(cur)
+        kind, self._kind_out = self._kind_out, None
+        medium, large = self.medium_and_large(cur, kind)
         small = self.small.view()
         bubbles = {name: np.concatenate([small[name], medium[name]]) for name in small}
         gas = float(k.frame_gas(cur.alpha_g, cur.volume, cur.kind))
@@ -422,8 +434,13 @@ class LagrangianBubbleModel:
         return frame_data(self.phases, self.params, index, frame, use_gas)
 
     def segment(self, a: FrameData, b: FrameData) -> Segment:
-        """The particles between two frames (``a is b`` at the first frame)."""
+        """The particles between two frames (``a is b`` at the first frame); in the persistent
+        correction A's particles start from the categories of the frame the bubbles stand at
+        (the last frame's medium bubbles, by particle id), unless this is a first frame."""
         seg = Segment(a, b, self.params, self.work)
+        if seg.state is not None and self._prev is not None:
+            na = a.ids.shape[0]
+            seg.state[:na] = _member(a.ids, self._medium_id)
         carry = self.work.carry
         if not (
             seg.identity and carry is not None and carry[0] is seg.a and seg.n == self.work.n_u
@@ -493,7 +510,7 @@ class LagrangianBubbleModel:
         res, _, m = self._correct_persistent(seg, s, nb, counts, time, skin)
         n_all = nb + m
         w.estimate(0, n_all, self.small.bubble_volume)  # Eq. 5, the diagnostic only
-        l1, _ = self._residual(seg, s)
+        l1, _ = k.residual_by_kind(seg.cand, seg.n_cand, w.mark, s, seg.union, seg.kind, w.a)
         view = None if on_step is None else self._step_view(seg, s, n_all, time)
         w.reset(False)
         if advect:
@@ -517,18 +534,19 @@ class LagrangianBubbleModel:
             ``(eq1_residual, small-region gas volume m^3, m spawned)``.
         """
         p, w, b = self.params, self.work, self.small
-        popped, merged = k.region_split(nb, w.pairs(), seg.h(s), w.status, s, seg.union,
-                                        p.theta1, p.theta2)  # fmt: skip
+        k.hysteresis_kinds(s, seg.union, p.theta1, p.theta2, HYSTERESIS_BAND, seg.state,
+                           seg.kind)  # fmt: skip
+        popped, merged = k.region_split(nb, w.pairs(), seg.h(s), w.status, seg.kind)
         spawn_i = w.buf("spawn_i", max(seg.n_cand, 1), np.int64)
         spawn_v = w.buf("spawn_v", max(seg.n_cand, 1), np.float64)
         keep = KEEP_FRACTION * self.min_volume
         dissolved, m = k.persistent_correction(nb, w.near, w.status, b.bubble_volume, s,
-                                               seg.union, seg.cand, seg.n_cand, p.theta1,
-                                               p.theta2, self.min_volume, keep, w.vsum, spawn_i,
+                                               seg.union, seg.cand, seg.n_cand, seg.kind,
+                                               self.min_volume, keep, w.vsum, spawn_i,
                                                spawn_v)  # fmt: skip
         res, gas = k.persistent_residual(nb, w.near, w.status, b.bubble_volume, m, spawn_i,
-                                         spawn_v, s, seg.union, seg.cand, seg.n_cand, p.theta1,
-                                         p.theta2, w.vsum)  # fmt: skip
+                                         spawn_v, s, seg.union, seg.cand, seg.n_cand, seg.kind,
+                                         w.vsum)  # fmt: skip
         m = int(m)
         if m:
             self._place_spawned(seg, s, nb, m, spawn_i, spawn_v, time, skin, estimate=False)
@@ -631,7 +649,7 @@ class LagrangianBubbleModel:
                 "volume": b.bubble_volume[:n_all][live].copy(),
                 "birth": b.bubble_birth[:n_all][live].copy(),
             },
-            particles=seg.blend(s, self.work.a),
+            particles=seg.blend(s, self.work.a, seg.kind),
             eq1_residual=0.0,
         )
 
@@ -693,13 +711,24 @@ class LagrangianBubbleModel:
         w.compact(self.small, n_all)
         w.carry = (seg.b, self.small, self.small.n) if reuse else None
         w.held = False
+        self._kind_out = seg.kind_at_b(seg.b.kind)
         return res, gas
 
     # -- medium and large ----------------------------------------------------------------------
 
-    def medium_and_large(self, f: FrameData) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """The medium bubbles of a frame and its large particles; updates the birth times."""
-        med = np.flatnonzero(f.kind == BubbleKind.MEDIUM)
+    def medium_and_large(
+        self, f: FrameData, kind: np.ndarray | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """The medium bubbles of a frame and its large particles; updates the birth times (and
+        so the hysteresis state, ``_medium_id``).
+
+        Args:
+            f: The frame.
+            kind: Its particles' categories ((n,) int8: the persistent correction's, with
+                hysteresis), else None: ``f.kind``.
+        """
+        kind = f.kind if kind is None else kind
+        med = np.flatnonzero(kind == BubbleKind.MEDIUM)
         pid = f.ids[med]
         if pid.size and (pid.min() < 0 or pid.max() >= MEDIUM_ID_BIT):
             raise FrameError(
@@ -722,7 +751,7 @@ class LagrangianBubbleModel:
             "kind": np.full(med.size, BubbleKind.MEDIUM, np.int8),
             "birth": birth,
         }
-        big = np.flatnonzero(f.kind == BubbleKind.LARGE)
+        big = np.flatnonzero(kind == BubbleKind.LARGE)
         large = {"index": big, "id": f.ids[big].copy(), "x": f.x[big].copy()}
         return medium, large
 
@@ -752,6 +781,15 @@ class LagrangianBubbleModel:
         self.work.drop_held()
         self.work.carry = None
         self.work.lists.forget()
+
+
+def _member(ids: np.ndarray, sorted_ids: np.ndarray) -> np.ndarray:
+    """Hysteresis state of particles ``ids``: 1 (medium) where the id is in ``sorted_ids``
+    (sorted, unique), else 0 (small), (n,) int8."""
+    if sorted_ids.size == 0:
+        return np.zeros(ids.shape[0], np.int8)
+    pos = np.minimum(np.searchsorted(sorted_ids, ids), sorted_ids.size - 1)
+    return (sorted_ids[pos] == ids).astype(np.int8)
 
 
 def _worst(current: float, value: float) -> float:

@@ -150,10 +150,13 @@ def small(alpha, cg, theta1, theta2):
     return (alpha < theta1) & (cg < theta2)
 
 
-def residual(a, st, theta1, theta2):
+def residual(a, st, theta1, theta2, keep=None):
     """Eq. 1 residual ``sum |alphabar - a| V / sum alphabar V`` over the present small-region
-    particles, and that gas volume, m^3 (``st`` as :meth:`Particles.at` gives it)."""
-    keep = st["present"] & small(st["alpha"], st["cg"], theta1, theta2)
+    particles, and that gas volume, m^3 (``st`` as :meth:`Particles.at` gives it); ``keep``:
+    the small region ((n,) bool, the persistent correction's categories), else the present
+    particles below the thresholds."""
+    if keep is None:
+        keep = st["present"] & small(st["alpha"], st["cg"], theta1, theta2)
     gas = (st["alpha"] * st["vol"])[keep].sum()
     diff = (np.abs(st["alpha"] - a) * st["vol"])[keep].sum()
     return (diff / gas if gas > 0 else 0.0), gas
@@ -215,24 +218,48 @@ def step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, eps, min_volume, k
     )  # fmt: skip
 
 
-def region_split(near, in_liquid, st, theta1, theta2):
+#: Category of an absent particle and hysteresis state without history
+#: (``kernels.hysteresis_kinds``).
+ABSENT = UNKNOWN = -1
+
+
+def hysteresis_kinds(st, state, theta1, theta2, band):
+    """The particles' categories with hysteresis at ``theta1`` (``kernels.hysteresis_kinds``):
+    large at ``c_g >= theta2``; else from state 0 (small) medium at ``alpha >= theta1 (1 +
+    band)``, from 1 (medium) medium at ``alpha >= theta1 (1 - band)``, without history
+    (``UNKNOWN``) medium at ``alpha >= theta1``; ``ABSENT`` where not present.
+
+    Returns:
+        ``(kind, new_state)``, (n,) int8 each (an absent particle keeps its state).
+    """
+    a = st["alpha"]
+    thr = np.select([state == 1, state == 0], [theta1 * (1 - band), theta1 * (1 + band)], theta1)
+    large = st["cg"] >= theta2
+    medium = ~large & (a >= thr)
+    kind = np.select([~st["present"], large, medium], [ABSENT, 2, 1], 0).astype(np.int8)
+    new = np.where(st["present"], medium.astype(np.int8), state).astype(np.int8)
+    return kind, new
+
+
+def region_split(near, in_liquid, kind):
     """Step 1 of the persistent correction: the status of each bubble from its nearest particle
     ``near`` ((nb,) int, -1: none) and whether a particle is within h (``in_liquid``, (nb,)
-    bool): popped (2) out of the liquid or at ``c_g >= theta2``, merged (3) at a medium
-    particle, else alive (0). ``st`` as :meth:`Particles.at` gives it. Returns (nb,) int8."""
+    bool): popped (2) out of the liquid or at a large particle, merged (3) at a medium
+    particle, else alive (0); ``kind`` as :func:`hysteresis_kinds` gives it. Returns (nb,)
+    int8."""
     j = np.maximum(near, 0)
-    popped = (near < 0) | ~in_liquid | (st["cg"][j] >= theta2)
-    merged = ~popped & (st["alpha"][j] >= theta1)
+    popped = (near < 0) | ~in_liquid | (kind[j] == 2)
+    merged = ~popped & (kind[j] == 1)
     return np.select([popped, merged], [DEL_REGION, DEL_MERGED], ALIVE).astype(np.int8)
 
 
-def persistent_correction(near, volume, status, st, theta1, theta2, min_volume, keep_volume):
+def persistent_correction(near, volume, status, st, kind, min_volume, keep_volume):
     """The persistent correction (``kernels.persistent_correction`` and ``persistent_residual``).
 
     Each live bubble (``status == 0``) belongs to its nearest particle ``near``; with
     ``G_i = alphabar_i V_i`` and ``S_i`` its bubbles' volume, they are scaled by ``G_i / S_i``
     where ``G_i > 0`` and ``G_i >= keep_volume`` (m^3) and dissolve elsewhere (or where the
-    scaled volume underflows to 0); a present small-region particle with
+    scaled volume underflows to 0); a present small particle (``kind`` 0) with
     ``S_i = 0`` and ``G_i > 0``, ``G_i >= min_volume`` spawns one bubble of ``G_i``.
 
     Returns:
@@ -254,7 +281,7 @@ def persistent_correction(near, volume, status, st, theta1, theta2, min_volume, 
     has_gas = scaled > 0
     volume[idx[has_gas]] = scaled[has_gas]
     status[idx[~has_gas]] = DEL_VOLUME
-    keep = st["present"] & small(st["alpha"], st["cg"], theta1, theta2)
+    keep = kind == 0
     sp = np.flatnonzero(keep & (s_i == 0) & (g > 0) & (g >= min_volume))
     alive = status == ALIVE
     after = np.bincount(near[alive], weights=volume[alive], minlength=n).astype(np.float64)
@@ -266,10 +293,11 @@ def persistent_correction(near, volume, status, st, theta1, theta2, min_volume, 
 
 
 def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_volume, keep_volume,
-                    kernel="cubic", sph=False, advect=True):  # fmt: skip
+                    kernel="cubic", sph=False, advect=True, state=None, band=0.1):  # fmt: skip
     """One secondary step with the persistent correction, brute force (``model``'s
-    ``correction = "persistent"``): the region test, :func:`persistent_correction` (``min_volume``
-    and ``keep_volume`` m^3), Eq. 5's distance as a diagnostic and the advection.
+    ``correction = "persistent"``): the categories (:func:`hysteresis_kinds` from ``state``,
+    None: no history), the region test, :func:`persistent_correction` (``min_volume`` and
+    ``keep_volume`` m^3), Eq. 5's distance as a diagnostic and the advection.
 
     Returns:
         dict: ``x, v, volume`` of the surviving old bubbles then the spawned ones,
@@ -280,15 +308,18 @@ def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_vol
     n = st["x"].shape[0]
     pairs, near = scan(bx, parts.xa, parts.xb, parts.flag, s, h, kernel)
     in_liquid = np.array([len(p) > 0 for p in pairs], dtype=bool)
-    status = region_split(near, in_liquid, st, theta1, theta2)
-    cor = persistent_correction(near, vol, status, st, theta1, theta2, min_volume, keep_volume)
+    if state is None:
+        state = np.full(n, UNKNOWN, np.int8)
+    kind, _ = hysteresis_kinds(st, state, theta1, theta2, band)
+    status = region_split(near, in_liquid, kind)
+    cor = persistent_correction(near, vol, status, st, kind, min_volume, keep_volume)
     alive = cor["status"] == ALIVE
     sp = cor["spawn_particle"]
     new_x = st["x"][sp]
     new_pairs, new_near = scan(new_x, parts.xa, parts.xb, parts.flag, s, h, kernel)
     a = estimate(pairs, cor["volume"], alive, n)
     a = a + estimate(new_pairs, cor["spawn_volume"], np.ones(sp.size, bool), n)
-    l1, _ = residual(a, st, theta1, theta2)
+    l1, _ = residual(a, st, theta1, theta2, kind == 0)
     xs = np.concatenate([bx[alive], new_x])
     near_all = np.concatenate([near[alive], new_near])
     pairs_all = [p for p, k in zip(pairs, alive, strict=True) if k] + new_pairs

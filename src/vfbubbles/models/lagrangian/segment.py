@@ -17,6 +17,8 @@ import numpy as np
 from vfbubbles.core import sph
 from vfbubbles.core.frames import FrameError, ParticleFrame
 from vfbubbles.core.phases import Phases
+from vfbubbles.models.base import Correction
+from vfbubbles.models.eulerian.model import HYSTERESIS_BAND
 from vfbubbles.models.lagrangian import kernels as k
 
 if TYPE_CHECKING:
@@ -180,7 +182,16 @@ class Segment:
             ``ub``, ``alpha_a``, ``alpha_b``, ``cga``, ``cgb``, ``vol_a``, ``vol_b``, ``flag``.
         check_flags: Whether any particle lacks one of the frames.
         identity: Whether union index = index in A = index in B (same ids in the same order).
-        cand, n_cand: The particles Eq. 7 may spawn at, ``cand[:n_cand]`` (``kernels.candidates``).
+        b_index: Each union particle's index in B (-1: not in B), (n,) int64; None where
+            ``identity``.
+        cand, n_cand: The particles Eq. 7 (or the persistent correction) may spawn at,
+            ``cand[:n_cand]`` (``kernels.candidates``; in the persistent correction every
+            particle that may be small under the hysteresis, below ``theta1 (1 +
+            HYSTERESIS_BAND)``).
+        state, kind: Persistent correction only (else None): each union particle's hysteresis
+            state and its category at the last correction (``kernels.hysteresis_kinds``),
+            (n,) int8; ``state`` starts ``kernels.UNKNOWN``, the model sets it from the
+            categories at A (``LagrangianBubbleModel.segment``).
         h_max: ``max(h_a, h_b)``, m.
         dmax: The farthest any particle moves between the frames, m.
         n_blocks: Bucket builds over the interval.
@@ -202,6 +213,7 @@ class Segment:
                             b.volume, work.zeros_flag(n))  # fmt: skip
             self.check_flags = False
             self.identity = True  # union index = index in A = index in B
+            self.b_index = None
         else:
             union = self._build_union(a, b)
             self.check_flags = bool(np.any(union.flag != k.BOTH))
@@ -211,8 +223,13 @@ class Segment:
         self.cga, self.cgb, self.vol_a, self.vol_b, self.flag = union[6:]
         self.n = n = union.flag.shape[0]
         cand = np.empty(n, np.int64)
-        self.n_cand = int(k.candidates(self.alpha_a, self.alpha_b, self.cga, self.cgb,
-                                       params.theta1, params.theta2, cand))  # fmt: skip
+        persistent = params.correction == Correction.PERSISTENT
+        # with the hysteresis a particle may be small up to theta1 (1 + band)
+        t1 = params.theta1 * (1.0 + HYSTERESIS_BAND) if persistent else params.theta1
+        self.n_cand = int(k.candidates(self.alpha_a, self.alpha_b, self.cga, self.cgb, t1,
+                                       params.theta2, cand))  # fmt: skip
+        self.state = np.full(n, k.UNKNOWN, np.int8) if persistent else None
+        self.kind = np.full(n, k.ABSENT, np.int8) if persistent else None
         self.cand = cand
         self.h_max = max(self.h_a, self.h_b)
         lo, hi = np.empty(3), np.empty(3)
@@ -231,6 +248,7 @@ class Segment:
         n = a_idx.shape[0]
         na = a.ids.shape[0]
         self.ids = np.concatenate([a.ids, b.ids[b_idx[na:]]])  # the union: A, then only-B
+        self.b_index = b_idx
         xa, xb, ua, ub = (np.empty((n, 3)) for _ in range(4))
         alpha_a, alpha_b, cga, cgb, vol_a, vol_b = (np.empty(n) for _ in range(6))
         union = k.Union(xa, xb, ua, ub, alpha_a, alpha_b, cga, cgb, vol_a, vol_b,
@@ -286,15 +304,30 @@ class Segment:
         f = self.flag
         return (f == k.BOTH) | ((f == k.ONLY_A) & (s < 0.5)) | ((f == k.ONLY_B) & (s >= 0.5))
 
-    def blend(self, s: float, estimate: np.ndarray) -> dict[str, np.ndarray]:
+    def kind_at_b(self, kind_b: np.ndarray) -> np.ndarray:
+        """B's particles' categories from the last correction's (``kind``, at ``s = 1``, or at
+        the first frame at ``s = 0``), (n_B,) int8; ``kind_b``: B's plain categories (every B
+        particle is in the union, so none of them is kept)."""
+        if self.identity:
+            return self.kind[: kind_b.shape[0]].copy()
+        out = kind_b.copy()
+        inb = self.b_index >= 0
+        out[self.b_index[inb]] = self.kind[inb]
+        return out
+
+    def blend(
+        self, s: float, estimate: np.ndarray, kind: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
         """The present particles at ``s`` with the Eq. 5 ``estimate`` ((>= n,) float64), for
-        ``on_step`` (plain NumPy, not fast)."""
+        ``on_step`` (plain NumPy, not fast); ``kind``: the categories to report ((n,) int8,
+        the persistent correction's), else the plain thresholds'."""
         keep = self.present(s)
         r = 1.0 - s
         ag = r * self.alpha_a + s * self.alpha_b
         cg = r * self.cga + s * self.cgb
-        kind = np.where(ag < self.theta1, 0, 1).astype(np.int8)
-        kind[cg >= self.theta2] = 2
+        if kind is None:
+            kind = np.where(ag < self.theta1, 0, 1).astype(np.int8)
+            kind[cg >= self.theta2] = 2
         return {
             "id": self.ids[keep],
             "x": (r * self.xa + s * self.xb)[keep],
