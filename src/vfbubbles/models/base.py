@@ -29,6 +29,13 @@ def check_model_params(
         raise ValueError(f"min_volume = {min_volume}: expected a volume >= 0 m^3")
 
 
+#: Hysteresis of the persistent correction at ``theta1``, relative to it (both models): a small
+#: local volume turns medium at ``alpha_g >= theta1 (1 + band)``, a medium one small again below
+#: ``theta1 (1 - band)``, so one that hovers at ``theta1`` does not merge and release its bubbles
+#: step after step.
+HYSTERESIS_BAND = 0.1
+
+
 class Correction(StrEnum):
     """How each correction makes a local volume's bubbles follow its gas (both models)."""
 

@@ -38,7 +38,7 @@ import numpy as np
 
 from vfbubbles.core.frames import FrameError, GridFrame, UniformGrid
 from vfbubbles.models import base
-from vfbubbles.models.base import Correction, FrameResult, StepCounts, drive
+from vfbubbles.models.base import HYSTERESIS_BAND, Correction, FrameResult, StepCounts, drive
 from vfbubbles.models.bubbles import Bubbles
 from vfbubbles.models.eulerian import kernels as k
 from vfbubbles.models.eulerian.simd import simd_default
@@ -57,10 +57,6 @@ SPAWN_FLOOR_FRACTION = 1e-12
 INITIAL_ROWS = 1024
 #: Growth factor of the work arrays when they are too small (as ``Bubbles.reserve``).
 GROWTH = 1.5
-#: Hysteresis of the persistent correction at ``theta1``, relative to it: a small cell turns medium
-#: at ``alpha_g >= theta1 (1 + band)``, a medium cell small again below ``theta1 (1 - band)``, so a
-#: cell that hovers at ``theta1`` does not merge and release its bubbles step after step.
-HYSTERESIS_BAND = 0.1
 #: Checkpoint key of the cells the persistent correction holds medium (hysteresis state).
 CELL_MEDIUM = "cell_medium"
 #: Work chunks of cells per thread in the correction: more than one, so that a thread whose

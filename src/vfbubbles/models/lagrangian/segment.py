@@ -17,8 +17,7 @@ import numpy as np
 from vfbubbles.core import sph
 from vfbubbles.core.frames import FrameError, ParticleFrame
 from vfbubbles.core.phases import Phases
-from vfbubbles.models.base import Correction
-from vfbubbles.models.eulerian.model import HYSTERESIS_BAND
+from vfbubbles.models.base import HYSTERESIS_BAND, Correction
 from vfbubbles.models.lagrangian import kernels as k
 
 if TYPE_CHECKING:
