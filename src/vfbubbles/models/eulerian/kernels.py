@@ -275,6 +275,60 @@ def _water_fill(values, lo, hi, excess, left):
 
 
 @njit(cache=True, inline="always")
+def _update_run(perm, lo, hi, scaled, factor, share, a, kind, bubble_volume, bubble_alpha_prev,
+                bubble_kind, bubble_status, holes, h):  # fmt: skip
+    """Give each live bubble of a cell's run (in run order) its corrected volume
+    ``scaled * factor - share``, the cell's gas fraction ``a`` and category ``kind``; one left
+    with ``<= 0`` is deleted (``DEL_VOLUME``, recorded as a hole from ``h`` on). Returns
+    ``(sum of the survivors' volumes, deleted, next free hole position)``."""
+    after = 0.0
+    gone = 0
+    for i in range(lo, hi):
+        v = scaled[i]
+        p = perm[i]
+        if bubble_status[p] != ALIVE:
+            continue  # merged
+        if v > 0.0:
+            v = v * factor - share  # factor 1 (paper) leaves v - share exact
+            if v > 0.0:
+                after += v
+                bubble_volume[p] = v
+                bubble_alpha_prev[p] = a
+                bubble_kind[p] = kind
+                continue
+        bubble_status[p] = DEL_VOLUME
+        holes[h] = p
+        h += 1
+        gone += 1
+    return after, gone, h
+
+
+@njit(cache=True, inline="always")
+def _delete_run(perm, lo, hi, reason, bubble_status, holes, h):
+    """Delete the bubbles ``perm[lo:hi]`` of a cell with status ``reason``, recording them as
+    holes from ``h`` on; returns the next free hole position."""
+    for i in range(lo, hi):
+        p = perm[i]
+        bubble_status[p] = reason
+        holes[h] = p
+        h += 1
+    return h
+
+
+@njit(cache=True, inline="always")
+def _equal_share(scaled, work, lo, hi, total, gas, count, smallest):
+    """The paper's share of a cell's excess ``total - gas`` for each of its ``count`` bubbles:
+    equal, or by water filling where some bubble cannot give it (:func:`_water_fill`)."""
+    share = (total - gas) / count
+    if share >= smallest:  # some bubble would reach zero: water filling
+        for i in range(lo, hi):
+            v = scaled[i]
+            work[i] = v if v > 0.0 else np.nan
+        share = _water_fill(work, lo, hi, total - gas, count)
+    return share
+
+
+@njit(cache=True, inline="always")
 def _merge_into_largest(perm, lo, hi, scaled, bubble_status, holes, h):
     """A medium cell keeps one bubble: the largest (the first of equals in run order) takes the
     others' place; they are deleted as merged. Returns ``(largest's volume, merged, h)``."""
@@ -359,12 +413,8 @@ def correct_cells(
             share = 0.0
             factor = 1.0
             if not cell_permitted[c]:
-                reason = DEL_SOLID if cell_solid[c] else DEL_REGION
-                for i in range(lo, hi):
-                    p = perm[i]
-                    bubble_status[p] = reason
-                    holes[h] = p
-                    h += 1
+                h = _delete_run(perm, lo, hi, DEL_SOLID if cell_solid[c] else DEL_REGION,
+                                bubble_status, holes, h)  # fmt: skip
                 if cell_solid[c]:
                     n_solid += hi - lo
                 else:
@@ -396,32 +446,14 @@ def correct_cells(
                         spawn = dv
                         n_spawn += 1
                 elif dv < 0.0:
-                    share = -dv / count
-                    if share >= smallest:  # some bubble would reach zero: water filling
-                        for i in range(lo, hi):
-                            v = scaled[i]
-                            work[i] = v if v > 0.0 else np.nan
-                        share = _water_fill(work, lo, hi, total - gas, count)
+                    share = _equal_share(scaled, work, lo, hi, total, gas, count, smallest)
                 elif dv > 0.0 and dv >= min_volume:
                     spawn = dv
                     n_spawn += 1
-                for i in range(lo, hi):
-                    v = scaled[i]
-                    p = perm[i]
-                    if bubble_status[p] != ALIVE:
-                        continue  # merged
-                    if v > 0.0:
-                        v = v * factor - share  # factor 1 (paper) leaves v - share exact
-                        if v > 0.0:
-                            after += v
-                            bubble_volume[p] = v
-                            bubble_alpha_prev[p] = a
-                            bubble_kind[p] = kind
-                            continue
-                    bubble_status[p] = DEL_VOLUME
-                    holes[h] = p
-                    h += 1
-                    n_volume += 1
+                after, gone, h = _update_run(perm, lo, hi, scaled, factor, share, a, kind,
+                                             bubble_volume, bubble_alpha_prev, bubble_kind,
+                                             bubble_status, holes, h)  # fmt: skip
+                n_volume += gone
                 after += spawn
             cell_share[c] = share
             cell_spawn[c] = spawn

@@ -92,6 +92,7 @@ from vfbubbles.models.base import (
 )
 from vfbubbles.models.bubbles import BubbleCore, Bubbles
 from vfbubbles.models.lagrangian import kernels as k
+from vfbubbles.models.lagrangian.medium import MEDIUM_ID_BIT, medium_and_large
 from vfbubbles.models.lagrangian.segment import HYSTERESIS_BAND, FrameData, Segment, frame_data
 from vfbubbles.models.lagrangian.workspace import ESTIMATE_PARTS, LIST_SKIN, ScanWorkspace
 
@@ -113,8 +114,6 @@ __all__ = [
     "run_lagrangian",
 ]
 
-#: Bit set in a medium bubble's id: ``id = particle_id | MEDIUM_ID_BIT``.
-MEDIUM_ID_BIT = 1 << 31
 
 #: Scans of fewer bubbles than this read the buckets, not the candidate lists (read when a model
 #: is made; ``ScanWorkspace.list_min_bubbles``).
@@ -342,6 +341,14 @@ class LagrangianBubbleModel:
 
     name = "lagrangian"
 
+    def __new__(cls, phases: Phases, params: LagrangianParams):
+        # the persistent correction is its own class (``persistent``); either is built here
+        if cls is LagrangianBubbleModel and params.correction == LagrangianCorrection.PERSISTENT:
+            from vfbubbles.models.lagrangian.persistent import PersistentLagrangianModel
+
+            cls = PersistentLagrangianModel
+        return super().__new__(cls)
+
     def __init__(self, phases: Phases, params: LagrangianParams) -> None:
         self.phases = phases
         self.params = params
@@ -460,8 +467,6 @@ class LagrangianBubbleModel:
         Returns:
             The Eq. 1 residual right after step 4 (with the spawned bubbles).
         """
-        if self.params.correction == LagrangianCorrection.PERSISTENT:
-            return self._step_persistent(seg, s, dt, counts, advect, on_step)
         w = self.work
         nb = self.small.n
         skin = w.begin(seg, s, nb)
@@ -490,73 +495,11 @@ class LagrangianBubbleModel:
             self._advect(seg, s, dt, n_all)  # step 5
         w.compact(self.small, n_all)
         counts.eq1_residual = max(counts.eq1_residual, res)
-        counts.eq5_l1 = _worst(counts.eq5_l1, res)  # the paper's residual is Eq. 5's distance
+        counts.eq5_l1 = worst_of(counts.eq5_l1, res)  # the paper's residual is Eq. 5's distance
         if view is not None:
             view.eq1_residual = res
             on_step(view, res)
         return res
-
-    def _step_persistent(
-        self, seg: Segment, s: float, dt: float, counts: StepCounts, advect: bool,
-        on_step: Callable[[LagrangianStep, float], None] | None,
-    ) -> float:  # fmt: skip
-        """:meth:`step` with the persistent correction (``LagrangianParams.correction``): the
-        scan, :meth:`_correct_persistent`, Eq. 5's distance (``eq5_l1``), the advection."""
-        w = self.work
-        nb = self.small.n
-        skin = w.begin(seg, s, nb)
-        self._scan_or_reuse(seg, s, nb, skin)
-        time = (1.0 - s) * seg.t_a + s * seg.t_b
-        res, _, m = self._correct_persistent(seg, s, nb, counts, time, skin)
-        n_all = nb + m
-        w.estimate(0, n_all, self.small.bubble_volume)  # Eq. 5, the diagnostic only
-        l1, _ = k.residual_by_kind(seg.cand, seg.n_cand, w.mark, s, seg.union, seg.kind, w.a)
-        view = None if on_step is None else self._step_view(seg, s, n_all, time)
-        w.reset(False)
-        if advect:
-            self._advect(seg, s, dt, n_all)
-        w.compact(self.small, n_all)
-        counts.eq5_l1 = _worst(counts.eq5_l1, l1)
-        if view is not None:
-            view.eq1_residual = res
-            on_step(view, res)
-        return res
-
-    def _correct_persistent(
-        self, seg: Segment, s: float, nb: int, counts: StepCounts, time: float, skin: float
-    ) -> tuple[float, float, int]:
-        """The persistent correction at ``s`` of the ``nb`` scanned bubbles: the region test
-        (popped, merged), each small-region particle's bubbles scaled to its gas (dissolved
-        where it has none), a bubble spawned at each particle with gas and no bubble (rows
-        ``nb..nb+m``, scanned); counted in ``counts``.
-
-        Returns:
-            ``(eq1_residual, small-region gas volume m^3, m spawned)``.
-        """
-        p, w, b = self.params, self.work, self.small
-        k.hysteresis_kinds(s, seg.union, p.theta1, p.theta2, HYSTERESIS_BAND, seg.state,
-                           seg.kind)  # fmt: skip
-        popped, merged = k.region_split(nb, w.pairs(), seg.h(s), w.status, seg.kind)
-        spawn_i = w.buf("spawn_i", max(seg.n_cand, 1), np.int64)
-        spawn_v = w.buf("spawn_v", max(seg.n_cand, 1), np.float64)
-        keep = KEEP_FRACTION * self.min_volume
-        dissolved, m = k.persistent_correction(nb, w.near, w.status, b.bubble_volume, s,
-                                               seg.union, seg.cand, seg.n_cand, seg.kind,
-                                               self.min_volume, keep, w.vsum, spawn_i,
-                                               spawn_v)  # fmt: skip
-        res, gas = k.persistent_residual(nb, w.near, w.status, b.bubble_volume, m, spawn_i,
-                                         spawn_v, s, seg.union, seg.cand, seg.n_cand, seg.kind,
-                                         w.vsum)  # fmt: skip
-        m = int(m)
-        if m:
-            self._place_spawned(seg, s, nb, m, spawn_i, spawn_v, time, skin, estimate=False)
-        counts.spawned += m
-        counts.deleted_volume += int(dissolved)
-        counts.deleted_popped += int(popped)
-        counts.deleted_region += int(popped)
-        counts.deleted_merged += int(merged)
-        counts.eq1_residual = max(counts.eq1_residual, float(res))
-        return float(res), float(gas), m
 
     def _scan_or_reuse(self, seg: Segment, s: float, nb: int, skin: float) -> bool:
         """Scan the live bubbles, or take the output test's scan of them where that is this one:
@@ -666,8 +609,6 @@ class LagrangianBubbleModel:
         Returns:
             ``(eq1_residual_output, small-region gas volume)``.
         """
-        if self.params.correction == LagrangianCorrection.PERSISTENT:
-            return self._settle_persistent(seg, s, counts)
         w = self.work
         nb = self.small.n
         skin = w.begin(seg, s, nb)
@@ -693,66 +634,16 @@ class LagrangianBubbleModel:
         counts.deleted_popped += gone
         return res, gas
 
-    def _settle_persistent(self, seg: Segment, s: float, counts: StepCounts) -> tuple[float, float]:
-        """:meth:`settle` with the persistent correction: the written frame gets one correction
-        (no Eq. 5), so the written bubbles hold Eq. 1 on every particle; the next frame's first
-        step may reuse the scan (never an estimate: none is held)."""
-        w = self.work
-        nb = self.small.n
-        skin = w.begin(seg, s, nb)
-        w.scan(seg, s, 0, nb, skin, self.small)
-        time = (1.0 - s) * seg.t_a + s * seg.t_b
-        res, gas, m = self._correct_persistent(seg, s, nb, counts, time, skin)
-        n_all = nb + m
-        reuse = self.reuse_scan and seg.identity and (s == 1.0 or seg.a is seg.b)
-        reuse = reuse and not w.sph_velocity
-        if reuse:
-            k.compact_pairs(n_all, w.status, w.pairs())
-        w.compact(self.small, n_all)
-        w.carry = (seg.b, self.small, self.small.n) if reuse else None
-        w.held = False
-        self._kind_out = seg.kind_at_b(seg.b.kind)
-        return res, gas
-
     # -- medium and large ----------------------------------------------------------------------
 
     def medium_and_large(
         self, f: FrameData, kind: np.ndarray | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """The medium bubbles of a frame and its large particles; updates the birth times (and
-        so the hysteresis state, ``_medium_id``).
-
-        Args:
-            f: The frame.
-            kind: Its particles' categories ((n,) int8: the persistent correction's, with
-                hysteresis), else None: ``f.kind``.
-        """
-        kind = f.kind if kind is None else kind
-        med = np.flatnonzero(kind == BubbleKind.MEDIUM)
-        pid = f.ids[med]
-        if pid.size and (pid.min() < 0 or pid.max() >= MEDIUM_ID_BIT):
-            raise FrameError(
-                f"frame {f.index}: medium-bubble particles need ids in [0, 2^31) (bubble id = "
-                f"particle id | 2^31); got {int(pid.min())} .. {int(pid.max())}"
-            )
-        srt = np.argsort(pid)  # ids are unique within a frame
-        pid_sorted = pid[srt]
-        birth_sorted = np.empty(pid.size)
-        k.medium_births(self._medium_id, self._medium_birth, pid_sorted, float(f.frame.time),
-                        birth_sorted)  # fmt: skip
-        birth = np.empty(pid.size)
-        birth[srt] = birth_sorted
-        self._medium_id, self._medium_birth = pid_sorted, birth_sorted
-        medium = {
-            "id": pid | MEDIUM_ID_BIT,
-            "x": f.x[med].copy(),
-            "v": f.v[med].copy(),
-            "volume": f.alpha_g[med] * f.volume[med],
-            "kind": np.full(med.size, BubbleKind.MEDIUM, np.int8),
-            "birth": birth,
-        }
-        big = np.flatnonzero(kind == BubbleKind.LARGE)
-        large = {"index": big, "id": f.ids[big].copy(), "x": f.x[big].copy()}
+        """The medium bubbles of a frame and its large particles (``medium.medium_and_large``);
+        updates the medium bubbles' birth times (and so the hysteresis state)."""
+        medium, large, self._medium_id, self._medium_birth = medium_and_large(
+            f, f.kind if kind is None else kind, self._medium_id, self._medium_birth
+        )
         return medium, large
 
     # -- checkpoints ---------------------------------------------------------------------------
@@ -792,7 +683,7 @@ def _member(ids: np.ndarray, sorted_ids: np.ndarray) -> np.ndarray:
     return (sorted_ids[pos] == ids).astype(np.int8)
 
 
-def _worst(current: float, value: float) -> float:
+def worst_of(current: float, value: float) -> float:
     """The larger of a running worst (NaN before the first) and ``value``."""
     return value if math.isnan(current) else max(current, value)
 

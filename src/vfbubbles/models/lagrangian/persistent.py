@@ -1,0 +1,123 @@
+"""The Lagrangian model with the persistent correction (``LagrangianParams.correction``).
+
+Each small bubble belongs to its nearest particle, the paper's Lagrangian local volume. Every
+secondary step, after the region test (popped: gas or large region, or no particle within
+``h``; merged: its particle is medium), the bubbles of each small-region particle are scaled
+together to ``alphabar_i V_i`` (Eq. 1 on the particle's local volume), a particle whose gas is
+gone keeps no bubble (dissolved: below ``KEEP_FRACTION min_volume``), and a particle with gas
+and no bubble spawns one of its gas (when at least ``min_volume``; smaller deficits are carried).
+Eq. 5 is evaluated only as the diagnostic ``eq5_l1``. The written frame gets one more
+correction, so the written bubbles hold Eq. 1. Categories have hysteresis at ``theta1``
+(``models.base.HYSTERESIS_BAND``), by particle id.
+
+``LagrangianBubbleModel(phases, params)`` builds this class when ``params.correction`` is
+``"persistent"``; it overrides :meth:`step` and :meth:`settle` and shares everything else.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from vfbubbles.models.base import HYSTERESIS_BAND, StepCounts
+from vfbubbles.models.lagrangian import kernels as k
+from vfbubbles.models.lagrangian.model import (
+    KEEP_FRACTION,
+    LagrangianBubbleModel,
+    LagrangianStep,
+    worst_of,
+)
+from vfbubbles.models.lagrangian.segment import Segment
+
+
+class PersistentLagrangianModel(LagrangianBubbleModel):
+    """:class:`~vfbubbles.models.lagrangian.model.LagrangianBubbleModel` with the persistent
+    correction (see the module docstring)."""
+
+    def step(
+        self, seg: Segment, s: float, dt: float, counts: StepCounts, advect: bool = True,
+        on_step: Callable[[LagrangianStep, float], None] | None = None,
+    ) -> float:  # fmt: skip
+        """One secondary step at weight ``s`` of ``seg`` for ``dt`` s: the scan, :meth:`correct`,
+        Eq. 5's distance (``eq5_l1``), the advection (with ``advect``).
+
+        Returns:
+            The Eq. 1 residual right after the correction (with the spawned bubbles).
+        """
+        w = self.work
+        nb = self.small.n
+        skin = w.begin(seg, s, nb)
+        self._scan_or_reuse(seg, s, nb, skin)
+        time = (1.0 - s) * seg.t_a + s * seg.t_b
+        res, _, m = self.correct(seg, s, nb, counts, time, skin)
+        n_all = nb + m
+        w.estimate(0, n_all, self.small.bubble_volume)  # Eq. 5, the diagnostic only
+        l1, _ = k.residual_by_kind(seg.cand, seg.n_cand, w.mark, s, seg.union, seg.kind, w.a)
+        view = None if on_step is None else self._step_view(seg, s, n_all, time)
+        w.reset(False)
+        if advect:
+            self._advect(seg, s, dt, n_all)
+        w.compact(self.small, n_all)
+        counts.eq5_l1 = worst_of(counts.eq5_l1, l1)
+        if view is not None:
+            view.eq1_residual = res
+            on_step(view, res)
+        return res
+
+    def correct(
+        self, seg: Segment, s: float, nb: int, counts: StepCounts, time: float, skin: float
+    ) -> tuple[float, float, int]:
+        """The persistent correction at ``s`` of the ``nb`` scanned bubbles: the region test
+        (popped, merged), each small-region particle's bubbles scaled to its gas (dissolved
+        where it has none), a bubble spawned at each particle with gas and no bubble (rows
+        ``nb..nb+m``, scanned); counted in ``counts``.
+
+        Returns:
+            ``(eq1_residual, small-region gas volume m^3, m spawned)``.
+        """
+        p, w, b = self.params, self.work, self.small
+        k.hysteresis_kinds(s, seg.union, p.theta1, p.theta2, HYSTERESIS_BAND, seg.state,
+                           seg.kind)  # fmt: skip
+        popped, merged = k.region_split(nb, w.pairs(), seg.h(s), w.status, seg.kind)
+        spawn_i = w.buf("spawn_i", max(seg.n_cand, 1), np.int64)
+        spawn_v = w.buf("spawn_v", max(seg.n_cand, 1), np.float64)
+        keep = KEEP_FRACTION * self.min_volume
+        dissolved, m = k.persistent_correction(nb, w.near, w.status, b.bubble_volume, s,
+                                               seg.union, seg.cand, seg.n_cand, seg.kind,
+                                               self.min_volume, keep, w.vsum, spawn_i,
+                                               spawn_v)  # fmt: skip
+        res, gas = k.persistent_residual(nb, w.near, w.status, b.bubble_volume, m, spawn_i,
+                                         spawn_v, s, seg.union, seg.cand, seg.n_cand, seg.kind,
+                                         w.vsum)  # fmt: skip
+        m = int(m)
+        if m:
+            self._place_spawned(seg, s, nb, m, spawn_i, spawn_v, time, skin, estimate=False)
+        counts.spawned += m
+        counts.deleted_volume += int(dissolved)
+        counts.deleted_popped += int(popped)
+        counts.deleted_region += int(popped)
+        counts.deleted_merged += int(merged)
+        counts.eq1_residual = max(counts.eq1_residual, float(res))
+        return float(res), float(gas), m
+
+    def settle(self, seg: Segment, s: float, counts: StepCounts) -> tuple[float, float]:
+        """The written frame at ``s``: it gets one correction
+        (no Eq. 5), so the written bubbles hold Eq. 1 on every particle; the next frame's first
+        step may reuse the scan (never an estimate: none is held)."""
+        w = self.work
+        nb = self.small.n
+        skin = w.begin(seg, s, nb)
+        w.scan(seg, s, 0, nb, skin, self.small)
+        time = (1.0 - s) * seg.t_a + s * seg.t_b
+        res, gas, m = self.correct(seg, s, nb, counts, time, skin)
+        n_all = nb + m
+        reuse = self.reuse_scan and seg.identity and (s == 1.0 or seg.a is seg.b)
+        reuse = reuse and not w.sph_velocity
+        if reuse:
+            k.compact_pairs(n_all, w.status, w.pairs())
+        w.compact(self.small, n_all)
+        w.carry = (seg.b, self.small, self.small.n) if reuse else None
+        w.held = False
+        self._kind_out = seg.kind_at_b(seg.b.kind)
+        return res, gas
