@@ -394,6 +394,13 @@ class EulerianBubbleModel:
         # Bubbles that the last advection carried into the gas region or onto a solid pop now,
         # as the next correction would delete them, so no written bubble stands where none may.
         _count_popped(counts, self._settle(end.cell_permitted))
+        if self.params.correction is Correction.PERSISTENT:
+            # the written bubbles hold Eq. 1 where they are written, with the frame's categories
+            # (the next frame's first correction, at the same fields, then changes nothing)
+            step = StepCounts()
+            self.correct(end, step)
+            _accumulate(counts, step)
+            self._settle(None)
         return end
 
     def _stats(self, index: int, f: CellFields, counts: StepCounts) -> dict[str, float | int]:
@@ -403,6 +410,8 @@ class EulerianBubbleModel:
         n_small, n_medium = self._kind_counts
         small = b.bubble_kind[: b.n] == k.SMALL
         small_cells = f.cell_permitted & (f.cell_kind == k.SMALL)
+        if self._medium is not None:  # persistent: the categories its correction used
+            small_cells = f.cell_permitted & (f.cell_kind != k.LARGE) & ~self._medium
         return base.stats_row(
             index, f.time, n_small, n_medium, float(b.bubble_volume[: b.n].sum()), float(gas),
             float(residual), counts, float(b.bubble_volume[: b.n][small].sum()),
