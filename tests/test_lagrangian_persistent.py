@@ -68,13 +68,24 @@ def written_kind(frame, result, theta1=0.3, theta2=0.1):
     return kind
 
 
-def check_eq1(bubble_x, bubble_volume, particle_x, gas, kind, where):
+def check_eq1(
+    bubble_x, bubble_volume, particle_x, gas, kind, where, particle_id=None, owner_id=None, h=ref.H
+):
     """Every small bubble's nearest particle is small, and the bubbles of each small particle sum
-    to its gas ``gas`` (m^3) to ``EQ1_RTOL``: brute force, independent of the kernels."""
+    to its gas ``gas`` (m^3) to ``EQ1_RTOL``: brute force, independent of the kernels. A bubble
+    belongs to its owner (``owner_id``, a particle id of ``particle_id``; by the model's
+    rebalancing: small and within ``h`` m), else to its nearest particle."""
     n = particle_x.shape[0]
     if bubble_x.shape[0]:
         near, _ = ref.nearest(particle_x, bubble_x)
         assert np.all(kind[near] == BubbleKind.SMALL), where
+        if owner_id is not None:
+            order = np.argsort(particle_id)
+            near = order[np.searchsorted(particle_id, owner_id, sorter=order)]
+            np.testing.assert_array_equal(particle_id[near], owner_id, err_msg=where)
+            assert np.all(kind[near] == BubbleKind.SMALL), where
+            d = np.sqrt(((particle_x[near] - bubble_x) ** 2).sum(-1))
+            assert np.all(d < h * (1 + 1e-12)), where
         per = np.bincount(near, weights=bubble_volume, minlength=n)
     else:
         per = np.zeros(n)
@@ -91,21 +102,28 @@ def check_eq1(bubble_x, bubble_volume, particle_x, gas, kind, where):
 def test_eq1_holds_on_every_particle_after_every_correction(seed, velocity, churn):
     frames = random_sequence(seed, n_frames=4, churn=churn)
     steps = []
-    results = run(frames, persistent(velocity=velocity), steps)
+    params = persistent(velocity=velocity)
+    model = LagrangianBubbleModel(PHASES, params)
+    results, owners = [], []
+    for r in run_lagrangian(frames, PHASES, params, on_step=lambda v, r: steps.append(v),
+                            model=model):  # fmt: skip
+        results.append(r)
+        owners.append(model.owner_ids.copy())
     assert len(steps) == 1 + 3 * 3
     for v in steps:  # every secondary step, right after its correction
         b, p = v.bubbles, v.particles
         check_eq1(b["x"], b["volume"], p["x"], p["alpha_g"] * p["volume"], p["kind"],
-                  f"step at t = {v.time}, s = {v.s}")  # fmt: skip
+                  f"step at t = {v.time}, s = {v.s}", p["id"], b["owner"])  # fmt: skip
         assert v.eq1_residual <= EQ1_RTOL
-    for (_, f), r in zip(frames, results, strict=True):  # every written frame
+    for (_, f), r, own in zip(frames, results, owners, strict=True):  # every written frame
         b = r.bubbles
         small = b["kind"] == BubbleKind.SMALL
         alpha_g = f.particle_alpha[:, 1]
         gas = alpha_g * f.particle_mass / f.particle_rest_density
         kind = written_kind(f, r)
+        assert own.shape[0] == int(small.sum())
         check_eq1(b["x"][small], b["volume"][small], f.particle_x, gas, kind,
-                  f"frame {r.index}")  # fmt: skip
+                  f"frame {r.index}", np.asarray(f.particle_id, np.int64), own)  # fmt: skip
         s = r.stats
         assert s["eq1_residual"] <= EQ1_RTOL and s["eq1_residual_output"] <= EQ1_RTOL
         assert s["small_gas_volume"] == pytest.approx(gas[kind == 0].sum(), rel=1e-12)
@@ -278,6 +296,76 @@ def test_correction_kernels_match_reference(seed, s, min_fraction):
     assert res == pytest.approx(want["residual"], rel=1e-9, abs=1e-15)
     if min_fraction == 0.0:
         assert res <= EQ1_RTOL
+
+
+@settings(max_examples=40, deadline=None)
+@given(seeds, st.sampled_from([0.0, 0.3, 0.5, 1.0]), st.sampled_from([0.0, 1e-3, 0.05]))
+def test_rebalance_kernel_matches_reference(seed, s, min_fraction):
+    """``kernels.rebalance_owners`` on the model's scan of random bubbles (many share a
+    particle), against ``reference.rebalance_owners``; it moves no bubble and leaves no count."""
+    rng = np.random.default_rng(seed)
+    params = persistent(min_volume=min_fraction * DX**3)
+    nb = int(rng.integers(0, 300))
+    model, seg = _model_with_bubbles(seed, nb, rng, params)
+    w, b = model.work, model.small
+    skin = w.begin(seg, s, nb)
+    w.scan(seg, s, 0, nb, skin, b)
+    seg.state[:] = rng.integers(-1, 2, seg.n)
+    k.hysteresis_kinds(s, seg.union, 0.3, 0.1, HYSTERESIS_BAND, seg.state, seg.kind)
+    pr = w.pairs()
+    k.region_split(nb, pr, seg.h(s), w.status, seg.kind)
+    near = w.near[:nb].copy()
+    status = w.status[:nb].copy()
+    bx = b.bubble_x[:nb].copy()
+    parts = ref.Particles(seg.xa, seg.xb, seg.ua, seg.ub, seg.alpha_a, seg.alpha_b, seg.cga,
+                          seg.cgb, seg.vol_a, seg.vol_b, seg.flag)  # fmt: skip
+    want = ref.rebalance_owners(bx, near, status, parts.at(s), seg.kind, seg.h(s),
+                                params.min_volume)  # fmt: skip
+    owner = near.copy()
+    handed = k.rebalance_owners(nb, w.status, b.bubble_x, pr, s, seg.union, seg.kind,
+                                params.min_volume, w.cnt, owner)  # fmt: skip
+    np.testing.assert_array_equal(owner, want)
+    assert handed == int((want != near).sum())
+    assert not w.cnt.any()
+    np.testing.assert_array_equal(b.bubble_x[:nb], bx)
+    np.testing.assert_array_equal(w.status[:nb], status)
+    alive = status == ref.ALIVE
+    cnt = np.bincount(want[alive], minlength=seg.n)
+    moved = want != near
+    assert np.all(cnt[want[moved]] == 1)  # a receiving particle gets one bubble
+    assert np.all(np.bincount(near[alive], minlength=seg.n)[near[moved]] >= 2)
+
+
+def test_a_surplus_bubble_goes_to_a_neighbour_with_gas_and_none():
+    """Particles 0 and 1 (small, with gas) 0.6 apart, h = 1; both bubbles are nearest to 0:
+    the first (in bubble order) is handed to 1 and nothing spawns."""
+    vol = 0.1
+    alpha = np.array([0.05, 0.1])
+    al = np.stack([1 - alpha, alpha], 1)
+    rho0 = al @ PHASES.rest_density
+    from vfbubbles import ParticleFrame
+
+    x = np.array([[0.0, 0, 0], [0.6, 0, 0]])
+    frame = ParticleFrame(0.0, np.array([7, 9]), x, np.zeros((2, 3)), al, rho0 * vol, rho0,
+                          1.0)  # fmt: skip
+    model = LagrangianBubbleModel(PHASES, persistent())
+    sb = SmallBubbles.empty()
+    sb.n = 2
+    sb.bubble_x[:2] = [[0.1, 0, 0], [0.2, 0, 0]]
+    sb.bubble_volume[:2] = [0.001, 0.003]
+    sb.bubble_id[:2] = [0, 1]
+    sb.next_id = 2
+    model.small = sb
+    (r,) = run([(0, frame)], model.params, model=model)
+    s = r.stats
+    assert s["spawned"] == 0 and s["n_small"] == 2
+    assert s["deleted_volume"] == s["deleted_popped"] == s["deleted_merged"] == 0
+    small = r.bubbles["kind"] == BubbleKind.SMALL
+    np.testing.assert_array_equal(r.bubbles["id"][small], [0, 1])
+    np.testing.assert_array_equal(model.owner_ids, [9, 7])
+    np.testing.assert_array_equal(r.bubbles["x"][small], sb.bubble_x[:2])  # nothing moved
+    np.testing.assert_allclose(r.bubbles["volume"][small], alpha[[1, 0]] * vol, rtol=1e-14)
+    assert s["eq1_residual_output"] <= EQ1_RTOL
 
 
 # -- every deletion has a reason; ids; ages -----------------------------------------------------

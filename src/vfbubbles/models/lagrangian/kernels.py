@@ -48,7 +48,7 @@ One secondary step (``model.LagrangianBubbleModel.step``):
 The persistent correction (``LagrangianParams.correction = "persistent"``) replaces step 2's
 Eq. 6-8 by :func:`hysteresis_kinds` (each particle's category with hysteresis at ``theta1``,
 which every later kernel of the step reads), :func:`region_split` (step 1 with the deletion
-reasons apart),
+reasons apart), :func:`rebalance_owners` (a surplus bubble handed to a particle with gas and none),
 :func:`persistent_correction` (each particle's bubbles scaled to its gas, a bubble spawned where
 a particle has none) and :func:`persistent_residual` (Eq. 1 per particle); Eq. 5 and
 :func:`residual_by_kind` are then only the diagnostic ``eq5_l1``.
@@ -1125,12 +1125,73 @@ def region_split(nb, pr, h, status, kind):
 
 
 @njit(cache=True)
+def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, cnt, owner):
+    """Step 1b of the persistent correction: hand surplus bubbles to particles with none.
+
+    ``owner[:nb]`` holds each bubble's nearest particle on entry (``near``). In bubble order, a
+    live bubble whose owner has 2 or more live bubbles (counted as they change) goes to the
+    nearest of its scanned particles (``pr``: present, within ``h``; ties to the lower index)
+    that is small (``kind``), has no bubble and has gas ``G_i = alphabar_i V_i > 0``,
+    ``>= min_volume``: such a particle would spawn while another shared its gas, so one bubble
+    and one particle each last instead. No bubble moves; the advection still follows ``near``.
+
+    Args:
+        nb: Bubbles ``0..nb``; ``status``: their status, (>= nb,) int8 (after
+            :func:`region_split`).
+        bx: Bubble positions, (>= nb, 3) m.
+        pr: The scan at ``s`` (:class:`Pairs`, ``pair_n <= cap``).
+        s: Blend weight; ``un``: the particles (:class:`Union`).
+        kind: The particles' categories at ``s`` (:func:`hysteresis_kinds`), (n_u,) int8.
+        min_volume: Smallest gas a receiving particle holds, m^3 (a spawn's smallest).
+        cnt: Per-particle scratch, (n_u,) integer, zero on entry and on return.
+        owner: (>= nb,) int64, updated.
+
+    Returns:
+        The number of bubbles handed over.
+    """
+    r = 1.0 - s
+    for b in range(nb):
+        if status[b] == ALIVE:
+            cnt[owner[b]] += 1
+    handed = 0
+    for b in range(nb):
+        if status[b] != ALIVE or cnt[owner[b]] < 2:
+            continue
+        base = b * pr.cap
+        best = np.inf
+        bi = -1
+        for j in range(min(pr.pair_n[b], pr.cap)):
+            i = pr.pair_i[base + j]
+            if cnt[i] != 0 or kind[i] != SMALL:
+                continue
+            g = _blend(un.alpha_a, un.alpha_b, i, r, s) * _volume_at(un, i, r, s)
+            if not (g > 0.0 and g >= min_volume):
+                continue
+            d2 = 0.0
+            for c in range(3):
+                d = r * un.xa[i, c] + s * un.xb[i, c] - bx[b, c]
+                d2 += d * d
+            if d2 < best or (d2 == best and i < bi):
+                best = d2
+                bi = i
+        if bi >= 0:
+            cnt[owner[b]] -= 1
+            cnt[bi] = 1
+            owner[b] = bi
+            handed += 1
+    for b in range(nb):
+        if status[b] == ALIVE:
+            cnt[owner[b]] = 0
+    return handed
+
+
+@njit(cache=True)
 def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, kind, min_volume,
                           keep_volume, vsum, spawn_i, spawn_v):  # fmt: skip
     """The persistent correction: Eq. 1 on each small-region particle's local volume.
 
-    After :func:`region_split` every live bubble's nearest particle ``i = near[b]`` is a present
-    small-region particle. With ``G_i = alphabar_i V_i`` (gas fraction and volume at ``s``) and
+    After :func:`region_split` (and :func:`rebalance_owners`) every live bubble's particle
+    ``i = near[b]`` (its owner) is a present small-region particle. With ``G_i = alphabar_i V_i`` (gas fraction and volume at ``s``) and
     ``S_i`` the sum of the volumes of the live bubbles whose nearest particle is ``i`` (summed in
     bubble order): where ``G_i > 0`` and ``G_i >= keep_volume`` those bubbles are scaled by
     ``G_i / S_i`` (they keep their shares of the particle's gas); elsewhere they dissolve
@@ -1139,8 +1200,8 @@ def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, kind, m
     (and ``> 0``) spawns one bubble of ``G_i``; a smaller deficit is left for a later step.
 
     Args:
-        nb: Bubbles ``0..nb`` (status, volume, nearest particle).
-        near: Nearest particle per bubble, (>= nb,) int64.
+        nb: Bubbles ``0..nb`` (status, volume, owner particle).
+        near: Owner particle per bubble (:func:`rebalance_owners`), (>= nb,) int64.
         status: Bubble status, (>= nb,) int8, updated.
         volume: Bubble volumes, (>= nb,) m^3, updated.
         s: Blend weight; ``un``: the particles (:class:`Union`).
@@ -1194,8 +1255,9 @@ def persistent_residual(nb, near, status, volume, m, spawn_i, spawn_v, s, un, ca
                         kind, vsum):  # fmt: skip
     """Eq. 1 per particle, ``sum_i |S_i - G_i| / sum_i G_i`` over the present small-region
     particles (``kind``, :func:`hysteresis_kinds`; ``G_i = alphabar_i V_i``, ``S_i`` the
-    volume of the bubbles that belong to ``i``), right after :func:`persistent_correction`: the live bubbles ``0..nb`` belong to
-    their nearest particle, the ``m`` spawned ones to the particle that spawned them.
+    volume of the bubbles that belong to ``i``), right after :func:`persistent_correction`: the
+    live bubbles ``0..nb`` belong to their owner ``near`` (:func:`rebalance_owners`), the ``m``
+    spawned ones to the particle that spawned them.
 
     Live bubbles only belong to small-region particles with gas, all candidates
     (``cand[:n_cand]``), so the sums run over the candidates in index order (the normalisation

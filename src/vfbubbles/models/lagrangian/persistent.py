@@ -2,7 +2,11 @@
 
 Each small bubble belongs to its nearest particle, the paper's Lagrangian local volume. Every
 secondary step, after the region test (popped: gas or large region, or no particle within
-``h``; merged: its particle is medium), the bubbles of each small-region particle are scaled
+``h``; merged: its particle is medium), ownership is rebalanced without moving a bubble: in
+bubble order, a bubble whose particle has two or more is handed to the nearest small particle
+within ``h`` that has gas (at least ``min_volume``) and no bubble (``kernels.rebalance_owners``;
+else bubbles hop between nearest particles as the flow shuffles them, leaving one particle two
+and another none, which spawns while the surplus shrinks). Then the bubbles of each small-region particle are scaled
 together to ``alphabar_i V_i`` (Eq. 1 on the particle's local volume), a particle whose gas is
 gone keeps no bubble (dissolved: below ``KEEP_FRACTION min_volume``), and a particle with gas
 and no bubble spawns one of its gas (when at least ``min_volume``; smaller deficits are carried).
@@ -33,7 +37,15 @@ from vfbubbles.models.lagrangian.segment import Segment
 
 class PersistentLagrangianModel(LagrangianBubbleModel):
     """:class:`~vfbubbles.models.lagrangian.model.LagrangianBubbleModel` with the persistent
-    correction (see the module docstring)."""
+    correction (see the module docstring).
+
+    Attributes:
+        owner_ids: After each written frame (:meth:`settle`), the id of the particle each small
+            bubble belongs to, row by row, (n,) int64; in each ``on_step`` view as
+            ``bubbles["owner"]``.
+    """
+
+    owner_ids: np.ndarray = np.zeros(0, np.int64)
 
     def step(
         self, seg: Segment, s: float, dt: float, counts: StepCounts, advect: bool = True,
@@ -54,7 +66,10 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
         n_all = nb + m
         w.estimate(0, n_all, self.small.bubble_volume)  # Eq. 5, the diagnostic only
         l1, _ = k.residual_by_kind(seg.cand, seg.n_cand, w.mark, s, seg.union, seg.kind, w.a)
-        view = None if on_step is None else self._step_view(seg, s, n_all, time)
+        view = None
+        if on_step is not None:
+            view = self._step_view(seg, s, n_all, time)
+            view.bubbles["owner"] = self._owner_ids(seg, nb, m)
         w.reset(False)
         if advect:
             self._advect(seg, s, dt, n_all)
@@ -79,15 +94,20 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
         p, w, b = self.params, self.work, self.small
         k.hysteresis_kinds(s, seg.union, p.theta1, p.theta2, HYSTERESIS_BAND, seg.state,
                            seg.kind)  # fmt: skip
-        popped, merged = k.region_split(nb, w.pairs(), seg.h(s), w.status, seg.kind)
+        pr = w.pairs()
+        popped, merged = k.region_split(nb, pr, seg.h(s), w.status, seg.kind)
+        owner = w.buf("owner", max(nb, 1), np.int64)
+        owner[:nb] = w.near[:nb]
+        k.rebalance_owners(nb, w.status, b.bubble_x, pr, s, seg.union, seg.kind, self.min_volume,
+                           w.cnt, owner)  # fmt: skip
         spawn_i = w.buf("spawn_i", max(seg.n_cand, 1), np.int64)
         spawn_v = w.buf("spawn_v", max(seg.n_cand, 1), np.float64)
         keep = KEEP_FRACTION * self.min_volume
-        dissolved, m = k.persistent_correction(nb, w.near, w.status, b.bubble_volume, s,
+        dissolved, m = k.persistent_correction(nb, owner, w.status, b.bubble_volume, s,
                                                seg.union, seg.cand, seg.n_cand, seg.kind,
                                                self.min_volume, keep, w.vsum, spawn_i,
                                                spawn_v)  # fmt: skip
-        res, gas = k.persistent_residual(nb, w.near, w.status, b.bubble_volume, m, spawn_i,
+        res, gas = k.persistent_residual(nb, owner, w.status, b.bubble_volume, m, spawn_i,
                                          spawn_v, s, seg.union, seg.cand, seg.n_cand, seg.kind,
                                          w.vsum)  # fmt: skip
         m = int(m)
@@ -100,6 +120,14 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
         counts.deleted_merged += int(merged)
         counts.eq1_residual = max(counts.eq1_residual, float(res))
         return float(res), float(gas), m
+
+    def _owner_ids(self, seg: Segment, nb: int, m: int) -> np.ndarray:
+        """The ids of the particles the live bubbles ``0..nb + m`` belong to, in row order (the
+        owners of :meth:`correct`, then the spawning particles)."""
+        w = self.work
+        owner = np.concatenate([w.buf("owner", max(nb, 1), np.int64)[:nb],
+                                w.buf("spawn_i", max(seg.n_cand, 1), np.int64)[:m]])  # fmt: skip
+        return seg.ids[owner[w.status[: nb + m] == k.ALIVE]]
 
     def settle(self, seg: Segment, s: float, counts: StepCounts) -> tuple[float, float]:
         """The written frame at ``s``: it gets one correction
@@ -116,6 +144,7 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
         reuse = reuse and not w.sph_velocity
         if reuse:
             k.compact_pairs(n_all, w.status, w.pairs())
+        self.owner_ids = self._owner_ids(seg, nb, m)
         w.compact(self.small, n_all)
         w.carry = (seg.b, self.small, self.small.n) if reuse else None
         w.held = False

@@ -253,10 +253,38 @@ def region_split(near, in_liquid, kind):
     return np.select([popped, merged], [DEL_REGION, DEL_MERGED], ALIVE).astype(np.int8)
 
 
+def rebalance_owners(bx, near, status, st, kind, h, min_volume):
+    """Ownership rebalanced (``kernels.rebalance_owners``), brute force: in bubble order, a live
+    bubble (``status == 0``) whose owner (``near`` on entry) has 2 or more live bubbles goes to
+    the nearest present particle within ``h`` (m; ties to the lower index) that is small
+    (``kind`` 0), has no bubble and has gas ``G_i = alphabar_i V_i > 0``, ``>= min_volume``
+    (m^3); counts change as bubbles are handed. ``bx``: bubble positions (nb, 3) m; ``st`` as
+    :meth:`Particles.at` gives it. Returns the owners, (nb,) int64."""
+    owner = np.asarray(near, np.int64).copy()
+    alive = np.asarray(status) == ALIVE
+    n = st["x"].shape[0]
+    cnt = np.bincount(owner[alive], minlength=n)
+    g = st["alpha"] * st["vol"]
+    free_gas = st["present"] & (kind == 0) & (g > 0) & (g >= min_volume)
+    for b in np.flatnonzero(alive):
+        if cnt[owner[b]] < 2:
+            continue
+        d2 = ((st["x"] - bx[b]) ** 2).sum(-1)
+        ok = free_gas & (cnt == 0) & (d2 < h * h)
+        if not ok.any():
+            continue
+        i = int(np.argmin(np.where(ok, d2, np.inf)))  # the first of equal minima: lower index
+        cnt[owner[b]] -= 1
+        cnt[i] = 1
+        owner[b] = i
+    return owner
+
+
 def persistent_correction(near, volume, status, st, kind, min_volume, keep_volume):
     """The persistent correction (``kernels.persistent_correction`` and ``persistent_residual``).
 
-    Each live bubble (``status == 0``) belongs to its nearest particle ``near``; with
+    Each live bubble (``status == 0``) belongs to its particle ``near`` (the nearest, or the
+    owner :func:`rebalance_owners` gives); with
     ``G_i = alphabar_i V_i`` and ``S_i`` its bubbles' volume, they are scaled by ``G_i / S_i``
     where ``G_i > 0`` and ``G_i >= keep_volume`` (m^3) and dissolve elsewhere (or where the
     scaled volume underflows to 0); a present small particle (``kind`` 0) with
@@ -296,7 +324,8 @@ def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_vol
                     kernel="cubic", sph=False, advect=True, state=None, band=0.1):  # fmt: skip
     """One secondary step with the persistent correction, brute force (``model``'s
     ``correction = "persistent"``): the categories (:func:`hysteresis_kinds` from ``state``,
-    None: no history), the region test, :func:`persistent_correction` (``min_volume`` and
+    None: no history), the region test, :func:`rebalance_owners`, :func:`persistent_correction`
+    (``min_volume`` and
     ``keep_volume`` m^3), Eq. 5's distance as a diagnostic and the advection.
 
     Returns:
@@ -312,7 +341,8 @@ def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_vol
         state = np.full(n, UNKNOWN, np.int8)
     kind, _ = hysteresis_kinds(st, state, theta1, theta2, band)
     status = region_split(near, in_liquid, kind)
-    cor = persistent_correction(near, vol, status, st, kind, min_volume, keep_volume)
+    owner = rebalance_owners(bx, near, status, st, kind, h, min_volume)
+    cor = persistent_correction(owner, vol, status, st, kind, min_volume, keep_volume)
     alive = cor["status"] == ALIVE
     sp = cor["spawn_particle"]
     new_x = st["x"][sp]
