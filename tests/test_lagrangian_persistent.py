@@ -319,11 +319,12 @@ def test_rebalance_kernel_matches_reference(seed, s, min_fraction):
     bx = b.bubble_x[:nb].copy()
     parts = ref.Particles(seg.xa, seg.xb, seg.ua, seg.ub, seg.alpha_a, seg.alpha_b, seg.cga,
                           seg.cgb, seg.vol_a, seg.vol_b, seg.flag)  # fmt: skip
+    keep = 0.5 * params.min_volume
     want = ref.rebalance_owners(bx, near, status, parts.at(s), seg.kind, seg.h(s),
-                                params.min_volume)  # fmt: skip
+                                params.min_volume, keep)  # fmt: skip
     owner = near.copy()
     handed = k.rebalance_owners(nb, w.status, b.bubble_x, pr, s, seg.union, seg.kind,
-                                params.min_volume, w.cnt, owner)  # fmt: skip
+                                params.min_volume, keep, w.cnt, owner)  # fmt: skip
     np.testing.assert_array_equal(owner, want)
     assert handed == int((want != near).sum())
     assert not w.cnt.any()
@@ -333,7 +334,12 @@ def test_rebalance_kernel_matches_reference(seed, s, min_fraction):
     cnt = np.bincount(want[alive], minlength=seg.n)
     moved = want != near
     assert np.all(cnt[want[moved]] == 1)  # a receiving particle gets one bubble
-    assert np.all(np.bincount(near[alive], minlength=seg.n)[near[moved]] >= 2)
+    # a donor had 2 or more bubbles, or too little gas to keep its one
+    st_ = parts.at(s)
+    g = st_["alpha"] * st_["vol"]
+    donor_ok = (np.bincount(near[alive], minlength=seg.n)[near] >= 2) | (g[near] <= 0)
+    donor_ok |= g[near] < keep
+    assert np.all(donor_ok[moved])
 
 
 def test_a_surplus_bubble_goes_to_a_neighbour_with_gas_and_none():

@@ -1125,12 +1125,12 @@ def region_split(nb, pr, h, status, kind):
 
 
 @njit(cache=True)
-def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, cnt, owner):
+def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, keep, cnt, owner):
     """Step 1b of the persistent correction: hand surplus bubbles to particles with none.
 
     ``owner[:nb]`` holds each bubble's nearest particle on entry (``near``). In bubble order, a
-    live bubble whose owner has 2 or more live bubbles (counted as they change) goes to the
-    nearest of its scanned particles (``pr``: present, within ``h``; ties to the lower index)
+    live bubble whose owner has 2 or more live bubbles (counted as they change), or whose owner's
+    gas is below ``keep`` (it would dissolve there), goes to the nearest of its scanned particles (``pr``: present, within ``h``; ties to the lower index)
     that is small (``kind``), has no bubble and has gas ``G_i = alphabar_i V_i > 0``,
     ``>= min_volume``: such a particle would spawn while another shared its gas, so one bubble
     and one particle each last instead. No bubble moves; the advection still follows ``near``.
@@ -1143,6 +1143,7 @@ def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, cnt, owner):
         s: Blend weight; ``un``: the particles (:class:`Union`).
         kind: The particles' categories at ``s`` (:func:`hysteresis_kinds`), (n_u,) int8.
         min_volume: Smallest gas a receiving particle holds, m^3 (a spawn's smallest).
+        keep: Gas below which an owner keeps no bubble, m^3 (``KEEP_FRACTION min_volume``).
         cnt: Per-particle scratch, (n_u,) integer, zero on entry and on return.
         owner: (>= nb,) int64, updated.
 
@@ -1155,8 +1156,13 @@ def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, cnt, owner):
             cnt[owner[b]] += 1
     handed = 0
     for b in range(nb):
-        if status[b] != ALIVE or cnt[owner[b]] < 2:
+        if status[b] != ALIVE:
             continue
+        o = owner[b]
+        if cnt[o] < 2:
+            g_o = _blend(un.alpha_a, un.alpha_b, o, r, s) * _volume_at(un, o, r, s)
+            if not (g_o <= 0.0 or g_o < keep):
+                continue  # its owner's only bubble, and the owner has gas to hold it
         base = b * pr.cap
         best = np.inf
         bi = -1

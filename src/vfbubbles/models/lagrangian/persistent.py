@@ -96,13 +96,13 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
                            seg.kind)  # fmt: skip
         pr = w.pairs()
         popped, merged = k.region_split(nb, pr, seg.h(s), w.status, seg.kind)
+        keep = KEEP_FRACTION * self.min_volume
         owner = w.buf("owner", max(nb, 1), np.int64)
         owner[:nb] = w.near[:nb]
         k.rebalance_owners(nb, w.status, b.bubble_x, pr, s, seg.union, seg.kind, self.min_volume,
-                           w.cnt, owner)  # fmt: skip
+                           keep, w.cnt, owner)  # fmt: skip
         spawn_i = w.buf("spawn_i", max(seg.n_cand, 1), np.int64)
         spawn_v = w.buf("spawn_v", max(seg.n_cand, 1), np.float64)
-        keep = KEEP_FRACTION * self.min_volume
         dissolved, m = k.persistent_correction(nb, owner, w.status, b.bubble_volume, s,
                                                seg.union, seg.cand, seg.n_cand, seg.kind,
                                                self.min_volume, keep, w.vsum, spawn_i,

@@ -253,9 +253,10 @@ def region_split(near, in_liquid, kind):
     return np.select([popped, merged], [DEL_REGION, DEL_MERGED], ALIVE).astype(np.int8)
 
 
-def rebalance_owners(bx, near, status, st, kind, h, min_volume):
+def rebalance_owners(bx, near, status, st, kind, h, min_volume, keep_volume=0.0):
     """Ownership rebalanced (``kernels.rebalance_owners``), brute force: in bubble order, a live
-    bubble (``status == 0``) whose owner (``near`` on entry) has 2 or more live bubbles goes to
+    bubble (``status == 0``) whose owner (``near`` on entry) has 2 or more live bubbles, or gas
+    ``<= 0`` or below ``keep_volume`` (m^3; the bubble would dissolve there), goes to
     the nearest present particle within ``h`` (m; ties to the lower index) that is small
     (``kind`` 0), has no bubble and has gas ``G_i = alphabar_i V_i > 0``, ``>= min_volume``
     (m^3); counts change as bubbles are handed. ``bx``: bubble positions (nb, 3) m; ``st`` as
@@ -267,7 +268,7 @@ def rebalance_owners(bx, near, status, st, kind, h, min_volume):
     g = st["alpha"] * st["vol"]
     free_gas = st["present"] & (kind == 0) & (g > 0) & (g >= min_volume)
     for b in np.flatnonzero(alive):
-        if cnt[owner[b]] < 2:
+        if cnt[owner[b]] < 2 and not (g[owner[b]] <= 0 or g[owner[b]] < keep_volume):
             continue
         d2 = ((st["x"] - bx[b]) ** 2).sum(-1)
         ok = free_gas & (cnt == 0) & (d2 < h * h)
@@ -341,7 +342,7 @@ def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_vol
         state = np.full(n, UNKNOWN, np.int8)
     kind, _ = hysteresis_kinds(st, state, theta1, theta2, band)
     status = region_split(near, in_liquid, kind)
-    owner = rebalance_owners(bx, near, status, st, kind, h, min_volume)
+    owner = rebalance_owners(bx, near, status, st, kind, h, min_volume, keep_volume)
     cor = persistent_correction(owner, vol, status, st, kind, min_volume, keep_volume)
     alive = cor["status"] == ALIVE
     sp = cor["spawn_particle"]
