@@ -1191,6 +1191,15 @@ def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, keep, cnt, own
     return handed
 
 
+@njit(cache=True, inline="always")
+def _sum_by_owner(nb, near, status, volume, vsum):
+    """``vsum[i] +=`` the volume of each live bubble ``0..nb`` that belongs to particle
+    ``near[b]`` (in bubble order: the sums do not depend on threads)."""
+    for b in range(nb):
+        if status[b] == ALIVE:
+            vsum[near[b]] += volume[b]
+
+
 @njit(cache=True)
 def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, kind, min_volume,
                           keep_volume, vsum, spawn_i, spawn_v):  # fmt: skip
@@ -1225,9 +1234,7 @@ def persistent_correction(nb, near, status, volume, s, un, cand, n_cand, kind, m
     r = 1.0 - s
     ok1 = s < 0.5
     ok2 = s >= 0.5
-    for b in range(nb):
-        if status[b] == ALIVE:
-            vsum[near[b]] += volume[b]
+    _sum_by_owner(nb, near, status, volume, vsum)
     dissolved = 0
     for b in range(nb):
         if status[b] != ALIVE:
@@ -1276,9 +1283,7 @@ def persistent_residual(nb, near, status, volume, m, spawn_i, spawn_v, s, un, ca
     r = 1.0 - s
     ok1 = s < 0.5
     ok2 = s >= 0.5
-    for b in range(nb):
-        if status[b] == ALIVE:
-            vsum[near[b]] += volume[b]
+    _sum_by_owner(nb, near, status, volume, vsum)
     for j in range(m):
         vsum[spawn_i[j]] += spawn_v[j]
     num = 0.0

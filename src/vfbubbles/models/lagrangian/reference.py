@@ -162,6 +162,25 @@ def residual(a, st, theta1, theta2, keep=None):
     return (diff / gas if gas > 0 else 0.0), gas
 
 
+def advect_bubbles(bx, alive, new_x, near, new_near, pairs, new_pairs, st, sph, advect, dt):
+    """Step 5 for the surviving old bubbles (``alive``) then the spawned ones (``new_x``): each
+    moves with its nearest particle's velocity, or the SPH-interpolated one (``sph``, from its
+    kernel ``pairs``), for ``dt`` s where ``advect``. Returns ``(positions, velocities)``."""
+    xs = np.concatenate([bx[alive], new_x])
+    near_all = np.concatenate([near[alive], new_near])
+    pairs_all = [p for p, k in zip(pairs, alive, strict=True) if k] + new_pairs
+    u = st["u"][near_all]
+    if sph:
+        for j, pb in enumerate(pairs_all):
+            if pb:
+                idx = np.fromiter(pb.keys(), int)
+                w = np.fromiter(pb.values(), float) * st["vol"][idx]
+                u[j] = (w[:, None] * st["u"][idx]).sum(0) / w.sum()
+    if advect:
+        xs = xs + dt * u
+    return xs, u
+
+
 def step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, eps, min_volume, kernel="cubic",
          sph=False, advect=True):  # fmt: skip
     """One secondary step (paper Sec. 4.1), steps 1-5, brute force.
@@ -200,18 +219,8 @@ def step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, eps, min_volume, k
     a = a + estimate(new_pairs, v_new[sp], np.ones(sp.size, bool), n)
     res, _ = residual(a, st, theta1, theta2)
     # step 5
-    xs = np.concatenate([bx[alive], new_x])
-    near_all = np.concatenate([near[alive], new_near])
-    pairs_all = [p for p, k in zip(pairs, alive, strict=True) if k] + new_pairs
-    u = st["u"][near_all]
-    if sph:
-        for j, pb in enumerate(pairs_all):
-            if pb:
-                idx = np.fromiter(pb.keys(), int)
-                w = np.fromiter(pb.values(), float) * st["vol"][idx]
-                u[j] = (w[:, None] * st["u"][idx]).sum(0) / w.sum()
-    if advect:
-        xs = xs + dt * u
+    xs, u = advect_bubbles(bx, alive, new_x, near, new_near, pairs, new_pairs, st, sph, advect,
+                           dt)  # fmt: skip
     return dict(
         x=xs, v=u, volume=np.concatenate([vol[alive], v_new[sp]]), spawn_particle=sp,
         n_region=n_region, n_volume=n_volume, residual=res, a=a, alive=alive,
@@ -351,18 +360,8 @@ def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_vol
     a = estimate(pairs, cor["volume"], alive, n)
     a = a + estimate(new_pairs, cor["spawn_volume"], np.ones(sp.size, bool), n)
     l1, _ = residual(a, st, theta1, theta2, kind == 0)
-    xs = np.concatenate([bx[alive], new_x])
-    near_all = np.concatenate([near[alive], new_near])
-    pairs_all = [p for p, k in zip(pairs, alive, strict=True) if k] + new_pairs
-    u = st["u"][near_all]
-    if sph:
-        for j, pb in enumerate(pairs_all):
-            if pb:
-                idx = np.fromiter(pb.keys(), int)
-                w = np.fromiter(pb.values(), float) * st["vol"][idx]
-                u[j] = (w[:, None] * st["u"][idx]).sum(0) / w.sum()
-    if advect:
-        xs = xs + dt * u
+    xs, u = advect_bubbles(bx, alive, new_x, near, new_near, pairs, new_pairs, st, sph, advect,
+                           dt)  # fmt: skip
     return dict(
         x=xs, v=u, volume=np.concatenate([cor["volume"][alive], cor["spawn_volume"]]),
         spawn_particle=sp, n_popped=int((status == DEL_REGION).sum()),
