@@ -154,6 +154,11 @@ class GridFrame:
         cell_u_gas: Gas velocity per cell centre, shape (nx, ny, nz, 3), float64, m/s, or None when
             the simulation has a single velocity.
         cell_solid: Solid (obstacle) flag per cell, shape (nx, ny, nz), bool, or None for no solids.
+        cell_diameter: Mean diameter of the gas's dispersed bubbles per cell, shape (nx, ny, nz),
+            float64, m (OpenFOAM's ``d.<gas>`` of IATE and population-balance models), or None
+            when the source has none. Read by the bubble model's size law.
+        clipped_cells: Cells of this frame whose fractions the reader clipped into [0, 1] or
+            renormalised to sum 1 (solver round-off within the tolerance); 0 for none.
     """
 
     time: float
@@ -162,6 +167,8 @@ class GridFrame:
     cell_u_liquid: np.ndarray
     cell_u_gas: np.ndarray | None = None
     cell_solid: np.ndarray | None = None
+    cell_diameter: np.ndarray | None = None
+    clipped_cells: int = 0
 
     @classmethod
     def from_densities(
@@ -204,6 +211,10 @@ class GridFrame:
             if self.cell_u_gas is None
             else _check_field(where, "cell_u_gas", self.cell_u_gas, (*s, 3), None, None),
             cell_solid=solid,
+            cell_diameter=None
+            if self.cell_diameter is None
+            else _check_field(where, "cell_diameter", self.cell_diameter, s, None, None),
+            clipped_cells=int(self.clipped_cells),
         )
 
 

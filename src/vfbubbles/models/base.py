@@ -96,7 +96,7 @@ STATS_COLUMNS = (
     "frame", "time", "n_small", "n_medium", "bubble_volume", "gas_volume", "eq1_residual",
     "eq1_residual_output", "spawned", "deleted_volume", "deleted_region", "deleted_outflow",
     "deleted_popped", "deleted_solid", "deleted_merged", "small_bubble_volume",
-    "small_gas_volume", "median_age", "churn", "eq5_l1",
+    "small_gas_volume", "median_age", "churn", "eq5_l1", "clipped_cells",
 )  # fmt: skip
 
 
@@ -112,6 +112,7 @@ def stats_row(
     small_bubble_volume: float = math.nan,
     small_gas_volume: float = math.nan,
     median_age: float = math.nan,
+    clipped_cells: int = 0,
 ) -> dict[str, float | int]:
     """One ``stats.csv`` row (``STATS_COLUMNS``) of a stored frame.
 
@@ -127,6 +128,8 @@ def stats_row(
         small_bubble_volume: Sum of the live small bubbles' volumes, m^3.
         small_gas_volume: Gas volume of the small region's local volumes, m^3.
         median_age: Median age (time since birth) of the live small bubbles, s; NaN for none.
+        clipped_cells: Cells of the source frame whose fractions the reader clipped or
+            renormalised (solver round-off; ``GridFrame.clipped_cells``).
 
     ``churn`` is the bubbles spawned since the previous frame over the live ones (0 when none
     live): near 0 for bubbles that last, 1 when every bubble is replaced every frame.
@@ -152,6 +155,7 @@ def stats_row(
         "median_age": median_age,
         "churn": counts.spawned / (n_small + n_medium) if n_small + n_medium else 0.0,
         "eq5_l1": counts.eq5_l1,
+        "clipped_cells": clipped_cells,
     }
 
 

@@ -320,7 +320,7 @@ class EulerianBubbleModel:
             end = self._spawn_first(frame, counts)
         else:
             end = self._substeps(index, frame, counts)
-        stats = self._stats(index, end, counts)
+        stats = self._stats(index, end, counts, frame.clipped_cells)
         cur.prev = (index, frame)
         cur.prev_end = end
         return FrameResult(index, frame.time, self._bubbles.view(copy), stats)
@@ -403,7 +403,9 @@ class EulerianBubbleModel:
             self._settle(None)
         return end
 
-    def _stats(self, index: int, f: CellFields, counts: StepCounts) -> dict[str, float | int]:
+    def _stats(
+        self, index: int, f: CellFields, counts: StepCounts, clipped_cells: int
+    ) -> dict[str, float | int]:
         """The ``stats.csv`` row of a frame, right after :meth:`_settle`."""
         b = self._bubbles
         residual, gas = k.eq1_residual(self._cell_volume, f.cell_gas_volume, f.cell_permitted)
@@ -416,7 +418,7 @@ class EulerianBubbleModel:
             index, f.time, n_small, n_medium, float(b.bubble_volume[: b.n].sum()), float(gas),
             float(residual), counts, float(b.bubble_volume[: b.n][small].sum()),
             float(f.cell_gas_volume[small_cells].sum()),
-            base.median_age(f.time, b.bubble_birth[: b.n], b.bubble_kind[: b.n]),
+            base.median_age(f.time, b.bubble_birth[: b.n], b.bubble_kind[: b.n]), clipped_cells,
         )  # fmt: skip
 
     @property
