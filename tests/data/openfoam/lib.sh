@@ -1,0 +1,91 @@
+# Shared steps of the fixtures' run.sh scripts (sourced, not run). OpenFOAM v1912, Debian packages:
+#   apt-get install -y openfoam openfoam-examples
+# A run.sh copies one tutorial into a scratch folder, shortens it, runs it on one core, and copies
+# the files a bubble reader needs into its own folder (cut_down). Fields are copied byte for byte
+# as the solver wrote them; nothing here edits a field.
+
+set -e
+source /usr/share/openfoam/etc/bashrc >/dev/null 2>&1 || true   # Debian: binaries in /usr/bin; bashrc sets WM_PROJECT_DIR (etc/controlDict)
+TUTORIALS=/usr/share/doc/openfoam-examples/examples
+
+# Fields a bubble reader uses, as an extended regex on the file name (run.sh may add KEEP_EXTRA,
+# for example species fields such as H2O.gas). *.orig copies are setFields inputs, not output.
+KEEP_FIELDS='^(alpha\.[^.]+|U|U\.[^.]+|p|p_rgh|T|T\.[^.]+|Y\.[^.]+|d|d\.[^.]+|kappai\.[^.]+)(\.gz)?$'
+
+# Time-folder names: 0, 1e-05, 0.05, 12 (not constant/system/processor*).
+TIME_DIR='^[-+]?[0-9.]+([eE][-+]?[0-9]+)?$'
+
+# make_work SRC: copy tutorial folder SRC (0 or 0.orig, constant, system) into a fresh scratch
+# folder, gunzip what Debian gzipped, and cd there. 0.orig becomes 0, as the tutorials' Allrun do.
+make_work() {
+    WORK=$(mktemp -d /tmp/ofcase.XXXXXX)
+    cp -r "$1"/. "$WORK"/
+    cd "$WORK"
+    find . -name '*.gz' -exec gunzip -f {} +          # Debian gzips some tutorial files
+    if [ -d 0.orig ] && [ ! -d 0 ]; then cp -r 0.orig 0; fi
+    rm -f Allrun* Allclean
+}
+
+# control KEY VALUE: set one entry of system/controlDict.
+control() {
+    foamDictionary -entry "$1" -set "$2" system/controlDict >/dev/null
+}
+
+# run_logged APP [ARGS]: run one application on one core under nice, log in log.APP, CPU time in log.time.APP.
+run_logged() {
+    local app=$1
+    nice -n 10 /usr/bin/time -f "%e s wall, %U s user, %S s sys, %M kB max" -o "log.time.$app" "$@" >"log.$app" 2>&1 \
+        || { echo "$app failed, see $WORK/log.$app" >&2; tail -20 "log.$app" >&2; return 1; }
+    echo "$app: $(cat "log.time.$app")"
+}
+
+# copy_time SRC_TIME DST_TIME: copy the fields a bubble reader uses (and uniform/, which the solver
+# writes with each time) from one time folder to another.
+copy_time() {
+    local src=$1 dst=$2 name
+    mkdir -p "$dst"
+    for f in "$src"/*; do
+        name=$(basename "$f")
+        if [ -f "$f" ] && { echo "$name" | grep -Eq "$KEEP_FIELDS" || { [ -n "$KEEP_EXTRA" ] && echo "$name" | grep -Eq "$KEEP_EXTRA"; }; } \
+            && ! echo "$name" | grep -q '\.orig'; then
+            cp -p "$f" "$dst/"
+        fi
+    done
+    if [ -d "$src/uniform" ]; then cp -rp "$src/uniform" "$dst/"; fi
+    if [ -d "$src/polyMesh" ]; then cp -rp "$src/polyMesh" "$dst/"; fi    # a mesh written at a time (moving or refined meshes)
+}
+
+# copy_case SRC DST: system dictionaries, constant/ (dictionaries and polyMesh, not sets), all times.
+copy_case() {
+    local src=$1 dst=$2 t
+    mkdir -p "$dst/system" "$dst/constant"
+    for f in controlDict fvSchemes fvSolution decomposeParDict; do
+        if [ -f "$src/system/$f" ]; then cp -p "$src/system/$f" "$dst/system/"; fi
+    done
+    for f in "$src"/constant/*; do
+        if [ -f "$f" ]; then cp -p "$f" "$dst/constant/"; fi
+    done
+    if [ -d "$src/constant/polyMesh" ]; then
+        mkdir -p "$dst/constant/polyMesh"
+        find "$src/constant/polyMesh" -maxdepth 1 -type f -exec cp -p {} "$dst/constant/polyMesh/" \;
+    fi
+    for t in "$src"/*/; do
+        t=$(basename "$t")
+        if echo "$t" | grep -Eq "$TIME_DIR"; then copy_time "$src/$t" "$dst/$t"; fi
+    done
+}
+
+# cut_down DEST: replace DEST's content (all but run.sh) with the cut-down case from $WORK,
+# processor*/ folders included.
+cut_down() {
+    local dest=$1 p
+    find "$dest" -mindepth 1 -maxdepth 1 ! -name run.sh -exec rm -rf {} +
+    copy_case "$WORK" "$dest"
+    for p in "$WORK"/processor*/; do
+        [ -d "$p" ] || continue
+        p=$(basename "$p")
+        copy_case "$WORK/$p" "$dest/$p"
+        rm -rf "$dest/$p/system"                      # processor folders hold no system/
+    done
+    echo "$dest: $(du -sh "$dest" | cut -f1), times: $(ls "$dest" | grep -Ec "$TIME_DIR")"
+}
