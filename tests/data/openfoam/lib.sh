@@ -11,6 +11,9 @@ TUTORIALS=/usr/share/doc/openfoam-examples/examples
 # Fields a bubble reader uses, as an extended regex on the file name (run.sh may add KEEP_EXTRA,
 # for example species fields such as H2O.gas). *.orig copies are setFields inputs, not output.
 KEEP_FIELDS='^(alpha\.[^.]+|U|U\.[^.]+|p|p_rgh|T|T\.[^.]+|Y\.[^.]+|d|d\.[^.]+|kappai\.[^.]+)(\.gz)?$'
+# Dropped although KEEP_FIELDS matches: time averages written by fieldAverage function objects
+# (U.airMean, alpha.airPrime2Mean) and setFields inputs (*.orig).
+DROP_FIELDS='(Mean|Prime2Mean)(\.gz)?$|\.orig$'
 
 # Time-folder names: 0, 1e-05, 0.05, 12 (not constant/system/processor*).
 TIME_DIR='^[-+]?[0-9.]+([eE][-+]?[0-9]+)?$'
@@ -47,7 +50,7 @@ copy_time() {
     for f in "$src"/*; do
         name=$(basename "$f")
         if [ -f "$f" ] && { echo "$name" | grep -Eq "$KEEP_FIELDS" || { [ -n "$KEEP_EXTRA" ] && echo "$name" | grep -Eq "$KEEP_EXTRA"; }; } \
-            && ! echo "$name" | grep -q '\.orig'; then
+            && ! echo "$name" | grep -Eq "$DROP_FIELDS"; then
             cp -p "$f" "$dst/"
         fi
     done
@@ -88,4 +91,19 @@ cut_down() {
         rm -rf "$dest/$p/system"                      # processor folders hold no system/
     done
     echo "$dest: $(du -sh "$dest" | cut -f1), times: $(ls "$dest" | grep -Ec "$TIME_DIR")"
+}
+
+# restore_orig: copy each 0/NAME.orig over 0/NAME, as the tutorials' Allrun do before setFields.
+restore_orig() {
+    local f
+    for f in 0/*.orig; do
+        [ -f "$f" ] && cp "$f" "${f%.orig}"
+    done
+    return 0
+}
+
+# prepare_mesh_and_fields: blockMesh, then setFields where the tutorial has a setFieldsDict.
+prepare_mesh_and_fields() {
+    run_logged blockMesh
+    if [ -f system/setFieldsDict ]; then run_logged setFields; fi
 }
