@@ -464,3 +464,55 @@ def test_advect_vector_path_matches_scalar_path(seed, velocity):
     for other in results[1:]:
         for a, b in zip(results[0], other, strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seeds, st.sampled_from([0.0, 1e-3]))
+def test_hand_over_fills_holes_from_neighbours_and_matches_reference(seed, min_frac):
+    """``fill_holes``: each cell with gas and no bubble that has a small neighbour with two or
+    more takes one (the nearest), moved by at most 1.5 cells per axis into it; no donor is left
+    empty; cells with no such neighbour stay empty (they spawn); kernel equals the reference."""
+    rng, shape, n_cells, origin, dx, x, alpha, permitted, _, _ = random_case(seed)
+    n = x.shape[0]
+    cell = ref.cell_index(x, origin, dx, shape)
+    kind = rng.integers(0, 2, n_cells).astype(np.int8)
+    gas = alpha * np.prod(dx)
+    gas[rng.uniform(size=n_cells) < 0.2] = 0.0
+    min_volume = min_frac * np.prod(dx)
+    perm, start, _, _ = bucket(cell, np.zeros(n, np.int8), n_cells)
+    r_x, r_cell, r_moved = ref.fill_holes(x[perm], cell[perm], kind, gas, permitted, min_volume,
+                                          origin, dx, np.asarray(shape))  # fmt: skip
+    got_x, got_cell = x.copy(), cell.copy()
+    count = np.zeros(n_cells, np.int32)
+    moved = k.fill_holes(perm, start, kind, gas, permitted, min_volume,
+                         np.asarray(shape, np.int64), origin, dx, got_x, got_cell, count)  # fmt: skip
+    assert moved == r_moved
+    np.testing.assert_array_equal(got_cell[perm], r_cell)
+    np.testing.assert_array_equal(got_x[perm], r_x)
+    # where they stand is the cell they are counted in, and they moved by at most 1.5 cells
+    np.testing.assert_array_equal(ref.cell_index(got_x, origin, dx, shape), got_cell)
+    assert np.all(np.abs(got_x - x) <= 1.5 * dx + 1e-12)
+    before = np.bincount(cell, minlength=n_cells)
+    after = np.bincount(got_cell, minlength=n_cells)
+    np.testing.assert_array_equal(after, count)
+    assert np.all(after[before > 0] >= 1)  # a donor keeps a bubble
+    took = (before == 0) & (after == 1)
+    assert took.sum() == moved and np.all(after[before == 0] <= 1)
+    assert np.all((gas[took] > 0) & (gas[took] >= min_volume) & permitted[took])
+    changed = got_cell != cell
+    assert np.all(kind[cell[changed]] == 0) and np.all(before[cell[changed]] >= 2)
+
+
+def test_hand_over_takes_the_bubble_nearest_to_the_empty_cell():
+    """Two cells along x, both small with gas: the empty one takes, of its neighbour's two
+    bubbles, the one nearer to their shared face, put at its mirror image; nothing spawns."""
+    shape = np.array([2, 1, 1], np.int64)
+    origin, dx = np.zeros(3), np.full(3, 0.1)
+    x = np.array([[0.13, 0.05, 0.05], [0.18, 0.05, 0.05]])  # both in cell 1; face at x = 0.1
+    cell = ref.cell_index(x, origin, dx, shape)
+    perm, start, _, _ = bucket(cell, np.zeros(2, np.int8), 2)
+    gas = np.full(2, 1e-4)
+    moved = k.fill_holes(perm, start, np.zeros(2, np.int8), gas, np.ones(2, bool), 0.0, shape,
+                         origin, dx, x, cell, np.zeros(2, np.int32))  # fmt: skip
+    assert moved == 1 and cell.tolist() == [0, 1]
+    np.testing.assert_allclose(x[0], [0.07, 0.05, 0.05])  # 0.03 past the face, mirrored

@@ -71,6 +71,7 @@ class StepCounts:
     deleted_solid: int = 0
     deleted_merged: int = 0
     eq5_l1: float = math.nan  # particles: L1 distance of the Eq. 5 estimate to the gas
+    handed_over: int = 0  # bubbles moved to a neighbouring empty local volume instead of a spawn
 
 
 @dataclass
@@ -97,6 +98,7 @@ STATS_COLUMNS = (
     "eq1_residual_output", "spawned", "deleted_volume", "deleted_region", "deleted_outflow",
     "deleted_popped", "deleted_solid", "deleted_merged", "small_bubble_volume",
     "small_gas_volume", "median_age", "churn", "eq5_l1", "clipped_cells",
+    "handed_over",
 )  # fmt: skip
 
 
@@ -156,6 +158,7 @@ def stats_row(
         "churn": counts.spawned / (n_small + n_medium) if n_small + n_medium else 0.0,
         "eq5_l1": counts.eq5_l1,
         "clipped_cells": clipped_cells,
+        "handed_over": counts.handed_over,
     }
 
 

@@ -56,7 +56,8 @@ from vfbubbles.models.eulerian.simd import LANES, advect8, weighted_sum8
 __all__ = [
     "ALIVE", "CELL_CHUNKS", "DEL_MERGED", "DEL_OUTFLOW", "DEL_REGION", "DEL_SOLID", "DEL_VOLUME", "LARGE", "MEDIUM", "SMALL",
     "WALL_INSET", "advect", "blend_fields", "bucket_by_cell", "cell_bubble_volume",
-    "correct_cells", "eq1_residual", "gather_sorted", "interpolate_velocity", "locate", "spawn",
+    "correct_cells", "eq1_residual", "fill_holes", "gather_sorted", "interpolate_velocity",
+    "locate", "spawn",
 ]  # fmt: skip
 
 # Fixed chunks of cells: the Eq. 1 residual sums run over them (so they do not depend on the
@@ -463,6 +464,105 @@ def correct_cells(
         chunk_out[ch, 2] = n_region
         chunk_out[ch, 3] = n_solid
         chunk_out[ch, 4] = n_merged
+
+
+#: How deep into the empty cell a handed-over bubble is put, at least, in cells: off the face,
+#: so that locating it by ``int`` truncation finds the empty cell and not the one it came from.
+HAND_OVER_MIN_DEPTH = 1e-6
+#: How deep at most, in cells: the mirror image of the bubble across the face, capped at half a
+#: cell so a bubble is never moved more than a cell.
+HAND_OVER_MAX_DEPTH = 0.5
+
+
+@njit(cache=True, inline="always")
+def _hand_over_depth(outside, dx):
+    """How deep into the empty cell a bubble ``outside`` of it along one axis is put (its
+    mirror image, clamped: :data:`HAND_OVER_MIN_DEPTH`, :data:`HAND_OVER_MAX_DEPTH`), m."""
+    return min(max(outside, HAND_OVER_MIN_DEPTH * dx), HAND_OVER_MAX_DEPTH * dx)
+
+
+@njit(cache=True)
+def fill_holes(
+    perm, cell_start, cell_kind, cell_gas_volume, cell_permitted, min_volume, shape, origin, dx,
+    bubble_x, bubble_cell, cell_count,
+):  # fmt: skip
+    """Hand a bubble to each cell that has gas but no bubble, from a face neighbour that has two
+    or more, instead of spawning one there (the persistent correction's rule for holes).
+
+    After advection the point bubbles leave cells empty that still hold gas (they cluster where
+    the gas velocity converges); the paper spawns a new bubble in each, and the next steps delete
+    the surplus elsewhere, so bubbles are replaced all the time. Here, in cell order, each
+    permitted cell with ``cell_gas_volume >= min_volume`` (and > 0) and no bubble takes, of the
+    bubbles of its small face neighbours that hold at least two, the one nearest to the shared
+    face; it is put at its mirror image across that face (at least
+    :data:`HAND_OVER_MIN_DEPTH`, at most :data:`HAND_OVER_MAX_DEPTH` cells deep), so it moves by
+    at most one cell. The correction that follows gives it the cell's gas (Eq. 1). Only cells
+    with no such neighbour spawn.
+
+    Args:
+        perm, cell_start: The runs of :func:`bucket_by_cell` (live bubbles by cell); not updated:
+            re-bucket after a hand-over.
+        cell_kind: Category per cell with hysteresis (0 small, 1 medium, 2 large), (n_cells,).
+        cell_gas_volume: ``alpha_g V`` per cell, (n_cells,) m^3.
+        cell_permitted: Whether a cell may hold bubbles, (n_cells,) bool.
+        min_volume: Smallest volume the correction spawns, m^3: cells with less gas are no holes.
+        shape, origin, dx: The grid: cells per axis (3,) int64, lower corner (3,) m, cell size
+            (3,) m.
+        bubble_x: Bubble positions, (n, 3) m; the handed-over ones are moved.
+        bubble_cell: Cell of each bubble, (n,); updated for the handed-over ones.
+        cell_count: Work array, (n_cells,) int32 (overwritten: bubbles per cell after hand-over).
+
+    Returns:
+        The number of bubbles handed over.
+    """
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    n_cells = nx * ny * nz
+    for c in range(n_cells):
+        cell_count[c] = cell_start[c + 1] - cell_start[c]
+    moved = 0
+    lo = np.empty(3)
+    for c in range(n_cells):
+        if cell_count[c] or not cell_permitted[c]:
+            continue
+        gas = cell_gas_volume[c]
+        if not (gas > 0.0 and gas >= min_volume):
+            continue
+        ix, iy, iz = c // (ny * nz), (c // nz) % ny, c % nz
+        lo[0] = origin[0] + ix * dx[0]
+        lo[1] = origin[1] + iy * dx[1]
+        lo[2] = origin[2] + iz * dx[2]
+        best = -1
+        best_d = np.inf
+        for jx in range(max(ix - 1, 0), min(ix + 2, nx)):
+            for jy in range(max(iy - 1, 0), min(iy + 2, ny)):
+                for jz in range(max(iz - 1, 0), min(iz + 2, nz)):
+                    nb = (jx * ny + jy) * nz + jz
+                    if cell_count[nb] < 2 or cell_kind[nb] != SMALL or not cell_permitted[nb]:
+                        continue
+                    for i in range(cell_start[nb], cell_start[nb + 1]):
+                        p = perm[i]
+                        if bubble_cell[p] != nb:
+                            continue  # handed over already
+                        d = 0.0
+                        for a in range(3):
+                            out = max(lo[a] - bubble_x[p, a], bubble_x[p, a] - lo[a] - dx[a], 0.0)
+                            d += out * out
+                        if d < best_d:
+                            best, best_d = p, d
+        if best < 0:
+            continue
+        for a in range(3):  # each coordinate outside the cell to its mirror image inside
+            below = lo[a] - bubble_x[best, a]
+            above = bubble_x[best, a] - lo[a] - dx[a]
+            if below > 0.0:
+                bubble_x[best, a] = lo[a] + _hand_over_depth(below, dx[a])
+            elif above > 0.0:
+                bubble_x[best, a] = lo[a] + dx[a] - _hand_over_depth(above, dx[a])
+        cell_count[bubble_cell[best]] -= 1
+        bubble_cell[best] = c
+        cell_count[c] += 1
+        moved += 1
+    return moved
 
 
 @njit(cache=True, parallel=True)

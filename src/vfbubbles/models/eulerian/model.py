@@ -286,6 +286,7 @@ class EulerianBubbleModel:
         self._uniform = np.zeros((INITIAL_ROWS, 3))
         self._share = np.zeros(n_cells)
         self._spawn = np.zeros(n_cells)
+        self._cell_count = np.zeros(n_cells, np.int32)  # persistent: bubbles per cell (fill_holes)
         # per chunk: spawned, deleted as volume, region, solid, merged (``correct_cells``)
         self._chunk_out = np.zeros((self._n_chunks, 5), np.int64)
         self._cell_volume = np.zeros(n_cells)  # bubble volume per cell, as of the last sort
@@ -481,6 +482,19 @@ class EulerianBubbleModel:
         if not self._runs_valid:
             self._runs(None)
         b = self._bubbles
+        persistent = self.params.correction is Correction.PERSISTENT
+        kind = self._categories(f) if persistent else f.cell_kind
+        if persistent:
+            self._cell_count = _grown(self._cell_count, self.grid.n_cells)
+            moved = int(k.fill_holes(
+                self._perm, self._cell_start, kind, f.cell_gas_volume, f.cell_permitted,
+                self.min_volume, self._shape, self._origin, self._dx, b.bubble_x, b.bubble_cell,
+                self._cell_count,
+            ))  # fmt: skip
+            counts.handed_over += moved
+            if moved:
+                self._counted = None  # the bubbles per cell changed: bucket them again
+                self._runs(None)
         n = b.n
         n_live = int(self._cell_start[-1])
         n_cells = self.grid.n_cells
@@ -493,8 +507,6 @@ class EulerianBubbleModel:
         cell_after = np.empty(n_cells)
         out = self._chunk_out
         self._holes = _grown(self._holes, n_live)
-        persistent = self.params.correction is Correction.PERSISTENT
-        kind = self._categories(f) if persistent else f.cell_kind
         k.correct_cells(
             self._perm, self._cell_start, f.cell_alpha, kind, f.cell_gas_volume,
             f.cell_permitted, f.cell_solid, self.min_volume, persistent, chunk_cells, b.bubble_volume,
@@ -674,6 +686,7 @@ def _accumulate(total: StepCounts, step: StepCounts) -> None:
     total.deleted_popped += step.deleted_popped
     total.deleted_solid += step.deleted_solid
     total.deleted_merged += step.deleted_merged
+    total.handed_over += step.handed_over
     total.eq1_residual = max(total.eq1_residual, step.eq1_residual)
 
 

@@ -21,6 +21,7 @@ from vfbubbles.models.eulerian.constants import (
     DEL_REGION,
     DEL_VOLUME,
     MEDIUM,
+    SMALL,
     WALL_INSET,
 )
 
@@ -314,3 +315,55 @@ def advect(x, cell_u, origin, dx, shape, open_faces, cell_solid, dt: float) -> t
     q[blocked] = x[blocked]
     status = np.where(gone, DEL_OUTFLOW, ALIVE).astype(np.int8)
     return q, (q - x) / dt, status, cell_index(q, origin, dx, shape)
+
+
+def fill_holes(x, cell, cell_kind, cell_gas, permitted, min_volume: float, origin, dx, shape):
+    """The persistent correction's hand-over (``kernels.fill_holes``), one cell at a time.
+
+    In cell order, a permitted cell with gas (``>= min_volume``, ``> 0``) and no bubble takes,
+    among the bubbles of its 26 neighbours that are small, permitted and hold two or more, the
+    one nearest to the cell (Euclidean distance to its box; the first in bubble order within a
+    neighbour's run, neighbours in cell order, among equals); each coordinate outside the cell
+    goes to its mirror image inside, clamped to ``[1e-6, 0.5]`` cells deep.
+
+    Args:
+        x: Live bubble positions, (n, 3) m (in cell-run order: bubbles of one cell keep their
+            relative order); not changed.
+        cell: Their cells, (n,) int.
+        cell_kind, cell_gas, permitted: Category, ``alpha_g V`` (m^3) and permission per cell.
+        min_volume: Smallest spawned volume, m^3.
+        origin, dx, shape: The grid.
+
+    Returns:
+        ``(x, cell, moved)``: new positions and cells, and the number handed over.
+    """
+    from vfbubbles.models.eulerian.kernels import HAND_OVER_MAX_DEPTH, HAND_OVER_MIN_DEPTH
+
+    x = np.array(x, dtype=np.float64)
+    cell = np.array(cell)
+    n_cells = int(np.prod(shape))
+    count = np.bincount(cell, minlength=n_cells)
+    ijk = np.stack(np.unravel_index(np.arange(n_cells), tuple(shape)), axis=1)
+    order = np.argsort(cell, kind="stable")  # run order
+    moved = 0
+    for c in range(n_cells):
+        if count[c] or not permitted[c] or not (cell_gas[c] > 0 and cell_gas[c] >= min_volume):
+            continue
+        lo = origin + ijk[c] * dx
+        near = np.all(np.abs(ijk - ijk[c]) <= 1, axis=1)
+        donors = near & (count >= 2) & (cell_kind == SMALL) & permitted
+        cand = [p for p in order if donors[cell[p]]]
+        if not cand:
+            continue
+        cand = np.array(cand)
+        out = np.maximum(np.maximum(lo - x[cand], x[cand] - lo - dx), 0.0)
+        best = cand[np.argmin((out**2).sum(axis=1))]
+        depth = np.clip(out[cand == best][0], HAND_OVER_MIN_DEPTH * dx, HAND_OVER_MAX_DEPTH * dx)
+        below = x[best] < lo
+        above = x[best] > lo + dx
+        x[best] = np.where(below, lo + depth, np.where(above, lo + dx - depth, x[best]))
+        count[cell[best]] -= 1
+        cell[best] = c
+        count[c] += 1
+        moved += 1
+    return x, cell, moved
