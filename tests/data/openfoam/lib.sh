@@ -42,8 +42,8 @@ run_logged() {
     echo "$app: $(cat "log.time.$app")"
 }
 
-# copy_time SRC_TIME DST_TIME: copy the fields a bubble reader uses (and uniform/, which the solver
-# writes with each time) from one time folder to another.
+# copy_time SRC_TIME DST_TIME: copy the fields a bubble reader uses from one time folder to another
+# (not uniform/: the time's value is its folder name, and the function objects' state is not needed).
 copy_time() {
     local src=$1 dst=$2 name
     mkdir -p "$dst"
@@ -54,8 +54,10 @@ copy_time() {
             cp -p "$f" "$dst/"
         fi
     done
-    if [ -d "$src/uniform" ]; then cp -rp "$src/uniform" "$dst/"; fi
     if [ -d "$src/polyMesh" ]; then cp -rp "$src/polyMesh" "$dst/"; fi    # a mesh written at a time (moving or refined meshes)
+    # p_rgh = p - rho g.h holds nothing a bubble reader needs where p is there: kept only in the
+    # times without p (0/ of the VOF tutorials), to keep the fixtures small.
+    if [ -n "$(ls "$dst" | grep -E '^p(\.gz)?$')" ]; then rm -f "$dst/p_rgh" "$dst/p_rgh.gz"; fi
 }
 
 # copy_case SRC DST: system dictionaries, constant/ (dictionaries and polyMesh, not sets), all times.
@@ -106,4 +108,27 @@ restore_orig() {
 prepare_mesh_and_fields() {
     run_logged blockMesh
     if [ -f system/setFieldsDict ]; then run_logged setFields; fi
+}
+
+# run_parallel N APP: decompose into N processor folders (system/decomposeParDict, method simple,
+# N x 1 x 1) and run APP on N MPI ranks; logs as run_logged.
+run_parallel() {
+    local n=$1 app=$2
+    foamDictionary -entry numberOfSubdomains -set "$n" system/decomposeParDict >/dev/null
+    foamDictionary -entry method -set simple system/decomposeParDict >/dev/null
+    foamDictionary -entry coeffs -set "{ n ($n 1 1); }" system/decomposeParDict >/dev/null
+    run_logged decomposePar
+    # --allow-run-as-root: build machines and containers often run as root; harmless otherwise.
+    nice -n 10 /usr/bin/time -f "%e s wall, %U s user, %S s sys, %M kB max" -o "log.time.$app" \
+        mpirun --allow-run-as-root --oversubscribe -np "$n" "$app" -parallel >"log.$app" 2>&1 \
+        || { echo "$app failed, see $WORK/log.$app" >&2; tail -20 "log.$app" >&2; return 1; }
+    echo "$app (mpirun -np $n): $(cat "log.time.$app")"
+}
+
+# damBreak_base: the interFoam laminar damBreak tutorial as in interFoam_damBreak (endTime 0.4 s),
+# copied into $WORK, mesh and fields not yet made. The storage-form fixtures start from it.
+damBreak_base() {
+    make_work "$TUTORIALS/multiphase/interFoam/laminar/damBreak/damBreak"
+    cp 0/alpha.water.orig 0/alpha.water
+    control endTime 0.4
 }
