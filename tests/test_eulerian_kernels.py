@@ -469,23 +469,25 @@ def test_advect_vector_path_matches_scalar_path(seed, velocity):
 @settings(max_examples=60, deadline=None)
 @given(seeds, st.sampled_from([0.0, 1e-3]))
 def test_hand_over_fills_holes_from_neighbours_and_matches_reference(seed, min_frac):
-    """``fill_holes``: each cell with gas and no bubble that has a small neighbour with two or
-    more takes one (the nearest), moved by at most 1.5 cells per axis into it; no donor is left
-    empty; cells with no such neighbour stay empty (they spawn); kernel equals the reference."""
-    rng, shape, n_cells, origin, dx, x, alpha, permitted, _, _ = random_case(seed)
+    """``fill_holes``: each cell with gas and no bubble that has a neighbour with two or more
+    takes one (the nearest; never a medium cell's largest), moved by at most 1.5 cells per axis
+    into it; no donor is left empty; cells with no such neighbour stay empty (they spawn);
+    kernel equals the reference."""
+    rng, shape, n_cells, origin, dx, x, alpha, permitted, volume, _ = random_case(seed)
     n = x.shape[0]
     cell = ref.cell_index(x, origin, dx, shape)
-    kind = rng.integers(0, 2, n_cells).astype(np.int8)
+    kind = rng.integers(0, 3, n_cells).astype(np.int8)
     gas = alpha * np.prod(dx)
     gas[rng.uniform(size=n_cells) < 0.2] = 0.0
     min_volume = min_frac * np.prod(dx)
     perm, start, _, _ = bucket(cell, np.zeros(n, np.int8), n_cells)
-    r_x, r_cell, r_moved = ref.fill_holes(x[perm], cell[perm], kind, gas, permitted, min_volume,
-                                          origin, dx, np.asarray(shape))  # fmt: skip
+    r_x, r_cell, r_moved = ref.fill_holes(x[perm], cell[perm], volume[perm], kind, gas, permitted,
+                                          min_volume, origin, dx, np.asarray(shape))  # fmt: skip
     got_x, got_cell = x.copy(), cell.copy()
     count = np.zeros(n_cells, np.int32)
     moved = k.fill_holes(perm, start, kind, gas, permitted, min_volume,
-                         np.asarray(shape, np.int64), origin, dx, got_x, got_cell, count)  # fmt: skip
+                         np.asarray(shape, np.int64), origin, dx, got_x, got_cell, volume,
+                         count)  # fmt: skip
     assert moved == r_moved
     np.testing.assert_array_equal(got_cell[perm], r_cell)
     np.testing.assert_array_equal(got_x[perm], r_x)
@@ -500,7 +502,12 @@ def test_hand_over_fills_holes_from_neighbours_and_matches_reference(seed, min_f
     assert took.sum() == moved and np.all(after[before == 0] <= 1)
     assert np.all((gas[took] > 0) & (gas[took] >= min_volume) & permitted[took])
     changed = got_cell != cell
-    assert np.all(kind[cell[changed]] == 0) and np.all(before[cell[changed]] >= 2)
+    assert np.all(kind[cell[changed]] != 2) and np.all(before[cell[changed]] >= 2)
+    for p in np.flatnonzero(changed & (kind[cell] == 1)):  # a medium cell keeps its largest
+        mine = cell == cell[p]
+        assert (
+            volume[p] < volume[mine].max() or np.flatnonzero(mine & (volume == volume[p]))[0] != p
+        )
 
 
 def test_hand_over_takes_the_bubble_nearest_to_the_empty_cell():
@@ -513,6 +520,6 @@ def test_hand_over_takes_the_bubble_nearest_to_the_empty_cell():
     perm, start, _, _ = bucket(cell, np.zeros(2, np.int8), 2)
     gas = np.full(2, 1e-4)
     moved = k.fill_holes(perm, start, np.zeros(2, np.int8), gas, np.ones(2, bool), 0.0, shape,
-                         origin, dx, x, cell, np.zeros(2, np.int32))  # fmt: skip
+                         origin, dx, x, cell, np.full(2, 1e-6), np.zeros(2, np.int32))  # fmt: skip
     assert moved == 1 and cell.tolist() == [0, 1]
     np.testing.assert_allclose(x[0], [0.07, 0.05, 0.05])  # 0.03 past the face, mirrored

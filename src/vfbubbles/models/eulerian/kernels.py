@@ -481,10 +481,22 @@ def _hand_over_depth(outside, dx):
     return min(max(outside, HAND_OVER_MIN_DEPTH * dx), HAND_OVER_MAX_DEPTH * dx)
 
 
+@njit(cache=True, inline="always")
+def _largest_of_run(perm, lo, hi, bubble_cell, c, bubble_volume):
+    """The largest bubble (the first of equals) of ``perm[lo:hi]`` still in cell ``c``."""
+    best = -1
+    big = -np.inf
+    for i in range(lo, hi):
+        p = perm[i]
+        if bubble_cell[p] == c and bubble_volume[p] > big:
+            best, big = p, bubble_volume[p]
+    return best
+
+
 @njit(cache=True)
 def fill_holes(
     perm, cell_start, cell_kind, cell_gas_volume, cell_permitted, min_volume, shape, origin, dx,
-    bubble_x, bubble_cell, cell_count,
+    bubble_x, bubble_cell, bubble_volume, cell_count,
 ):  # fmt: skip
     """Hand a bubble to each cell that has gas but no bubble, from a face neighbour that has two
     or more, instead of spawning one there (the persistent correction's rule for holes).
@@ -493,11 +505,13 @@ def fill_holes(
     the gas velocity converges); the paper spawns a new bubble in each, and the next steps delete
     the surplus elsewhere, so bubbles are replaced all the time. Here, in cell order, each
     permitted cell with ``cell_gas_volume >= min_volume`` (and > 0) and no bubble takes, of the
-    bubbles of its small face neighbours that hold at least two, the one nearest to the shared
-    face; it is put at its mirror image across that face (at least
-    :data:`HAND_OVER_MIN_DEPTH`, at most :data:`HAND_OVER_MAX_DEPTH` cells deep), so it moves by
-    at most one cell. The correction that follows gives it the cell's gas (Eq. 1). Only cells
-    with no such neighbour spawn.
+    bubbles of its 26 neighbours that hold at least two (not large; a medium one gives any but
+    its largest, which it keeps, as the others would merge into it), the one nearest to the cell
+    (Euclidean distance to its box; the first among equals, neighbours in cell order, bubbles in
+    run order); each of its coordinates outside the cell goes to its mirror image inside (at
+    least :data:`HAND_OVER_MIN_DEPTH`, at most :data:`HAND_OVER_MAX_DEPTH` cells deep), so it
+    moves by at most 1.5 cells per axis. The correction that follows gives it the cell's gas
+    (Eq. 1). Only cells with no such neighbour spawn.
 
     Args:
         perm, cell_start: The runs of :func:`bucket_by_cell` (live bubbles by cell); not updated:
@@ -510,6 +524,7 @@ def fill_holes(
             (3,) m.
         bubble_x: Bubble positions, (n, 3) m; the handed-over ones are moved.
         bubble_cell: Cell of each bubble, (n,); updated for the handed-over ones.
+        bubble_volume: Bubble volumes, (n,) m^3 (a medium cell keeps its largest).
         cell_count: Work array, (n_cells,) int32 (overwritten: bubbles per cell after hand-over).
 
     Returns:
@@ -537,12 +552,16 @@ def fill_holes(
             for jy in range(max(iy - 1, 0), min(iy + 2, ny)):
                 for jz in range(max(iz - 1, 0), min(iz + 2, nz)):
                     nb = (jx * ny + jy) * nz + jz
-                    if cell_count[nb] < 2 or cell_kind[nb] != SMALL or not cell_permitted[nb]:
+                    if cell_count[nb] < 2 or cell_kind[nb] == LARGE or not cell_permitted[nb]:
                         continue
+                    keep = -1  # a medium cell keeps its largest (the others would merge into it)
+                    if cell_kind[nb] == MEDIUM:
+                        keep = _largest_of_run(perm, cell_start[nb], cell_start[nb + 1],
+                                               bubble_cell, nb, bubble_volume)  # fmt: skip
                     for i in range(cell_start[nb], cell_start[nb + 1]):
                         p = perm[i]
-                        if bubble_cell[p] != nb:
-                            continue  # handed over already
+                        if bubble_cell[p] != nb or p == keep:
+                            continue  # handed over already, or the medium cell's own
                         d = 0.0
                         for a in range(3):
                             out = max(lo[a] - bubble_x[p, a], bubble_x[p, a] - lo[a] - dx[a], 0.0)

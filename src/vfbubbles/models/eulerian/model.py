@@ -489,7 +489,7 @@ class EulerianBubbleModel:
             moved = int(k.fill_holes(
                 self._perm, self._cell_start, kind, f.cell_gas_volume, f.cell_permitted,
                 self.min_volume, self._shape, self._origin, self._dx, b.bubble_x, b.bubble_cell,
-                self._cell_count,
+                b.bubble_volume, self._cell_count,
             ))  # fmt: skip
             counts.handed_over += moved
             if moved:

@@ -20,8 +20,8 @@ from vfbubbles.models.eulerian.constants import (
     DEL_OUTFLOW,
     DEL_REGION,
     DEL_VOLUME,
+    LARGE,
     MEDIUM,
-    SMALL,
     WALL_INSET,
 )
 
@@ -317,19 +317,23 @@ def advect(x, cell_u, origin, dx, shape, open_faces, cell_solid, dt: float) -> t
     return q, (q - x) / dt, status, cell_index(q, origin, dx, shape)
 
 
-def fill_holes(x, cell, cell_kind, cell_gas, permitted, min_volume: float, origin, dx, shape):
+def fill_holes(x, cell, volume, cell_kind, cell_gas, permitted, min_volume: float, origin, dx,
+               shape):  # fmt: skip
     """The persistent correction's hand-over (``kernels.fill_holes``), one cell at a time.
 
     In cell order, a permitted cell with gas (``>= min_volume``, ``> 0``) and no bubble takes,
     among the bubbles of its 26 neighbours that are small, permitted and hold two or more, the
     one nearest to the cell (Euclidean distance to its box; the first in bubble order within a
     neighbour's run, neighbours in cell order, among equals); each coordinate outside the cell
-    goes to its mirror image inside, clamped to ``[1e-6, 0.5]`` cells deep.
+    goes to its mirror image inside, clamped to ``[1e-6, 0.5]`` cells deep. A medium neighbour
+    gives only bubbles other than its largest (the first of equals in run order), which it
+    keeps: the others would merge into it.
 
     Args:
         x: Live bubble positions, (n, 3) m (in cell-run order: bubbles of one cell keep their
             relative order); not changed.
         cell: Their cells, (n,) int.
+        volume: Their volumes, (n,) m^3.
         cell_kind, cell_gas, permitted: Category, ``alpha_g V`` (m^3) and permission per cell.
         min_volume: Smallest spawned volume, m^3.
         origin, dx, shape: The grid.
@@ -345,14 +349,22 @@ def fill_holes(x, cell, cell_kind, cell_gas, permitted, min_volume: float, origi
     count = np.bincount(cell, minlength=n_cells)
     ijk = np.stack(np.unravel_index(np.arange(n_cells), tuple(shape)), axis=1)
     order = np.argsort(cell, kind="stable")  # run order
+
+    def largest(c: int) -> int:
+        """The bubble a medium cell keeps, -1 for a small cell."""
+        if cell_kind[c] != MEDIUM:
+            return -1
+        mine = order[cell[order] == c]
+        return int(mine[np.argmax(volume[mine])])
+
     moved = 0
     for c in range(n_cells):
         if count[c] or not permitted[c] or not (cell_gas[c] > 0 and cell_gas[c] >= min_volume):
             continue
         lo = origin + ijk[c] * dx
         near = np.all(np.abs(ijk - ijk[c]) <= 1, axis=1)
-        donors = near & (count >= 2) & (cell_kind == SMALL) & permitted
-        cand = [p for p in order if donors[cell[p]]]
+        donors = near & (count >= 2) & (cell_kind != LARGE) & permitted
+        cand = [p for p in order if donors[cell[p]] and p != largest(cell[p])]
         if not cand:
             continue
         cand = np.array(cand)
