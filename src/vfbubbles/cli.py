@@ -45,6 +45,13 @@ _BUBBLE_OPTIONS = (
      "how a local volume's bubbles follow its gas: paper (Eq. 10: equal shares of an excess, "
      "a new bubble per deficit) or persistent (they grow and shrink together; only a local "
      "volume without bubbles spawns)"),
+    ("size_law", {"choices": ["none", "lognormal"]},
+     "grid data: how a deficit becomes bubbles: none (one bubble, the paper) or lognormal "
+     "(several, diameters drawn from a log-normal law; the last takes what is left)"),
+    ("bubble_diameter", {"type": float, "metavar": "M"},
+     "grid data, lognormal: the law's median diameter, m, where the source has no d.<gas> field"),
+    ("diameter_spread", {"type": float, "metavar": "SIGMA"},
+     "grid data, lognormal: the law's standard deviation of ln d"),
 )  # fmt: skip
 
 
@@ -293,7 +300,7 @@ def _scene_options(p: argparse.ArgumentParser) -> None:
 def _overrides(args) -> dict:
     """The bubble-model options given on the command line (None where not given)."""
     names = ("theta1", "theta2", "velocity", "substeps", "min_volume", "seed", "eps", "kernel",
-             "spawn_jitter", "correction")  # fmt: skip
+             "spawn_jitter", "correction", "size_law", "bubble_diameter", "diameter_spread")  # fmt: skip
     return {n: getattr(args, n, None) for n in names}
 
 

@@ -57,7 +57,7 @@ __all__ = [
     "ALIVE", "CELL_CHUNKS", "DEL_MERGED", "DEL_OUTFLOW", "DEL_REGION", "DEL_SOLID", "DEL_VOLUME", "LARGE", "MEDIUM", "SMALL",
     "WALL_INSET", "advect", "blend_fields", "bucket_by_cell", "cell_bubble_volume",
     "correct_cells", "eq1_residual", "fill_holes", "gather_sorted", "interpolate_velocity",
-    "locate", "spawn",
+    "locate", "spawn", "spawn_items",
 ]  # fmt: skip
 
 # Fixed chunks of cells: the Eq. 1 residual sums run over them (so they do not depend on the
@@ -650,6 +650,47 @@ def spawn(
                 if iy == ny:
                     iy = 0
                     ix += 1
+
+
+@njit(cache=True, parallel=True)
+def spawn_items(
+    n, holes, item_cell, item_volume, uniform, origin, dx, inv_dx, shape, cell_alpha, cell_kind,
+    next_id, time, bubble_x, bubble_v, bubble_volume, bubble_alpha_prev, bubble_id, bubble_birth,
+    bubble_kind, bubble_cell, bubble_status,
+):  # fmt: skip
+    """Add bubble ``k`` of volume ``item_volume[k]`` at a uniformly random point of cell
+    ``item_cell[k]`` (the size law's bubbles, ``models.size_law.split``), in slot ``holes[k]``
+    or, once the holes are used up, ``n + k - len(holes)``; as :func:`spawn` otherwise.
+
+    Args:
+        item_cell: Cell of each new bubble, (m,) int64.
+        item_volume: Its volume, (m,) m^3.
+        uniform: Uniform [0, 1) numbers, (m, 3), one row per new bubble.
+        (the others as :func:`spawn`)
+    """
+    n_holes = holes.shape[0]
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    ax, ay, az = inv_dx[0], inv_dx[1], inv_dx[2]
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    for k in prange(item_cell.shape[0]):
+        c = item_cell[k]
+        j = holes[k] if k < n_holes else n + k - n_holes
+        px = ox + (c // (ny * nz) + uniform[k, 0]) * dx[0]
+        py = oy + ((c // nz) % ny + uniform[k, 1]) * dx[1]
+        pz = oz + (c % nz + uniform[k, 2]) * dx[2]
+        bubble_x[j, 0] = px
+        bubble_x[j, 1] = py
+        bubble_x[j, 2] = pz
+        bubble_v[j, 0] = 0.0
+        bubble_v[j, 1] = 0.0
+        bubble_v[j, 2] = 0.0
+        bubble_volume[j] = item_volume[k]
+        bubble_alpha_prev[j] = cell_alpha[c]
+        bubble_id[j] = next_id + k
+        bubble_birth[j] = time
+        bubble_kind[j] = cell_kind[c]
+        bubble_cell[j] = _cell_of(px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz)
+        bubble_status[j] = ALIVE
 
 
 @njit(cache=True, inline="always")

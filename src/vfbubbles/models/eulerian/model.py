@@ -42,6 +42,13 @@ from vfbubbles.models.base import HYSTERESIS_BAND, Correction, FrameResult, Step
 from vfbubbles.models.bubbles import Bubbles
 from vfbubbles.models.eulerian import kernels as k
 from vfbubbles.models.eulerian.simd import simd_default
+from vfbubbles.models.size_law import (
+    DEFAULT_MEDIAN_DIAMETER,
+    DEFAULT_SPREAD,
+    SizeLaw,
+    check_law,
+    split,
+)
 
 __all__ = [
     "CellFields", "Correction", "EulerianBubbleModel", "EulerianParams", "Removal", "VelocitySource",
@@ -109,6 +116,13 @@ class EulerianParams:
             bubbles already there, weighted by volume; only a cell without bubbles spawns; a
             medium cell's bubbles merge into its largest, which keeps its id. Both hold Eq. 1 on
             every cell.
+        size_law: ``"none"`` (the paper: a deficit spawns one bubble of its volume) or
+            ``"lognormal"``: a deficit is split into bubbles whose diameters are drawn from a
+            log-normal law (``models.size_law``), the last one taking what is left.
+        bubble_diameter: The law's median diameter, m, where the source has no diameter field
+            (``GridFrame.cell_diameter``, OpenFOAM's ``d.<gas>``). 3 mm: the air bubbles of
+            OpenFOAM's bubbleColumn tutorials.
+        diameter_spread: The law's sigma of ``ln d``. 0.35: a choice (no measurement behind it).
     """
 
     theta1: float = 0.3
@@ -118,6 +132,9 @@ class EulerianParams:
     min_volume: float | None = None
     seed: int = 0
     correction: Correction = Correction.PAPER
+    size_law: SizeLaw = SizeLaw.NONE
+    bubble_diameter: float = DEFAULT_MEDIAN_DIAMETER
+    diameter_spread: float = DEFAULT_SPREAD
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -126,7 +143,9 @@ class EulerianParams:
         object.__setattr__(
             self, "correction", base.parse_enum(Correction, self.correction, "correction")
         )
+        object.__setattr__(self, "size_law", base.parse_enum(SizeLaw, self.size_law, "size_law"))
         base.check_model_params(self.theta1, self.theta2, self.substeps, self.min_volume)
+        check_law(self.bubble_diameter, self.diameter_spread)
 
     def resolved_min_volume(self, grid: UniformGrid) -> float:
         """``min_volume`` in m^3, with the default applied for ``grid``."""
@@ -139,6 +158,7 @@ class EulerianParams:
         d = asdict(self)
         d["velocity"] = str(self.velocity)
         d["correction"] = str(self.correction)
+        d["size_law"] = str(self.size_law)
         return d
 
 
@@ -156,6 +176,7 @@ class CellFields:
         cell_u: Advecting velocity, (nx, ny, nz, 3) float64, m/s (a view of ``cell_u4``).
         cell_u4: The same velocity padded to four columns, (n_cells, 4) float64, m/s, as the
             advection kernel reads it.
+        cell_diameter: The source's bubble diameter, (n_cells,) float64, m, or None.
     """
 
     time: float
@@ -166,6 +187,7 @@ class CellFields:
     cell_solid: np.ndarray
     cell_u: np.ndarray
     cell_u4: np.ndarray
+    cell_diameter: np.ndarray | None = None
 
 
 def _flat(a: np.ndarray) -> np.ndarray:
@@ -214,6 +236,11 @@ def blend_fields(
         params.theta1, params.theta2, grid.cell_volume, f.cell_alpha, f.cell_gas_volume,
         f.cell_kind, f.cell_permitted, f.cell_solid, u4,
     )  # fmt: skip
+    if a.cell_diameter is not None:
+        d = _flat(a.cell_diameter)
+        if s != 0.0 and b.cell_diameter is not None:
+            d = (1.0 - s) * d + s * _flat(b.cell_diameter)
+        f.cell_diameter = d
     return f
 
 
@@ -520,17 +547,30 @@ class EulerianBubbleModel:
         holes = np.concatenate(
             [self._holes[a : a + m] for a, m in zip(starts, out[:, 1:].sum(axis=1), strict=True)]
         )
+        items = None
+        if self.params.size_law is SizeLaw.LOGNORMAL and n_spawn:
+            items = split(self.rng, self._spawn, self._median_diameter(f),
+                          self.params.diameter_spread, self.min_volume)  # fmt: skip
+            n_spawn = items[0].shape[0]
         n_new = max(0, n_spawn - holes.shape[0])
         b.reserve(n + n_new)
         self._uniform = _grown(self._uniform, n_spawn)
         uniform = self._uniform[:n_spawn]
         self.rng.random(out=uniform)  # the same numbers as rng.random((n_spawn, 3))
-        k.spawn(
-            n, holes, chunk_cells, first, self._spawn, uniform, self._origin, self._dx,
-            self._inv_dx, self._shape, f.cell_alpha, kind, b.next_id, f.time, b.bubble_x,
-            b.bubble_v, b.bubble_volume, b.bubble_alpha_prev, b.bubble_id, b.bubble_birth,
-            b.bubble_kind, b.bubble_cell, b.bubble_status,
-        )  # fmt: skip
+        if items is None:
+            k.spawn(
+                n, holes, chunk_cells, first, self._spawn, uniform, self._origin, self._dx,
+                self._inv_dx, self._shape, f.cell_alpha, kind, b.next_id, f.time, b.bubble_x,
+                b.bubble_v, b.bubble_volume, b.bubble_alpha_prev, b.bubble_id, b.bubble_birth,
+                b.bubble_kind, b.bubble_cell, b.bubble_status,
+            )  # fmt: skip
+        else:
+            k.spawn_items(
+                n, holes, items[1], items[0], uniform, self._origin, self._dx, self._inv_dx,
+                self._shape, f.cell_alpha, kind, b.next_id, f.time, b.bubble_x, b.bubble_v,
+                b.bubble_volume, b.bubble_alpha_prev, b.bubble_id, b.bubble_birth, b.bubble_kind,
+                b.bubble_cell, b.bubble_status,
+            )  # fmt: skip
         b.n = n + n_new
         b.next_id += n_spawn
         self._runs_valid = False
@@ -544,6 +584,15 @@ class EulerianBubbleModel:
         counts.deleted_merged += n_merged
         counts.eq1_residual = max(counts.eq1_residual, float(residual))
         return cell_after
+
+    def _median_diameter(self, f: CellFields) -> np.ndarray:
+        """The size law's median diameter per cell, m: the source's where it gives a positive
+        one, else ``params.bubble_diameter``."""
+        default = self.params.bubble_diameter
+        if f.cell_diameter is None:
+            return np.full(self.grid.n_cells, default)
+        d = f.cell_diameter
+        return np.where(np.isfinite(d) & (d > 0), d, default)
 
     def _categories(self, f: CellFields) -> np.ndarray:
         """The cells' categories with hysteresis at ``theta1`` (:data:`HYSTERESIS_BAND`), from
