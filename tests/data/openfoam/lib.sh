@@ -29,9 +29,17 @@ make_work() {
     rm -f Allrun* Allclean
 }
 
+# set_entry FILE KEY VALUE: set a top-level entry "KEY value;" that FILE has at the start of a line.
+# sed, not foamDictionary: foamDictionary rewrites the whole file and expands its #sinclude and
+# $macros, and the fixtures keep the tutorials' dictionaries as they are apart from the one entry.
+set_entry() {
+    grep -Eq "^$2[[:space:]]" "$1" || { echo "$1 has no entry $2" >&2; return 1; }
+    sed -i -E "s/^($2[[:space:]]+).*/\1$3;/" "$1"    # keeps the column the value starts in
+}
+
 # control KEY VALUE: set one entry of system/controlDict.
 control() {
-    foamDictionary -entry "$1" -set "$2" system/controlDict >/dev/null
+    set_entry system/controlDict "$1" "$2"
 }
 
 # run_logged APP [ARGS]: run one application on one core under nice, log in log.APP, CPU time in log.time.APP.
@@ -58,6 +66,9 @@ copy_time() {
     # p_rgh = p - rho g.h holds nothing a bubble reader needs where p is there: kept only in the
     # times without p (0/ of the VOF tutorials), to keep the fixtures small.
     if [ -n "$(ls "$dst" | grep -E '^p(\.gz)?$')" ]; then rm -f "$dst/p_rgh" "$dst/p_rgh.gz"; fi
+    # The compressible VOF solvers write T.<phase> beside T with T's internal field (only the
+    # boundary values differ): kept only where there is no T (the Euler solvers' phase temperatures).
+    if [ -n "$(ls "$dst" | grep -E '^T(\.gz)?$')" ]; then find "$dst" -maxdepth 1 -name 'T.*' ! -name T.gz -delete; fi
 }
 
 # copy_case SRC DST: system dictionaries, constant/ (dictionaries and polyMesh, not sets), all times.
@@ -114,9 +125,10 @@ prepare_mesh_and_fields() {
 # N x 1 x 1) and run APP on N MPI ranks; logs as run_logged.
 run_parallel() {
     local n=$1 app=$2
-    foamDictionary -entry numberOfSubdomains -set "$n" system/decomposeParDict >/dev/null
-    foamDictionary -entry method -set simple system/decomposeParDict >/dev/null
-    foamDictionary -entry coeffs -set "{ n ($n 1 1); }" system/decomposeParDict >/dev/null
+    set_entry system/decomposeParDict numberOfSubdomains "$n"
+    set_entry system/decomposeParDict method simple
+    grep -Eq '^[[:space:]]+n[[:space:]]+\(' system/decomposeParDict || { echo "decomposeParDict has no n (..)" >&2; return 1; }
+    sed -i -E "s/^([[:space:]]+n[[:space:]]+)\(.*\);/\1($n 1 1);/" system/decomposeParDict
     run_logged decomposePar
     # --allow-run-as-root: build machines and containers often run as root; harmless otherwise.
     nice -n 10 /usr/bin/time -f "%e s wall, %U s user, %S s sys, %M kB max" -o "log.time.$app" \
@@ -131,4 +143,11 @@ damBreak_base() {
     make_work "$TUTORIALS/multiphase/interFoam/laminar/damBreak/damBreak"
     cp 0/alpha.water.orig 0/alpha.water
     control endTime 0.4
+}
+
+# coarsen_damBreak: halve the damBreak blockMesh cell counts in x and y (2268 -> 592 hex cells; the
+# 4-cell obstacle column becomes 2), for the fixtures that store a case twice or three times.
+coarsen_damBreak() {
+    sed -i -e 's/(23 8 1)/(12 4 1)/' -e 's/(19 8 1)/(10 4 1)/' -e 's/(23 42 1)/(12 21 1)/' \
+        -e 's/(4 42 1)/(2 21 1)/' -e 's/(19 42 1)/(10 21 1)/' system/blockMeshDict
 }
