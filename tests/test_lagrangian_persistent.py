@@ -71,15 +71,17 @@ def written_kind(frame, result, theta1=0.3, theta2=0.1):
 def check_eq1(
     bubble_x, bubble_volume, particle_x, gas, kind, where, particle_id=None, owner_id=None, h=ref.H
 ):
-    """Every small bubble's nearest particle is small, and the bubbles of each small particle sum
-    to its gas ``gas`` (m^3) to ``EQ1_RTOL``: brute force, independent of the kernels. A bubble
-    belongs to its owner (``owner_id``, a particle id of ``particle_id``; by the model's
-    rebalancing: small and within ``h`` m), else to its nearest particle."""
+    """The bubbles of each small particle sum to its gas ``gas`` (m^3) to ``EQ1_RTOL``: brute
+    force, independent of the kernels. A bubble belongs to its owner (``owner_id``, a particle
+    id of ``particle_id``; by the model's rebalancing: small and within ``h`` m; its nearest
+    particle may be medium: it was handed over instead of merging), else to its nearest
+    particle, which must be small."""
     n = particle_x.shape[0]
     if bubble_x.shape[0]:
         near, _ = ref.nearest(particle_x, bubble_x)
-        assert np.all(kind[near] == BubbleKind.SMALL), where
-        if owner_id is not None:
+        if owner_id is None:
+            assert np.all(kind[near] == BubbleKind.SMALL), where
+        else:
             order = np.argsort(particle_id)
             near = order[np.searchsorted(particle_id, owner_id, sorter=order)]
             np.testing.assert_array_equal(particle_id[near], owner_id, err_msg=where)
@@ -320,16 +322,21 @@ def test_rebalance_kernel_matches_reference(seed, s, min_fraction):
     parts = ref.Particles(seg.xa, seg.xb, seg.ua, seg.ub, seg.alpha_a, seg.alpha_b, seg.cga,
                           seg.cgb, seg.vol_a, seg.vol_b, seg.flag)  # fmt: skip
     keep = 0.5 * params.min_volume
-    want = ref.rebalance_owners(bx, near, status, parts.at(s), seg.kind, seg.h(s),
-                                params.min_volume, keep)  # fmt: skip
+    want, want_status = ref.rebalance_owners(bx, near, status, parts.at(s), seg.kind, seg.h(s),
+                                             params.min_volume, keep)  # fmt: skip
     owner = near.copy()
-    handed = k.rebalance_owners(nb, w.status, b.bubble_x, pr, s, seg.union, seg.kind,
-                                params.min_volume, keep, w.cnt, owner)  # fmt: skip
+    handed, revived = k.rebalance_owners(nb, w.status, b.bubble_x, pr, s, seg.union, seg.kind,
+                                         params.min_volume, keep, w.cnt, owner)  # fmt: skip
     np.testing.assert_array_equal(owner, want)
     assert handed == int((want != near).sum())
     assert not w.cnt.any()
     np.testing.assert_array_equal(b.bubble_x[:nb], bx)
-    np.testing.assert_array_equal(w.status[:nb], status)
+    np.testing.assert_array_equal(w.status[:nb], want_status)
+    # a merged bubble lives on only where it was handed to a particle
+    back = (status == ref.DEL_MERGED) & (want_status == ref.ALIVE)
+    assert revived == int(back.sum()) and np.all(want[back] != near[back])
+    was_alive = status == ref.ALIVE
+    status = want_status
     alive = status == ref.ALIVE
     cnt = np.bincount(want[alive], minlength=seg.n)
     moved = want != near
@@ -337,9 +344,9 @@ def test_rebalance_kernel_matches_reference(seed, s, min_fraction):
     # a donor had 2 or more bubbles, or too little gas to keep its one
     st_ = parts.at(s)
     g = st_["alpha"] * st_["vol"]
-    donor_ok = (np.bincount(near[alive], minlength=seg.n)[near] >= 2) | (g[near] <= 0)
+    donor_ok = (np.bincount(near[was_alive], minlength=seg.n)[near] >= 2) | (g[near] <= 0)
     donor_ok |= g[near] < keep
-    assert np.all(donor_ok[moved])
+    assert np.all(donor_ok[moved & ~back])
 
 
 def test_a_surplus_bubble_goes_to_a_neighbour_with_gas_and_none():
@@ -624,3 +631,25 @@ def test_scan_reuse_lists_threads_and_resume_give_identical_output(churn):
     for other in (run(frames, p, model=no_reuse), run(frames, p, model=lists),
                   run(frames, p, model=buckets), part1 + part2, one):  # fmt: skip
         _same(full, other)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_size_law_on_particles_holds_eq1_and_spawns_several_per_particle(seed):
+    """``size_law="lognormal"``: a particle's spawn is several bubbles (median diameter a
+    third of the spacing), spread around it; Eq. 1 holds on every particle after every
+    correction as with one bubble per spawn."""
+    frames = random_sequence(seed, n_frames=3)
+    params = persistent(size_law="lognormal", bubble_diameter=DX / 3)
+    steps = []
+    model = LagrangianBubbleModel(PHASES, params)
+    results = list(run_lagrangian(frames, PHASES, params, model=model,
+                                  on_step=lambda v, r: steps.append(v)))  # fmt: skip
+    for v in steps:
+        b, p = v.bubbles, v.particles
+        check_eq1(b["x"], b["volume"], p["x"], p["alpha_g"] * p["volume"], p["kind"],
+                  f"step at t = {v.time}, s = {v.s}", p["id"], b["owner"])  # fmt: skip
+    assert len(results) == 3
+    first = steps[0].bubbles  # the first frame's spawn: several bubbles per gas particle
+    assert first["id"].size > 2 * np.unique(first["owner"]).size > 0
+    with pytest.raises(ValueError, match="persistent"):
+        LagrangianParams(size_law="lognormal")

@@ -46,12 +46,13 @@ _BUBBLE_OPTIONS = (
      "a new bubble per deficit) or persistent (they grow and shrink together; only a local "
      "volume without bubbles spawns)"),
     ("size_law", {"choices": ["none", "lognormal"]},
-     "grid data: how a deficit becomes bubbles: none (one bubble, the paper) or lognormal "
-     "(several, diameters drawn from a log-normal law; the last takes what is left)"),
+     "how a deficit becomes bubbles: none (one bubble, the paper) or lognormal (several, "
+     "diameters drawn from a log-normal law; the last takes what is left; particle data: with "
+     "--correction persistent)"),
     ("bubble_diameter", {"type": float, "metavar": "M"},
-     "grid data, lognormal: the law's median diameter, m, where the source has no d.<gas> field"),
+     "lognormal: the law's median diameter, m (grid data: where the source has no d.<gas>)"),
     ("diameter_spread", {"type": float, "metavar": "SIGMA"},
-     "grid data, lognormal: the law's standard deviation of ln d"),
+     "lognormal: the law's standard deviation of ln d"),
 )  # fmt: skip
 
 

@@ -32,6 +32,9 @@ MAX_PER_VOLUME = 64
 DEFAULT_MEDIAN_DIAMETER = 3e-3
 #: The law's default spread, the standard deviation of ``ln d``: a choice (module docstring).
 DEFAULT_SPREAD = 0.35
+#: Particle data: the bubbles of one spawn are spread in a ball of this fraction of ``h`` where
+#: ``spawn_jitter`` is 0 (else they would all stand at the particle).
+SIZE_LAW_JITTER = 0.5
 
 
 class SizeLaw(StrEnum):

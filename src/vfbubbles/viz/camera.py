@@ -33,15 +33,22 @@ AUTO_MARGIN = 1.06
 PARALLEL_TOL = 1e-9
 
 
+#: Sides of a domain within this relative difference count as equally long (``view_axes``).
+EQUAL_SIDES_RTOL = 1e-3
+
+
 def view_axes(up: str | None, lo: np.ndarray, hi: np.ndarray) -> tuple[int, int, int]:
     """World axes (horizontal, depth, up) of a view of the domain ``lo`` .. ``hi``.
 
     ``up`` names the vertical axis (``"x"``, ``"y"`` or ``"z"``); None picks the longest side of
     the domain (columns and tanks are taller than wide: OpenFOAM tutorials have y up, our scenes
-    z up). The horizontal axis is the first of the other two, the depth the second.
+    z up), the last of equally long ones (a square 2D case such as damBreak, x and y equal and z
+    one cell thin, has y up: x is never up in the data we know). The horizontal axis is the
+    first of the other two, the depth the second.
     """
     if up is None:
-        u = int(np.argmax(np.asarray(hi) - np.asarray(lo)))
+        size = np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)
+        u = int(np.flatnonzero(size >= size.max() * (1 - EQUAL_SIDES_RTOL))[-1])
     elif up in AXIS_NAMES:
         u = AXIS_NAMES.index(up)
     else:

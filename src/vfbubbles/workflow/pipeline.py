@@ -361,8 +361,8 @@ def run_bubbles(
         source: As ``add_bubbles``.
         out: The run folder.
         outputs: ``workflow.scene.Outputs``: which meshes and whether the USD stage; default all.
-        up: Vertical axis of the USD stage, ``"x"``, ``"y"`` or ``"z"``; default the domain's
-            longest side (as the pictures), z for particle data.
+        up: Vertical axis of the USD stage, ``"y"`` or ``"z"`` (``"x"`` only without a stage);
+            default the domain's longest side (as the pictures), z for particle data.
         stage_progress: Called with a stage name (``"bubbles"``, ``"surfaces"``, ``"foam"``,
             ``"usd"``); returns that stage's ``(done, total)`` callback or None.
         options: The other keyword arguments of :func:`add_bubbles` (params, frames, times,
@@ -374,6 +374,8 @@ def run_bubbles(
     outputs = Outputs() if outputs is None else outputs
     if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:
         raise ValueError(f"surface_threshold = {outputs.surface_threshold}: expected (0, 1)")
+    if outputs.usd and up is not None and up.lower() == "x":  # refused before any work
+        raise ValueError("up = 'x': a USD stage's up axis is y or z; give --up y or z, or --no-usd")
     mode = mode_of(*(bool(options.get(k)) for k in ("resume", "extend", "overwrite")))
     seconds: dict[str, float] = {}
 

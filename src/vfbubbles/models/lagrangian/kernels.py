@@ -1147,19 +1147,24 @@ def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, keep, cnt, own
         cnt: Per-particle scratch, (n_u,) integer, zero on entry and on return.
         owner: (>= nb,) int64, updated.
 
+    A bubble that :func:`region_split` merged into a medium particle's bubble (status 3) is
+    handed over the same way, and lives on (status 0) where a receiver is found.
+
     Returns:
-        The number of bubbles handed over.
+        ``(handed, revived)``: the bubbles handed over, and of them the merged ones that live on.
     """
     r = 1.0 - s
     for b in range(nb):
         if status[b] == ALIVE:
             cnt[owner[b]] += 1
     handed = 0
+    revived = 0
     for b in range(nb):
-        if status[b] != ALIVE:
+        merged = status[b] == DEL_MERGED
+        if status[b] != ALIVE and not merged:
             continue
         o = owner[b]
-        if cnt[o] < 2:
+        if cnt[o] < 2 and not merged:
             g_o = _blend(un.alpha_a, un.alpha_b, o, r, s) * _volume_at(un, o, r, s)
             if not (g_o <= 0.0 or g_o < keep):
                 continue  # its owner's only bubble, and the owner has gas to hold it
@@ -1181,14 +1186,18 @@ def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, keep, cnt, own
                 best = d2
                 bi = i
         if bi >= 0:
-            cnt[owner[b]] -= 1
+            if merged:
+                status[b] = ALIVE  # it lives on at the small particle instead of merging
+                revived += 1
+            else:
+                cnt[owner[b]] -= 1
             cnt[bi] = 1
             owner[b] = bi
             handed += 1
     for b in range(nb):
         if status[b] == ALIVE:
             cnt[owner[b]] = 0
-    return handed
+    return handed, revived
 
 
 @njit(cache=True, inline="always")

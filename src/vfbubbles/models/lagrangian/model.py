@@ -95,6 +95,12 @@ from vfbubbles.models.lagrangian import kernels as k
 from vfbubbles.models.lagrangian.medium import MEDIUM_ID_BIT, medium_and_large
 from vfbubbles.models.lagrangian.segment import HYSTERESIS_BAND, FrameData, Segment, frame_data
 from vfbubbles.models.lagrangian.workspace import ESTIMATE_PARTS, LIST_SKIN, ScanWorkspace
+from vfbubbles.models.size_law import (
+    DEFAULT_MEDIAN_DIAMETER,
+    DEFAULT_SPREAD,
+    SizeLaw,
+    check_law,
+)
 
 __all__ = [
     "ESTIMATE_PARTS",
@@ -190,6 +196,13 @@ class LagrangianParams:
             at the first frame or entering, takes the plain threshold). The region split, the
             small region of the correction and of both residuals, and the written medium
             bubbles all read that category.
+        size_law: ``"none"`` (a spawn is one bubble) or ``"lognormal"`` (persistent correction
+            only): a particle's spawn is split into bubbles drawn from a log-normal law
+            (``models.size_law``), the last one taking what is left, spread in a ball of
+            ``spawn_jitter h`` (``SIZE_LAW_JITTER h`` where ``spawn_jitter`` is 0, so they do
+            not stand at one point).
+        bubble_diameter: The law's median diameter, m. 3 mm, as the grid model's.
+        diameter_spread: The law's sigma of ``ln d``. 0.35, as the grid model's (a choice).
     """
 
     theta1: float = 0.3
@@ -202,12 +215,20 @@ class LagrangianParams:
     kernel: str = "cubic"
     spawn_jitter: float = 0.0
     correction: LagrangianCorrection = LagrangianCorrection.PAPER
+    size_law: SizeLaw = SizeLaw.NONE
+    bubble_diameter: float = DEFAULT_MEDIAN_DIAMETER
+    diameter_spread: float = DEFAULT_SPREAD
 
     def __post_init__(self) -> None:
         velocity = parse_enum(LagrangianVelocity, self.velocity, "velocity")
         object.__setattr__(self, "velocity", velocity)
         correction = parse_enum(LagrangianCorrection, self.correction, "correction")
         object.__setattr__(self, "correction", correction)
+        object.__setattr__(self, "size_law", parse_enum(SizeLaw, self.size_law, "size_law"))
+        check_law(self.bubble_diameter, self.diameter_spread)
+        if self.size_law is SizeLaw.LOGNORMAL and correction is LagrangianCorrection.PAPER:
+            raise ValueError("size_law = 'lognormal' for particle data needs correction = "
+                             "'persistent' (Eqs. 7-8 spawn one bubble of the estimate's deficit)")  # fmt: skip
         check_model_params(self.theta1, self.theta2, self.substeps, self.min_volume)
         if not 0.0 <= self.eps < 1.0:
             raise ValueError(f"eps = {self.eps}: expected a control factor in [0, 1)")
@@ -228,6 +249,7 @@ class LagrangianParams:
         d = asdict(self)
         d["velocity"] = str(self.velocity)
         d["correction"] = str(self.correction)
+        d["size_law"] = str(self.size_law)
         return d
 
 
@@ -548,15 +570,17 @@ class LagrangianBubbleModel:
         return int(m), spawn_i, spawn_v
 
     def _place_spawned(self, seg: Segment, s: float, nb: int, m: int, spawn_i: np.ndarray,
-                       spawn_v: np.ndarray, time: float, skin: float,
-                       estimate: bool = True) -> None:  # fmt: skip
+                       spawn_v: np.ndarray, time: float, skin: float, estimate: bool = True,
+                       jitter_h: float | None = None) -> None:  # fmt: skip
         """Step 4 (Eq. 8): the ``m`` spawned bubbles as rows ``nb..nb+m``, scanned and (with
-        ``estimate``) added to the estimate."""
+        ``estimate``) added to the estimate; offset in a ball of ``jitter_h h`` (default
+        ``spawn_jitter``)."""
         p, w, b = self.params, self.work, self.small
         b.reserve(nb + m)
         w.reserve_bubbles(nb + m, keep=nb)
-        jitter = p.spawn_jitter > 0.0
-        offset = self._jitter(m, seg.h(s)) if jitter else np.zeros((0, 3))
+        fraction = p.spawn_jitter if jitter_h is None else jitter_h
+        jitter = fraction > 0.0
+        offset = self._jitter(m, seg.h(s), fraction) if jitter else np.zeros((0, 3))
         k.place_spawned(nb, m, spawn_i, spawn_v, s, seg.xa, seg.xb, offset, jitter, b.next_id,
                         time, b.rows(), w.status)  # fmt: skip
         b.next_id += m
@@ -566,11 +590,11 @@ class LagrangianBubbleModel:
         if estimate:
             w.estimate(nb, nb + m, b.bubble_volume)
 
-    def _jitter(self, m: int, h: float) -> np.ndarray:
-        """Spawn offsets uniformly in a ball of radius ``spawn_jitter h``, (m, 3) m."""
+    def _jitter(self, m: int, h: float, fraction: float) -> np.ndarray:
+        """Spawn offsets uniformly in a ball of radius ``fraction h``, (m, 3) m."""
         d = self.rng.standard_normal((m, 3))
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), TINY_NORM)
-        return d * (self.params.spawn_jitter * h * np.cbrt(self.rng.random(m)))[:, None]
+        return d * (fraction * h * np.cbrt(self.rng.random(m)))[:, None]
 
     def _advect(self, seg: Segment, s: float, dt: float, n_all: int) -> None:
         """Step 5: the live bubbles move for ``dt`` s with their particles' velocity."""

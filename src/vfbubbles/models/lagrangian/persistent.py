@@ -3,8 +3,9 @@
 Each small bubble belongs to its nearest particle, the paper's Lagrangian local volume. Every
 secondary step, after the region test (popped: gas or large region, or no particle within
 ``h``; merged: its particle is medium), ownership is rebalanced without moving a bubble: in
-bubble order, a bubble whose particle has two or more is handed to the nearest small particle
-within ``h`` that has gas (at least ``min_volume``) and no bubble (``kernels.rebalance_owners``;
+bubble order, a bubble whose particle has two or more, or that would merge, is handed to the
+nearest small particle within ``h`` that has gas (at least ``min_volume``) and no bubble
+(``kernels.rebalance_owners``;
 else bubbles hop between nearest particles as the flow shuffles them, leaving one particle two
 and another none, which spawns while the surplus shrinks). Then the bubbles of each small-region particle are scaled
 together to ``alphabar_i V_i`` (Eq. 1 on the particle's local volume), a particle whose gas is
@@ -33,6 +34,7 @@ from vfbubbles.models.lagrangian.model import (
     worst_of,
 )
 from vfbubbles.models.lagrangian.segment import Segment
+from vfbubbles.models.size_law import SIZE_LAW_JITTER, SizeLaw, split
 
 
 class PersistentLagrangianModel(LagrangianBubbleModel):
@@ -99,8 +101,9 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
         keep = KEEP_FRACTION * self.min_volume
         owner = w.buf("owner", max(nb, 1), np.int64)
         owner[:nb] = w.near[:nb]
-        k.rebalance_owners(nb, w.status, b.bubble_x, pr, s, seg.union, seg.kind, self.min_volume,
-                           keep, w.cnt, owner)  # fmt: skip
+        _, revived = k.rebalance_owners(nb, w.status, b.bubble_x, pr, s, seg.union, seg.kind,
+                                        self.min_volume, keep, w.cnt, owner)  # fmt: skip
+        merged -= revived
         spawn_i = w.buf("spawn_i", max(seg.n_cand, 1), np.int64)
         spawn_v = w.buf("spawn_v", max(seg.n_cand, 1), np.float64)
         dissolved, m = k.persistent_correction(nb, owner, w.status, b.bubble_volume, s,
@@ -111,8 +114,14 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
                                          spawn_v, s, seg.union, seg.cand, seg.n_cand, seg.kind,
                                          w.vsum)  # fmt: skip
         m = int(m)
+        if m and p.size_law is SizeLaw.LOGNORMAL:
+            spawn_i, spawn_v, m = self._split_spawns(spawn_i[:m], spawn_v[:m])
         if m:
-            self._place_spawned(seg, s, nb, m, spawn_i, spawn_v, time, skin, estimate=False)
+            jitter = None
+            if p.size_law is SizeLaw.LOGNORMAL and p.spawn_jitter == 0.0:
+                jitter = SIZE_LAW_JITTER
+            self._place_spawned(seg, s, nb, m, spawn_i, spawn_v, time, skin, estimate=False,
+                                jitter_h=jitter)  # fmt: skip
         counts.spawned += m
         counts.deleted_volume += int(dissolved)
         counts.deleted_popped += int(popped)
@@ -121,12 +130,28 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
         counts.eq1_residual = max(counts.eq1_residual, float(res))
         return float(res), float(gas), m
 
+    def _split_spawns(
+        self, spawn_i: np.ndarray, spawn_v: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, int]:
+        """Each particle's spawn split by the size law (``models.size_law.split``): the
+        spawning particle and volume of every new bubble, and their number. The work buffers
+        ``spawn_i`` / ``spawn_v`` are replaced by the longer lists."""
+        p, w = self.params, self.work
+        median = np.full(spawn_v.shape[0], p.bubble_diameter)
+        vol, owner = split(self.rng, spawn_v, median, p.diameter_spread, self.min_volume)
+        m = vol.shape[0]
+        out_i = w.buf("spawn_i", m, np.int64)
+        out_i[:m] = spawn_i[owner]
+        out_v = w.buf("spawn_v", m, np.float64)
+        out_v[:m] = vol
+        return out_i, out_v, m
+
     def _owner_ids(self, seg: Segment, nb: int, m: int) -> np.ndarray:
         """The ids of the particles the live bubbles ``0..nb + m`` belong to, in row order (the
         owners of :meth:`correct`, then the spawning particles)."""
         w = self.work
         owner = np.concatenate([w.buf("owner", max(nb, 1), np.int64)[:nb],
-                                w.buf("spawn_i", max(seg.n_cand, 1), np.int64)[:m]])  # fmt: skip
+                                w.buf("spawn_i", max(seg.n_cand, m, 1), np.int64)[:m]])  # fmt: skip
         return seg.ids[owner[w.status[: nb + m] == k.ALIVE]]
 
     def settle(self, seg: Segment, s: float, counts: StepCounts) -> tuple[float, float]:

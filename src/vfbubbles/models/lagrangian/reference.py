@@ -268,26 +268,32 @@ def rebalance_owners(bx, near, status, st, kind, h, min_volume, keep_volume=0.0)
     ``<= 0`` or below ``keep_volume`` (m^3; the bubble would dissolve there), goes to
     the nearest present particle within ``h`` (m; ties to the lower index) that is small
     (``kind`` 0), has no bubble and has gas ``G_i = alphabar_i V_i > 0``, ``>= min_volume``
-    (m^3); counts change as bubbles are handed. ``bx``: bubble positions (nb, 3) m; ``st`` as
-    :meth:`Particles.at` gives it. Returns the owners, (nb,) int64."""
+    (m^3); counts change as bubbles are handed. A merged bubble (status 3) is handed the same
+    way and lives on (status 0) where a receiver is found. ``bx``: bubble positions (nb, 3) m;
+    ``st`` as :meth:`Particles.at` gives it. Returns the owners, (nb,) int64, and the status."""
     owner = np.asarray(near, np.int64).copy()
-    alive = np.asarray(status) == ALIVE
+    status = np.asarray(status, np.int8).copy()
+    alive = status == ALIVE
     n = st["x"].shape[0]
     cnt = np.bincount(owner[alive], minlength=n)
     g = st["alpha"] * st["vol"]
     free_gas = st["present"] & (kind == 0) & (g > 0) & (g >= min_volume)
-    for b in np.flatnonzero(alive):
-        if cnt[owner[b]] < 2 and not (g[owner[b]] <= 0 or g[owner[b]] < keep_volume):
+    for b in np.flatnonzero(alive | (status == DEL_MERGED)):
+        merged = status[b] == DEL_MERGED
+        if not merged and cnt[owner[b]] < 2 and not (g[owner[b]] <= 0 or g[owner[b]] < keep_volume):
             continue
         d2 = ((st["x"] - bx[b]) ** 2).sum(-1)
         ok = free_gas & (cnt == 0) & (d2 < h * h)
         if not ok.any():
             continue
         i = int(np.argmin(np.where(ok, d2, np.inf)))  # the first of equal minima: lower index
-        cnt[owner[b]] -= 1
+        if merged:
+            status[b] = ALIVE
+        else:
+            cnt[owner[b]] -= 1
         cnt[i] = 1
         owner[b] = i
-    return owner
+    return owner, status
 
 
 def persistent_correction(near, volume, status, st, kind, min_volume, keep_volume):
@@ -351,7 +357,7 @@ def persistent_step(bx, vol, parts: Particles, s, dt, h, theta1, theta2, min_vol
         state = np.full(n, UNKNOWN, np.int8)
     kind, _ = hysteresis_kinds(st, state, theta1, theta2, band)
     status = region_split(near, in_liquid, kind)
-    owner = rebalance_owners(bx, near, status, st, kind, h, min_volume, keep_volume)
+    owner, status = rebalance_owners(bx, near, status, st, kind, h, min_volume, keep_volume)
     cor = persistent_correction(owner, vol, status, st, kind, min_volume, keep_volume)
     alive = cor["status"] == ALIVE
     sp = cor["spawn_particle"]
