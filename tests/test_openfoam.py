@@ -179,14 +179,19 @@ def test_nan_and_out_of_range_fractions_say_where_and_how_many(small_case):
 
 
 @needs_data
-def test_non_box_mesh_is_refused_clearly(small_case):
+def test_a_mesh_that_is_not_boxes_is_resampled_conserving_gas(small_case):
     f = FoamFile(small_case / "constant" / "polyMesh" / "points")
     p = np.asarray(f[None]).copy()
     p[30, 0] += 0.002  # skew one interior point: its cells are no longer boxes
     f[None] = p
     (small_case / "0" / "C").unlink()
-    with pytest.raises(FrameError, match="not axis-aligned boxes"):
-        OpenFOAMCase(small_case)
+    case = OpenFOAMCase(small_case)  # io/readers/mesh.py resamples such cells (issue 18)
+    assert case.mesh_kind == "resampled"
+    alpha = internal(small_case / "5" / "alpha.air")
+    gas = (alpha * case.mesh.volumes).sum()
+    assert (case.frame(1).cell_alpha_g * case.grid.cell_volume).sum() == pytest.approx(
+        gas, rel=1e-9
+    )
 
 
 @needs_data

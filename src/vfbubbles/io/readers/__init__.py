@@ -118,6 +118,10 @@ class SourceOptions:
         smoothing_length: SPH kernel support radius (m) for particle files without an ``h`` field.
         allow_outside: Let a series file (``.pvd``, ``.series``, EnSight ``.case``) name files
             by absolute paths or outside its own folder; default: such entries are refused.
+        fraction_tolerance: OpenFOAM cases: how far phase fractions may lie outside [0, 1],
+            and their sum off 1, as solver round-off (clipped or renormalised and counted in
+            ``GridFrame.clipped_cells``; beyond it a frame is refused); default
+            ``openfoam.FRACTION_TOLERANCE`` (1e-3).
     """
 
     gas: str | None = None
@@ -127,6 +131,7 @@ class SourceOptions:
     open_faces: list[str] | None = None
     smoothing_length: float | None = None
     allow_outside: bool = False
+    fraction_tolerance: float | None = None
 
     def refuse(self, where: str, kind: str, *names: str) -> None:
         """Raise when one of the options ``names`` is set: it does not apply to ``kind``."""
@@ -151,11 +156,12 @@ def open_source(path: str | os.PathLike, options: SourceOptions | None = None, *
         TypeError: a keyword that is no ``SourceOptions`` field.
     """
     from vfbubbles.io.cache import FrameCache, is_cache
-    from vfbubbles.io.readers.openfoam import OpenFOAMCase, is_openfoam_case
+    from vfbubbles.io.readers.openfoam import FRACTION_TOLERANCE, OpenFOAMCase, is_openfoam_case
     from vfbubbles.io.readers.particles import ParticleFiles, is_particle_pattern
 
     o = replace(options or SourceOptions(), **fields)
     if is_particle_pattern(str(path)) and not Path(path).exists():
+        o.refuse(str(path), "particle files", "fraction_tolerance")
         return ParticleFiles(str(path), o.densities, gas=o.gas, field_map=o.field_map,
                              smoothing_length=o.smoothing_length)  # fmt: skip
     p = Path(path)
@@ -163,17 +169,21 @@ def open_source(path: str | os.PathLike, options: SourceOptions | None = None, *
         raise FrameError(f"{p}: no such file or directory")
     if is_cache(p):
         o.refuse(str(p), "a vfbubbles cache (it holds its own grid, phases and boundaries)",
-                 "gas", "cell_size", "field_map", "densities", "open_faces")  # fmt: skip
+                 "gas", "cell_size", "field_map", "densities", "open_faces",
+                 "fraction_tolerance")  # fmt: skip
         return FrameCache.open(p)
     if is_openfoam_case(p):
         o.refuse(str(p), "an OpenFOAM case (fields are named by phase; densities and patches come "
                  "from the case)", "field_map", "densities", "open_faces")  # fmt: skip
-        return OpenFOAMCase(p, gas=o.gas, cell_size=o.cell_size)
+        tolerance = FRACTION_TOLERANCE if o.fraction_tolerance is None else o.fraction_tolerance
+        return OpenFOAMCase(p, gas=o.gas, cell_size=o.cell_size, fraction_tolerance=tolerance)
     from vfbubbles.io.readers.vtk import is_vtk_source
 
     if is_vtk_source(p):
         from vfbubbles.io.readers.vtk import VTKSeries
 
+        o.refuse(str(p), "a VTK or EnSight source (its fractions are taken as written)",
+                 "fraction_tolerance")  # fmt: skip
         return VTKSeries(p, gas=o.gas, cell_size=o.cell_size, field_map=o.field_map,
                          densities=o.densities, open_faces=o.open_faces,
                          allow_outside=o.allow_outside)  # fmt: skip

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -104,6 +105,7 @@ class OpenFOAMCase:
         self.layout: Layout = read_layout(self.path, self.solver)
         self.phase_names = self.layout.phases
         self.storage = Storage(self.path)
+        self._memo: tuple[int, dict] | None = None
         self.indices = np.arange(len(self.storage.times), dtype=np.int64)
         self.times = np.array([f.time for f in self.storage.times])
         self.mesh, self.grid, self.cell_order, self._resampler = self._read_mesh(cell_size)
@@ -161,7 +163,8 @@ class OpenFOAMCase:
                 raise FrameError(f"{c_file}: cell centres disagree with constant/polyMesh")
 
     def _reference_phases(self, gas: str | None) -> Phases:
-        rho = np.array([float(np.mean(self.phase_density(0, n))) for n in self.phase_names])
+        with self._reading(0):
+            rho = np.array([float(np.mean(self.phase_density(0, n))) for n in self.phase_names])
         if gas is None:
             g = int(np.argmin(rho))
         elif gas in self.phase_names:
@@ -210,7 +213,19 @@ class OpenFOAMCase:
             (n_cells,) or (n_cells, 3) float64 in OpenFOAM's cell order (uniform fields
             broadcast), or None.
         """
-        v = self.storage.field(index, name, self.mesh.n_cells, n_comp)
+        v = self._field(index, name, n_comp, required)
+        return None if v is None else v.copy()
+
+    def _field(self, index: int, name: str, n_comp: int, required: bool = True):
+        """``cell_field`` without the copy; while one frame is made (``_reading``) its fields are
+        kept, as each phase's density reads the same ``p`` and ``T``. Not to be written to."""
+        memo = self._memo[1] if self._memo is not None and self._memo[0] == index else None
+        if memo is not None and name in memo:
+            v = memo[name]
+        else:
+            v = self.storage.field(index, name, self.mesh.n_cells, n_comp)
+            if memo is not None:
+                memo[name] = v
         if v is None and required:
             f = self.storage.times[index]
             raise FrameError(
@@ -218,20 +233,30 @@ class OpenFOAMCase:
             )
         return v
 
+    @contextmanager
+    def _reading(self, index: int):
+        """Keep the fields of time ``index`` while a frame is made from them (and no longer:
+        the files are read again next time)."""
+        self._memo = (index, {})
+        try:
+            yield
+        finally:
+            self._memo = None
+
     def _temperature(self, index: int, phase: str) -> np.ndarray:
-        t = self.cell_field(index, f"T.{phase}", 1, required=False)
-        return self.cell_field(index, "T", 1) if t is None else t
+        t = self._field(index, f"T.{phase}", 1, required=False)
+        return self._field(index, "T", 1) if t is None else t
 
     def _mass_fractions(self, index: int, th: PhaseThermo) -> np.ndarray:
         """(n_cells, S) mass fractions of a multi-component phase's species."""
         cols: list[np.ndarray | None] = []
         for s in th.species:
             for pattern in SPECIES_FIELDS:
-                y = self.cell_field(index, pattern.format(species=s, phase=th.phase), 1, False)
+                y = self._field(index, pattern.format(species=s, phase=th.phase), 1, False)
                 if y is not None:
                     break
             if y is None:
-                y = self.cell_field(index, f"Ydefault.{th.phase}", 1, required=False)
+                y = self._field(index, f"Ydefault.{th.phase}", 1, required=False)
             cols.append(y)
         missing = [s for s, y in zip(th.species, cols, strict=True) if y is None]
         if missing == [th.inert]:  # OpenFOAM: the inert species is one minus the others
@@ -250,11 +275,11 @@ class OpenFOAMCase:
         y = None
         if th.species:
             for pattern in DENSITY_FIELDS:
-                rho = self.cell_field(index, pattern.format(phase=phase), 1, required=False)
+                rho = self._field(index, pattern.format(phase=phase), 1, required=False)
                 if rho is not None:
-                    return rho
+                    return rho.copy()
             y = self._mass_fractions(index, th)
-        p = self.cell_field(index, "p", 1) if th.needs_p else None
+        p = self._field(index, "p", 1) if th.needs_p else None
         temp = self._temperature(index, phase) if th.needs_T else None
         rho = th.density(p, temp, y)
         bad = ~(np.asarray(rho) > 0)
@@ -271,7 +296,7 @@ class OpenFOAMCase:
         """
         k = len(self.phase_names)
         names = [f"alpha.{n}" for n in self.phase_names]
-        cols = [self.cell_field(index, name, 1, required=False) for name in names]
+        cols = [self._field(index, name, 1, required=False) for name in names]
         missing = [i for i in range(k) if cols[i] is None]
         stored = [name for name, c in zip(names, cols, strict=True) if c is not None]
         tname = self.storage.times[index].name
@@ -293,8 +318,8 @@ class OpenFOAMCase:
         """(liquid or mixture velocity, gas velocity or None), (n_cells, 3) each."""
         g = self.phases.gas
         if not self.layout.phase_velocities:
-            return self.cell_field(index, "U", 3), None
-        us = [self.cell_field(index, f"U.{n}", 3) for n in self.phase_names]
+            return self._field(index, "U", 3), None
+        us = [self._field(index, f"U.{n}", 3) for n in self.phase_names]
         liquids = [i for i in range(len(self.phase_names)) if i != g]
         if len(liquids) == 1:
             return us[liquids[0]], us[g]
@@ -305,7 +330,7 @@ class OpenFOAMCase:
     def _diameter(self, index: int) -> np.ndarray | None:
         """``d.<gas>`` at frame ``index`` (m, per cell), or None where it is not written."""
         name = f"d.{self.phases.gas_name}"
-        d = self.cell_field(index, name, 1, required=False)
+        d = self._field(index, name, 1, required=False)
         if d is not None and not np.all(d > 0):
             bad = ~(d > 0)
             raise FrameError(f"{self._where(index, name)}: {int(bad.sum())} bubble diameters are not "
@@ -319,7 +344,12 @@ class OpenFOAMCase:
             raise FrameError(
                 f"{self.path}: no frame {index}; frames are 0..{len(self.storage.times) - 1}"
             )
+        with self._reading(index):
+            return self._frame(index)
+
+    def _frame(self, index: int) -> GridFrame:
         t = self.storage.times[index].time
+        self._check_fixed_mesh(index)
         alpha, changed = self.fractions(index)
         g = self.phases.gas
         rho = np.empty_like(alpha)
@@ -355,6 +385,15 @@ class OpenFOAMCase:
                 changed,
             )
         return frame.validated(self.grid, where)
+
+    def _check_fixed_mesh(self, index: int) -> None:
+        """A mesh written at a time (``<time>/polyMesh/points``: a moving or refining mesh)
+        is not the one read: refuse rather than read fields onto the wrong cells."""
+        points = existing(self.storage.folder(index) / "polyMesh" / "points")
+        if points is not None:
+            raise FrameError(f"{points}: the mesh changes at time {self.storage.times[index].name} "
+                             "(a moving or refining mesh); vfbubbles reads cases on one fixed "
+                             "mesh, constant/polyMesh")  # fmt: skip
 
     def __len__(self) -> int:
         return len(self.storage.times)

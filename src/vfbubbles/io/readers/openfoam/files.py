@@ -33,6 +33,11 @@ _KEYWORD = re.compile(rb"(\w+)\s*$")
 _KEYWORD_REACH = 200
 #: The end of a list of vectors (or tensors): the last value's ``)`` and the list's.
 _GROUPS_END = re.compile(rb"\)\s*\)")
+#: The ``internalField`` keyword at the start of a line (the header and comments come before).
+_INTERNAL_FIELD = re.compile(rb"^[ \t]*internalField\s+", re.M)
+#: Bytes of one binary value of each field type (OpenFOAM's default 64-bit scalars).
+_BINARY_SIZES = {"scalar": 8, "vector": 24, "symmTensor": 48, "tensor": 72,
+                 "sphericalTensor": 8}  # fmt: skip
 
 
 def _foam():
@@ -128,6 +133,64 @@ def entry(path: Path, key: str):
         raise FrameError(f"{path}: has no entry {printable(key)!r}") from None
     except Exception as e:  # foamlib raises its parser's exceptions on a corrupt file
         raise FrameError(f"{path}: cannot be parsed ({type(e).__name__}: {printable(e)})") from None
+
+
+def internal_field(path: Path):
+    """The ``internalField`` of a field file, as foamlib parses it (a number, a tuple, an array).
+
+    foamlib parses a whole file to give one entry, and takes most of a second over some
+    boundary entries (the contact-angle lists of multiphaseInterFoam's ``alpha.*``); the cells
+    need only ``internalField``. So its bytes are cut out (an ASCII list to its closing
+    bracket, a binary one by its count and value size) and foamlib parses just them; a layout
+    not recognised here is parsed whole.
+
+    Raises:
+        FrameError: no such file, a truncated or corrupt file.
+    """
+    if not path.is_file():
+        raise FrameError(f"{path}: no such file")
+    check_complete(path)
+    content = file_bytes(path)
+    snippet = _internal_field_bytes(path, content)
+    if snippet is None:
+        return entry(path, "internalField")
+    try:
+        return _foam().FoamFile.loads(snippet)["internalField"]
+    except Exception as e:  # foamlib raises its parser's exceptions on a corrupt file
+        raise FrameError(f"{path}: cannot be parsed ({type(e).__name__}: {printable(e)})") from None
+
+
+def _internal_field_bytes(path: Path, content: bytes) -> bytes | None:
+    """``internalField ...;`` cut out of a field file's bytes; None where not recognised."""
+    key = _INTERNAL_FIELD.search(content)
+    if key is None:
+        return None
+    rest = content[key.end() :]
+    if rest.startswith(b"uniform"):
+        end = content.find(b";", key.end())
+        return content[key.start() : end + 1] if end > 0 else None
+    head = _NONUNIFORM_LIST.match(rest)
+    if head is None:
+        return None
+    kind, count = head.group(1).decode("ascii", "replace"), int(head.group(2))
+    body = key.end() + head.end()
+    if _BINARY.search(content[:_HEADER_REACH]):
+        if kind not in _BINARY_SIZES:
+            return None
+        close = body + count * _BINARY_SIZES[kind]
+        if close >= len(content):
+            raise FrameError(f"{path}: truncated (internalField holds fewer than its {count} "
+                             "binary values)")  # fmt: skip
+        if content[close : close + 1] != b")":
+            return None  # another value size (a scalar=32 build): foamlib reads it whole
+        end = close + 1
+    elif kind == "scalar":
+        end = content.find(b")", body) + 1
+    else:
+        m = _GROUPS_END.search(content, body)
+        end = m.end() if m else 0
+    semicolon = content.find(b";", end)
+    return content[key.start() : semicolon + 1] if end > 0 and semicolon > 0 else None
 
 
 def data(path: Path):

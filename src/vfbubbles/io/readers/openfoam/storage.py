@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from vfbubbles.core.frames import FrameError
-from vfbubbles.io.readers.openfoam.files import GZ, data, entry, existing, is_binary
+from vfbubbles.io.readers.openfoam.files import GZ, data, existing, internal_field, is_binary
 from vfbubbles.io.readers.text import printable
 
 #: A time folder's name: ``0``, ``0.05``, ``1e-05`` (not ``constant``, ``system``, ``inf``).
@@ -204,19 +204,24 @@ class Storage:
         return None
 
     def form(self) -> str:
-        """How the fields are written: ``ascii``/``binary``, ``.gz`` or not, where; for info."""
+        """How the fields are written (``ascii``/``binary`` by their headers, ``.gz`` or not) at
+        the last time, and at the first where it differs (``0/`` often holds the tutorial's own
+        files), and which folders the times are read from: for ``vfbubbles info``."""
+        last = self._folder_form(len(self.times) - 1)
+        first = self._folder_form(0)
+        said = last if first == last else f"{last} (time {self.times[0].name}: {first})"
+        return f"{said}; {self.where()}"
+
+    def _folder_form(self, index: int) -> str:
         formats, compressed = set(), set()
-        for index in (0, len(self.times) - 1):
-            folder = self.folder(index)
-            for p in sorted(folder.iterdir()):
-                if p.is_file():
-                    formats.add("binary" if is_binary(p) else "ascii")
-                    compressed.add(p.name.endswith(GZ))
+        for p in sorted(self.folder(index).iterdir()):
+            if p.is_file():
+                formats.add("binary" if is_binary(p) else "ascii")
+                compressed.add(p.name.endswith(GZ))
         fmt = " and ".join(sorted(formats)) or "no fields"
-        gz = {frozenset([True]): "compressed (.gz)", frozenset([False]): "uncompressed"}.get(
-            frozenset(compressed), "partly compressed (.gz)"
-        )
-        return f"{fmt}, {gz}; {self.where()}"
+        if compressed == {True}:
+            return f"{fmt}, compressed (.gz)"
+        return f"{fmt}, {'partly compressed (.gz)' if True in compressed else 'uncompressed'}"
 
     def where(self) -> str:
         """Which folders the times are read from, for info."""
@@ -242,7 +247,7 @@ def _span(folders: list[TimeFolder]) -> str:
 def _values(path: Path, name: str, time: str, n: int, n_comp: int) -> np.ndarray:
     """``internalField`` of one file as (n,) or (n, n_comp) float64, checked."""
     try:
-        v = np.asarray(entry(path, "internalField"), dtype=np.float64)
+        v = np.asarray(internal_field(path), dtype=np.float64)
     except (ValueError, TypeError) as e:  # a ragged or non-numeric list foamlib let through
         if isinstance(e, FrameError):
             raise
