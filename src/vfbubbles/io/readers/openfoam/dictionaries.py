@@ -91,12 +91,14 @@ class _Reading:
         etc: OpenFOAM's ``etc`` folders.
         mode: The current ``#inputMode``.
         stack: The files being read, outermost first (a file that includes itself is refused).
+        duplicates: For each file read that has a keyword twice, foamlib's warning about it.
     """
 
     case: Path
     etc: tuple[Path, ...]
     mode: str = "merge"
     stack: list[Path] = field(default_factory=list)
+    duplicates: dict[Path, str] = field(default_factory=dict)
 
     @property
     def file(self) -> Path:
@@ -256,7 +258,7 @@ def _include(path: Path, out: dict, scopes: list[dict], reading: _Reading) -> No
         raise FrameError(f"{found}: holds data, not dictionary entries")
     reading.stack.append(found)
     try:
-        _refuse_lost_duplicates(found, said)
+        _refuse_lost_duplicates(found, said, reading)
         items = [(k, v) for k, v in content.items() if k != "FoamFile"]  # each file's header
         _read_entries(items, out, scopes, reading)
     finally:
@@ -274,11 +276,13 @@ def _refuse_code(path: Path) -> None:
                          "instead")  # fmt: skip
 
 
-def _refuse_lost_duplicates(path: Path, said: list[str]) -> None:
+def _refuse_lost_duplicates(path: Path, said: list[str], reading: _Reading) -> None:
     """foamlib keeps the last of a keyword written twice: refuse where OpenFOAM keeps the first."""
     modes = re.findall(rb"#inputMode\s+(\w+)", without_comments(file_bytes(path)))
     keeps_first = {m.decode() for m in modes} & {"protect", "warn", "error"}
     duplicates = [s for s in said if "Duplicate" in s]
+    if duplicates:
+        reading.duplicates[path] = duplicates[0]
     if keeps_first and duplicates:
         raise FrameError(f"{path}: a keyword is written twice in one file under #inputMode "
                          f"{sorted(keeps_first)[0]}, which foamlib cannot read as OpenFOAM does "
@@ -289,6 +293,10 @@ def _read_entries(items, out: dict, scopes: list[dict], reading: _Reading) -> No
     """Evaluate foamlib's ``(keyword, value)`` pairs in order into ``out``."""
     for key, value in items:
         if not isinstance(key, str):  # data without a keyword in a dictionary file
+            first = value[0] if type(value) is tuple and value else value
+            if isinstance(first, str) and first.startswith("#"):  # foamlib: "#ifeq a b" is data
+                raise FrameError(f"{reading.file}: directive {printable(first)} is not read "
+                                 f"(read: {', '.join(DIRECTIVES)})")  # fmt: skip
             raise FrameError(f"{reading.file}: holds data without a keyword ({printable(value)!r})")
         if key.startswith("#"):
             _directive(key, value, out, scopes, reading)
@@ -456,8 +464,10 @@ def _macro(token: str, scopes: list[dict], reading: _Reading):
     if found is _MISSING:
         if name in ("FOAM_CASE", "FOAM_CASENAME"):
             return str(reading.case) if name == "FOAM_CASE" else reading.case.name
+        lost = reading.duplicates.get(reading.file)
+        why = f"; foamlib keeps only the last of a keyword written twice ({printable(lost)})"
         raise FrameError(f"{reading.file}: {printable(token)} is undefined (no entry of that "
-                         "name before it)")  # fmt: skip
+                         f"name before it{why if lost else ''})")  # fmt: skip
     return found
 
 
