@@ -171,7 +171,7 @@ def test_a_multicomponent_gas_of_a_real_run_has_the_density_of_its_species(tmp_p
     rho = field("p") * w / (R_UNIVERSAL * field("T.gas"))
     np.testing.assert_allclose(OpenFOAMCase(copy).phase_density(1, "gas"), rho, rtol=1e-12)
     (copy / d.name / "H2O.gas").unlink()
-    with pytest.raises(FrameError, match=r"air.gas: field air.gas is missing at time .* the mass "
+    with pytest.raises(FrameError, match=r"air.gas: field air.gas is missing at time .*\(the mass "
                                          "fraction of species air of phase gas"):  # fmt: skip
         OpenFOAMCase(copy).phase_density(1, "gas")
 
