@@ -417,9 +417,9 @@ class OpenFOAMCase:
             except FrameError as e:
                 refused.append(f"time {self.storage.times[i].name}: {e}")
         clipped = [(t, c) for t, c in counts if c]
-        scope = "all times" if every else "the first and last time (a large case)"
-        text = (f"tolerance {self.fraction_tolerance:g}; of {scope}, "
-                f"{len(clipped)} clip or renormalise cells")  # fmt: skip
+        scope = f"the {n} times" if every else "the first and last time (a large case)"
+        text = (f"tolerance {self.fraction_tolerance:g}; {len(clipped)} of {scope} clip or "
+                "renormalise cells")  # fmt: skip
         if clipped:
             worst = max(clipped, key=lambda tc: tc[1])
             text += (f" ({sum(c for _, c in clipped)} cells in all, most {worst[1]} at time "

@@ -31,8 +31,6 @@ from vfbubbles.io.readers.openfoam.files import (
 MESH_FILES = ("points", "faces", "owner", "neighbour", "boundary")
 #: The ``FoamFile { ... }`` header of a file (no nested braces in it).
 _HEADER = re.compile(rb"FoamFile\s*\{[^}]*\}")
-#: Patch types that are faces between processors, not of the domain.
-PROCESSOR_PATCHES = ("processor", "processorCyclic")
 
 
 @dataclass
