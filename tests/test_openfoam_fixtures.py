@@ -157,6 +157,13 @@ def test_decomposed_reconstructed_and_mixed_storage_give_identical_frames(tmp_pa
     assert "joined" in dict(case.describe())["mesh"]
     assert case.grid.to_dict() == parts.grid.to_dict()
     frames_equal(parts, case, range(1, len(parts)))
+    # a time one processor lacks (a run stopped while writing) is left out, and info says so
+    shutil.rmtree(joined / "processor1" / "0.4")
+    case = OpenFOAMCase(joined)
+    assert len(case) == len(parts) - 1 and case.times[-1] == parts.times[-2]
+    assert (
+        "1 times only in some processor folders, not read (0.4)" in dict(case.describe())["storage"]
+    )
 
 
 @pytest.mark.skipif(not (FIXTURES / "interFoam_damBreak_gz").is_dir(), reason="no gz fixture")

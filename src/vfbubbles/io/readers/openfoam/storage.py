@@ -14,6 +14,7 @@ writes ``<field>.gz``): foamlib reads each file as its header says.
 
 from __future__ import annotations
 
+import logging
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,8 @@ import numpy as np
 from vfbubbles.core.frames import FrameError
 from vfbubbles.io.readers.openfoam.files import GZ, data, existing, internal_field, is_binary
 from vfbubbles.io.readers.text import printable
+
+log = logging.getLogger("vfbubbles")
 
 #: A time folder's name: ``0``, ``0.05``, ``1e-05`` (not ``constant``, ``system``, ``inf``).
 TIME_NAME = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
@@ -72,13 +75,14 @@ class Storage:
         processors: ``processorN`` folders, by N.
         addressing: For each processor, its cells' case cell indices, (n_p,) int64.
         times: The stored times, increasing (``TimeFolder``).
+        incomplete: Times some processors hold and others not (not read), s.
     """
 
     def __init__(self, case: Path) -> None:
         """Find the time folders (module doc: reconstructed ones first).
 
         Raises:
-            FrameError: no time folder, a collated case, processors that disagree.
+            FrameError: no time folder, a collated case.
         """
         self.case = case
         collated = sorted(d.name for d in case.iterdir() if COLLATED_NAME.match(d.name))
@@ -88,6 +92,7 @@ class Storage:
             if d.is_dir() and (m := PROCESSOR_NAME.match(d.name))
         )
         self.processors = [d for _, d in procs]
+        self.incomplete: list[float] = []
         if collated and not self.processors:
             raise FrameError(f"{case / collated[0]}: a collated decomposed case (fileHandler "
                              "collated) is not read; run reconstructPar, or decompose with "
@@ -103,17 +108,16 @@ class Storage:
         self.addressing: list[np.ndarray] = []
 
     def _processor_times(self) -> dict[float, str]:
-        """Times every processor holds (a time some lack is refused)."""
+        """Times every processor holds. A time only some hold (a run stopped while writing) is
+        left out, and ``incomplete`` names it."""
         if not self.processors:
             return {}
         each = [time_folders(p) for p in self.processors]
-        common = set(each[0])
-        for p, t in zip(self.processors, each, strict=True):
-            if set(t) != common:
-                lacking = sorted(common ^ set(t))
-                raise FrameError(f"{p}: holds other times than {self.processors[0].name} (first "
-                                 f"difference: {lacking[0]:g} s); expected the same times in "
-                                 "every processor folder")  # fmt: skip
+        common = set.intersection(*(set(t) for t in each))
+        self.incomplete = sorted(set.union(*(set(t) for t in each)) - common)
+        if self.incomplete:
+            log.warning("%s: time(s) %s are not in every processor folder: not read", self.case,
+                        ", ".join(f"{t:g}" for t in self.incomplete))  # fmt: skip
         return {t: each[0][t] for t in common}
 
     @property
@@ -225,6 +229,13 @@ class Storage:
 
     def where(self) -> str:
         """Which folders the times are read from, for info."""
+        text = self._read_from()
+        if self.incomplete:
+            text += (f"; {len(self.incomplete)} times only in some processor folders, not read "
+                     f"({', '.join(f'{t:g}' for t in self.incomplete)})")  # fmt: skip
+        return text
+
+    def _read_from(self) -> str:
         whole = [f for f in self.times if f.storage == RECONSTRUCTED]
         parts = [f for f in self.times if f.storage == DECOMPOSED]
         n = len(self.processors)
