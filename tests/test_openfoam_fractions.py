@@ -4,6 +4,7 @@ corrupt copies of real runs made here (the fixtures are never edited)."""
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -97,7 +98,7 @@ def set_internal(path: Path, values: np.ndarray) -> None:
 
 
 @pytest.mark.skipif(not DAMBREAK.is_dir(), reason="no interFoam_damBreak fixture")
-def test_undershoots_of_a_real_run_are_clipped_and_counted_and_large_ones_refused(tmp_path):
+def test_undershoots_of_a_real_run_are_clipped_and_counted_and_large_ones_refused(tmp_path, capsys):
     case, t = copy_times(DAMBREAK, tmp_path / "case", 5)
     before = OpenFOAMCase(case).frame(1).clipped_cells  # MULES undershoots the run holds
     water_file = case / t / "alpha.water"
@@ -117,6 +118,12 @@ def test_undershoots_of_a_real_run_are_clipped_and_counted_and_large_ones_refuse
         OpenFOAMCase(case).frame(1)
     info = dict(OpenFOAMCase(case).describe())["fractions"]  # info reads on, saying which
     assert f"1 refused, first: time {t}: " in info
+    from vfbubbles.cli import main
+
+    capsys.readouterr()
+    assert main(["bubbles", str(case), "--out", str(tmp_path / "out"), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and re.search(want, err) and "Traceback" not in err
     assert OpenFOAMCase(case, fraction_tolerance=0.2).frame(1).clipped_cells == before + 3
 
 
