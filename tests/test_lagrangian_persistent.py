@@ -160,26 +160,44 @@ def test_deficits_below_min_volume_are_carried_not_lost():
     assert out[2].stats["eq1_residual_output"] <= EQ1_RTOL
 
 
-def test_bubbles_dissolve_below_half_min_volume_not_below_min_volume():
-    """Hysteresis: a bubble spawns at ``min_volume`` of gas and dissolves below half of it."""
+def _gas_at_particle_0(levels, others: float):
     x = lattice(3)
     n = x.shape[0]
+    frames = []
+    for f, a0 in enumerate(levels):
+        alpha = np.full(n, others)
+        alpha[0] = a0
+        frames.append((f, frame_from(0.04 * f, np.arange(n), x, np.zeros((n, 3)), alpha)))
+    return frames, n
+
+
+def test_bubbles_dissolve_below_half_min_volume_not_below_min_volume():
+    """Hysteresis: a bubble spawns at ``min_volume`` of gas and dissolves below half of it,
+    where no particle near it has gas to take it."""
     vol = DX**3
     min_volume = 0.01 * vol
     levels = [0.02, 0.008, 0.006, 0.004, 0.02]  # alpha of particle 0, frame by frame
-    frames = []
-    for f, a0 in enumerate(levels):
-        alpha = np.full(n, 0.05)
-        alpha[0] = a0
-        frames.append((f, frame_from(0.04 * f, np.arange(n), x, np.zeros((n, 3)), alpha)))
+    frames, _ = _gas_at_particle_0(levels, 0.0)
     out = run(frames, persistent(min_volume=min_volume, substeps=1))
     has = [0 in r.bubbles["id"] for r in out]
     assert has == [True, True, True, False, False]  # kept down to 0.5 min_volume, then gone
     assert out[3].stats["deleted_volume"] == 1
     assert out[4].stats["spawned"] == 1  # back above min_volume: a new bubble, a new id
-    assert int(out[4].bubbles["id"].max()) == n
-    expect = 0.004 * vol / (0.004 * vol + 0.05 * vol * (n - 1))
-    assert out[3].stats["eq1_residual_output"] == pytest.approx(expect, rel=1e-9)
+    assert int(out[4].bubbles["id"].max()) == 1
+    assert out[3].stats["eq1_residual_output"] == pytest.approx(1.0, rel=1e-9)  # gas, no bubble
+
+
+def test_a_bubble_whose_gas_goes_joins_a_neighbour_with_gas_instead():
+    """Where its particle's gas falls below half ``min_volume`` but a neighbour within h has
+    gas (and a bubble), the bubble joins that neighbour: it keeps its id, nothing dissolves."""
+    vol = DX**3
+    frames, n = _gas_at_particle_0([0.02, 0.004, 0.004], 0.05)
+    out = run(frames, persistent(min_volume=0.01 * vol, substeps=1))
+    assert all(0 in r.bubbles["id"] for r in out)
+    assert sum(r.stats["deleted_volume"] for r in out) == 0
+    # particle 0's own gas, below min_volume, is a deficit carried (not spawned)
+    expect = 0.004 / (0.004 + 0.05 * (n - 1))
+    assert out[1].stats["eq1_residual"] == pytest.approx(expect, rel=1e-9)
 
 
 # -- kernels against the NumPy reference --------------------------------------------------------
@@ -340,12 +358,19 @@ def test_rebalance_kernel_matches_reference(seed, s, min_fraction):
     alive = status == ref.ALIVE
     cnt = np.bincount(want[alive], minlength=seg.n)
     moved = want != near
-    assert np.all(cnt[want[moved]] == 1)  # a receiving particle gets one bubble
+    # a receiving particle gets one bubble, but for bubbles that would end otherwise
+    st0 = parts.at(s)
+    g0 = st0["alpha"] * st0["vol"]
+    lost = (status == ref.ALIVE) & ((g0[near] <= 0) | (g0[near] < keep)) | back
+    free = moved & ~lost  # handed to a particle that had no bubble: one each
+    assert np.all(np.bincount(want[free], minlength=seg.n)[want[free]] == 1)
+    assert np.all(np.bincount(near[was_alive], minlength=seg.n)[want[free]] == 0)
+    assert np.all(cnt[want[moved]] >= 1)
     # a donor had 2 or more bubbles, or too little gas to keep its one
     st_ = parts.at(s)
     g = st_["alpha"] * st_["vol"]
     donor_ok = (np.bincount(near[was_alive], minlength=seg.n)[near] >= 2) | (g[near] <= 0)
-    donor_ok |= g[near] < keep
+    donor_ok |= (g[near] < keep) | np.isin(near, want[moved])  # (or it had received one)
     assert np.all(donor_ok[moved & ~back])
 
 

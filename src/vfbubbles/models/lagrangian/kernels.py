@@ -1148,7 +1148,10 @@ def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, keep, cnt, own
         owner: (>= nb,) int64, updated.
 
     A bubble that :func:`region_split` merged into a medium particle's bubble (status 3) is
-    handed over the same way, and lives on (status 0) where a receiver is found.
+    handed over the same way, and lives on (status 0) where a receiver is found. A bubble that
+    would end (merged, or its owner's gas below ``keep``) and finds no particle without a bubble
+    joins the nearest small particle with gas (``>= min_volume``) that has some: bubbles go
+    where the gas is rather than end.
 
     Returns:
         ``(handed, revived)``: the bubbles handed over, and of them the merged ones that live on.
@@ -1164,16 +1167,18 @@ def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, keep, cnt, own
         if status[b] != ALIVE and not merged:
             continue
         o = owner[b]
-        if cnt[o] < 2 and not merged:
-            g_o = _blend(un.alpha_a, un.alpha_b, o, r, s) * _volume_at(un, o, r, s)
-            if not (g_o <= 0.0 or g_o < keep):
-                continue  # its owner's only bubble, and the owner has gas to hold it
+        g_o = _blend(un.alpha_a, un.alpha_b, o, r, s) * _volume_at(un, o, r, s)
+        lost = merged or g_o <= 0.0 or g_o < keep  # it would end where it is
+        if cnt[o] < 2 and not lost:
+            continue  # its owner's only bubble, and the owner has gas to hold it
         base = b * pr.cap
         best = np.inf
         bi = -1
+        best_any = np.inf
+        bj = -1  # for a bubble that would end: the nearest small particle with gas, bubbles or not
         for j in range(min(pr.pair_n[b], pr.cap)):
             i = pr.pair_i[base + j]
-            if cnt[i] != 0 or kind[i] != SMALL:
+            if kind[i] != SMALL or i == o:
                 continue
             g = _blend(un.alpha_a, un.alpha_b, i, r, s) * _volume_at(un, i, r, s)
             if not (g > 0.0 and g >= min_volume):
@@ -1182,16 +1187,21 @@ def rebalance_owners(nb, status, bx, pr, s, un, kind, min_volume, keep, cnt, own
             for c in range(3):
                 d = r * un.xa[i, c] + s * un.xb[i, c] - bx[b, c]
                 d2 += d * d
-            if d2 < best or (d2 == best and i < bi):
+            if cnt[i] == 0 and (d2 < best or (d2 == best and i < bi)):
                 best = d2
                 bi = i
+            if d2 < best_any or (d2 == best_any and i < bj):
+                best_any = d2
+                bj = i
+        if bi < 0 and lost:
+            bi = bj
         if bi >= 0:
             if merged:
                 status[b] = ALIVE  # it lives on at the small particle instead of merging
                 revived += 1
             else:
                 cnt[owner[b]] -= 1
-            cnt[bi] = 1
+            cnt[bi] += 1
             owner[b] = bi
             handed += 1
     for b in range(nb):

@@ -269,7 +269,9 @@ def rebalance_owners(bx, near, status, st, kind, h, min_volume, keep_volume=0.0)
     the nearest present particle within ``h`` (m; ties to the lower index) that is small
     (``kind`` 0), has no bubble and has gas ``G_i = alphabar_i V_i > 0``, ``>= min_volume``
     (m^3); counts change as bubbles are handed. A merged bubble (status 3) is handed the same
-    way and lives on (status 0) where a receiver is found. ``bx``: bubble positions (nb, 3) m;
+    way and lives on (status 0) where a receiver is found. A bubble that would end (merged, or
+    its owner's gas below ``keep_volume``) with no such particle joins the nearest small
+    particle with gas within ``h`` that has bubbles. ``bx``: bubble positions (nb, 3) m;
     ``st`` as :meth:`Particles.at` gives it. Returns the owners, (nb,) int64, and the status."""
     owner = np.asarray(near, np.int64).copy()
     status = np.asarray(status, np.int8).copy()
@@ -280,18 +282,23 @@ def rebalance_owners(bx, near, status, st, kind, h, min_volume, keep_volume=0.0)
     free_gas = st["present"] & (kind == 0) & (g > 0) & (g >= min_volume)
     for b in np.flatnonzero(alive | (status == DEL_MERGED)):
         merged = status[b] == DEL_MERGED
-        if not merged and cnt[owner[b]] < 2 and not (g[owner[b]] <= 0 or g[owner[b]] < keep_volume):
+        o = owner[b]
+        lost = merged or g[o] <= 0 or g[o] < keep_volume
+        if cnt[o] < 2 and not lost:
             continue
         d2 = ((st["x"] - bx[b]) ** 2).sum(-1)
-        ok = free_gas & (cnt == 0) & (d2 < h * h)
+        near_gas = free_gas & (d2 < h * h) & (np.arange(n) != o)
+        ok = near_gas & (cnt == 0)
+        if not ok.any() and lost:
+            ok = near_gas  # a bubble that would end joins the nearest particle with gas
         if not ok.any():
             continue
         i = int(np.argmin(np.where(ok, d2, np.inf)))  # the first of equal minima: lower index
         if merged:
             status[b] = ALIVE
         else:
-            cnt[owner[b]] -= 1
-        cnt[i] = 1
+            cnt[o] -= 1
+        cnt[i] += 1
         owner[b] = i
     return owner, status
 
