@@ -151,10 +151,13 @@ def test_macros_are_expanded_from_the_entries_before_them(case):
     assert d.number("dims") == 1000  # [dimensions] value: the value
     assert plain(d["whole"]) == {"a": 1, "b": {"c": 2}}
     assert d["dotted"] == 0.5  # a keyword holding a dot is found as written first
-    for body, name in (("b $a;\na 1;\n", r"\$a"), ("s { x $.top; }\ntop 1;\n", r"\$\.top"),
-                       ("s { x 1; }\ny $s.z;\n", r"\$s\.z")):  # fmt: skip
+    for body, name in (("b $a;\na 1;\n", r"\$a"), ("s { x 1; }\ny $s.z;\n", r"\$s\.z")):
         with pytest.raises(FrameError, match=rf"constant/d: {name} is undefined"):
             read(case, body)
+    d = read(case, "s { x $.top; }\ntop 1;\n")  # in a sub-dictionary: refused when asked for
+    assert d["top"] == 1
+    with pytest.raises(FrameError, match=r"constant/d: \$\.top is undefined"):
+        d["s"]
 
 
 def test_a_macro_sees_only_what_is_read_before_it(case):
@@ -192,20 +195,30 @@ def test_remove(case):
 
 
 @pytest.mark.parametrize(
-    ("body", "line", "name"),
-    [("a 1;\nb #calc \"$a + 1\";\n", 3, "calc"),
-     ("a 1;\n\nc #codeStream { code #{ os << 1; #}; };\n", 4, "codeStream")],
+    ("body", "name", "why"),
+    [("a 1;\nb #calc \"$a + 1\";\n", "#calc", "it compiles and runs code"),
+     ("a 1;\nb #codeStream { code #{ os << 1; #}; };\n", "#codeStream", "it compiles and runs code"),
+     ("a 1;\nb #eval #{ 2 * $a #};\n", "#eval", "expressions are not evaluated")],
 )  # fmt: skip
-def test_code_is_refused_never_run(case, body, line, name):
-    with pytest.raises(FrameError, match=rf"constant/d: line {line}: #{name} is not read .*never "
-                                         "runs code"):  # fmt: skip
-        read(case, body)
+def test_code_is_never_run_and_what_it_computes_is_refused_when_asked_for(case, body, name, why):
+    d = read(case, body)
+    assert d["a"] == 1 and "b" in d  # the rest of the file reads
+    with pytest.raises(FrameError, match=rf"constant/d: entry b: {name} is not read \({why}"):
+        d["b"]
+
+
+def test_a_coded_function_object_does_not_stop_the_control_dict(case):
+    d = read(case, "application interFoam;\nfunctions { f { type coded; codeWrite\n"
+                   "#{ Info<< \"}\" << endl; #};\n } }\n", "system/controlDict")  # fmt: skip
+    assert d.word("application") == "interFoam"
+    with pytest.raises(FrameError, match=r"\(top level\): #codeStream is not read"):
+        read(case, '#codeStream { code #{ os << "a 1;"; #}; }\n')
 
 
 def test_code_in_a_comment_is_no_code_and_other_directives_are_named(case):
     assert read(case, '// b #calc "1 + 1";\n/* #codeStream */ a 1;\n')["a"] == 1
     with pytest.raises(FrameError, match=r"directive #ifeq is not read"):
         read(case, "#ifeq 1 1\n")
-    with pytest.raises(FrameError, match=r"entry b: directive #eval is not read"):
-        read(case, 'b #eval "1 + 1";\n')
+    with pytest.raises(FrameError, match=r"directive #ifdef is not read"):
+        read(case, "a 1;\n#ifdef a\n")
     assert read(case, '#includeFunc "residuals"\na 1;\n')["a"] == 1  # a function object

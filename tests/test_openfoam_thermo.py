@@ -225,6 +225,12 @@ def test_an_unknown_application_is_read_by_its_files_and_says_so(tmp_path):
     )
     c = OpenFOAMCase(case)
     assert c.family == "VOF" and "read as VOF" in dict(c.describe())["solver"]
+    tp = case / "constant" / "transportProperties"  # two liquids (as twoLiquidMixingFoam's)
+    tp.write_text(HEADER + "phases (water sludge);\nwater { rho 996; }\nsludge { rho 1996; }\n")
+    with pytest.raises(FrameError, match=r"transportProperties: no phase is a gas: the lightest, "
+                                         r"water, has 996 kg/m3"):  # fmt: skip
+        OpenFOAMCase(case)
+    assert OpenFOAMCase(case, gas="water").phases.gas_name == "water"  # named: taken as it is
     (case / "constant" / "transportProperties").unlink()
     with pytest.raises(FrameError, match=r"application 'myInterFoam' is not a solver vfbubbles "
                                          "reads"):  # fmt: skip

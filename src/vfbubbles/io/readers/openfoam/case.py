@@ -39,6 +39,9 @@ log = logging.getLogger("vfbubbles")
 DENSITY_FIELDS = ("thermo:rho.{phase}", "rho.{phase}")
 #: Mass-fraction fields of species ``s`` of ``phase``: OpenFOAM's ``s.phase``, then ``Y.s``.
 SPECIES_FIELDS = ("{species}.{phase}", "Y.{species}")
+#: Most density a phase taken for the gas by default may have, kg/m^3: air up to about 80 bar;
+#: every liquid is denser (the lightest of the tutorials' liquids, oil, has 500).
+MAX_GAS_DENSITY = 100.0
 #: Most fraction values ``describe`` reads to count the cells each time clips (cells x phases x
 #: times); past it only the first and last time are read.
 DESCRIBE_SCAN_LIMIT = 50_000_000
@@ -113,6 +116,7 @@ class OpenFOAMCase:
         self.phases = self._reference_phases(gas)
         self._gas_named = gas is not None
         self._check_dispersed_gas()
+        self._check_gas_density()
 
     # -- case structure -------------------------------------------------------------------------
 
@@ -186,6 +190,17 @@ class OpenFOAMCase:
                          f"{dispersed} ({rho[dispersed]:.4g} kg/m3) is not its gas "
                          f"({self.phases.gas_name}, {how}, {rho[self.phases.gas_name]:.4g} kg/m3): "
                          "vfbubbles reads drift-flux cases of gas bubbles in a liquid")  # fmt: skip
+
+    def _check_gas_density(self) -> None:
+        """The lightest phase is taken as the gas only where it is one (a case of two liquids,
+        sludge in water, has none); a gas named by the caller is taken as it is."""
+        rho = self.phases.gas_density
+        if self._gas_named or rho <= MAX_GAS_DENSITY:
+            return
+        raise FrameError(f"{self.layout.listed_in}: no phase is a gas: the lightest, "
+                         f"{self.phases.gas_name}, has {rho:.4g} kg/m3 at the first frame (a gas "
+                         f"here has at most {MAX_GAS_DENSITY:g}); name the phase to read as the "
+                         "gas (--gas) to read it anyway")  # fmt: skip
 
     # -- fields ---------------------------------------------------------------------------------
 

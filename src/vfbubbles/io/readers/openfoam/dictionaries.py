@@ -23,7 +23,16 @@ module evaluates foamlib's entries the way OpenFOAM's ``dictionary`` reads a str
   of the file read, includes too.
 - ``#remove name``, ``#remove (a "b.*")``: entries removed from the current dictionary.
 - ``#includeFunc``: skipped (function objects, not data).
-- ``#calc``, ``#codeStream``: refused (they compile and run C++); so is any other directive.
+- ``#calc``, ``#codeStream`` (they compile and run C++) and ``#eval``: never run. The entry
+  they compute reads as refused: asking for it is a ``FrameError`` naming file, entry and
+  directive, so a case reads where such entries are ones vfbubbles does not use (a coded
+  function object in ``controlDict``). Verbatim code, ``#{ ... #}``, is text, never run either.
+  Any other directive is refused where it stands (it could change what follows).
+
+A sub-dictionary that cannot be evaluated (an included function-object file foamlib cannot
+parse, an undefined macro in it, ...) reads as refused likewise, with its error: what it holds
+is unknown, and nothing outside it depends on it. At the top of a file such an error stops the
+file.
 
 One gap is foamlib's: a keyword written twice in one file keeps only its last value (with a
 warning), so ``#inputMode protect``, ``warn`` or ``error`` cannot see the first of the two in the
@@ -54,8 +63,20 @@ ETC_CANDIDATES = (
 )
 #: Deepest chain of ``#include`` files (OpenFOAM has no limit; a loop is refused before it).
 MAX_INCLUDE_DEPTH = 16
-#: Directives that compile and run code: refused before anything of the file is read.
-_CODE = re.compile(rb"#(calc|codeStream)\b")
+#: Directives that compute a value (``#calc`` and ``#codeStream`` compile and run C++).
+CODE_DIRECTIVES = ("#calc", "#codeStream", "#eval")
+#: Verbatim text, ``#{ ... #}`` (coded function objects, #codeStream): replaced by a string
+#: before foamlib parses the file (it cannot), as it is never read.
+_VERBATIM = re.compile(rb"#\{.*?#\}", re.S)
+_VERBATIM_TEXT = b'"<verbatim code, not read>"'
+#: ``#codeStream { ... }``: replaced by ``#codeStream "<code>"`` for foamlib likewise.
+_CODE_STREAM = re.compile(rb"#codeStream\s*\{")
+#: A macro alone on its line, ``$sub`` or ``${sub}`` without ``;`` (an entry of its entries):
+#: given its ``;`` where foamlib cannot parse the file without (it reads the next line as its
+#: value; tried only then, as a list may hold such lines).
+_BARE_MACRO = re.compile(rb"^([ \t]*)\$\{?([\w.:/]+)\}?[ \t]*$", re.M)
+#: ``${name}`` standing as a whole token: written ``$name`` for foamlib (the same macro).
+_BRACED_MACRO = re.compile(rb"\$\{([\w.:/]+)\}(?=[\s;)}])")
 #: The directives evaluated here (``#includeFunc`` is skipped); ``#sinclude`` is v1912's name
 #: of ``#includeIfPresent``, ``#sincludeEtc`` that of an ``#includeEtc`` that may be absent.
 INCLUDES = ("#include", "#includeIfPresent", "#sinclude", "#includeEtc", "#sincludeEtc")
@@ -154,9 +175,14 @@ class Dictionary(Mapping):
         if key is None:
             raise KeyError(keyword)
         value = self._entries[key]
+        if isinstance(value, Refused):
+            raise FrameError(value.message)
         if isinstance(value, dict):
             return Dictionary(value, self.path, (*self.scope, keyword))
         return value
+
+    def __contains__(self, keyword: object) -> bool:
+        return isinstance(keyword, str) and self.key_of(keyword) is not None
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._entries)
@@ -252,10 +278,16 @@ def _include(path: Path, out: dict, scopes: list[dict], reading: _Reading) -> No
         raise FrameError(f"{reading.file}: #include of {found} includes itself")
     if len(reading.stack) >= MAX_INCLUDE_DEPTH:
         raise FrameError(f"{found}: included more than {MAX_INCLUDE_DEPTH} files deep")
-    _refuse_code(found)
-    content, said = parsed(found)
-    if not isinstance(content, Mapping):
-        raise FrameError(f"{found}: holds data, not dictionary entries")
+    text = _without_code(file_bytes(found))
+    try:
+        content, said = parsed(found, text)
+    except FrameError:
+        if not _BARE_MACRO.search(text):
+            raise
+        # ``$sub`` alone on a line, OpenFOAM's entry of sub's entries, without its ";"
+        content, said = parsed(found, _BARE_MACRO.sub(rb"\1$\2;", text))
+    if not isinstance(content, Mapping):  # foamlib.loads gives a file of only data as the data
+        content = {None: content}
     reading.stack.append(found)
     try:
         _refuse_lost_duplicates(found, said, reading)
@@ -265,15 +297,32 @@ def _include(path: Path, out: dict, scopes: list[dict], reading: _Reading) -> No
         reading.stack.pop()
 
 
-def _refuse_code(path: Path) -> None:
-    """``#calc`` and ``#codeStream`` compile C++ and run it: refuse them, naming the line."""
-    text = without_comments(file_bytes(path))
-    m = _CODE.search(text)
-    if m:
-        line = text.count(b"\n", 0, m.start()) + 1
-        raise FrameError(f"{path}: line {line}: #{m.group(1).decode()} is not read (it compiles and "
-                         "runs code; vfbubbles never runs code from a case): write the value "
-                         "instead")  # fmt: skip
+def _without_code(data: bytes) -> bytes:
+    """A dictionary's bytes as foamlib can parse them: comments blanked, verbatim code and the
+    body of ``#codeStream`` replaced by strings (never read, never run), ``${name}`` written
+    ``$name`` (the same macro to OpenFOAM)."""
+    text = _VERBATIM.sub(_VERBATIM_TEXT, without_comments(data))
+    text = _BRACED_MACRO.sub(rb"$\1", text)
+    while m := _CODE_STREAM.search(text):
+        depth, i = 0, m.end() - 1
+        while i < len(text):
+            depth += {ord("{"): 1, ord("}"): -1}.get(text[i], 0)
+            if depth == 0:
+                break
+            i += 1
+        text = text[: m.start()] + b"#codeStream " + _VERBATIM_TEXT + text[i + 1 :]
+    return text
+
+
+@dataclass(frozen=True)
+class Refused:
+    """An entry computed by a directive that is not run (``#calc``, ``#codeStream``, ``#eval``).
+
+    Attributes:
+        message: What ``Dictionary`` raises when the entry is asked for.
+    """
+
+    message: str
 
 
 def _refuse_lost_duplicates(path: Path, said: list[str], reading: _Reading) -> None:
@@ -329,6 +378,8 @@ def _directive(key: str, value, out: dict, scopes: list[dict], reading: _Reading
                 del out[k]
     elif key == "#includeFunc":
         return  # a function object: not data
+    elif key in CODE_DIRECTIVES:
+        raise FrameError(f"{_refused(key, reading, '(top level)').message}")
     else:
         raise FrameError(f"{here}: directive {printable(key)} is not read (read: "
                          f"{', '.join(DIRECTIVES)})")  # fmt: skip
@@ -428,15 +479,16 @@ def _value(value, out: dict, scopes: list[dict], reading: _Reading, key: str):
     """An entry's value with its macros expanded and sub-dictionaries evaluated."""
     if isinstance(value, Mapping):
         sub: dict = {}
-        _read_entries(value.items(), sub, [*scopes, sub], reading)
+        try:
+            _read_entries(value.items(), sub, [*scopes, sub], reading)
+        except FrameError as e:  # what it holds is unknown: refused when asked for
+            return Refused(str(e))
         return sub
+    first = value[0] if type(value) is tuple and value else value
+    if isinstance(first, str) and first.startswith("#") and first != _VERBATIM_TEXT.decode():
+        return _refused(first, reading, key)
     if isinstance(value, str):
-        if _is_macro(value):
-            return _copy(_macro(value, scopes, reading))
-        if value.startswith("#"):
-            raise FrameError(f"{reading.file}: entry {printable(key)}: directive "
-                             f"{printable(value)} is not read (read: {', '.join(DIRECTIVES)})")  # fmt: skip
-        return value
+        return _copy(_macro(value, scopes, reading)) if _is_macro(value) else value
     if type(value) in (list, tuple):  # not foamlib's named tuples (DimensionSet, Dimensioned)
         items: list = []
         for v in value:
@@ -449,6 +501,18 @@ def _value(value, out: dict, scopes: list[dict], reading: _Reading, key: str):
             return items[0] if len(items) == 1 else tuple(items)
         return items
     return value
+
+
+def _refused(directive: str, reading: _Reading, key: str) -> Refused:
+    """The entry ``key`` computed by ``directive``: refused when asked for (``Refused``)."""
+    where = f"{reading.file}: entry {printable(key)}: {printable(directive)}"
+    if directive in CODE_DIRECTIVES[:2]:
+        return Refused(f"{where} is not read (it compiles and runs code; vfbubbles never runs "
+                       "code from a case): write the value instead")  # fmt: skip
+    if directive in CODE_DIRECTIVES:
+        return Refused(f"{where} is not read (expressions are not evaluated): write the value "
+                       "instead")  # fmt: skip
+    return Refused(f"{where} is not read (read: {', '.join(DIRECTIVES)})")
 
 
 def _is_macro(token: str) -> bool:

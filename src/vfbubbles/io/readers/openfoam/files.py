@@ -96,8 +96,13 @@ def without_comments(data: bytes) -> bytes:
     return _COMMENTS.sub(lambda m: re.sub(rb"[^\n]", b" ", m.group()), data)
 
 
-def parsed(path: Path) -> tuple[object, list[str]]:
+def parsed(path: Path, content: bytes | None = None) -> tuple[object, list[str]]:
     """The whole content of an OpenFOAM file as foamlib parses it, and foamlib's warnings.
+
+    Args:
+        path: The file (named in messages).
+        content: Its bytes as they are to be parsed, where the caller changed them (default:
+            the file's own).
 
     Returns:
         (content, warnings): ``FoamFile(path).as_dict()`` (a dict or foamlib's multi-dict, in
@@ -111,11 +116,14 @@ def parsed(path: Path) -> tuple[object, list[str]]:
     foamlib = _foam()
     if not path.is_file():
         raise FrameError(f"{path}: no such file")
-    check_complete(path)
+    check_complete(path, content)
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            d = foamlib.FoamFile(path).as_dict()
+            if content is None:
+                d = foamlib.FoamFile(path).as_dict()
+            else:
+                d = foamlib.FoamFile.loads(content)
     except Exception as e:  # foamlib raises its parser's exceptions on a corrupt file
         raise FrameError(f"{path}: cannot be parsed ({type(e).__name__}: {printable(e)})") from None
     return d, [str(w.message) for w in caught]
@@ -201,7 +209,7 @@ def data(path: Path):
     return content[None]
 
 
-def check_complete(path: Path) -> None:
+def check_complete(path: Path, data: bytes | None = None) -> None:
     """Refuse a truncated ASCII file before parsing it: foamlib's parser can take minutes on one.
 
     A complete file has balanced brackets; binary files are not checked (their data may hold
@@ -209,8 +217,9 @@ def check_complete(path: Path) -> None:
 
     Args:
         path: The file (``.gz`` files are checked decompressed).
+        data: Its bytes as they are to be parsed, where the caller changed them.
     """
-    data = file_bytes(path)
+    data = file_bytes(path) if data is None else data
     if _BINARY.search(data[:_HEADER_REACH]):
         return
     body = _COMMENTS.sub(b"", data)  # comments may hold brackets
