@@ -113,6 +113,9 @@ def test_frames_5_to_7_conserve_gas_and_the_model_holds_eq1(name):
         if f.cell_diameter is not None:
             live = f.cell_solid is None or ~f.cell_solid
             assert np.all(f.cell_diameter[live] > 1e-4) and np.all(f.cell_diameter < 0.1)
+            if case.cell_order is not None:  # a uniform mesh: the file's values, cell by cell
+                d = case.cell_field(i, f"d.{case.phases.gas_name}", 1)
+                np.testing.assert_array_equal(f.cell_diameter.reshape(-1), d[case.cell_order])
     results = list(run_eulerian(case.grid, frames, EulerianParams()))
     assert all(r.stats["eq1_residual"] < 1e-2 for r in results)
     assert results[-1].stats["n_small"] + results[-1].stats["n_medium"] > 100
