@@ -138,12 +138,21 @@ def test_graded_openfoam_mesh_is_resampled_conservatively(small_case):
     p[:, 1] = p[:, 1] ** 1.5  # grade the cells along y; they stay boxes
     f[None] = p
     (small_case / "0" / "C").unlink()
+    d_file = small_case / "5" / "d.air"  # a bubble diameter field, as IATE writes one
+    shutil.copy(small_case / "5" / "alpha.air", d_file)
+    d = np.random.default_rng(18).uniform(1e-3, 5e-3, internal(d_file).size)
+    FoamFile(d_file)["internalField"] = d
     case = OpenFOAMCase(small_case)
     assert case.mesh_kind == "resampled"
     alpha = internal(small_case / "5" / "alpha.air")
     before = (alpha * case.mesh.volumes).sum()
-    after = (case.frame(1).cell_alpha_g * case.grid.cell_volume).sum()
-    assert after == pytest.approx(before, rel=1e-9)
+    frame = case.frame(1)
+    assert (frame.cell_alpha_g * case.grid.cell_volume).sum() == pytest.approx(before, rel=1e-9)
+    # the diameter is a volume-weighted mean over each grid cell: its integral is kept
+    got = frame.cell_diameter
+    assert got.min() >= d.min() * (1 - 1e-12) and got.max() <= d.max() * (1 + 1e-12)
+    assert (got * case.grid.cell_volume).sum() == pytest.approx((d * case.mesh.volumes).sum(),
+                                                                rel=1e-9)  # fmt: skip
 
 
 @needs_data
