@@ -379,7 +379,7 @@ def _directive(key: str, value, out: dict, scopes: list[dict], reading: _Reading
     elif key == "#includeFunc":
         return  # a function object: not data
     elif key in CODE_DIRECTIVES:
-        raise FrameError(f"{_refused(key, reading, '(top level)').message}")
+        raise FrameError(f"{_refused(key, reading, '(where it stands)').message}")
     else:
         raise FrameError(f"{here}: directive {printable(key)} is not read (read: "
                          f"{', '.join(DIRECTIVES)})")  # fmt: skip
