@@ -211,7 +211,7 @@ def test_a_coded_function_object_does_not_stop_the_control_dict(case):
     d = read(case, "application interFoam;\nfunctions { f { type coded; codeWrite\n"
                    "#{ Info<< \"}\" << endl; #};\n } }\n", "system/controlDict")  # fmt: skip
     assert d.word("application") == "interFoam"
-    with pytest.raises(FrameError, match=r"\(top level\): #codeStream is not read"):
+    with pytest.raises(FrameError, match=r"\(where it stands\): #codeStream is not read"):
         read(case, '#codeStream { code #{ os << "a 1;"; #}; }\n')
 
 
