@@ -1,16 +1,19 @@
 """Meshes of other simulators onto our uniform grid: exact mapping or conservative resampling.
 
-A mesh is read as axis-aligned box cells (hexahedra whose 8 corners are the corners of their
-bounding box, as blockMesh, snappyHexMesh's base mesh and most structured exports write them).
+A mesh is a set of cells: axis-aligned boxes (``BoxMesh``: blockMesh, structured exports, the
+split hexes of snappyHexMesh and refineMesh) or, where some cells are not boxes, a ``PolyhedralMesh``
+(polyDualMesh, cfMesh, snapped cells; :mod:`vfbubbles.io.readers.polyhedra`). Both give per-cell
+bounding boxes (``cell_lo``, ``cell_hi``), ``centres``, ``volumes`` and ``n_cells``.
 
 - A mesh whose cells are all the same box on one lattice maps onto a ``UniformGrid`` exactly: each
   source cell goes to the grid cell whose centre is its centre (checked, never assumed from the
   file order).
-- Any other box mesh (graded blocks, cut-out obstacles) is resampled onto a uniform grid by exact
-  box overlap: a target cell t gets the gas volume ``G_t = sum_i |t ∩ i| alpha_i`` and
-  ``alpha_t = G_t / V_t``, so the total gas volume is conserved exactly (to rounding). Velocities
-  and mass fractions are overlap-weighted (``c_t`` as gas mass over mixture mass). Target cells no
-  source cell overlaps are solid.
+- Any other mesh (graded blocks, cut-out obstacles, refinement, polyhedra) is resampled onto a
+  uniform grid by exact overlap volumes ``|t ∩ i|`` (box/box products for boxes, clipping of the
+  polyhedron for the others; ``docs/mesh_resampling.md``): a target cell t gets the gas volume
+  ``G_t = sum_i |t ∩ i| alpha_i`` and ``alpha_t = G_t / V_t``, so the total gas volume is
+  conserved exactly (to rounding). Velocities and mass fractions are overlap-weighted (``c_t`` as
+  gas mass over mixture mass). Target cells no source cell overlaps are solid.
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from vfbubbles.core.failures import check_cells
-from vfbubbles.core.frames import FrameError, UniformGrid
+from vfbubbles.core.frames import UniformGrid
+from vfbubbles.io.readers.polyhedra import PolyhedralMesh, polyhedral_mesh, polyhedral_overlaps
 
 
 @dataclass
@@ -51,57 +55,42 @@ class BoxMesh:
         return np.prod(self.cell_hi - self.cell_lo, axis=1)
 
 
-def box_mesh_from_polymesh(
+#: What the resampling reads: every cell a box, or some cells polyhedra.
+Mesh = BoxMesh | PolyhedralMesh
+
+
+def mesh_from_polymesh(
     points: np.ndarray,
-    faces: list[np.ndarray],
+    faces: list[np.ndarray] | np.ndarray,
     owner: np.ndarray,
     neighbour: np.ndarray,
     where: str,
-) -> BoxMesh:
-    """Box cells from an OpenFOAM polyMesh (points, faces, owner, neighbour).
+) -> Mesh:
+    """The cells of an OpenFOAM polyMesh: a ``BoxMesh`` when every cell is a box, else a
+    ``PolyhedralMesh`` (see :func:`vfbubbles.io.readers.polyhedra.polyhedral_mesh` for the arguments).
+
+    A cell is a box by geometry (its points on its bounding box's faces, its volume the box's),
+    so split hexes with hanging nodes are boxes.
 
     Raises:
-        FrameError: when a cell is not an axis-aligned box (it cannot be mapped or resampled yet).
+        FrameError: a mesh whose indices are out of range or whose polyhedral cells are not
+            closed or have a volume <= 0 (one line naming ``where`` and the cell).
     """
-    points = np.asarray(points, dtype=np.float64)
-    owner = np.asarray(owner, dtype=np.int64)
-    neighbour = np.asarray(neighbour, dtype=np.int64)
-    n_cells = int(max(owner.max(initial=-1), neighbour.max(initial=-1))) + 1
-    sizes = np.fromiter((len(f) for f in faces), dtype=np.int64, count=len(faces))
-    flat = (
-        np.concatenate([np.asarray(f, dtype=np.int64) for f in faces])
-        if faces
-        else np.zeros(0, np.int64)
-    )
-    face_of = np.repeat(np.arange(len(faces)), sizes)
-    cell_of = np.concatenate([owner[face_of], neighbour[face_of[face_of < neighbour.size]]])
-    pt = np.concatenate([flat, flat[face_of < neighbour.size]])
-    pairs = np.unique(cell_of * points.shape[0] + pt)
-    cell = pairs // points.shape[0]
-    pid = pairs % points.shape[0]
-    counts = np.bincount(cell, minlength=n_cells)
-    lo = np.full((n_cells, 3), np.inf)
-    hi = np.full((n_cells, 3), -np.inf)
-    np.minimum.at(lo, cell, points[pid])
-    np.maximum.at(hi, cell, points[pid])
-    size = hi - lo
-    tol = 1e-6 * size[cell]
-    p = points[pid]
-    corner = (np.abs(p - lo[cell]) <= tol) | (np.abs(p - hi[cell]) <= tol)
-    bad = (counts != 8) | (
-        np.bincount(cell, weights=(~corner.all(axis=1)).astype(float), minlength=n_cells) > 0
-    )
-    if bad.any():
-        first = int(np.argmax(bad))
-        raise FrameError(
-            f"{where}: {int(bad.sum())} of {n_cells} cells are not axis-aligned boxes (first: cell "
-            f"{first} with {int(counts[first])} points); only box (hex) meshes can be read yet"
-        )
-    return BoxMesh(lo, hi)
+    mesh = polyhedral_mesh(points, faces, owner, neighbour, where)
+    if mesh.is_box.all():
+        return BoxMesh(mesh.cell_lo, mesh.cell_hi)
+    return mesh
 
 
-def uniform_mapping(mesh: BoxMesh, rtol: float = 1e-6) -> tuple[UniformGrid, np.ndarray] | None:
-    """The uniform grid a mesh is, and for each grid cell (C order) its source cell; else None."""
+#: The name the readers have called it by (it no longer refuses polyhedra).
+box_mesh_from_polymesh = mesh_from_polymesh
+
+
+def uniform_mapping(mesh: Mesh, rtol: float = 1e-6) -> tuple[UniformGrid, np.ndarray] | None:
+    """The uniform grid a mesh is, and for each grid cell (C order) its source cell; else None
+    (also for a mesh with a cell that is not a box)."""
+    if isinstance(mesh, PolyhedralMesh) and not mesh.is_box.all():
+        return None
     size = mesh.cell_hi - mesh.cell_lo
     d = size.mean(axis=0)
     if not np.all(np.abs(size - d) <= rtol * d):
@@ -122,7 +111,7 @@ def uniform_mapping(mesh: BoxMesh, rtol: float = 1e-6) -> tuple[UniformGrid, np.
     return UniformGrid(origin, d, shape), perm
 
 
-def resample_grid(mesh: BoxMesh, cell_size: float | np.ndarray | None = None) -> UniformGrid:
+def resample_grid(mesh: Mesh, cell_size: float | np.ndarray | None = None) -> UniformGrid:
     """The uniform grid over a mesh's bounding box, cells at most ``cell_size`` (default: the
     smallest source cell along each axis), stretched slightly so a whole number of cells fits.
 
@@ -168,20 +157,21 @@ def _axis_overlaps(lo, hi, g0, dx, n):
     return src[keep], tgt[keep], length[keep]
 
 
-def overlap_matrix(mesh: BoxMesh, grid: UniformGrid) -> sp.csr_matrix:
-    """Overlap volumes ``|t ∩ i|``, shape (grid cells, source cells), m^3."""
+def _box_overlaps(
+    lo: np.ndarray, hi: np.ndarray, grid: UniformGrid
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Overlaps of boxes ``[lo, hi]`` (m, (n, 3)) with the grid: (grid cell, box, volume m^3)."""
+    n_cells = lo.shape[0]
     per_axis = [
-        _axis_overlaps(
-            mesh.cell_lo[:, a], mesh.cell_hi[:, a], grid.origin[a], grid.cell_size[a], grid.shape[a]
-        )
+        _axis_overlaps(lo[:, a], hi[:, a], grid.origin[a], grid.cell_size[a], grid.shape[a])
         for a in range(3)
     ]
     # combine the 1D overlaps of each source cell: a small outer product per cell, vectorised by
     # grouping on the source index (each axis list is sorted by source)
-    starts = [np.searchsorted(s, np.arange(mesh.n_cells + 1)) for s, _, _ in per_axis]
+    starts = [np.searchsorted(s, np.arange(n_cells + 1)) for s, _, _ in per_axis]
     n = [np.diff(st) for st in starts]
     total = n[0] * n[1] * n[2]
-    src = np.repeat(np.arange(mesh.n_cells), total)
+    src = np.repeat(np.arange(n_cells), total)
     local = np.arange(total.sum()) - np.repeat(np.cumsum(total) - total, total)
     nyz = (n[1] * n[2])[src]
     ia = local // nyz
@@ -193,14 +183,31 @@ def overlap_matrix(mesh: BoxMesh, grid: UniformGrid) -> sp.csr_matrix:
     tx, ty, tz = per_axis[0][1][ix], per_axis[1][1][iy], per_axis[2][1][iz]
     vol = per_axis[0][2][ix] * per_axis[1][2][iy] * per_axis[2][2][iz]
     rows = (tx * grid.shape[1] + ty) * grid.shape[2] + tz
-    cols = src
+    return rows, src, vol
+
+
+def overlap_matrix(mesh: Mesh, grid: UniformGrid) -> sp.csr_matrix:
+    """Overlap volumes ``|t ∩ i|``, shape (grid cells, source cells), m^3.
+
+    Exact (to rounding) for box cells and, by clipping, for polyhedral cells; each source cell's
+    column sums to its volume where it lies within the grid.
+    """
+    if not isinstance(mesh, PolyhedralMesh):
+        rows, cols, vol = _box_overlaps(mesh.cell_lo, mesh.cell_hi, grid)
+        return sp.csr_matrix((vol, (rows, cols)), shape=(grid.n_cells, mesh.n_cells))
+    boxes = np.flatnonzero(mesh.is_box)
+    rows_b, cols_b, vol_b = _box_overlaps(mesh.cell_lo[boxes], mesh.cell_hi[boxes], grid)
+    rows_p, cols_p, vol_p = polyhedral_overlaps(mesh, grid, np.flatnonzero(~mesh.is_box))
+    rows = np.concatenate([rows_b, rows_p])
+    cols = np.concatenate([boxes[cols_b], cols_p])
+    vol = np.concatenate([vol_b, vol_p])
     return sp.csr_matrix((vol, (rows, cols)), shape=(grid.n_cells, mesh.n_cells))
 
 
 class Resampler:
-    """Conservative resampling of cell fields of a box mesh onto a uniform grid (see module doc)."""
+    """Conservative resampling of cell fields of a mesh onto a uniform grid (see module doc)."""
 
-    def __init__(self, mesh: BoxMesh, grid: UniformGrid):
+    def __init__(self, mesh: Mesh, grid: UniformGrid):
         self.grid = grid
         self.w = overlap_matrix(mesh, grid)
         self.covered = np.asarray(self.w.sum(axis=1)).ravel()
