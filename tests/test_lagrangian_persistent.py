@@ -18,7 +18,6 @@ from vfbubbles.models.lagrangian import reference as ref
 from vfbubbles.models.lagrangian.model import (
     HYSTERESIS_BAND,
     KEEP_FRACTION,
-    MEDIUM_ID_BIT,
     LagrangianBubbleModel,
     LagrangianCorrection,
     LagrangianParams,
@@ -55,12 +54,13 @@ def kind_of(alpha_g, theta1=0.3, theta2=0.1):
 
 def written_kind(frame, result, theta1=0.3, theta2=0.1):
     """The categories a written frame used, from its medium bubbles (one per medium particle,
-    id ``particle_id | MEDIUM_ID_BIT``); checks they are within the hysteresis band."""
+    at the particle); checks they are within the hysteresis band."""
     alpha_g = frame.particle_alpha[:, 1]
     plain = kind_of(alpha_g, theta1, theta2)
     b = result.bubbles
-    med_ids = b["id"][b["kind"] == BubbleKind.MEDIUM]
-    medium = np.isin(np.asarray(frame.particle_id, np.int64) | MEDIUM_ID_BIT, med_ids)
+    at = {tuple(x) for x in b["x"][b["kind"] == BubbleKind.MEDIUM].tolist()}
+    medium = np.array([tuple(x) in at for x in np.asarray(frame.particle_x).tolist()], bool)
+    assert medium.sum() == len(at)
     assert not np.any(medium & (plain == 2))
     kind = np.where(plain == 2, 2, np.where(medium, 1, 0))
     assert np.all(alpha_g[kind == 1] >= theta1 * (1 - HYSTERESIS_BAND))
@@ -560,7 +560,9 @@ def test_a_medium_particle_stays_medium_above_09_theta1():
     medium: its medium bubble goes on (same id and birth), no small bubble is spawned at it."""
     frames = hover_frames([0.12, 0.095, 0.095], shuffle_seed=2)
     out = run(frames, persistent(theta1=0.1))
-    mid = MEDIUM_ID_BIT | 0
+    b0 = out[0].bubbles
+    (mid,) = b0["id"][b0["kind"] == BubbleKind.MEDIUM]
+    assert mid not in b0["id"][b0["kind"] == BubbleKind.SMALL]  # a new id, never reused
     for r in out:
         b = r.bubbles
         medium = b["kind"] == BubbleKind.MEDIUM
@@ -569,9 +571,13 @@ def test_a_medium_particle_stays_medium_above_09_theta1():
         assert r.stats["n_medium"] == 1 and r.stats["n_small"] == 26
         if r.index:
             assert r.stats["spawned"] == 0 and sum(r.stats[x] for x in REASONS) == 0
-    # below 0.9 theta1 it turns small: one bubble spawned at it
+    # below 0.9 theta1 it turns small: one bubble spawned at it, which goes on with the medium
+    # bubble's id and birth (small -> medium -> small keeps the identity)
     back = run(hover_frames([0.12, 0.095, 0.089]), persistent(theta1=0.1))
     assert back[2].stats["n_medium"] == 0 and back[2].stats["spawned"] == 1
+    b1, b2 = back[1].bubbles, back[2].bubbles
+    (mid,) = b1["id"][b1["kind"] == BubbleKind.MEDIUM]
+    assert mid in b2["id"] and b2["birth"][b2["id"] == mid][0] == 0.0
 
 
 def test_resume_keeps_the_hysteresis_state():
@@ -678,3 +684,29 @@ def test_size_law_on_particles_holds_eq1_and_spawns_several_per_particle(seed):
     assert first["id"].size > 2 * np.unique(first["owner"]).size > 0
     with pytest.raises(ValueError, match="persistent"):
         LagrangianParams(size_law="lognormal")
+
+
+def test_a_particle_bubble_keeps_its_id_through_small_medium_small():
+    """Particle 0 alone has gas: small, then medium (its bubble merges into the medium bubble,
+    which takes the bubble's id and birth), then small again (the new small bubble goes on with
+    that id and birth); ids are never reused and the checkpoint carries the identity."""
+    frames, _ = _gas_at_particle_0([0.05, 0.5, 0.5, 0.05, 0.05], 0.0)
+    params = persistent(substeps=2)
+    out = run(frames, params)
+    (first,) = out[0].bubbles["id"]
+    births = []
+    for r, kind in zip(out, [0, 1, 1, 0, 0], strict=True):
+        b = r.bubbles
+        assert b["id"].tolist() == [first] and b["kind"].tolist() == [kind], r.index
+        births.append(b["birth"][0])
+    assert births == [0.0] * 5
+    assert out[1].stats["deleted_merged"] == 1 and out[3].stats["spawned"] == 1
+    # resumed from the checkpoint of the medium frame: the same ids
+    model = LagrangianBubbleModel(PHASES, params)
+    head = list(run_lagrangian(frames[:2], PHASES, params, model=model))
+    arrays, meta = model.state()
+    again = LagrangianBubbleModel(PHASES, params)
+    again.restore(arrays, meta)
+    tail = run(frames[2:], params, model=again, previous=frames[1])
+    assert head[-1].bubbles["id"].tolist() == [first]
+    assert [r.bubbles["id"].tolist() for r in tail] == [[first]] * 3

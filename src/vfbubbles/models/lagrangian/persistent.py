@@ -25,6 +25,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from vfbubbles.core.categories import BubbleKind
 from vfbubbles.models.base import HYSTERESIS_BAND, StepCounts
 from vfbubbles.models.lagrangian import kernels as k
 from vfbubbles.models.lagrangian.model import (
@@ -33,7 +34,7 @@ from vfbubbles.models.lagrangian.model import (
     LagrangianStep,
     worst_of,
 )
-from vfbubbles.models.lagrangian.segment import Segment
+from vfbubbles.models.lagrangian.segment import FrameData, Segment
 from vfbubbles.models.size_law import SIZE_LAW_JITTER, SizeLaw, split
 
 
@@ -48,6 +49,12 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
     """
 
     owner_ids: np.ndarray = np.zeros(0, np.int64)
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        # particle id -> (bubble id, birth s) of its medium bubble: the id and age it carries
+        # from small (the largest bubble merged as it turned medium) to small again
+        self.identity: dict[int, tuple[int, float]] = {}
 
     def step(
         self, seg: Segment, s: float, dt: float, counts: StepCounts, advect: bool = True,
@@ -104,6 +111,8 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
         _, revived = k.rebalance_owners(nb, w.status, b.bubble_x, pr, s, seg.union, seg.kind,
                                         self.min_volume, keep, w.cnt, owner)  # fmt: skip
         merged -= revived
+        if merged:
+            self._adopt_merged(seg, nb, owner)
         spawn_i = w.buf("spawn_i", max(seg.n_cand, 1), np.int64)
         spawn_v = w.buf("spawn_v", max(seg.n_cand, 1), np.float64)
         dissolved, m = k.persistent_correction(nb, owner, w.status, b.bubble_volume, s,
@@ -122,6 +131,7 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
                 jitter = SIZE_LAW_JITTER
             self._place_spawned(seg, s, nb, m, spawn_i, spawn_v, time, skin, estimate=False,
                                 jitter_h=jitter)  # fmt: skip
+        self._carry_identities(seg, s, nb, m, spawn_i)
         counts.spawned += m
         counts.deleted_volume += int(dissolved)
         counts.deleted_popped += int(popped)
@@ -129,6 +139,80 @@ class PersistentLagrangianModel(LagrangianBubbleModel):
         counts.deleted_merged += int(merged)
         counts.eq1_residual = max(counts.eq1_residual, float(res))
         return float(res), float(gas), m
+
+    def _adopt_merged(self, seg: Segment, nb: int, owner: np.ndarray) -> None:
+        """A medium particle without an identity takes that of the largest bubble merging into
+        it (the first of equals, in bubble order): its medium bubble goes on with that id and
+        birth."""
+        b, w = self.small, self.work
+        rows = np.flatnonzero(w.status[:nb] == k.DEL_MERGED)
+        best: dict[int, int] = {}
+        for r in rows.tolist():
+            pid = int(seg.ids[owner[r]])
+            if pid in self.identity:
+                continue
+            if pid not in best or b.bubble_volume[r] > b.bubble_volume[best[pid]]:
+                best[pid] = r
+        for pid, r in best.items():
+            self.identity[pid] = (int(b.bubble_id[r]), float(b.bubble_birth[r]))
+
+    def _carry_identities(
+        self, seg: Segment, s: float, nb: int, m: int, spawn_i: np.ndarray
+    ) -> None:
+        """A particle that was medium and spawns now (it turned small) gives its first new bubble
+        its medium bubble's id and birth; identities of particles that are no longer medium
+        and did not spawn end (their medium bubble is gone)."""
+        b = self.small
+        if m and self.identity:
+            pids = seg.ids[spawn_i[:m]]
+            for j, pid in enumerate(pids.tolist()):
+                got = self.identity.pop(int(pid), None)
+                if got is not None:
+                    b.bubble_id[nb + j], b.bubble_birth[nb + j] = got
+        if self.identity:
+            keys = np.fromiter(self.identity, np.int64, len(self.identity))
+            medium = seg.ids[(seg.kind[: seg.n] == k.MEDIUM) & seg.present(s)]
+            for pid in keys[~np.isin(keys, medium)].tolist():
+                del self.identity[pid]
+
+    def medium_and_large(
+        self, f: FrameData, kind: np.ndarray | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """The medium bubbles of a frame (as the paper model's) with the ids and births of
+        their identities; a medium particle without one gets a new id (never reused: from the
+        small bubbles' counter) and the frame's time as birth."""
+        medium, large = super().medium_and_large(f, kind)
+        kind = f.kind if kind is None else kind
+        pids = f.ids[kind == BubbleKind.MEDIUM]
+        ids = np.empty(pids.size, np.int64)
+        birth = np.empty(pids.size)
+        for j, pid in enumerate(pids.tolist()):
+            got = self.identity.get(int(pid))
+            if got is None:
+                got = (int(self.small.next_id), float(f.frame.time))
+                self.small.next_id += 1
+                self.identity[int(pid)] = got
+            ids[j], birth[j] = got
+        medium["id"], medium["birth"] = ids, birth
+        return medium, large
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
+        """As the paper model's, with the medium bubbles' identities (sorted by particle id)."""
+        arrays, meta = super().state()
+        keys = sorted(self.identity)
+        arrays["identity_pid"] = np.array(keys, np.int64)
+        arrays["identity_bid"] = np.array([self.identity[p][0] for p in keys], np.int64)
+        arrays["identity_birth"] = np.array([self.identity[p][1] for p in keys], np.float64)
+        return arrays, meta
+
+    def restore(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        """Inverse of :meth:`state`."""
+        super().restore(arrays, meta)
+        self.identity = {
+            int(p): (int(i), float(t))
+            for p, i, t in zip(arrays["identity_pid"], arrays["identity_bid"],
+                               arrays["identity_birth"], strict=True)
+        }  # fmt: skip
 
     def _split_spawns(
         self, spawn_i: np.ndarray, spawn_v: np.ndarray
