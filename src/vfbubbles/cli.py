@@ -107,6 +107,10 @@ def _source_options(p: argparse.ArgumentParser) -> None:
                    "them (VTK, EnSight, particle files), e.g. water=1000,air=1.2")  # fmt: skip
     g.add_argument("--open", metavar="FACES", help="faces where bubbles leave the domain, for data without boundary "
                    "types (VTK, EnSight), e.g. y-,y+ (default: all walls)")  # fmt: skip
+    g.add_argument("--fraction-tolerance", type=float, metavar="FRACTION",
+                   help="OpenFOAM: phase fractions outside [0, 1], or phases summing off 1, by at most this "
+                   "are solver round-off: clipped or renormalised and counted (clipped_cells in stats.csv); "
+                   "beyond it the frame is refused (default 1e-3)")  # fmt: skip
     g.add_argument("--allow-outside", action="store_true", help="let a .pvd, .series or EnSight .case "
                    "file name files outside its own folder (refused by default)")  # fmt: skip
     g.add_argument("--smoothing-length", type=float, metavar="M", help="SPH kernel radius of particle files "
@@ -334,10 +338,10 @@ class _Progress:
 
 def _source_values(args) -> dict:
     """``field_map``, ``densities`` and ``open_faces`` parsed from ``--map``, ``--densities`` and
-    ``--open``; a parse error names the option as typed."""
+    ``--open`` (a parse error names the option as typed), and ``--fraction-tolerance``."""
     from vfbubbles.io.readers import parse_densities, parse_faces, parse_map
 
-    values = {}
+    values = {"fraction_tolerance": getattr(args, "fraction_tolerance", None)}
     for key, flag, parse in (("field_map", "map", parse_map), ("densities", "densities",
                              parse_densities), ("open_faces", "open", parse_faces)):  # fmt: skip
         try:

@@ -182,6 +182,7 @@ def add_bubbles(
     allow_outside: bool = False,
     extend: bool = False,
     overwrite: bool = False,
+    fraction_tolerance: float | None = None,
 ) -> RunSummary:
     """Add bubbles to a stored simulation and write its outputs.
 
@@ -214,6 +215,10 @@ def add_bubbles(
             in ``out`` (same source and parameters); equals one run over all of them.
         overwrite: Replace the run in ``out``: it is moved aside and deleted once this one
             finishes (``run_bubbles``: once its meshes and stage are written too).
+        fraction_tolerance: How far a phase fraction may stray outside [0, 1] (and the phases'
+            sum from 1) as solver round-off, clipped and counted (OpenFOAM cases; see
+            ``open_source``); None: the reader's default (1e-3). Recorded in ``run.json`` when
+            given.
 
     Returns:
         A ``RunSummary``.
@@ -225,6 +230,7 @@ def add_bubbles(
     cache = open_source(
         source, gas=gas, cell_size=cell_size, field_map=field_map, densities=densities,
         open_faces=open_faces, smoothing_length=smoothing_length, allow_outside=allow_outside,
+        fraction_tolerance=fraction_tolerance,
     )  # fmt: skip
     params = resolve_params(cache.kind, params, config)
     picked = select_frames(cache.indices, cache.times, frames, times)
@@ -247,7 +253,7 @@ def add_bubbles(
             "vfbubbles": __version__,
             "model": model.name,
             "source": folder.relative(source),
-            **_source_record(cache, field_map, densities, open_faces),
+            **_source_record(cache, field_map, densities, open_faces, fraction_tolerance),
             "frames": picked,
             "params": params.to_dict(),
             "velocity": "gas" if use_gas else "liquid",
@@ -286,10 +292,11 @@ def add_bubbles(
     return RunSummary(folder.path, written, writer.stats.rows, run["velocity"], params, cache)
 
 
-def _source_record(cache, field_map, densities, open_faces) -> dict:
+def _source_record(cache, field_map, densities, open_faces, fraction_tolerance) -> dict:
     """What ``run.json`` says of the source beside its path: reader, gas, grid and the options
-    that told the reader how to read it."""
-    return {
+    that told the reader how to read it (``fraction_tolerance`` only when given, so runs with
+    the default keep their bytes)."""
+    record = {
         "source_kind": type(cache).__name__,
         "gas": cache.phases.gas_name,
         "cell_size": None if cache.grid is None else cache.grid.cell_size.tolist(),
@@ -298,6 +305,9 @@ def _source_record(cache, field_map, densities, open_faces) -> dict:
         "densities": densities,
         "open_faces": open_faces,
     }
+    if fraction_tolerance is not None:
+        record["fraction_tolerance"] = fraction_tolerance
+    return record
 
 
 def _start_frame(folder, picked: list[int], mode) -> int:
