@@ -4,6 +4,7 @@ Eq. 1 kept exactly, the source's diameter field used where it has one."""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,3 +117,26 @@ def test_size_law_parameters_are_checked():
         EulerianParams(bubble_diameter=0.0)
     with pytest.raises(ValueError, match="diameter_spread"):
         EulerianParams(diameter_spread=-1.0)
+
+
+IATE = Path(__file__).resolve().parent / "data" / "openfoam" / "twoPhaseEulerFoam_bubbleColumnIATE"
+
+
+@pytest.mark.skipif(not IATE.is_dir(), reason="no IATE fixture")
+def test_real_iate_case_d_air_is_the_median_of_the_spawned_bubbles():
+    """twoPhaseEulerFoam bubbleColumnIATE writes d.air (3.0-3.2 mm): the bubbles spawned at its
+    frame 5 follow it, not the law's own median (here 1 mm), and Eq. 1 holds."""
+    from vfbubbles.io.readers import open_source
+
+    src = open_source(IATE)
+    f = src.frame(5)
+    gas = f.cell_alpha_g > 0
+    d_air = np.median(f.cell_diameter[gas])
+    assert 2.9e-3 < d_air < 3.3e-3
+    params = EulerianParams(min_volume=0.0, size_law="lognormal", correction="persistent",
+                            bubble_diameter=1e-3)  # fmt: skip
+    (res,) = run_eulerian(src.grid, [(5, f)], params)
+    small = res.bubbles["kind"] == 0
+    got = np.median(diameters(res.bubbles["volume"][small]))
+    assert abs(got / d_air - 1) < 0.05, (got, d_air)
+    assert res.stats["eq1_residual"] < 1e-9
