@@ -215,10 +215,8 @@ def add_bubbles(
             in ``out`` (same source and parameters); equals one run over all of them.
         overwrite: Replace the run in ``out``: it is moved aside and deleted once this one
             finishes (``run_bubbles``: once its meshes and stage are written too).
-        fraction_tolerance: How far a phase fraction may stray outside [0, 1] (and the phases'
-            sum from 1) as solver round-off, clipped and counted (OpenFOAM cases; see
-            ``open_source``); None: the reader's default (1e-3). Recorded in ``run.json`` when
-            given.
+        fraction_tolerance: Solver round-off taken in phase fractions (see ``open_source``);
+            None: the reader's default. In ``run.json`` when given.
 
     Returns:
         A ``RunSummary``.
@@ -233,15 +231,7 @@ def add_bubbles(
         fraction_tolerance=fraction_tolerance,
     )  # fmt: skip
     params = resolve_params(cache.kind, params, config)
-    picked = select_frames(cache.indices, cache.times, frames, times)
-    if not picked:
-        what = " and ".join(
-            f"{name} {_fmt_slice(s)}" for name, s in (("frames", frames), ("times", times)) if s
-        )
-        raise FrameError(
-            f"{source}: {what} select no frame of the {len(cache)} present "
-            f"(times {cache.times[0]:g} .. {cache.times[-1]:g} s)"
-        )
+    picked = _picked_frames(source, cache, frames, times)
     mode = mode_of(resume, extend, overwrite)
     with run_session(out) as folder:
         # an extended run starts where the run it extends started: its first frame decides the
@@ -290,6 +280,20 @@ def add_bubbles(
         if not todo:
             writer.stats.write()  # nothing left to run: stats.csv as the rows say
     return RunSummary(folder.path, written, writer.stats.rows, run["velocity"], params, cache)
+
+
+def _picked_frames(source, cache, frames: slice | None, times: slice | None) -> list[int]:
+    """The frames ``frames`` and ``times`` select of ``cache``; none is a ``FrameError``."""
+    picked = select_frames(cache.indices, cache.times, frames, times)
+    if not picked:
+        what = " and ".join(
+            f"{name} {_fmt_slice(s)}" for name, s in (("frames", frames), ("times", times)) if s
+        )
+        raise FrameError(
+            f"{source}: {what} select no frame of the {len(cache)} present "
+            f"(times {cache.times[0]:g} .. {cache.times[-1]:g} s)"
+        )
+    return picked
 
 
 def _source_record(cache, field_map, densities, open_faces, fraction_tolerance) -> dict:

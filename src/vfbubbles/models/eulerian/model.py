@@ -244,6 +244,40 @@ def blend_fields(
     return f
 
 
+def hysteresis_categories(
+    f: CellFields, medium_before: np.ndarray | None, theta1: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The cells' categories with hysteresis at ``theta1`` (:data:`HYSTERESIS_BAND`).
+
+    Args:
+        f: The fields (their plain categories ``cell_kind`` and gas fraction ``cell_alpha``).
+        medium_before: Which cells the previous correction held medium, (n_cells,) bool; None
+            at the first correction (the plain categories then).
+        theta1: The small / medium threshold.
+
+    Returns:
+        ``(kind, medium)``: the categories, (n_cells,) int8, and the cells held medium now.
+    """
+    if medium_before is None:
+        return f.cell_kind, f.cell_kind == k.MEDIUM
+    a = f.cell_alpha
+    medium = np.where(medium_before, a >= theta1 * (1 - HYSTERESIS_BAND),
+                      a >= theta1 * (1 + HYSTERESIS_BAND))  # fmt: skip
+    kind = f.cell_kind.copy()
+    two = kind != k.LARGE
+    kind[two] = np.where(medium[two], k.MEDIUM, k.SMALL)
+    return kind, medium & two
+
+
+def median_diameter(f: CellFields, default: float) -> np.ndarray:
+    """The size law's median diameter per cell, m: the source's (``cell_diameter``) where it
+    gives a positive one, else ``default``."""
+    if f.cell_diameter is None:
+        return np.full(f.cell_alpha.shape[0], default)
+    d = f.cell_diameter
+    return np.where(np.isfinite(d) & (d > 0), d, default)
+
+
 def eq1_residual(cell_bubble_volume: np.ndarray, fields: CellFields) -> float:
     """``sum |sum_b V_b - alpha_g V| / sum alpha_g V`` over the cells that may hold bubbles."""
     r, _ = k.eq1_residual(cell_bubble_volume, fields.cell_gas_volume, fields.cell_permitted)
@@ -511,17 +545,9 @@ class EulerianBubbleModel:
         b = self._bubbles
         persistent = self.params.correction is Correction.PERSISTENT
         kind = self._categories(f) if persistent else f.cell_kind
-        if persistent:
-            self._cell_count = _grown(self._cell_count, self.grid.n_cells)
-            moved = int(k.fill_holes(
-                self._perm, self._cell_start, kind, f.cell_gas_volume, f.cell_permitted,
-                self.min_volume, self._shape, self._origin, self._dx, b.bubble_x, b.bubble_cell,
-                b.bubble_volume, self._cell_count,
-            ))  # fmt: skip
-            counts.handed_over += moved
-            if moved:
-                self._counted = None  # the bubbles per cell changed: bucket them again
-                self._runs(None)
+        if persistent and self._hand_over(f, kind, counts):
+            self._counted = None  # the bubbles per cell changed: bucket them again
+            self._runs(None)
         n = b.n
         n_live = int(self._cell_start[-1])
         n_cells = self.grid.n_cells
@@ -549,7 +575,7 @@ class EulerianBubbleModel:
         )
         items = None
         if self.params.size_law is SizeLaw.LOGNORMAL and n_spawn:
-            items = split(self.rng, self._spawn, self._median_diameter(f),
+            items = split(self.rng, self._spawn, median_diameter(f, self.params.bubble_diameter),
                           self.params.diameter_spread, self.min_volume)  # fmt: skip
             n_spawn = items[0].shape[0]
         n_new = max(0, n_spawn - holes.shape[0])
@@ -585,30 +611,21 @@ class EulerianBubbleModel:
         counts.eq1_residual = max(counts.eq1_residual, float(residual))
         return cell_after
 
-    def _median_diameter(self, f: CellFields) -> np.ndarray:
-        """The size law's median diameter per cell, m: the source's where it gives a positive
-        one, else ``params.bubble_diameter``."""
-        default = self.params.bubble_diameter
-        if f.cell_diameter is None:
-            return np.full(self.grid.n_cells, default)
-        d = f.cell_diameter
-        return np.where(np.isfinite(d) & (d > 0), d, default)
+    def _hand_over(self, f: CellFields, kind: np.ndarray, counts: StepCounts) -> int:
+        """``kernels.fill_holes`` on the bucketed bubbles; returns (and counts) those moved."""
+        b = self._bubbles
+        moved = int(k.fill_holes(
+            self._perm, self._cell_start, kind, f.cell_gas_volume, f.cell_permitted,
+            self.min_volume, self._shape, self._origin, self._dx, b.bubble_x, b.bubble_cell,
+            b.bubble_volume, self._cell_count,
+        ))  # fmt: skip
+        counts.handed_over += moved
+        return moved
 
     def _categories(self, f: CellFields) -> np.ndarray:
-        """The cells' categories with hysteresis at ``theta1`` (:data:`HYSTERESIS_BAND`), from
-        the categories of the previous correction; updates them."""
-        medium_now = f.cell_kind == k.MEDIUM
-        if self._medium is None:
-            self._medium = medium_now.copy()
-            return f.cell_kind
-        t1 = self.params.theta1
-        a = f.cell_alpha
-        medium = np.where(self._medium, a >= t1 * (1 - HYSTERESIS_BAND),
-                          a >= t1 * (1 + HYSTERESIS_BAND))  # fmt: skip
-        kind = f.cell_kind.copy()
-        two = kind != k.LARGE
-        kind[two] = np.where(medium[two], k.MEDIUM, k.SMALL)
-        self._medium = medium & two
+        """The cells' categories with hysteresis (:func:`hysteresis_categories`), from those of
+        the previous correction; updates them."""
+        kind, self._medium = hysteresis_categories(f, self._medium, self.params.theta1)
         return kind
 
     def advect(self, f: CellFields, dt: float, counts: StepCounts, velocity: bool = True) -> None:
