@@ -50,6 +50,16 @@ EXPECTED = {
     "interFoam_damBreak_refined": ("VOF", ("water", "air"), "air", ("rhoConst",), ("ascii",)),
     "compressibleInterFoam_depthCharge3D_polyDual": (
         "compressible VOF", ("water", "air"), "air", ("rPolynomial", "perfectGas"), ("binary",)),
+    "twoPhaseEulerFoam_bubbleColumn_binary": (
+        "Euler-Euler", ("air", "water"), "air", ("perfectGas", "perfectFluid"), ("binary",)),
+    "twoPhaseEulerFoam_bubbleColumn_gz": (
+        "Euler-Euler", ("air", "water"), "air", ("perfectGas", "perfectFluid"),
+        ("compressed (.gz)",)),
+    "twoPhaseEulerFoam_bubbleColumn_decomposed": (
+        "Euler-Euler", ("air", "water"), "air", ("perfectGas", "perfectFluid"),
+        ("decomposed", "cellProcAddressing")),
+    "twoPhaseEulerFoam_bubbleColumn_both": (
+        "Euler-Euler", ("air", "water"), "air", ("perfectGas", "perfectFluid"), ("reconstructed",)),
 }  # fmt: skip
 PRESENT = sorted(n for n in EXPECTED if (FIXTURES / n / "system" / "controlDict").is_file())
 #: Fixtures with d.<gas> from their first written time on (IATE, and the diameter models that
@@ -178,6 +188,34 @@ def test_compressed_and_binary_runs_give_the_frames_of_the_ascii_run():
         a, b = ascii_run.frame(i), binary.frame(i)
         np.testing.assert_allclose(b.cell_alpha_g, a.cell_alpha_g, atol=1e-4)
         np.testing.assert_allclose(b.cell_u_liquid, a.cell_u_liquid, atol=1e-4)
+
+
+def storage_family(stem: str) -> list[str]:
+    """The storage-form fixtures of one run (stem_binary, stem_gz, ...) that are present."""
+    return [f"{stem}_{form}" for form in ("ascii", "binary", "gz", "decomposed", "both")
+            if (FIXTURES / f"{stem}_{form}" / "system" / "controlDict").is_file()]  # fmt: skip
+
+
+@pytest.mark.parametrize("stem", ["twoPhaseEulerFoam_bubbleColumn"])
+def test_storage_forms_of_one_case_read_alike(stem):
+    """Decomposed-only and decomposed + reconstructed come from identical parallel runs: the same
+    frames. The serial runs (binary, gz) start from the same setFields state and mesh, read alike
+    at time 0; later they part from each other and from the parallel runs (a bubble column is
+    unsteady: the ascii mesh's 6-digit points and the decomposition change the flow by 1e-3 in
+    alpha at 4 s), so only time 0 is compared across them."""
+    names = storage_family(stem)
+    if len(names) < 2:
+        pytest.skip(f"fewer than two storage forms of {stem}")
+    cases = {n.removeprefix(stem + "_"): opened(n) for n in names}
+    first = next(iter(cases.values()))
+    for case in cases.values():
+        np.testing.assert_array_equal(case.times, first.times)
+        np.testing.assert_allclose(case.mesh.volumes, first.mesh.volumes, rtol=1e-5)
+        a, b = first.frame(0), case.frame(0)
+        for field in ("cell_alpha_g", "cell_c_g", "cell_u_liquid"):
+            np.testing.assert_allclose(getattr(b, field), getattr(a, field), atol=1e-4)
+    if "decomposed" in cases and "both" in cases:
+        frames_equal(cases["both"], cases["decomposed"], range(len(first)))
 
 
 @pytest.mark.skipif(not (FIXTURES / "interFoam_damBreak").is_dir(), reason="no damBreak fixture")

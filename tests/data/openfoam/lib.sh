@@ -151,3 +151,35 @@ coarsen_damBreak() {
     sed -i -e 's/(23 8 1)/(12 4 1)/' -e 's/(19 8 1)/(10 4 1)/' -e 's/(23 42 1)/(12 21 1)/' \
         -e 's/(4 42 1)/(2 21 1)/' -e 's/(19 42 1)/(10 21 1)/' system/blockMeshDict
 }
+
+# add_decomposeParDict: the bubbleColumn and depthCharge2D tutorials have no system/decomposeParDict;
+# give them the interFoam laminar damBreak tutorial's (run_parallel then sets its entries).
+add_decomposeParDict() {
+    cp "$TUTORIALS/multiphase/interFoam/laminar/damBreak/damBreak/system/decomposeParDict" system/
+}
+
+# bubbleColumn_base: the twoPhaseEulerFoam laminar bubbleColumn tutorial (endTime 100 -> 4 s,
+# writeInterval 1 -> 0.5 s: 8 written times) on a coarser mesh (25 x 75 x 1 -> 10 x 30 x 1 hex
+# cells: 1875 -> 300), copied into $WORK, mesh and fields not yet made. The Euler-Euler
+# storage-form fixtures start from it. (This tutorial, unlike reactingTwoPhaseEulerFoam's, has a
+# uniform 0/alpha.air.orig, so setFields runs on any mesh; the reacting one's 0/alpha.air holds
+# 1875 values.)
+bubbleColumn_base() {
+    make_work "$TUTORIALS/multiphase/twoPhaseEulerFoam/laminar/bubbleColumn"
+    restore_orig
+    control endTime 4
+    control writeInterval 0.5
+    grep -q '(25 75 1)' system/blockMeshDict || { echo "blockMeshDict has no (25 75 1)" >&2; return 1; }
+    sed -i -e 's/(25 75 1)/(10 30 1)/' system/blockMeshDict
+}
+
+# depthCharge2D_base: the compressibleInterFoam laminar depthCharge2D tutorial as in
+# compressibleInterFoam_depthCharge2D (endTime 0.08 s, writeInterval 0.01 s: 8 written times) on a
+# coarser mesh (80 x 160 x 1 -> 20 x 40 x 1 hex cells: 12800 -> 800), copied into $WORK, mesh and
+# fields not yet made. The compressible VOF storage-form fixtures start from it.
+depthCharge2D_base() {
+    make_work "$TUTORIALS/multiphase/compressibleInterFoam/laminar/depthCharge2D"
+    control endTime 0.08
+    grep -q '(80 160 1)' system/blockMeshDict || { echo "blockMeshDict has no (80 160 1)" >&2; return 1; }
+    sed -i -e 's/(80 160 1)/(20 40 1)/' system/blockMeshDict
+}
