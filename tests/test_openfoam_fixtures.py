@@ -60,6 +60,15 @@ EXPECTED = {
         ("decomposed", "cellProcAddressing")),
     "twoPhaseEulerFoam_bubbleColumn_both": (
         "Euler-Euler", ("air", "water"), "air", ("perfectGas", "perfectFluid"), ("reconstructed",)),
+    "compressibleInterFoam_depthCharge2D_gz": (
+        "compressible VOF", ("water", "air"), "air", ("perfectFluid", "perfectGas"),
+        ("compressed (.gz)",)),
+    "compressibleInterFoam_depthCharge2D_decomposed": (
+        "compressible VOF", ("water", "air"), "air", ("perfectFluid", "perfectGas"),
+        ("binary", "decomposed", "cellProcAddressing")),
+    "compressibleInterFoam_depthCharge2D_both": (
+        "compressible VOF", ("water", "air"), "air", ("perfectFluid", "perfectGas"),
+        ("binary", "reconstructed")),
 }  # fmt: skip
 PRESENT = sorted(n for n in EXPECTED if (FIXTURES / n / "system" / "controlDict").is_file())
 #: Fixtures with d.<gas> from their first written time on (IATE, and the diameter models that
@@ -191,18 +200,22 @@ def test_compressed_and_binary_runs_give_the_frames_of_the_ascii_run():
 
 
 def storage_family(stem: str) -> list[str]:
-    """The storage-form fixtures of one run (stem_binary, stem_gz, ...) that are present."""
-    return [f"{stem}_{form}" for form in ("ascii", "binary", "gz", "decomposed", "both")
-            if (FIXTURES / f"{stem}_{form}" / "system" / "controlDict").is_file()]  # fmt: skip
+    """The storage-form fixtures of one case (stem in the tutorial's format, stem_binary,
+    stem_gz, ...) that are present."""
+    names = [stem] + [f"{stem}_{form}" for form in ("binary", "gz", "decomposed", "both")]
+    return [n for n in names if (FIXTURES / n / "system" / "controlDict").is_file()]
 
 
-@pytest.mark.parametrize("stem", ["twoPhaseEulerFoam_bubbleColumn"])
+@pytest.mark.parametrize(
+    "stem", ["twoPhaseEulerFoam_bubbleColumn", "compressibleInterFoam_depthCharge2D"]
+)
 def test_storage_forms_of_one_case_read_alike(stem):
     """Decomposed-only and decomposed + reconstructed come from identical parallel runs: the same
     frames. The serial runs (binary, gz) start from the same setFields state and mesh, read alike
     at time 0; later they part from each other and from the parallel runs (a bubble column is
-    unsteady: the ascii mesh's 6-digit points and the decomposition change the flow by 1e-3 in
-    alpha at 4 s), so only time 0 is compared across them."""
+    unsteady, and so is the depth charge's expansion: the ascii mesh's rounded points and the
+    decomposition change alpha by 2e-3 at the last time), so only time 0 is compared across
+    them."""
     names = storage_family(stem)
     if len(names) < 2:
         pytest.skip(f"fewer than two storage forms of {stem}")
