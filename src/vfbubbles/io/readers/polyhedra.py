@@ -115,12 +115,8 @@ def faces_csr(faces, where: str) -> tuple[np.ndarray, np.ndarray]:
         sizes = np.full(faces.shape[0], faces.shape[1], dtype=np.int64)
         flat = faces.astype(np.int64).ravel()
     else:
-        sizes = np.fromiter((len(f) for f in faces), dtype=np.int64, count=len(faces))
-        flat = (
-            np.concatenate([np.asarray(f, dtype=np.int64).ravel() for f in faces])
-            if len(faces)
-            else np.zeros(0, np.int64)
-        )
+        sizes = np.fromiter(map(len, faces), dtype=np.int64, count=len(faces))
+        flat = np.concatenate(faces).astype(np.int64) if len(faces) else np.zeros(0, np.int64)
     if np.any(sizes < 3):
         f = int(np.argmax(sizes < 3))
         raise FrameError(f"{where}: face {f} has {int(sizes[f])} points, expected at least 3")
@@ -207,59 +203,29 @@ def _cell_faces(owner, neighbour, n_cells):
     return ptr.astype(np.int64), face[order], flip[order], cell_of[order]
 
 
-def _bounds(points, face_ptr, face_pts, cell_faces, cell_of, n_cells):
+def _bounds(points, face_ptr, face_pts, cell_ptr, cell_faces):
     """Per cell: bounding box, and whether all its points lie on the box's faces."""
     sizes = np.diff(face_ptr)[cell_faces]
-    starts = face_ptr[cell_faces]
-    idx = np.repeat(starts - np.cumsum(sizes) + sizes, sizes) + np.arange(sizes.sum())
-    n_points = points.shape[0]
-    pairs = np.unique(np.repeat(cell_of, sizes) * n_points + face_pts[idx])
-    cell = pairs // n_points
-    p = points[pairs % n_points]
-    lo = np.full((n_cells, 3), np.inf)
-    hi = np.full((n_cells, 3), -np.inf)
-    np.minimum.at(lo, cell, p)
-    np.maximum.at(hi, cell, p)
+    ends = np.cumsum(sizes)
+    idx = np.repeat(face_ptr[cell_faces] - ends + sizes, sizes) + np.arange(ends[-1])
+    p = points[face_pts[idx]]  # each cell's points, once per face they are in, cell by cell
+    first = np.concatenate([[0], ends])[cell_ptr[:-1]]
+    lo = np.minimum.reduceat(p, first, axis=0)
+    hi = np.maximum.reduceat(p, first, axis=0)
+    cell = np.repeat(np.arange(cell_ptr.size - 1), np.diff(np.concatenate([first, [p.shape[0]]])))
     tol = BOX_POINT_RTOL * (hi - lo)[cell]
     on = ((np.abs(p - lo[cell]) <= tol) | (np.abs(p - hi[cell]) <= tol)).any(axis=1)
-    off_box = np.bincount(cell, weights=(~on).astype(float), minlength=n_cells) > 0
-    return lo, hi, ~off_box
+    return lo, hi, np.logical_and.reduceat(on, first)
 
 
 def _check_closed(face_ptr, face_pts, cell_ptr, cell_faces, cell_flip, cells, where) -> None:
     """Every edge of each of ``cells`` is in exactly two of its faces, once each way."""
     if cells.size == 0:
         return
-    counts = cell_ptr[cells + 1] - cell_ptr[cells]
-    at = (
-        np.repeat(cell_ptr[cells], counts)
-        + np.arange(counts.sum())
-        - np.repeat(np.cumsum(counts) - counts, counts)
-    )
-    faces, flips, owner = cell_faces[at], cell_flip[at], np.repeat(cells, counts)
-    sizes = np.diff(face_ptr)[faces]
-    base = np.repeat(face_ptr[faces], sizes)
-    local = np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes)
-    m = np.repeat(sizes, sizes)
-    a = face_pts[base + local]
-    b = face_pts[base + (local + 1) % m]
-    fl = np.repeat(flips, sizes)
-    a, b = np.where(fl, b, a), np.where(fl, a, b)  # outward
-    cell = np.repeat(owner, sizes)
-    u, w = np.minimum(a, b), np.maximum(a, b)
-    order = np.lexsort((w, u, cell))
-    cell, u, w, up = cell[order], u[order], w[order], (a < b)[order]
-    new = np.r_[True, (cell[1:] != cell[:-1]) | (u[1:] != u[:-1]) | (w[1:] != w[:-1])]
-    group = np.cumsum(new) - 1
-    n_in = np.bincount(group)
-    n_up = np.bincount(group, weights=up.astype(float))
-    bad = (n_in != 2) | (n_up != 1)
-    if bad.any():
-        g = int(np.argmax(bad))
-        first = np.flatnonzero(group == g)[0]
-        raise FrameError(f"{where}: cell {int(cell[first])} is not closed: its edge between points "
-                         f"{int(u[first])} and {int(w[first])} is in {int(n_in[g])} of its faces "
-                         "(expected 2, once each way)")  # fmt: skip
+    c, a, b, n = kern.open_edge(face_ptr, face_pts, cell_ptr, cell_faces, cell_flip, cells)
+    if c >= 0:
+        raise FrameError(f"{where}: cell {c} is not closed: its edge between points {a} and {b} "
+                         f"is in {n} of its faces (expected 2, once each way)")  # fmt: skip
 
 
 def polyhedral_mesh(
@@ -288,7 +254,7 @@ def polyhedral_mesh(
     n_cells = _check_topology(points.shape[0], face_ptr, face_pts, owner, neighbour, where)
     fc, fa, planar = face_geometry(points, face_ptr, face_pts)
     cell_ptr, cell_faces, cell_flip, cell_of = _cell_faces(owner, neighbour, n_cells)
-    lo, hi, on_box = _bounds(points, face_ptr, face_pts, cell_faces, cell_of, n_cells)
+    lo, hi, on_box = _bounds(points, face_ptr, face_pts, cell_ptr, cell_faces)
     volumes, centres = _cell_geometry(fc, fa, cell_faces, cell_flip, cell_of, n_cells)
     box_volume = np.prod(hi - lo, axis=1)
     is_box = on_box & (np.abs(volumes - box_volume) <= BOX_VOLUME_RTOL * box_volume)
@@ -300,8 +266,22 @@ def polyhedral_mesh(
                          "(faces listed clockwise?)")  # fmt: skip
     volumes = np.where(is_box, box_volume, volumes)
     centres = np.where(is_box[:, None], 0.5 * (lo + hi), centres)
-    return PolyhedralMesh(lo, hi, centres, volumes, is_box, points, face_ptr, face_pts, fc, planar,
-                    cell_ptr, cell_faces, cell_flip, where)  # fmt: skip
+    return PolyhedralMesh(
+        lo,
+        hi,
+        centres,
+        volumes,
+        is_box,
+        points,
+        face_ptr,
+        face_pts,
+        fc,
+        planar,
+        cell_ptr,
+        cell_faces,
+        cell_flip,
+        where,
+    )
 
 
 def _cell_geometry(fc, fa, cell_faces, cell_flip, cell_of, n_cells):

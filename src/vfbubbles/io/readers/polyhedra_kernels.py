@@ -216,18 +216,29 @@ def _range(pos, nv, axis, g0, d, lo, hi):
 
 @njit(cache=True)
 def _split(wp, wn, rest, piece, n_rest, axis, value, sd, remap):
-    """Cut buffer ``rest`` at ``x[axis] = value``: the part below into ``piece``, above stays."""
+    """Cut buffer ``rest`` at ``x[axis] = value``: the part below into ``piece``, above stays.
+
+    Returns the node counts of both (or a negative status); one call site of :func:`clip`.
+    """
     _copy(wp[rest], wn[rest], n_rest, wp[piece], wn[piece])
-    n_piece = clip(wp[piece], wn[piece], n_rest, axis, value, True, sd, remap)
-    if n_piece < 0:
-        return n_piece, n_piece
-    n_rest = clip(wp[rest], wn[rest], n_rest, axis, value, False, sd, remap)
-    return n_piece, n_rest
+    n = (0, 0)
+    for side in range(2):
+        b = piece if side == 0 else rest
+        k = clip(wp[b], wn[b], n_rest, axis, value, side == 0, sd, remap)
+        n = (k, n[1]) if side == 0 else (n[0], k)
+    return n
 
 
 @njit(cache=True)
 def _voxelize(wp, wn, nv, g0, d, lo, hi, acc, sd, remap, marks):
     """Add the volume of the polyhedron in buffer 0 within each grid cell to ``acc``.
+
+    A depth-first sweep: at level ``l`` (axis ``l``) the rest of the piece is in buffer ``2 l``
+    and is cut at each grid plane of its span in turn, the slice below going to buffer
+    ``2 l + 1`` (the last slice is the rest itself); a slice of level 0 or 1 is copied into the
+    next level's rest buffer and swept along the next axis, a slice of level 2 lies in one grid
+    cell and its volume is added there. (One loop, so that each kernel is called from one place:
+    numba compiles it several times faster.)
 
     Args:
         wp, wn: Working buffers, (N_BUFFERS, cap, 3); the polyhedron is in buffer 0.
@@ -236,56 +247,51 @@ def _voxelize(wp, wn, nv, g0, d, lo, hi, acc, sd, remap, marks):
         d: Grid cell size, (3,) m.
         lo, hi: First and last grid index the cell spans along each axis, (3,) int64.
         acc: Volumes, ((hi - lo + 1) product,) float64, C order over the cell's index box.
+        sd, remap, marks: Scratch (see :func:`clip`, :func:`volume`).
 
     Returns:
         OK, or a status (OVERFLOW, CORRUPT).
     """
     nj = hi[1] - lo[1] + 1
     nk = hi[2] - lo[2] + 1
-    n_rx = nv
-    ia, ib = _range(wp[0], n_rx, 0, g0[0], d[0], lo[0], hi[0])
-    for i in range(ia, ib + 1):
-        if i < ib:
-            n_x, n_rx = _split(wp, wn, 0, 1, n_rx, 0, g0[0] + (i + 1) * d[0], sd, remap)
-            bx = 1
-        else:
-            n_x, bx = n_rx, 0
-        if n_x < 0 or n_rx < 0:
-            return -min(n_x, n_rx)
-        if n_x == 0:
+    at = np.empty(3, np.int64)  # next grid index to cut at, per level
+    last = np.empty(3, np.int64)  # last grid index of the rest's span, per level
+    n_rest = np.empty(3, np.int64)
+    cell = np.empty(3, np.int64)
+    n_rest[0] = nv
+    at[0], last[0] = _range(wp[0], nv, 0, g0[0], d[0], lo[0], hi[0])
+    level = 0
+    while level >= 0:
+        if at[level] > last[level]:
+            level -= 1
             continue
-        ja, jb = _range(wp[bx], n_x, 1, g0[1], d[1], lo[1], hi[1])
-        if ja < jb:
-            _copy(wp[bx], wn[bx], n_x, wp[2], wn[2])
-        n_ry = n_x
-        for j in range(ja, jb + 1):
-            if j < jb:
-                n_y, n_ry = _split(wp, wn, 2, 3, n_ry, 1, g0[1] + (j + 1) * d[1], sd, remap)
-                by = 3
-            else:
-                n_y, by = n_ry, (2 if ja < jb else bx)
-            if n_y < 0 or n_ry < 0:
-                return -min(n_y, n_ry)
-            if n_y == 0:
-                continue
-            ka, kb = _range(wp[by], n_y, 2, g0[2], d[2], lo[2], hi[2])
-            if ka < kb:
-                _copy(wp[by], wn[by], n_y, wp[4], wn[4])
-            n_rz = n_y
-            for k in range(ka, kb + 1):
-                if k < kb:
-                    n_z, n_rz = _split(wp, wn, 4, 5, n_rz, 2, g0[2] + (k + 1) * d[2], sd, remap)
-                    bz = 5
-                else:
-                    n_z, bz = n_rz, (4 if ka < kb else by)
-                if n_z < 0 or n_rz < 0:
-                    return -min(n_z, n_rz)
-                if n_z == 0:
-                    continue
-                v = volume(wp[bz], wn[bz], n_z, marks)
-                if not np.isfinite(v):
-                    return CORRUPT
-                acc[((i - lo[0]) * nj + (j - lo[1])) * nk + (k - lo[2])] += v
+        i = at[level]
+        at[level] += 1
+        rest = 2 * level
+        if i < last[level]:
+            value = g0[level] + (i + 1) * d[level]
+            n, n_rest[level] = _split(
+                wp, wn, rest, rest + 1, n_rest[level], level, value, sd, remap
+            )
+            piece = rest + 1
+            if n < 0 or n_rest[level] < 0:
+                return -min(n, n_rest[level])
+        else:
+            n, piece = n_rest[level], rest
+        if n == 0:
+            continue
+        cell[level] = i
+        if level == 2:
+            v = volume(wp[piece], wn[piece], n, marks)
+            if not np.isfinite(v):
+                return CORRUPT
+            acc[((cell[0] - lo[0]) * nj + (cell[1] - lo[1])) * nk + (cell[2] - lo[2])] += v
+            continue
+        level += 1
+        _copy(wp[piece], wn[piece], n, wp[2 * level], wn[2 * level])
+        n_rest[level] = n
+        at[level], last[level] = _range(wp[2 * level], n, level, g0[level], d[level],
+                                        lo[level], hi[level])  # fmt: skip
     return OK
 
 
@@ -563,12 +569,14 @@ def cell_overlaps(
             wn[0],
             local_of,
         )
-        # the parts outside the grid overlap no grid cell
-        for a in range(3):
-            if nv > 0 and cell_lo[c, a] < origin[a]:
-                nv = clip(wp[0], wn[0], nv, a, g0[a], False, sd, remap)
-            if nv > 0 and cell_hi[c, a] > origin[a] + shape[a] * d[a]:
-                nv = clip(wp[0], wn[0], nv, a, g0[a] + shape[a] * d[a], True, sd, remap)
+        # the parts outside the grid overlap no grid cell (one call site: see _voxelize)
+        for q in range(6):
+            a = q % 3
+            top = origin[a] + shape[a] * d[a]
+            out = cell_lo[c, a] < origin[a] if q < 3 else cell_hi[c, a] > top
+            if nv > 0 and out:
+                value = g0[a] if q < 3 else g0[a] + shape[a] * d[a]
+                nv = clip(wp[0], wn[0], nv, a, value, q >= 3, sd, remap)
         if nv < 0:
             return tgt[:n_out], src[:n_out], val[:n_out], -nv, c
         if nv == 0:
@@ -589,3 +597,58 @@ def cell_overlaps(
                 val[n_out] = acc[r]
                 n_out += 1
     return tgt[:n_out], src[:n_out], val[:n_out], OK, -1
+
+
+@njit(cache=True)
+def open_edge(
+    face_ptr: np.ndarray,
+    face_pts: np.ndarray,
+    cell_ptr: np.ndarray,
+    cell_faces: np.ndarray,
+    cell_flip: np.ndarray,
+    cells: np.ndarray,
+):
+    """The first edge of the given cells that is not in exactly two of the cell's faces, once
+    each way (a closed cell has none).
+
+    Args:
+        face_ptr, face_pts: Faces as CSR (see :func:`build_cell`).
+        cell_ptr, cell_faces, cell_flip: Cells as CSR over their faces, with the flip of each.
+        cells: The cells to check, (m,) int64.
+
+    Returns:
+        ``(cell, a, b, count)``: the cell, the edge's points (a < b) and in how many of the
+        cell's faces it is; cell -1 when every cell is closed.
+    """
+    n_points = np.int64(face_pts.max()) + 1 if face_pts.size else np.int64(1)
+    for t in range(cells.size):
+        c = cells[t]
+        n_e = 0
+        for r in range(cell_ptr[c], cell_ptr[c + 1]):
+            f = cell_faces[r]
+            n_e += face_ptr[f + 1] - face_ptr[f]
+        code = np.empty(n_e, np.int64)  # 2 (edge key) + (1 where it runs up: a < b)
+        e = 0
+        for r in range(cell_ptr[c], cell_ptr[c + 1]):
+            f = cell_faces[r]
+            a0 = face_ptr[f]
+            m = face_ptr[f + 1] - a0
+            for i in range(m):
+                a = face_pts[a0 + i]
+                b = face_pts[a0 + (i + 1) % m]
+                if cell_flip[r]:
+                    a, b = b, a
+                code[e] = 2 * (min(a, b) * n_points + max(a, b)) + (1 if a < b else 0)
+                e += 1
+        code = np.sort(code)
+        # closed: the codes come in pairs 2k, 2k + 1, each key once
+        i = 0
+        while i < n_e:
+            j = i
+            while j < n_e and code[j] // 2 == code[i] // 2:
+                j += 1
+            if j - i != 2 or code[i] % 2 != 0 or code[i + 1] % 2 != 1:
+                k = code[i] // 2
+                return c, k // n_points, k % n_points, j - i
+            i = j
+    return -1, -1, -1, 0
