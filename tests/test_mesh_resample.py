@@ -435,6 +435,22 @@ def test_bad_polyhedral_meshes_are_refused_in_one_line():
         mesh_from_polymesh(pts, flipped, owner, neighbour, "m")
 
 
+def test_a_cell_of_two_tetrahedra_touching_at_a_point_is_refused_when_clipped():
+    pts = np.array(
+        [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1.0]]
+    )
+    faces = []
+    for tet in ([0, 1, 2, 3], [0, 4, 5, 6]):
+        for k in range(4):
+            f = [v for v in tet if v != tet[k]]
+            n = np.cross(pts[f[1]] - pts[f[0]], pts[f[2]] - pts[f[0]])
+            faces.append(f if n @ (pts[f[0]] - pts[tet[k]]) > 0 else f[::-1])  # outward
+    mesh = mesh_from_polymesh(pts, faces, np.zeros(8, np.int64), np.zeros(0, np.int64), "m")
+    assert mesh.volumes[0] == pytest.approx(1 / 3, rel=1e-14)  # closed: each edge twice
+    with pytest.raises(FrameError, match=r"^m: cell 0 is not a simple polyhedron \(its faces "):
+        overlap_matrix(mesh, resample_grid(mesh, 1.0))
+
+
 # -- real OpenFOAM meshes -----------------------------------------------------------------------
 
 
@@ -475,10 +491,20 @@ def test_a_real_mesh_with_a_skewed_point_resamples_conserving_volume():
 @pytest.mark.parametrize(
     "name", ["interFoam_damBreak_refined", "compressibleInterFoam_depthCharge3D_polyDual"]
 )
-def test_fixture_meshes_resample_conserving_volume(name):
+def test_fixture_meshes_are_boxes_by_geometry_and_resample_conserving_volume(name):
+    # refineMesh's split hexes (faces of 5 points) and polyDualMesh's cells of a hex box (the
+    # half and quarter cells at the walls have 8 faces) are boxes: checkMesh calls them polyhedra
     case = FIXTURES / name
     if not (case / "constant" / "polyMesh" / "faces").is_file():
         pytest.skip(f"fixture {name} is not built")
-    mesh = mesh_from_polymesh(*read_foam_mesh(case))
-    assert_conserves(mesh, resample_grid(mesh))
-    assert_conserves(mesh, resample_grid(mesh, 0.037))  # cells cut anywhere
+    args = read_foam_mesh(case)
+    mesh = mesh_from_polymesh(*args)
+    assert isinstance(mesh, BoxMesh)
+    poly = as_polyhedra(polyhedral_mesh(*args))
+    assert max(len(f) for f in args[1]) >= 5 or np.diff(poly.cell_ptr).max() > 6
+    for cell_size in (None, 0.037):  # the default grid, and one that cuts cells anywhere
+        grid = resample_grid(mesh, cell_size)
+        assert_conserves(mesh, grid)
+        a = overlap_matrix(mesh, grid)
+        b = overlap_matrix(poly, grid)  # the clipping path on the same cells agrees
+        assert abs(a - b).max() <= 1e-13 * mesh.volumes.max()
