@@ -156,7 +156,7 @@ def clip(
             u = nbr[v, k]
             if sd[u] >= 0:
                 continue
-            wa = -sd[u]  # weight of the kept end, its distance from the plane on the other side
+            wa = -sd[u]  # each end weighs the other end's distance from the plane
             wb = sd[v]
             for a in range(3):
                 pos[nv, a] = (wa * pos[v, a] + wb * pos[u, a]) / (wa + wb)
