@@ -12,7 +12,7 @@ import numpy as np
 from vfbubbles.core.frames import Boundary, FrameError, GridFrame, UniformGrid
 from vfbubbles.core.phases import Phases
 from vfbubbles.io.readers.mesh import (
-    BoxMesh,
+    Mesh,
     Resampler,
     box_mesh_from_polymesh,
     resample_grid,
@@ -65,7 +65,8 @@ class OpenFOAMCase:
         layout: Its family, phases and density laws (``families.Layout``).
         phase_names: The phases of the case, in its order.
         storage: Its time folders, reconstructed or decomposed (``storage.Storage``).
-        mesh: The case's cells as boxes (``BoxMesh``), in OpenFOAM's cell order.
+        mesh: The case's cells (``BoxMesh`` where all are boxes, else ``PolyhedralMesh``), in
+            OpenFOAM's cell order.
         cell_order: For each grid cell (C order ``[ix, iy, iz]``) the case cell it is, (n,)
             int64; None when the mesh is resampled.
         fraction_tolerance: How far fractions may stray from [0, 1] and their sum from 1 as
@@ -154,7 +155,7 @@ class OpenFOAMCase:
             resampler.grid = grid
         return mesh, grid, perm, resampler
 
-    def _check_centres(self, mesh: BoxMesh) -> None:
+    def _check_centres(self, mesh: Mesh) -> None:
         """Where the case has ``C`` (cell centres) at its first time, they must be ours."""
         if self.storage.times[0].storage != RECONSTRUCTED:
             return
@@ -508,7 +509,7 @@ def _write_precision(control) -> int:
     return max(digits, 1)
 
 
-def _open_faces(mesh: BoxMesh, poly: PolyMesh) -> dict[str, Boundary]:
+def _open_faces(mesh: Mesh, poly: PolyMesh) -> dict[str, Boundary]:
     """A domain face is open where a boundary patch of type ``patch`` (inlet, outlet) lies on it."""
     lo = mesh.cell_lo.min(axis=0)
     hi = mesh.cell_hi.max(axis=0)
