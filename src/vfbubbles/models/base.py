@@ -170,8 +170,10 @@ def median_age(time: float, birth: np.ndarray, kind: np.ndarray) -> float:
         birth: Birth time per bubble, (n,) s.
         kind: ``BubbleKind`` per bubble, (n,).
     """
-    small = np.asarray(kind) == 0
-    return float(np.median(time - np.asarray(birth)[small])) if small.any() else math.nan
+    from vfbubbles.models import stats_kernels
+
+    birth = np.ascontiguousarray(birth, dtype=np.float64)
+    return float(stats_kernels.median_age(float(time), birth, np.ascontiguousarray(kind)))
 
 
 class BubbleModel(Protocol):

@@ -277,17 +277,19 @@ def _water_fill(values, lo, hi, excess, left):
 
 @njit(cache=True, inline="always")
 def _update_run(perm, lo, hi, scaled, factor, share, a, kind, bubble_volume, bubble_alpha_prev,
-                bubble_kind, bubble_status, holes, h):  # fmt: skip
+                bubble_kind, bubble_status, holes, h, merges):  # fmt: skip
     """Give each live bubble of a cell's run (in run order) its corrected volume
     ``scaled * factor - share``, the cell's gas fraction ``a`` and category ``kind``; one left
-    with ``<= 0`` is deleted (``DEL_VOLUME``, recorded as a hole from ``h`` on). Returns
-    ``(sum of the survivors' volumes, deleted, next free hole position)``."""
+    with ``<= 0`` is deleted (``DEL_VOLUME``, recorded as a hole from ``h`` on). With
+    ``merges`` (the persistent correction) bubbles merged just before are skipped (the paper's
+    runs hold live bubbles only: it saves a scattered read per bubble). Returns ``(sum of the
+    survivors' volumes, deleted, next free hole position)``."""
     after = 0.0
     gone = 0
     for i in range(lo, hi):
         v = scaled[i]
         p = perm[i]
-        if bubble_status[p] != ALIVE:
+        if merges and bubble_status[p] != ALIVE:
             continue  # merged
         if v > 0.0:
             v = v * factor - share  # factor 1 (paper) leaves v - share exact
@@ -453,7 +455,7 @@ def correct_cells(
                     n_spawn += 1
                 after, gone, h = _update_run(perm, lo, hi, scaled, factor, share, a, kind,
                                              bubble_volume, bubble_alpha_prev, bubble_kind,
-                                             bubble_status, holes, h)  # fmt: skip
+                                             bubble_status, holes, h, persistent)  # fmt: skip
                 n_volume += gone
                 after += spawn
             cell_share[c] = share
