@@ -18,6 +18,7 @@ from vfbubbles.io.readers.mesh import (
     resample_grid,
     uniform_mapping,
 )
+from vfbubbles.io.readers.openfoam import report
 from vfbubbles.io.readers.openfoam.dictionaries import read_dictionary
 from vfbubbles.io.readers.openfoam.families import Layout, read_layout
 from vfbubbles.io.readers.openfoam.files import entry, existing
@@ -29,6 +30,7 @@ from vfbubbles.io.readers.openfoam.fractions import (
     write_slack,
 )
 from vfbubbles.io.readers.openfoam.polymesh import PolyMesh, joined_polymesh, read_polymesh
+from vfbubbles.io.readers.openfoam.report import DESCRIBE_SCAN_LIMIT
 from vfbubbles.io.readers.openfoam.storage import RECONSTRUCTED, Storage
 from vfbubbles.io.readers.openfoam.thermo import PhaseThermo
 from vfbubbles.io.readers.text import printable
@@ -42,9 +44,6 @@ SPECIES_FIELDS = ("{species}.{phase}", "Y.{species}")
 #: Most density a phase taken for the gas by default may have, kg/m^3: air up to about 80 bar;
 #: every liquid is denser (the lightest of the tutorials' liquids, oil, has 500).
 MAX_GAS_DENSITY = 100.0
-#: Most fraction values ``describe`` reads to count the cells each time clips (cells x phases x
-#: times); past it only the first and last time are read.
-DESCRIBE_SCAN_LIMIT = 50_000_000
 
 
 def is_openfoam_case(path: str | Path) -> bool:
@@ -71,6 +70,8 @@ class OpenFOAMCase:
             int64; None when the mesh is resampled.
         fraction_tolerance: How far fractions may stray from [0, 1] and their sum from 1 as
             round-off (``fractions``).
+        gas_named: Whether the gas was named (``gas=``) rather than taken as the lightest.
+        mesh_where: Where the mesh was read from (``constant/polyMesh`` or the processors').
     """
 
     kind = "grid"
@@ -115,7 +116,7 @@ class OpenFOAMCase:
         self.mesh, self.grid, self.cell_order, self._resampler = self._read_mesh(cell_size)
         self.mesh_kind = "uniform" if self._resampler is None else "resampled"
         self.phases = self._reference_phases(gas)
-        self._gas_named = gas is not None
+        self.gas_named = gas is not None
         self._check_dispersed_gas()
         self._check_gas_density()
 
@@ -138,7 +139,7 @@ class OpenFOAMCase:
             poly = joined_polymesh(self.storage.processors, self.storage.addressing)
         else:
             raise FrameError(f"{mesh_dir / 'points'}: no such file (the mesh)")
-        self._poly_where = poly.where
+        self.mesh_where = poly.where
         mesh = box_mesh_from_polymesh(poly.points, poly.faces, poly.owner, poly.neighbour,
                                       poly.where)  # fmt: skip
         self._check_centres(mesh)
@@ -186,7 +187,7 @@ class OpenFOAMCase:
         if dispersed is None or dispersed == self.phases.gas_name:
             return
         rho = dict(zip(self.phase_names, self.phases.rest_density, strict=True))
-        how = "named" if self._gas_named else "the lighter phase"
+        how = "named" if self.gas_named else "the lighter phase"
         raise FrameError(f"{self.layout.listed_in}: a driftFluxFoam case whose dispersed phase "
                          f"{dispersed} ({rho[dispersed]:.4g} kg/m3) is not its gas "
                          f"({self.phases.gas_name}, {how}, {rho[self.phases.gas_name]:.4g} kg/m3): "
@@ -196,7 +197,7 @@ class OpenFOAMCase:
         """The lightest phase is taken as the gas only where it is one (a case of two liquids,
         sludge in water, has none); a gas named by the caller is taken as it is."""
         rho = self.phases.gas_density
-        if self._gas_named or rho <= MAX_GAS_DENSITY:
+        if self.gas_named or rho <= MAX_GAS_DENSITY:
             return
         raise FrameError(f"{self.layout.listed_in}: no phase is a gas: the lightest, "
                          f"{self.phases.gas_name}, has {rho:.4g} kg/m3 at the first frame (a gas "
@@ -417,85 +418,12 @@ class OpenFOAMCase:
     # -- vfbubbles info -------------------------------------------------------------------------
 
     def fraction_report(self, limit: int = DESCRIBE_SCAN_LIMIT) -> str:
-        """How the round-off rules treat the stored times: cells clipped, times refused.
-
-        Args:
-            limit: Most fraction values to read (cells x phases x times); past it only the first
-                and last time are read, and the line says so.
-        """
-        n = len(self.storage.times)
-        every = self.mesh.n_cells * len(self.phase_names) * n <= limit
-        picked = range(n) if every else sorted({0, n - 1})
-        counts, refused = [], []
-        for i in picked:
-            try:
-                counts.append((self.storage.times[i].name, self.fractions(i)[1]))
-            except FrameError as e:
-                refused.append(f"time {self.storage.times[i].name}: {e}")
-        clipped = [(t, c) for t, c in counts if c]
-        scope = f"the {n} times" if every else "the first and last time (a large case)"
-        text = (f"tolerance {self.fraction_tolerance:g}; {len(clipped)} of {scope} clip or "
-                "renormalise cells")  # fmt: skip
-        if clipped:
-            worst = max(clipped, key=lambda tc: tc[1])
-            text += (f" ({sum(c for _, c in clipped)} cells in all, most {worst[1]} at time "
-                     f"{worst[0]}; stats.csv clipped_cells has them per frame)")  # fmt: skip
-        if refused:
-            text += f"; {len(refused)} refused, first: {refused[0]}"
-        return text
+        """How the round-off rules treat the stored times (``report.fraction_report``)."""
+        return report.fraction_report(self, limit)
 
     def describe(self) -> list[tuple[str, str]]:
-        """What ``vfbubbles info`` prints: (label, value) pairs."""
-        lay = self.layout
-        rho = ", ".join(
-            f"{n} {r:.4g} kg/m3"
-            for n, r in zip(self.phases.names, self.phases.rest_density, strict=True)
-        )
-        here = f"{self.path}/"
-        laws = "; ".join(f"{n}: {lay.thermo[n].text()}" for n in self.phase_names).replace(here, "")
-        fields_first = " ".join(self.storage.files(0))
-        fields_last = " ".join(self.storage.files(len(self) - 1))
-        gas = self.phases.gas_name
-        velocity = f"U.<liquid> and U.{gas}" if lay.phase_velocities else "U (one mixture velocity)"
-        chosen = "named" if self._gas_named else "the lightest"
-        guessed = (
-            f" (application {printable(self.solver)}: read as {lay.family})" if lay.guessed else ""
-        )
-        with_d = sum(f"d.{gas}" in self.storage.files(i) for i in range(len(self)))
-        diameter = (
-            f"d.{gas} at {with_d} of {len(self)} times (GridFrame.cell_diameter)"
-            if with_d
-            else f"none (no d.{gas})"
-        )
-        listed = lay.listed_in.relative_to(self.path)
-        flow = "a velocity per phase" if lay.phase_velocities else "one mixture velocity U"
-        solver = f"{self.solver}, family {lay.family} ({flow}){guessed}; phases in {listed}"
-        phases = f"{', '.join(self.phase_names)}; gas: {gas} ({chosen}); the others liquid"
-        return [
-            ("source", f"OpenFOAM case {self.path}"),
-            ("solver", solver),
-            ("phases", phases),
-            ("equations of state", laws),
-            ("densities", f"{rho} (mean at the first frame)"),
-            (
-                "mesh",
-                f"{self.mesh.n_cells} cells from {self._poly_where.replace(here, '')}, {self.mesh_kind} -> grid "
-                f"{self.grid.shape}, cells {np.round(self.grid.cell_size, 6).tolist()} m",
-            ),
-            (
-                "open faces",
-                ", ".join(f for f, b in self.grid.boundary.items() if b == Boundary.OPEN) or "none",
-            ),
-            ("times", f"{len(self.times)}: {self.times[0]:g} .. {self.times[-1]:g} s"),
-            ("storage", self.storage.form()),
-            ("fields", f"first time: {fields_first}; last time: {fields_last}"),
-            ("fractions", self.fraction_report()),
-            ("bubble diameter", diameter),
-            (
-                "bubble model uses",
-                f"alpha.{gas}, mass fraction from the densities, {velocity}",
-            ),
-        ]
+        """What ``vfbubbles info`` prints: (label, value) pairs (``report.describe_case``)."""
+        return report.describe_case(self)
 
 
 def _write_precision(control) -> int:
