@@ -586,6 +586,32 @@ def fill_holes(
     return moved
 
 
+@njit(cache=True, inline="always")
+def _new_bubble(j, bid, ix, iy, iz, u, volume, alpha, kind, time, origin, dx, inv_dx, shape,
+                bubble_x, bubble_v, bubble_volume, bubble_alpha_prev, bubble_id, bubble_birth,
+                bubble_kind, bubble_cell, bubble_status):  # fmt: skip
+    """Write a new bubble in slot ``j``: id ``bid``, at the point ``u`` (three uniform [0, 1)
+    numbers) of cell ``(ix, iy, iz)``, at rest, of ``volume`` (m^3), with its cell's gas
+    fraction ``alpha`` (for the next Eq. 9) and category ``kind``, born at ``time`` (s)."""
+    px = origin[0] + (ix + u[0]) * dx[0]
+    py = origin[1] + (iy + u[1]) * dx[1]
+    pz = origin[2] + (iz + u[2]) * dx[2]
+    bubble_x[j, 0] = px
+    bubble_x[j, 1] = py
+    bubble_x[j, 2] = pz
+    bubble_v[j, 0] = 0.0
+    bubble_v[j, 1] = 0.0
+    bubble_v[j, 2] = 0.0
+    bubble_volume[j] = volume
+    bubble_alpha_prev[j] = alpha
+    bubble_id[j] = bid
+    bubble_birth[j] = time
+    bubble_kind[j] = kind
+    bubble_cell[j] = _cell_of(px, py, pz, origin[0], origin[1], origin[2], inv_dx[0], inv_dx[1],
+                              inv_dx[2], shape[0], shape[1], shape[2])  # fmt: skip
+    bubble_status[j] = ALIVE
+
+
 @njit(cache=True, parallel=True)
 def spawn(
     n, holes, chunk_cells, chunk_first, cell_spawn, uniform, origin, dx, inv_dx, shape,
@@ -615,9 +641,7 @@ def spawn(
     """
     n_chunks = chunk_cells.shape[0] - 1
     n_holes = holes.shape[0]
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    ax, ay, az = inv_dx[0], inv_dx[1], inv_dx[2]
-    nx, ny, nz = shape[0], shape[1], shape[2]
+    ny, nz = shape[1], shape[2]
     for ch in prange(n_chunks):
         k = chunk_first[ch]
         c_lo = chunk_cells[ch]
@@ -628,22 +652,10 @@ def spawn(
             v = cell_spawn[c]
             if v > 0.0:
                 j = holes[k] if k < n_holes else n + k - n_holes
-                px = ox + (ix + uniform[k, 0]) * dx[0]
-                py = oy + (iy + uniform[k, 1]) * dx[1]
-                pz = oz + (iz + uniform[k, 2]) * dx[2]
-                bubble_x[j, 0] = px
-                bubble_x[j, 1] = py
-                bubble_x[j, 2] = pz
-                bubble_v[j, 0] = 0.0
-                bubble_v[j, 1] = 0.0
-                bubble_v[j, 2] = 0.0
-                bubble_volume[j] = v
-                bubble_alpha_prev[j] = cell_alpha[c]
-                bubble_id[j] = next_id + k
-                bubble_birth[j] = time
-                bubble_kind[j] = cell_kind[c]
-                bubble_cell[j] = _cell_of(px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz)
-                bubble_status[j] = ALIVE
+                _new_bubble(j, next_id + k, ix, iy, iz, uniform[k], v, cell_alpha[c],
+                            cell_kind[c], time, origin, dx, inv_dx, shape, bubble_x, bubble_v,
+                            bubble_volume, bubble_alpha_prev, bubble_id, bubble_birth,
+                            bubble_kind, bubble_cell, bubble_status)  # fmt: skip
                 k += 1
             iz += 1
             if iz == nz:
@@ -671,28 +683,14 @@ def spawn_items(
         (the others as :func:`spawn`)
     """
     n_holes = holes.shape[0]
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    ax, ay, az = inv_dx[0], inv_dx[1], inv_dx[2]
-    nx, ny, nz = shape[0], shape[1], shape[2]
+    ny, nz = shape[1], shape[2]
     for k in prange(item_cell.shape[0]):
         c = item_cell[k]
         j = holes[k] if k < n_holes else n + k - n_holes
-        px = ox + (c // (ny * nz) + uniform[k, 0]) * dx[0]
-        py = oy + ((c // nz) % ny + uniform[k, 1]) * dx[1]
-        pz = oz + (c % nz + uniform[k, 2]) * dx[2]
-        bubble_x[j, 0] = px
-        bubble_x[j, 1] = py
-        bubble_x[j, 2] = pz
-        bubble_v[j, 0] = 0.0
-        bubble_v[j, 1] = 0.0
-        bubble_v[j, 2] = 0.0
-        bubble_volume[j] = item_volume[k]
-        bubble_alpha_prev[j] = cell_alpha[c]
-        bubble_id[j] = next_id + k
-        bubble_birth[j] = time
-        bubble_kind[j] = cell_kind[c]
-        bubble_cell[j] = _cell_of(px, py, pz, ox, oy, oz, ax, ay, az, nx, ny, nz)
-        bubble_status[j] = ALIVE
+        _new_bubble(j, next_id + k, c // (ny * nz), (c // nz) % ny, c % nz, uniform[k],
+                    item_volume[k], cell_alpha[c], cell_kind[c], time, origin, dx, inv_dx, shape,
+                    bubble_x, bubble_v, bubble_volume, bubble_alpha_prev, bubble_id,
+                    bubble_birth, bubble_kind, bubble_cell, bubble_status)  # fmt: skip
 
 
 @njit(cache=True, inline="always")
