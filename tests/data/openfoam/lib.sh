@@ -145,6 +145,13 @@ damBreak_base() {
     control endTime 0.4
 }
 
+# block_counts FROM TO: the block cell counts FROM of system/blockMeshDict become TO (a coarser mesh,
+# to keep the fixtures small); a dictionary without FROM stops the run (the tutorial has changed).
+block_counts() {
+    grep -qF "$1" system/blockMeshDict || { echo "blockMeshDict has no $1" >&2; return 1; }
+    sed -i -e "s/$1/$2/" system/blockMeshDict
+}
+
 # coarsen_damBreak: halve the damBreak blockMesh cell counts in x and y (2268 -> 592 hex cells; the
 # 4-cell obstacle column becomes 2), for the fixtures that store a case twice or three times.
 coarsen_damBreak() {
@@ -169,8 +176,7 @@ bubbleColumn_base() {
     restore_orig
     control endTime 4
     control writeInterval 0.5
-    grep -q '(25 75 1)' system/blockMeshDict || { echo "blockMeshDict has no (25 75 1)" >&2; return 1; }
-    sed -i -e 's/(25 75 1)/(10 30 1)/' system/blockMeshDict
+    block_counts '(25 75 1)' '(10 30 1)'
 }
 
 # depthCharge2D_base: the compressibleInterFoam laminar depthCharge2D tutorial as in
@@ -180,6 +186,5 @@ bubbleColumn_base() {
 depthCharge2D_base() {
     make_work "$TUTORIALS/multiphase/compressibleInterFoam/laminar/depthCharge2D"
     control endTime 0.08
-    grep -q '(80 160 1)' system/blockMeshDict || { echo "blockMeshDict has no (80 160 1)" >&2; return 1; }
-    sed -i -e 's/(80 160 1)/(20 40 1)/' system/blockMeshDict
+    block_counts '(80 160 1)' '(20 40 1)'
 }

@@ -11,7 +11,7 @@ source "$HERE/../lib.sh"
 make_work "$TUTORIALS/multiphase/compressibleInterFoam/laminar/depthCharge3D"
 rm -rf 0                                   # fields are made for the dual mesh, after polyDualMesh
 control endTime 0.08
-sed -i -e 's/(80 160 80)/(10 20 10)/' system/blockMeshDict
+block_counts '(80 160 80)' '(10 20 10)'
 run_logged blockMesh
 run_logged polyDualMesh 70 -overwrite      # 70: feature angle (degrees) kept as edges of the dual
 cp -r 0.orig 0

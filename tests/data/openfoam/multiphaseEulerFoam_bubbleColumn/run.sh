@@ -9,7 +9,7 @@ make_work "$TUTORIALS/multiphase/multiphaseEulerFoam/bubbleColumn"
 restore_orig
 control endTime 4
 control writeInterval 0.5
-sed -i -e 's/(25 75 1)/(10 30 1)/' system/blockMeshDict
+block_counts '(25 75 1)' '(10 30 1)'
 prepare_mesh_and_fields
 run_logged multiphaseEulerFoam
 cut_down "$HERE"

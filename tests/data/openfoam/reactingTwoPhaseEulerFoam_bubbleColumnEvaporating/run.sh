@@ -12,8 +12,7 @@ make_work "$TUTORIALS/multiphase/reactingTwoPhaseEulerFoam/laminar/bubbleColumnE
 restore_orig
 control endTime 2
 control writeInterval 0.25
-grep -q '(25 75 1)' system/blockMeshDict || { echo "blockMeshDict has no (25 75 1)" >&2; exit 1; }
-sed -i -e 's/(25 75 1)/(10 30 1)/' system/blockMeshDict
+block_counts '(25 75 1)' '(10 30 1)'
 prepare_mesh_and_fields
 run_logged reactingTwoPhaseEulerFoam
 cut_down "$HERE"
