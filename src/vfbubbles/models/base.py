@@ -12,6 +12,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from vfbubbles.core.failures import MAX_SUBSTEPS, check_count
+from vfbubbles.models import stats_kernels
 
 
 def check_model_params(
@@ -170,8 +171,6 @@ def median_age(time: float, birth: np.ndarray, kind: np.ndarray) -> float:
         birth: Birth time per bubble, (n,) s.
         kind: ``BubbleKind`` per bubble, (n,).
     """
-    from vfbubbles.models import stats_kernels
-
     birth = np.ascontiguousarray(birth, dtype=np.float64)
     return float(stats_kernels.median_age(float(time), birth, np.ascontiguousarray(kind)))
 

@@ -74,11 +74,6 @@ def check_law(median_diameter: float, spread: float) -> None:
         raise ValueError(f"diameter_spread = {spread}: expected a number >= 0 (sigma of ln d)")
 
 
-def sphere_volume(d: float) -> float:
-    """Volume of a sphere of diameter ``d``, m^3."""
-    return math.pi / 6.0 * d * d * d
-
-
 @njit(cache=True)
 def split_deficits(volume_spawn, volume_median, spread, normals, min_volume, max_per_volume,
                    item_volume, item_owner):  # fmt: skip
