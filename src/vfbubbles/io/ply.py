@@ -14,6 +14,7 @@ import tempfile
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from plyfile import PlyData, PlyElement, PlyElementParseError
@@ -172,11 +173,35 @@ def read_bubbles_ply(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], fl
     """
     ply = PlyData.read(str(path))
     v = ply["vertex"].data
+    return {name: np.asarray(v[name]) for name in v.dtype.names}, _comment_time(ply.comments)
+
+
+#: The longest PLY header :func:`read_ply_time` reads (ours are under 1 kB).
+MAX_HEADER_BYTES = 1 << 16
+
+
+def read_ply_time(path: str | os.PathLike) -> float:
+    """The frame time (s) of a bubble PLY file, from its header alone (nan when it names none).
+
+    Raises:
+        ValueError: the file has no PLY header within :data:`MAX_HEADER_BYTES`.
+    """
+    with open(path, "rb") as f:
+        head = f.read(MAX_HEADER_BYTES)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        raise ValueError(f"{path}: not a PLY file (no header)")
+    lines = head[:end].decode("ascii", "replace").splitlines()
+    return _comment_time([ln[len("comment ") :] for ln in lines if ln.startswith("comment ")])
+
+
+def _comment_time(comments: Sequence[str]) -> float:
+    """The time of a bubble PLY's ``time T`` comment (the last one), nan without one."""
     time = float("nan")
-    for c in ply.comments:
+    for c in comments:
         if c.startswith("time "):
             time = float(c.split()[1])
-    return {name: np.asarray(v[name]) for name in v.dtype.names}, time
+    return time
 
 
 class StatsCsv:
@@ -220,21 +245,50 @@ def _fmt(value) -> str:
     return str(value)
 
 
+#: Per-vertex fields that name the piece of a mesh a vertex belongs to (the foam's ``bubble_id``:
+#: each bubble's piece has its own vertices). :func:`read_mesh_ply` gives them per face as well,
+#: so a reader asking for the face's bubble gets it whether the file holds it per vertex (as
+#: ours do: meshio 5 reads no PLY with per-face properties) or per face (older files).
+PIECE_FIELDS = ("bubble_id",)
+
+
+def _uint_fields(fields: dict[str, np.ndarray] | None, n: int, what: str) -> dict[str, np.ndarray]:
+    """``fields`` checked: each shape ``(n,)`` with values in the PLY ``uint`` range.
+
+    Args:
+        fields: Integer arrays by name, or None.
+        n: The number of vertices or faces they belong to.
+        what: ``"vertex"`` or ``"face"``, for messages.
+    """
+    fields = dict(fields or {})
+    for name, a in fields.items():
+        if np.shape(a) != (n,):
+            raise ValueError(f"{what} field {name} has shape {np.shape(a)}, expected ({n},)")
+        if len(a) and (np.min(a) < 0 or np.max(a) > np.iinfo(np.uint32).max):
+            raise OverflowError(f"{what} field {name} has values outside the PLY 'uint' range")
+    return fields
+
+
 def mesh_ply_bytes(
     v: np.ndarray,
     f: np.ndarray,
     comment: str = "vfbubbles mesh",
     face_fields: dict[str, np.ndarray] | None = None,
+    vertex_fields: dict[str, np.ndarray] | None = None,
 ) -> bytes:
-    """Binary little-endian PLY of a triangle mesh, with optional per-face integer fields.
+    """Binary little-endian PLY of a triangle mesh, with optional per-vertex and per-face integer
+    fields.
 
     Args:
         v: Vertices, shape (m, 3), m (stored as float32 ``x y z``).
         f: Triangles as vertex indices, shape (k, 3) (stored as an int32 ``vertex_indices`` list).
         comment: First header comment, saying what the mesh is.
         face_fields: Per-face integer properties by name, each shape (k,), values in
+            [0, 2^32) (stored as PLY ``uint``). meshio 5 reads no PLY with a per-face property
+            beside ``vertex_indices``: our outputs give per-vertex fields instead.
+        vertex_fields: Per-vertex integer properties by name, each shape (m,), values in
             [0, 2^32) (stored as PLY ``uint``, as bubble ids are; e.g. ``bubble_id`` of a foam
-            mesh).
+            mesh, see :data:`PIECE_FIELDS`).
 
     Returns:
         The PLY file's bytes.
@@ -243,20 +297,20 @@ def mesh_ply_bytes(
     f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
     if f.size and (f.min() < 0 or f.max() >= v.shape[0]):
         raise ValueError(f"face indices must be in [0, {v.shape[0]}), got {f.min()}..{f.max()}")
-    fields = dict(face_fields or {})
-    for name, a in fields.items():
-        if np.shape(a) != (f.shape[0],):
-            raise ValueError(f"face field {name} has shape {np.shape(a)}, expected ({len(f)},)")
-        if len(a) and (np.min(a) < 0 or np.max(a) > np.iinfo(np.uint32).max):
-            raise OverflowError(f"face field {name} has values outside the PLY 'uint' range")
-    vertex = np.empty(v.shape[0], dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    faces = _uint_fields(face_fields, f.shape[0], "face")
+    points = _uint_fields(vertex_fields, v.shape[0], "vertex")
+    vertex = np.empty(
+        v.shape[0], dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")] + [(n, "<u4") for n in points]
+    )
     for a, name in enumerate("xyz"):
         vertex[name] = v[:, a]
+    for name, a in points.items():
+        vertex[name] = a
     face = np.empty(
-        f.shape[0], dtype=[("vertex_indices", "<i4", (3,))] + [(n, "<u4") for n in fields]
+        f.shape[0], dtype=[("vertex_indices", "<i4", (3,))] + [(n, "<u4") for n in faces]
     )
     face["vertex_indices"] = f
-    for name, a in fields.items():
+    for name, a in faces.items():
         face[name] = a
     buf = io.BytesIO()
     PlyData(
@@ -274,18 +328,33 @@ def write_mesh_ply(
     f: np.ndarray,
     comment: str = "vfbubbles mesh",
     face_fields: dict[str, np.ndarray] | None = None,
+    vertex_fields: dict[str, np.ndarray] | None = None,
 ) -> str:
     """Write a triangle mesh as binary PLY, atomically (see :func:`mesh_ply_bytes`); returns
     the file's SHA-256 (hex)."""
-    return atomic_write_bytes(path, mesh_ply_bytes(v, f, comment, face_fields))
+    return atomic_write_bytes(path, mesh_ply_bytes(v, f, comment, face_fields, vertex_fields))
 
 
-def read_mesh_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """Read a triangle mesh PLY (as :func:`write_mesh_ply` writes it).
+class MeshPly(NamedTuple):
+    """A triangle mesh PLY as read back (:func:`read_mesh_ply_all`).
 
-    Returns:
-        ``(vertices (m, 3) float64 m, faces (k, 3) int64, face fields by name)``, the fields
-        being the scalar per-face properties (e.g. the foam's ``bubble_id``).
+    Attributes:
+        vertices: (m, 3) float64, m (the file's float32 values).
+        faces: (k, 3) int64 vertex indices.
+        vertex_fields: The scalar per-vertex properties other than ``x y z``, by name, (m,) each
+            in the file's dtype.
+        face_fields: The scalar per-face properties, by name, (k,) each in the file's dtype.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    vertex_fields: dict[str, np.ndarray]
+    face_fields: dict[str, np.ndarray]
+
+
+def read_mesh_ply_all(path: str | os.PathLike) -> MeshPly:
+    """Read a triangle mesh PLY (as :func:`write_mesh_ply` writes it) with every field as the
+    file holds it (per vertex or per face).
 
     Raises:
         ValueError: a face that is not a triangle.
@@ -296,13 +365,103 @@ def read_mesh_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict
         raise ValueError(f"{path}: faces must be triangles") from None
     vd = ply["vertex"].data
     v = np.stack([vd["x"], vd["y"], vd["z"]], axis=1).astype(np.float64).reshape(-1, 3)
+    vertex_fields = {
+        n: np.asarray(vd[n])
+        for n in vd.dtype.names
+        if n not in ("x", "y", "z") and vd.dtype[n].shape == ()
+    }
     if "face" not in ply:
-        return v, np.zeros((0, 3), dtype=np.int64), {}
+        return MeshPly(v, np.zeros((0, 3), dtype=np.int64), vertex_fields, {})
     fd = ply["face"].data
     f = np.asarray(fd["vertex_indices"], dtype=np.int64).reshape(-1, 3)
-    fields = {
+    face_fields = {
         n: np.asarray(fd[n])
         for n in fd.dtype.names
         if n != "vertex_indices" and fd.dtype[n].shape == ()
     }
-    return v, f, fields
+    return MeshPly(v, f, vertex_fields, face_fields)
+
+
+def read_mesh_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Read a triangle mesh PLY (as :func:`write_mesh_ply` writes it).
+
+    Returns:
+        ``(vertices (m, 3) float64 m, faces (k, 3) int64, face fields by name)``, the fields
+        being the scalar per-face properties and the :data:`PIECE_FIELDS` held per vertex,
+        given per face (each face's value at its first vertex; e.g. the foam's ``bubble_id``).
+
+    Raises:
+        ValueError: a face that is not a triangle, or a piece field that differs between the
+            vertices of a face.
+    """
+    mesh = read_mesh_ply_all(path)
+    return mesh.vertices, mesh.faces, face_fields_with_pieces(mesh, path)
+
+
+def face_fields_with_pieces(mesh: MeshPly, path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """The face fields of ``mesh`` and its :data:`PIECE_FIELDS` held per vertex, given per face
+    (:func:`piece_field_per_face`; a field the file holds per face is taken as it is).
+
+    Args:
+        mesh: A mesh read by :func:`read_mesh_ply_all`.
+        path: The file it was read from, for messages.
+    """
+    fields = dict(mesh.face_fields)
+    for name in PIECE_FIELDS:
+        if name in mesh.vertex_fields and name not in fields:
+            fields[name] = piece_field_per_face(mesh.vertex_fields[name], mesh.faces, path, name)
+    return fields
+
+
+def piece_field_per_face(
+    values: np.ndarray, faces: np.ndarray, path: str | os.PathLike, name: str
+) -> np.ndarray:
+    """A per-vertex piece field (:data:`PIECE_FIELDS`) given per face.
+
+    Args:
+        values: The field per vertex, (m,).
+        faces: (k, 3) vertex indices.
+        path: The file it was read from, for the message.
+        name: The field's name, for the message.
+
+    Returns:
+        (k,) the value at each face's vertices, in ``values``' dtype.
+
+    Raises:
+        ValueError: the three vertices of a face disagree (not a mesh of separate pieces).
+    """
+    at = values[faces] if len(faces) else np.zeros((0, 3), dtype=values.dtype)
+    if np.any(at != at[:, :1]):
+        bad = int(np.flatnonzero(np.any(at != at[:, :1], axis=1))[0])
+        raise ValueError(f"{path}: vertex field {name} differs between the vertices of face {bad}")
+    return at[:, 0].copy()
+
+
+def vertex_field_from_faces(faces: np.ndarray, values: np.ndarray, n_vertices: int) -> np.ndarray:
+    """A per-face piece field (the foam's owning ``bubble_id``) given per vertex: the writer's
+    side of :func:`piece_field_per_face`.
+
+    Args:
+        faces: (k, 3) vertex indices.
+        values: The field per face, (k,).
+        n_vertices: The mesh's number of vertices, m.
+
+    Returns:
+        (m,) the value of the faces around each vertex, in ``values``' dtype.
+
+    Raises:
+        ValueError: a vertex lies on faces of different values, or on none (the pieces do not
+            each have their own vertices).
+    """
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    values = np.asarray(values)
+    out = np.zeros(n_vertices, dtype=values.dtype)
+    seen = np.zeros(n_vertices, dtype=bool)
+    flat, per = faces.reshape(-1), np.repeat(values, 3)
+    out[flat] = per
+    seen[flat] = True
+    if not seen.all():
+        raise ValueError(f"vertex {int(np.flatnonzero(~seen)[0])} is on no face")
+    if np.any(out[flat] != per):
+        raise ValueError("a vertex is shared by faces of different pieces")
+    return out

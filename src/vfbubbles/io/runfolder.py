@@ -9,6 +9,11 @@
       surfaces/frame_NNNNNN.ply  the liquid surface with the large bubbles
       foam/frame_NNNNNN.ply      the foam membranes
       scene.usdc                 one USD stage of the whole run
+      vtk/                       with the vtk output: the same for ParaView and CFD tools
+        bubbles.pvd              a collection of the series' frames, each with its time
+        bubbles/frame_NNNNNN.vtp the bubbles of each frame as VTK PolyData (``io.vtk_files``)
+        surfaces.pvd, surfaces/  the liquid surface likewise
+        foam.pvd, foam/          the foam membranes likewise
       frames/frame_NNNNNN.png    pictures; video.mp4 and stats.png beside them
       flow.zarr                  scene runs: the primary simulation's frame cache
       .state/                    checkpoints and the manifest (``manifest.jsonl``)
@@ -50,6 +55,11 @@ STATS_CSV = "stats.csv"
 STATS_PNG = "stats.png"
 VIDEO = "video.mp4"
 USD_STAGE = "scene.usdc"
+VTK = "vtk"
+#: The file extensions of the VTK files: one PolyData file per frame, one collection per series.
+VTP, PVD = "vtp", "pvd"
+#: The per-frame series written as VTK files, each from the PLY files of the stage of its name.
+VTK_SERIES = (BUBBLES, SURFACES, FOAM)
 FLOW = "flow.zarr"
 RENDER_JSON = "render.json"
 STATE = ".state"
@@ -59,7 +69,8 @@ PREVIOUS = ".previous"
 
 #: Every name a run writes at the top of its folder (anything else there is not ours).
 OWN_NAMES = frozenset({BUBBLES, SURFACES, FOAM, FRAMES, RUN_JSON, STATS_CSV, STATS_PNG, VIDEO,
-                       USD_STAGE, FLOW, RENDER_JSON, STATE, LOCK, PREVIOUS, "obstacles.npy"})  # fmt: skip
+                       USD_STAGE, VTK, FLOW, RENDER_JSON, STATE, LOCK, PREVIOUS,
+                       "obstacles.npy"})  # fmt: skip
 
 _FRAME_RE = re.compile(r"frame_(\d+)\.([A-Za-z0-9]+)")
 
@@ -353,6 +364,14 @@ class RunFolder:
         """``OUT/<stage>/frame_NNNNNN.<ext>``."""
         return self.path / stage / frame_name(index, ext)
 
+    def vtk_frame_path(self, series: str, index: int) -> Path:
+        """``OUT/vtk/<series>/frame_NNNNNN.vtp``: one frame of a VTK series (``VTK_SERIES``)."""
+        return self.path / VTK / series / frame_name(index, VTP)
+
+    def vtk_collection(self, series: str) -> Path:
+        """``OUT/vtk/<series>.pvd``: the collection of a VTK series' frames, with their times."""
+        return self.path / VTK / f"{series}.{PVD}"
+
     @property
     def run_json(self) -> Path:
         return self.path / RUN_JSON
@@ -456,8 +475,8 @@ class RunFolder:
         the USD stage's and the video's) in the folder, its stage folders and ``.state/``.
         Only called with the lock held: no live run is writing them. Returns what was removed."""
         removed = []
-        for folder in (self.path, self.state, *(self.path / d for d in (BUBBLES, SURFACES,
-                                                                       FOAM, FRAMES))):  # fmt: skip
+        stages = (BUBBLES, SURFACES, FOAM, FRAMES, VTK, *(f"{VTK}/{s}" for s in VTK_SERIES))
+        for folder in (self.path, self.state, *(self.path / d for d in stages)):
             if not folder.is_dir():
                 continue
             for p in folder.iterdir():
