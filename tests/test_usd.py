@@ -132,6 +132,8 @@ def test_bubbles_read_back_at_each_time(run_dir, scene):
     inst = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Bubbles"))
     for i in FRAMES:
         cols, _ = read_bubbles_ply(run_dir / "bubbles" / frame_name(i, "ply"))
+        order = np.argsort(cols["id"].astype(np.int64))  # the stage holds them by id
+        cols = {k: v[order] for k, v in cols.items()}
         got = read_usd_bubbles(scene, i)
         for a, b in zip(got.values(), read_usd_bubbles(stage, i).values(), strict=True):
             np.testing.assert_array_equal(a, b)

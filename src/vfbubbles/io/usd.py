@@ -42,6 +42,7 @@ import math
 import os
 import secrets
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +52,7 @@ from vfbubbles import __version__
 from vfbubbles.core.categories import BubbleKind
 from vfbubbles.geometry.foam import icosphere
 from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply
+from vfbubbles.io.run_domain import DOMAIN, grid_from_record
 from vfbubbles.io.runfolder import (
     BUBBLES,
     FOAM,
@@ -60,17 +62,31 @@ from vfbubbles.io.runfolder import (
     USD_STAGE,
     frame_files,
 )
+from vfbubbles.io.usd_scene import (
+    LOOKS,
+    USER_PREFIX,
+    define_camera,
+    define_lights,
+    define_material,
+    rotate,
+    up_rotation,
+)
+from vfbubbles.viz.camera import Camera, fit_camera
 
 __all__ = ["read_usd_bubbles", "read_usd_mesh", "vertex_normals", "write_usd"]
 
-#: Display colour (linear RGB) of each bubble kind's prototype.
-KIND_COLORS = {
-    BubbleKind.SMALL: (0.55, 0.80, 1.00),
-    BubbleKind.MEDIUM: (0.20, 0.55, 0.95),
-    BubbleKind.LARGE: (0.05, 0.25, 0.75),
-}
-LIQUID_COLOR = (0.10, 0.35, 0.60)
-FOAM_COLOR = (0.92, 0.95, 0.97)
+#: Display colour (linear RGB) of each bubble kind's prototype: its material's colour.
+KIND_COLORS = {kind: LOOKS[f"bubble_{kind.label}"].color for kind in BubbleKind}
+LIQUID_COLOR = LOOKS["liquid"].color
+FOAM_COLOR = LOOKS["foam"].color
+#: Per-bubble primvars of the instancer (one value per instance): name, PLY column, USD type.
+BUBBLE_PRIMVARS = (
+    ("radius", "radius", Sdf.ValueTypeNames.FloatArray),
+    ("age", "age", Sdf.ValueTypeNames.FloatArray),
+    ("kind", "kind", Sdf.ValueTypeNames.IntArray),
+)
+#: The domain shown by the camera when the run records none and holds no point at all, m.
+FALLBACK_BOX = (np.zeros(3), np.ones(3))
 
 BUBBLES_PATH = "/World/Bubbles"
 SURFACE_PATH = "/World/LiquidSurface"
@@ -142,19 +158,6 @@ def _int(a: np.ndarray) -> Vt.IntArray:
     return Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32).reshape(-1))
 
 
-def _preview_material(stage: Usd.Stage, path: str, color, opacity: float, ior: float):
-    """A ``UsdPreviewSurface`` material (glossy, ``opacity``), read by Blender, Houdini, Hydra."""
-    mat = UsdShade.Material.Define(stage, path)
-    sh = UsdShade.Shader.Define(stage, f"{path}/PreviewSurface")
-    sh.CreateIdAttr("UsdPreviewSurface")
-    sh.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*color))
-    sh.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(0.05)
-    sh.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(opacity)
-    sh.CreateInput("ior", Sdf.ValueTypeNames.Float).Set(ior)
-    mat.CreateSurfaceOutput().ConnectToSource(sh.ConnectableAPI(), "surface")
-    return mat
-
-
 def _bind(prim: Usd.Prim, mat: UsdShade.Material) -> None:
     UsdShade.MaterialBindingAPI.Apply(prim).Bind(mat)
 
@@ -196,6 +199,7 @@ def vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 
 
 def _set_mesh(mesh: UsdGeom.Mesh, points, counts, indices, t: float) -> None:
+    """One time sample of a mesh; ``points`` (m, 3) in the stage's axes."""
     mesh.GetPointsAttr().Set(_vec3f(points), t)
     mesh.GetFaceVertexCountsAttr().Set(_int(counts), t)
     mesh.GetFaceVertexIndicesAttr().Set(_int(indices), t)
@@ -220,33 +224,84 @@ def _define_instancer(stage: Usd.Stage) -> UsdGeom.PointInstancer:
         proto.CreateFaceVertexIndicesAttr(_int(sphere_f))
         proto.CreateNormalsAttr(_vec3f(sphere_v))  # the unit sphere's normals are its points
         proto.CreateExtentAttr(_extent(-np.ones(3), np.ones(3)))
-        mat = _preview_material(stage, f"/World/Looks/bubble_{kind.label}", color, 0.25, 1.0)
-        _bind(proto.GetPrim(), mat)
+        look = f"bubble_{kind.label}"
+        _bind(proto.GetPrim(), define_material(stage, f"/World/Looks/{look}", LOOKS[look]))
         rel.AddTarget(proto.GetPath())
+    pv = UsdGeom.PrimvarsAPI(inst)
+    for name, _, type_name in BUBBLE_PRIMVARS:  # one value per instance
+        pv.CreatePrimvar(name, type_name, UsdGeom.Tokens.vertex)
     return inst
 
 
-def _set_bubbles(inst: UsdGeom.PointInstancer, cols: dict[str, np.ndarray] | None, t: float):
+def bubble_order(ids: np.ndarray) -> np.ndarray:
+    """The order the bubbles of a frame are written in: by id.
+
+    Ids are never reused and grow with birth, so from one frame to the next the bubbles born
+    come after the ones that live on, and a bubble keeps its index while it lives unless a bubble
+    of a lower id dies (then it moves down by the number of such deaths). Clients that match
+    instances by index (Blender's motion blur) see the same bubble at the same index as long as
+    no older bubble dies; ``ids`` is authored for those that match by id.
+
+    Args:
+        ids: Bubble ids of one frame, (n,) integers, all different.
+
+    Returns:
+        (n,) int64 indices that sort ``ids``.
+    """
+    return np.argsort(np.asarray(ids, dtype=np.int64), kind="stable")
+
+
+def _set_bubbles(
+    inst: UsdGeom.PointInstancer,
+    cols: dict[str, np.ndarray] | None,
+    t: float,
+    rotation: np.ndarray,
+    box: list[np.ndarray],
+) -> int:
+    """One time sample of the instancer from a bubble PLY's columns (None: no bubbles).
+
+    Args:
+        inst: The instancer.
+        cols: The frame's columns (:func:`read_bubbles_ply`), or None.
+        t: Time code.
+        rotation: :func:`up_rotation` of the stage.
+        box: ``[lo, hi]`` of everything seen so far in simulation axes, widened here (m).
+
+    Returns:
+        The number of bubbles written.
+    """
     n = 0 if cols is None else len(cols["id"])
+    pv = UsdGeom.PrimvarsAPI(inst)
     if n:
-        pos = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float32)
-        vel = np.stack([cols["vx"], cols["vy"], cols["vz"]], axis=1).astype(np.float32)
-        r = np.asarray(cols["radius"], np.float32)
+        order = bubble_order(cols["id"])
+        pos = np.stack([cols["x"], cols["y"], cols["z"]], axis=1)[order].astype(np.float32)
+        vel = np.stack([cols["vx"], cols["vy"], cols["vz"]], axis=1)[order].astype(np.float32)
+        r = np.asarray(cols["radius"], np.float32)[order]
+        box[0] = np.minimum(box[0], (pos - r[:, None]).min(axis=0))
+        box[1] = np.maximum(box[1], (pos + r[:, None]).max(axis=0))
+        pos, vel = rotate(pos, rotation), rotate(vel, rotation)
         scales = np.repeat(r[:, None], 3, axis=1)
-        ids = np.asarray(cols["id"], np.int64)
-        proto = np.asarray(cols["kind"], np.int32)
+        ids = np.asarray(cols["id"], np.int64)[order]
+        proto = np.asarray(cols["kind"], np.int32)[order]
         ext = _extent((pos - r[:, None]).min(axis=0), (pos + r[:, None]).max(axis=0))
+        values = {name: np.asarray(cols[col])[order] for name, col, _ in BUBBLE_PRIMVARS}
     else:
         pos = vel = scales = np.empty((0, 3), np.float32)
         ids = np.empty(0, np.int64)
         proto = np.empty(0, np.int32)
         ext = _EMPTY_EXTENT
+        values = {name: np.empty(0) for name, _, _ in BUBBLE_PRIMVARS}
     inst.GetPositionsAttr().Set(_vec3f(pos), t)
     inst.GetScalesAttr().Set(_vec3f(scales), t)
     inst.GetVelocitiesAttr().Set(_vec3f(vel), t)
     inst.GetIdsAttr().Set(Vt.Int64Array.FromNumpy(np.ascontiguousarray(ids)), t)
     inst.GetProtoIndicesAttr().Set(_int(proto), t)
     inst.GetExtentAttr().Set(ext, t)
+    for name, _, type_name in BUBBLE_PRIMVARS:
+        array = _int(values[name]) if type_name == Sdf.ValueTypeNames.IntArray else None
+        if array is None:
+            array = Vt.FloatArray.FromNumpy(np.ascontiguousarray(values[name], dtype=np.float32))
+        pv.GetPrimvar(name).Set(array, t)
     return n
 
 
@@ -256,6 +311,9 @@ def write_usd(
     up_axis: str = "Z",
     path: str | os.PathLike | None = None,
     progress: Callable[[int, int], None] | None = None,
+    *,
+    data_up: str | None = None,
+    camera: Camera | None = None,
 ) -> Path:
     """Build one USD stage from a run's per-frame files and write it atomically.
 
@@ -274,10 +332,20 @@ def write_usd(
         fps: Frames per second, i.e. time codes per second (frame indices advance by this many
             per simulated second). Default: from the spacing of the frame times, median of
             ``d frame / d time``; 24 when fewer than two frames have a time.
-        up_axis: ``"Z"`` or ``"Y"``: the stage's up axis. Only declares how the simulation's
-            coordinates are meant; the data is not rotated.
+        up_axis: ``"Z"`` or ``"Y"``: the stage's up axis, that of the tool it is meant for
+            (Blender: Z, which it also converts from Y; Houdini, Maya: Y).
         path: Destination file; default ``out_dir/scene.usdc`` (``.usdc``, ``.usda`` or ``.usd``).
         progress: Called after each frame with ``(done, total)``.
+        data_up: The simulation's vertical axis, ``"x"``, ``"y"`` or ``"z"``; when it is not
+            ``up_axis``, points, velocities, normals, extents, camera and lights are turned a
+            quarter turn so that it becomes the stage's up (:func:`usd_scene.up_rotation`:
+            Z-up data in a Y-up stage, ``(x, y, z) -> (x, z, -y)``). None: ``up_axis`` (the data
+            written as it is).
+        camera: The stage's camera in the simulation's axes (a scene's ``[render]`` table through
+            :func:`vfbubbles.viz.camera.camera_from_dict`); its None fields, or all of it when
+            None, are chosen as the preview pictures choose them (:func:`fit_camera`, up
+            ``data_up``) for the domain recorded in ``run.json``, else the box around every
+            bubble and mesh point of the run.
 
     Returns:
         The path of the stage written.
@@ -289,8 +357,7 @@ def write_usd(
     out = Path(out_dir)
     dest = Path(path) if path is not None else out / USD_STAGE
     up = up_axis.upper()
-    if up not in ("Y", "Z"):
-        raise ValueError(f"up_axis must be 'Y' or 'Z', got {up_axis!r}")
+    rotation = up_rotation(up if data_up is None else data_up, up)  # checks both axes
     if fps is not None and not (math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be positive, got {fps!r}")
     if dest.suffix not in (".usdc", ".usda", ".usd"):
@@ -320,7 +387,9 @@ def write_usd(
     stage = None
     try:
         stage = Usd.Stage.CreateNew(str(tmp))
-        _fill_stage(stage, out, frames, times, float(fps), up, bubbles, surfaces, foam, progress)
+        view = _View(rotation, (up if data_up is None else data_up).lower(), camera)
+        _fill_stage(stage, out, frames, times, float(fps), up, view, (bubbles, surfaces, foam),
+                    progress)  # fmt: skip
         stage.GetRootLayer().Save()
         stage = None  # release the layer (closing the file) before the rename
         os.replace(tmp, dest)
@@ -356,8 +425,46 @@ def usd_os_error(e: Exception, dest: Path) -> OSError:
     return OSError(errno.EIO, f"cannot write the USD stage: {text[:200]}", str(dest))
 
 
-def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, progress) -> None:
-    """Author everything on ``stage`` (see the module docstring); saves the layer as it goes."""
+@dataclass(frozen=True)
+class _View:
+    """How the stage is turned and looked at: :func:`up_rotation`, the simulation's vertical
+    axis (``"x"``, ``"y"``, ``"z"``) and the camera asked for (simulation axes, None fields
+    automatic)."""
+
+    rotation: np.ndarray
+    data_up: str
+    camera: Camera | None
+
+
+def _run_record(out: Path) -> dict:
+    """``run.json`` as a dict (empty when absent or unreadable: the stage does without)."""
+    try:
+        run = json.loads((out / RUN_JSON).read_text())
+    except (OSError, ValueError):
+        return {}
+    return run if isinstance(run, dict) else {}
+
+
+def _domain_box(out: Path, run: dict, seen: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The box the default camera frames, simulation axes (m): ``run.json``'s ``domain`` when
+    recorded (as the pictures), else ``seen`` (every bubble and mesh point of the run), else
+    :data:`FALLBACK_BOX`.
+
+    Raises:
+        FrameError: ``run.json``'s ``domain`` is malformed (the message names the file).
+    """
+    if DOMAIN in run:
+        grid = grid_from_record(run[DOMAIN], f"{out / RUN_JSON}: {DOMAIN}")
+        return grid.origin.astype(np.float64), np.asarray(grid.upper, np.float64)
+    lo, hi = (np.asarray(v, np.float64) for v in seen)
+    return (lo, hi) if np.all(hi >= lo) else FALLBACK_BOX
+
+
+def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress) -> None:
+    """Author everything on ``stage`` (see the module docstring); saves the layer as it goes.
+
+    ``files`` is ``(bubbles, surfaces, foam)``, each ``{frame index: PLY path}``."""
+    bubbles, surfaces, foam = files
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if up == "Z" else UsdGeom.Tokens.y)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     stage.SetTimeCodesPerSecond(fps)
@@ -366,16 +473,19 @@ def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, pro
     stage.SetEndTimeCode(frames[-1])
     world = UsdGeom.Xform.Define(stage, "/World")
     stage.SetDefaultPrim(world.GetPrim())
+    # Blender's importer keeps its scene at 24 fps whatever the stage says; it imports this
+    # attribute as a custom property, which io.usd_blender applies
+    world.GetPrim().CreateAttribute(
+        USER_PREFIX + "framesPerSecond", Sdf.ValueTypeNames.Double, custom=True
+    ).Set(float(fps))
     info = {
         "version": __version__,
         "frames": Vt.IntArray(list(frames)),
         "times": Vt.DoubleArray([float(t) for t in times]),
+        "dataUp": view.data_up,
     }
-    try:
-        run = json.loads((out / RUN_JSON).read_text())
-        info |= {k: str(run[k]) for k in ("model", "source", "velocity") if k in run}
-    except (OSError, ValueError):
-        pass
+    run = _run_record(out)
+    info |= {k: str(run[k]) for k in ("model", "source", "velocity") if k in run}
     layer = stage.GetRootLayer()
     layer.customLayerData = {"vfbubbles": info}
     # no folder name or path here: the stage's bytes must not depend on where the run lies
@@ -386,14 +496,12 @@ def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, pro
     surf = _define_mesh(stage, SURFACE_PATH, LIQUID_COLOR) if surfaces else None
     if surf is not None:
         _no_motion_blur(surf)
-        _bind(
-            surf.GetPrim(), _preview_material(stage, "/World/Looks/liquid", LIQUID_COLOR, 0.4, 1.33)
-        )
+        _bind(surf.GetPrim(), define_material(stage, "/World/Looks/liquid", LOOKS["liquid"]))
     fm = _define_mesh(stage, FOAM_PATH, FOAM_COLOR) if foam else None
     foam_id = None
     if fm is not None:
         _no_motion_blur(fm)
-        _bind(fm.GetPrim(), _preview_material(stage, "/World/Looks/foam", FOAM_COLOR, 0.3, 1.33))
+        _bind(fm.GetPrim(), define_material(stage, "/World/Looks/foam", LOOKS["foam"]))
         has_ids = any("bubble_id" in _face_props(p) for p in foam.values())
         if has_ids:
             foam_id = UsdGeom.PrimvarsAPI(fm).CreatePrimvar(
@@ -401,21 +509,24 @@ def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, pro
             )
 
     crate = Path(layer.realPath).suffix != ".usda"  # a text layer would be rewritten whole
+    seen = [np.full(3, np.inf), np.full(3, -np.inf)]  # box of all points, simulation axes
     pending = 0
     for done, i in enumerate(frames, 1):
         t = float(i)
         if inst is not None:
             cols = read_bubbles_ply(bubbles[i])[0] if i in bubbles else None
-            pending += _set_bubbles(inst, cols, t)
-        for mesh, files in ((surf, surfaces), (fm, foam)):
+            pending += _set_bubbles(inst, cols, t, view.rotation, seen)
+        for mesh, files_of in ((surf, surfaces), (fm, foam)):
             if mesh is None:
                 continue
-            if i in files:
-                pts, tris, props = read_mesh_ply(files[i])
+            if i in files_of:
+                pts, tris, props = read_mesh_ply(files_of[i])
                 counts, idx = np.full(len(tris), 3, np.int32), tris.reshape(-1)
             else:
                 pts, counts, idx, props = np.empty((0, 3)), np.empty(0), np.empty(0), {}
-            _set_mesh(mesh, pts, counts, idx, t)
+            if len(pts):
+                seen = [np.minimum(seen[0], pts.min(axis=0)), np.maximum(seen[1], pts.max(axis=0))]
+            _set_mesh(mesh, rotate(pts, view.rotation), counts, idx, t)
             pending += len(pts) + len(idx)
             if mesh is fm and foam_id is not None:
                 bid = props.get("bubble_id", np.full(len(counts), -1))
@@ -425,6 +536,11 @@ def _fill_stage(stage, out, frames, times, fps, up, bubbles, surfaces, foam, pro
             pending = 0
         if progress:
             progress(done, len(frames))
+
+    lo, hi = _domain_box(out, run, seen)
+    cam = fit_camera(lo, hi, view.camera, up=view.data_up)
+    define_camera(stage, cam, view.rotation, float(np.linalg.norm(hi - lo)))
+    define_lights(stage, cam, view.rotation)
 
 
 def _face_props(path: Path) -> set[str]:
