@@ -186,13 +186,22 @@ def read_ply_time(path: str | os.PathLike) -> float:
     Raises:
         ValueError: the file has no PLY header within :data:`MAX_HEADER_BYTES`.
     """
+    lines = _header_lines(path)
+    return _comment_time([ln[len("comment ") :] for ln in lines if ln.startswith("comment ")])
+
+
+def _header_lines(path: str | os.PathLike) -> list[str]:
+    """The lines of a PLY file's header before ``end_header``.
+
+    Raises:
+        ValueError: the file has no PLY header within :data:`MAX_HEADER_BYTES`.
+    """
     with open(path, "rb") as f:
         head = f.read(MAX_HEADER_BYTES)
     end = head.find(b"end_header")
     if not head.startswith(b"ply") or end < 0:
         raise ValueError(f"{path}: not a PLY file (no header)")
-    lines = head[:end].decode("ascii", "replace").splitlines()
-    return _comment_time([ln[len("comment ") :] for ln in lines if ln.startswith("comment ")])
+    return head[:end].decode("ascii", "replace").splitlines()
 
 
 def _comment_time(comments: Sequence[str]) -> float:
@@ -396,6 +405,25 @@ def read_mesh_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict
     """
     mesh = read_mesh_ply_all(path)
     return mesh.vertices, mesh.faces, face_fields_with_pieces(mesh, path)
+
+
+def mesh_field_names(path: str | os.PathLike) -> set[str]:
+    """The names of the fields :func:`read_mesh_ply` gives per face, from the header alone: the
+    face element's scalar properties and the :data:`PIECE_FIELDS` among the vertex element's
+    (what a writer asks before it reads every frame, e.g. whether a foam has ``bubble_id``).
+
+    Raises:
+        ValueError: the file has no PLY header.
+    """
+    names, element = set(), None
+    for line in _header_lines(path):
+        words = line.split()
+        if len(words) >= 2 and words[0] == "element":
+            element = words[1]
+        elif len(words) >= 3 and words[0] == "property" and words[1] != "list":
+            if element == "face" or (element == "vertex" and words[-1] in PIECE_FIELDS):
+                names.add(words[-1])
+    return names
 
 
 def face_fields_with_pieces(mesh: MeshPly, path: str | os.PathLike) -> dict[str, np.ndarray]:
