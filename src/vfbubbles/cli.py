@@ -24,6 +24,11 @@ def _count(text: str) -> int | float:
     return int(value) if value.is_integer() else value
 
 
+def _steps(text: str) -> int | float | str:
+    """``--substeps``: ``auto`` (chosen from the flow each frame) or a count (:func:`_count`)."""
+    return text if text == "auto" else _count(text)
+
+
 #: The bubble-model options: flag, argparse keywords and what the option does; the defaults come
 #: from the parameter classes (``_model_default``), where they are written once.
 _BUBBLE_OPTIONS = (
@@ -33,7 +38,9 @@ _BUBBLE_OPTIONS = (
     ("velocity", {"choices": ["auto", "liquid", "gas", "nearest", "sph"]},
      "velocity that moves the bubbles; auto: gas when the data has it; particle data also: "
      "nearest (= liquid, the nearest particle's), sph (SPH-interpolated)"),
-    ("substeps", {"type": _count}, "secondary steps per stored frame"),
+    ("substeps", {"type": _steps},
+     "secondary steps per stored frame, or auto: enough that no bubble moves more than a cell "
+     "(grid) or a particle spacing (particles) per step"),
     ("eps", {"type": float}, "particle data: control factor of Eq. 7 in [0, 1)"),
     ("kernel", {"choices": ["cubic", "wendland2"]}, "particle data: SPH kernel of Eq. 5"),
     ("spawn_jitter", {"type": float, "metavar": "FRACTION"},
@@ -200,6 +207,9 @@ def _bubbles_command(sub, verbosity: argparse.ArgumentParser) -> None:
     )
     o.add_argument("--no-foam", action="store_true", help="no OUT/foam/ membrane meshes")
     o.add_argument("--no-usd", action="store_true", help="no OUT/scene.usdc")
+    o.add_argument("--vtk", action="store_true",
+                   help="also OUT/vtk/: the bubbles, surfaces and foam of each frame as VTK "
+                   "PolyData (.vtp) with a .pvd collection per series, for ParaView")  # fmt: skip
     o.add_argument("--up", choices=["x", "y", "z"],
                    help="vertical axis written into the USD stage (default: the domain's longest "
                    "side, as the pictures; z for particle data)")  # fmt: skip
@@ -327,8 +337,10 @@ class _Progress:
             self.bar = tqdm(total=total, desc=self.desc, unit=self.unit, initial=done - 1)
         self.bar.update(done - self.bar.n)
         if row:
+            # the steps taken to this frame (chosen from the flow with --substeps auto)
             self.bar.set_postfix(
-                bubbles=row["n_small"] + row["n_medium"], eq1=f"{row['eq1_residual']:.1e}"
+                bubbles=row["n_small"] + row["n_medium"], eq1=f"{row['eq1_residual']:.1e}",
+                steps=row.get("substeps", 0),
             )
 
     def close(self) -> None:
@@ -358,7 +370,7 @@ def cmd_bubbles(args) -> int:
     if args.surface_threshold is not None and not 0.0 < args.surface_threshold < 1.0:
         raise ValueError(f"--surface-threshold {args.surface_threshold}: expected (0, 1)")
     outputs = Outputs(surfaces=not args.no_surfaces, surface_threshold=args.surface_threshold,
-                      foam=not args.no_foam, usd=not args.no_usd)  # fmt: skip
+                      foam=not args.no_foam, usd=not args.no_usd, vtk=args.vtk)  # fmt: skip
     t0 = time.perf_counter()
     r = run_bubbles(
         args.source, args.out, outputs, args.up, _stage_bars(args.quiet),

@@ -7,7 +7,12 @@
   colour-field level ``threshold`` (``surfaces_sph.particle_surface``).
 - ``OUT/foam/frame_NNNNNN.ply``: bubbles in contact near the liquid surface, each its sphere
   clipped by its neighbours' radical planes (``foam.foam_mesh``), with the owning bubble's id per
-  face (``bubble_id``). Bubbles are neither moved nor resized.
+  vertex (``bubble_id``: each bubble's piece has its own vertices; ``io.ply.read_mesh_ply`` gives
+  it per face too). Bubbles are neither moved nor resized.
+- ``OUT/vtk/``, with ``Outputs.vtk``: the bubbles, surfaces and foam of every frame as VTK
+  PolyData (``vtk/<series>/frame_NNNNNN.vtp``, ``io.vtk_files``) and one collection per series
+  (``vtk/<series>.pvd``) with the frame times, for ParaView and CFD tools; made from the PLY
+  files, so the two agree.
 
 Every file is written atomically and recorded, with its checksum, in the run folder's manifest
 (``io.runfolder.Manifest``); with ``resume=True`` a frame whose file the manifest records and
@@ -28,7 +33,17 @@ import numpy as np
 
 from vfbubbles.core.frames import GridFrame, ParticleFrame
 from vfbubbles.io import runfolder as rf
-from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply, write_mesh_ply
+from vfbubbles.io import vtk_files
+from vfbubbles.io.ply import (
+    atomic_write_bytes,
+    face_fields_with_pieces,
+    read_bubbles_ply,
+    read_mesh_ply,
+    read_mesh_ply_all,
+    read_ply_time,
+    vertex_field_from_faces,
+    write_mesh_ply,
+)
 from vfbubbles.workflow.scene import Outputs
 
 log = logging.getLogger("vfbubbles")
@@ -178,7 +193,9 @@ def write_foam(
         d = foam_depth_default(r) if depth is None else depth
         pick = foam_selection(x, r, sv, d if sv is not None else None)
         v, f, owner = foam_mesh(x[pick], r[pick], cols["id"][pick].astype(np.int64), subdivisions)
-        return write_mesh_ply(path, v, f, "vfbubbles foam", {"bubble_id": owner})
+        # per vertex, not per face: meshio reads no PLY with a per-face property
+        owner_v = vertex_field_from_faces(f, owner, len(v))
+        return write_mesh_ply(path, v, f, "vfbubbles foam", vertex_fields={"bubble_id": owner_v})
 
     def inputs(i: int) -> str:
         """The foam of a frame is made from its bubbles and its surface."""
@@ -219,6 +236,99 @@ def _per_frame(
     return paths
 
 
+#: Tells the VTK files of one layout from another's (``io.vtk_files``): a resumed run makes
+#: again the files of another layout. Change it with the bytes the writer gives.
+VTK_LAYOUT = "vtp-1"
+
+
+def vtk_frame_bytes(series: str, source: Path, time: float) -> bytes:
+    """The ``.vtp`` bytes of one frame of a VTK series, from the frame's PLY file.
+
+    Args:
+        series: ``"bubbles"``, ``"surfaces"`` or ``"foam"`` (``io.runfolder.VTK_SERIES``).
+        source: The frame's PLY file of that stage.
+        time: The frame time, s.
+    """
+    if series == rf.BUBBLES:
+        cols, _ = read_bubbles_ply(source)
+        return vtk_files.bubbles_vtp_bytes(cols, time)
+    mesh = read_mesh_ply_all(source)
+    cells = face_fields_with_pieces(mesh, source)  # the foam's bubble_id per triangle too
+    what = "vfbubbles liquid surface" if series == rf.SURFACES else "vfbubbles foam"
+    return vtk_files.mesh_vtp_bytes(
+        mesh.vertices, mesh.faces, time, what, mesh.vertex_fields, cells
+    )
+
+
+def frame_times(out: Path, indices: Sequence[int]) -> dict[int, float]:
+    """The time of each frame, s, from its bubble PLY file's header.
+
+    Raises:
+        ValueError: a bubble file names no time (the message names it).
+    """
+    times = {}
+    for i in indices:
+        path = out / rf.BUBBLES / rf.frame_name(i, "ply")
+        t = read_ply_time(path)
+        if not np.isfinite(t):
+            raise ValueError(f"{path}: no frame time in its header (comment time T)")
+        times[i] = t
+    return times
+
+
+def write_vtk(
+    out: str | Path | rf.RunFolder,
+    series: Sequence[str],
+    indices: Sequence[int],
+    resume: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[Path]:
+    """Write ``OUT/vtk/<series>/frame_NNNNNN.vtp`` for the given frames from the PLY files of
+    each series, and ``OUT/vtk/<series>.pvd`` listing them with their times.
+
+    A collection is removed before its frames are touched and written after the last of them,
+    so it never lists a frame that is not written (a killed run leaves none; the next writes it
+    whole). Files of other frames are removed.
+
+    Args:
+        out: The run folder, its PLY files of ``series`` written for ``indices``.
+        series: The series to write, of ``io.runfolder.VTK_SERIES``.
+        indices: Frame indices.
+        resume: Keep the ``.vtp`` files the manifest verifies, made from the same PLY bytes.
+        progress: Called with ``(done, total)`` after each frame.
+
+    Returns:
+        The collections, one per series.
+    """
+    run = rf.RunFolder.of(out)
+    m = run.manifest
+    times = frame_times(run.path, indices)
+    for name in series:
+        run.vtk_collection(name).unlink(missing_ok=True)
+    collections = []
+    for name in series:
+        folder = run.path / rf.VTK / name
+        folder.mkdir(parents=True, exist_ok=True)
+        rf.remove_other_frames(folder, rf.VTP, indices)
+    for n, i in enumerate(indices, 1):
+        for name in series:
+            source = run.frame_path(name, i)
+            path = run.vtk_frame_path(name, i)
+            made_from = f"{VTK_LAYOUT}:{rf.file_digest(source)}"
+            stage_name = f"{rf.VTK}/{name}"
+            if not (resume and m.verified(stage_name, path, made_from)):
+                data = vtk_frame_bytes(name, source, times[i])
+                m.record(stage_name, path, atomic_write_bytes(path, data), made_from)
+        if progress:
+            progress(n, len(indices))
+    for name in series:
+        path = run.vtk_collection(name)
+        rows = [(times[i], f"{name}/{rf.frame_name(i, rf.VTP)}") for i in indices]
+        m.record(rf.VTK, path, atomic_write_bytes(path, vtk_files.pvd_bytes(rows)))
+        collections.append(path)
+    return collections
+
+
 def stage(name: str, progress, seconds: dict[str, float], fn):
     """Run ``fn(bar)`` with the stage's progress callback, timing it into ``seconds[name]``."""
     bar = progress(name) if progress else None
@@ -254,7 +364,8 @@ def timed_outputs(
     progress: Callable[[str], Progress | None] | None = None,
     seconds: dict[str, float] | None = None,
 ) -> dict[str, Path]:
-    """Surfaces, foam and the USD stage of a run folder whose bubbles are written.
+    """Surfaces, foam, the VTK files and the USD stage of a run folder whose bubbles are
+    written.
 
     Args:
         out: The run folder (``bubbles/`` written).
@@ -290,6 +401,11 @@ def timed_outputs(
     if outputs.foam:
         run("foam", lambda bar: write_foam(folder, cache, indices, resume=resume, progress=bar))
         written["foam"] = out / rf.FOAM
+    if outputs.vtk:
+        series = [rf.BUBBLES] + [name for name, on in ((rf.SURFACES, outputs.surfaces),
+                                                       (rf.FOAM, outputs.foam)) if on]  # fmt: skip
+        run("vtk", lambda bar: write_vtk(folder, series, indices, resume, bar))
+        written["vtk"] = out / rf.VTK
     if outputs.usd:
         written["usd"] = run("usd", lambda bar: write_stage(folder, fps, up, resume, bar))
     return written

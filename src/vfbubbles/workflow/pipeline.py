@@ -406,7 +406,7 @@ def run_bubbles(
 
             up = "z" if grid is None else AXIS_NAMES[view_axes(None, grid.origin, grid.upper)[2]]
         written: dict[str, Path] = {}
-        if outputs.surfaces or outputs.foam or outputs.usd:
+        if outputs.surfaces or outputs.foam or outputs.usd or outputs.vtk:
             written = timed_outputs(folder, s.source, outputs, s.params.theta2, None, up, True,
                                     stage_progress, seconds)  # fmt: skip
     return BubblesRunSummary(s, written, up)

@@ -11,7 +11,7 @@ A scene file has these tables (the shipped ones are in ``vfbubbles/scenes/``)::
 
     [solver]                  # the solver's parameters (its params_from_dict)
     [bubbles]                 # bubble-model parameters (EulerianParams / LagrangianParams fields)
-    [outputs]                 # surfaces, foam, usd (true), surface_threshold
+    [outputs]                 # surfaces, foam, usd (true), vtk (false), surface_threshold
     [render]                  # camera: position, focal_point, view_up (m), zoom, up ("x"|"y"|"z")
     [preview]                 # the same tables again: values that replace the above at --quality preview
 
@@ -92,12 +92,16 @@ class Outputs:
             in (0, 1); None for the default.
         foam: Whether bubbles in contact near the surface are meshed as foam (``OUT/foam/``).
         usd: Whether the USD stage of the run is written (``OUT/scene.usdc``).
+        vtk: Whether the bubbles and the meshes of each frame are also written as VTK PolyData
+            with a collection per series, for ParaView and CFD tools (``OUT/vtk/``); off by
+            default: they repeat the PLY files' data (about as many bytes again).
     """
 
     surfaces: bool = True
     surface_threshold: float | None = param(None, bounds="(0, 1)")
     foam: bool = True
     usd: bool = True
+    vtk: bool = False
 
 
 @dataclass(frozen=True)
