@@ -8,7 +8,10 @@ stage that Blender, Houdini and usdview open as an animation:
   (``Prototypes/small``, ``medium``, ``large``, each with its own display colour and preview
   material), and time-sampled ``positions`` (m), ``scales`` (the radius on all three axes, m),
   ``velocities`` (m/s, which USD motion blur reads as units per second), ``ids`` (int64),
-  ``protoIndices`` (the bubble kind) and ``extent``;
+  ``protoIndices`` (the bubble kind), ``extent`` and the per-instance primvars ``radius`` (m),
+  ``age`` (s) and ``kind`` (int) for shading; the bubbles of a frame in id order
+  (:func:`bubble_order`: births come last, survivors keep their index unless an older bubble
+  dies);
 - ``/World/LiquidSurface`` and ``/World/Foam`` (only when their folders hold frames): triangle
   ``UsdGeom.Mesh`` prims with time-sampled ``points``, ``faceVertexCounts``,
   ``faceVertexIndices``, ``normals`` (area-weighted, per vertex) and ``extent``, subdivision
@@ -22,6 +25,12 @@ samples; USD's rule for point-based data with ``velocities`` does exactly that (
 two samples takes the earlier sample's positions, moved by ``velocities`` times the elapsed
 seconds, ``timeCodesPerSecond`` converting), as ``PointInstancer.ComputeInstanceTransformsAtTime``
 and Hydra's motion blur apply it.
+
+``/World/Camera`` is the preview pictures' camera, ``/World/Lights`` a sky and a sun, and
+``/World/Looks`` the materials (:mod:`vfbubbles.io.usd_scene`). With ``data_up`` different from
+the stage's up axis every point, velocity, normal, extent, the camera and the lights are turned
+a quarter turn so that the simulation stands up in the stage's axes (exact: the matrix is a signed
+permutation).
 
 Time codes are the frame indices, ``timeCodesPerSecond``/``framesPerSecond`` the frame rate,
 ``metersPerUnit`` 1. A frame with no bubbles, or without a surface / foam file, gets empty arrays
