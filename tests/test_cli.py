@@ -131,6 +131,19 @@ def test_theta2_and_substeps_reach_the_model(cache, reference, tmp_path):
     assert (out / "bubbles" / last).read_bytes() != (reference / "bubbles" / last).read_bytes()
 
 
+def test_substeps_auto_is_recorded_and_each_frame_says_its_count(cache, tmp_path):
+    out = tmp_path / "out"
+    assert bubbles(cache, out, "--substeps", "auto") == 0
+    assert run_json(out)["params"]["substeps"] == "auto"
+    rows = StatsCsv.read(out / "stats.csv")
+    assert int(rows[0]["substeps"]) == 0 and all(int(r["substeps"]) >= 1 for r in rows[1:])
+    cfg = tmp_path / "auto.toml"
+    cfg.write_text('[bubbles]\nsubsteps = "auto"\n')
+    out2 = tmp_path / "out2"
+    assert bubbles(cache, out2, "--config", str(cfg)) == 0
+    assert (out2 / "stats.csv").read_bytes() == (out / "stats.csv").read_bytes()
+
+
 def test_config_file_and_options_over_it(cache, tmp_path):
     cfg = tmp_path / "params.toml"
     cfg.write_text("[bubbles]\nseed = 5\ntheta1 = 0.4\n")
@@ -198,6 +211,12 @@ BAD_INPUTS = [
     ("gas velocity absent", ["NOGAS", "--velocity", "gas"], None, ["gas velocity", "cell_u_gas"]),
     ("theta1 out of range", ["SRC", "--theta1", "2"], None, ["theta1", "(0, 1]"]),
     ("substeps zero", ["SRC", "--substeps", "0"], None, ["substeps"]),
+    (
+        "config substeps",
+        ["SRC"],
+        '[bubbles]\nsubsteps = "fast"\n',
+        ["substeps", "auto", "bad.toml"],
+    ),
     ("negative min volume", ["SRC", "--min-volume", "-1"], None, ["min_volume"]),
     ("negative seed", ["SRC", "--seed", "-1"], None, ["seed"]),
     ("config unknown key", ["SRC"], "[bubbles]\ncolour = 3\n", ["'colour'", "bad.toml"]),

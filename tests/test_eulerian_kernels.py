@@ -50,7 +50,7 @@ def bucket(cell, status, n_cells, permitted=None, bounds=None, counts=None):
 
 
 def correct(volume, alpha_prev, status, cell, cell_alpha, cell_kind, gas, permitted, min_volume,
-            chunk_cells=None, persistent=False):  # fmt: skip
+            chunk_cells=None, persistent=False, cell_cap=None):  # fmt: skip
     """Run ``bucket_by_cell`` and ``correct_cells`` on copies; returns all outputs."""
     n_cells = gas.size
     volume, alpha_prev, status = volume.copy(), alpha_prev.copy(), status.copy()
@@ -67,8 +67,8 @@ def correct(volume, alpha_prev, status, cell, cell_alpha, cell_kind, gas, permit
     out = np.zeros((chunk_cells.size - 1, 5), np.int64)
     k.correct_cells(
         perm, cell_start, cell_alpha, cell_kind, gas, permitted, np.zeros(n_cells, bool),
-        min_volume, persistent, chunk_cells, volume, alpha_prev, kind, status, scaled, work,
-        share, spawn, after, holes, out,
+        min_volume, persistent, np.zeros(0) if cell_cap is None else cell_cap, chunk_cells,
+        volume, alpha_prev, kind, status, scaled, work, share, spawn, after, holes, out,
     )  # fmt: skip
     starts = cell_start[chunk_cells[:-1]]
     freed = np.concatenate(
@@ -144,12 +144,30 @@ def test_locate_and_bucket_match_reference(seed):
     np.testing.assert_array_equal(got_status, np.where(want_popped, 2, status))
 
 
+def test_size_law_cap_grows_bubbles_to_it_and_spawns_the_rest():
+    """One small cell of gas 10 with bubbles of 1 and 3 and a cap of 4: scaled by 2.5 they would
+    be 2.5 and 7.5; the second stops at 4, the first grows to 2.5, and 3.5 is spawned. With the
+    rest below min_volume they take all of it instead (scaled to sum to 10)."""
+    cell = np.zeros(2, np.int32)
+    alpha = np.array([0.5])
+    kw = dict(chunk_cells=np.array([0, 1], np.int64), persistent=True, cell_cap=np.array([4.0]))
+    args = (np.array([1.0, 3.0]), alpha[cell], np.zeros(2, np.int8), cell, alpha,
+            np.zeros(1, np.int8), np.array([10.0]), np.array([True]))  # fmt: skip
+    got = correct(*args, 0.0, **kw)
+    np.testing.assert_allclose(got["volume"], [2.5, 4.0])
+    assert got["spawn"][0] == pytest.approx(3.5) and got["out"][0, 0] == 1
+    got = correct(*args, 5.0, **kw)  # 3.5 < min_volume: no spawn, the two hold the gas
+    np.testing.assert_allclose(got["volume"], [2.5 * 10 / 6.5, 4.0 * 10 / 6.5])
+    assert got["spawn"][0] == 0 and got["after"][0] == pytest.approx(10.0)
+
+
 @settings(max_examples=60, deadline=None)
-@given(seeds, st.sampled_from([0.0, 1e-3]))
-def test_persistent_correction_matches_reference_and_holds_eq1_per_cell(seed, min_frac):
+@given(seeds, st.sampled_from([0.0, 1e-3]), st.booleans())
+def test_persistent_correction_matches_reference_and_holds_eq1_per_cell(seed, min_frac, capped):
     """The persistent Eq. 10: every permitted cell's bubbles sum to its gas (to 1e-9, with
     min_volume 0), no bubble is deleted but by dissolving, merging or its region, a medium cell
-    keeps one bubble, and the kernel equals the NumPy reference."""
+    keeps one bubble, and the kernel equals the NumPy reference; with a size law's cap, the
+    bubbles of a small cell that spawns grew to at most the cap."""
     rng, shape, n_cells, origin, dx, x, alpha, permitted, volume, alpha_prev = random_case(seed)
     n = x.shape[0]
     cell = ref.cell_index(x, origin, dx, shape)
@@ -160,13 +178,21 @@ def test_persistent_correction_matches_reference_and_holds_eq1_per_cell(seed, mi
     dead = rng.uniform(size=n) < 0.1
     status = np.where(dead, 1, 0).astype(np.int8)
     chunk_cells = np.concatenate([[0], np.sort(rng.integers(0, n_cells + 1, 2)), [n_cells]])
+    # a cap about the bubbles' own size, so that some grow to it and some cells spawn
+    cap = rng.uniform(0.5, 2.0, n_cells) * np.median(volume) if capped else None
     got = correct(volume, alpha_prev, status, cell, alpha, kind, gas, permitted, min_volume,
-                  chunk_cells.astype(np.int64), persistent=True)  # fmt: skip
+                  chunk_cells.astype(np.int64), persistent=True, cell_cap=cap)  # fmt: skip
     live = ~dead
     r_vol, _, _, r_status, _, r_spawn, r_after, keep = ref.correct(
         x[live], alpha_prev[live], volume[live], origin, dx, shape, alpha, kind, gas, permitted,
-        min_volume, persistent=True,
+        min_volume, persistent=True, cell_cap=cap,
     )  # fmt: skip
+    if capped and min_volume == 0.0:
+        scaled, _, _ = ref.locate_and_scale(
+            x, alpha_prev, volume, origin, dx, shape, alpha, permitted
+        )
+        grew = (got["status"] == 0) & (got["spawn"][cell] > 0) & (kind[cell] == 0)
+        assert np.all(got["volume"][grew] <= np.maximum(cap[cell], scaled)[grew] * (1 + 1e-12))
     np.testing.assert_array_equal(got["status"][live], r_status)
     kept = np.flatnonzero(live)[keep]
     np.testing.assert_allclose(got["volume"][kept], r_vol[keep], rtol=1e-12)

@@ -245,7 +245,8 @@ def test_eq9_scales_volume_when_a_bubble_changes_cell():
                      np.zeros((1, 2), np.int32), start, perm)  # fmt: skip
     # plenty of gas and no spawning: Eq. 10 leaves the scaled volume as it is
     k.correct_cells(perm, start, np.array([0.2, 0.3]), np.zeros(2, np.int8), np.ones(2),
-                    np.array([True, True]), np.zeros(2, bool), np.inf, False, np.array([0, 2]),
+                    np.array([True, True]), np.zeros(2, bool), np.inf, False, np.zeros(0),
+                    np.array([0, 2]),
                     vol, np.array([0.2]), np.zeros(1, np.int8), status, np.zeros(1), np.zeros(1),
                     np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(1, np.int32),
                     np.zeros((1, 5), np.int64))  # fmt: skip

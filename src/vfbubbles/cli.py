@@ -24,6 +24,11 @@ def _count(text: str) -> int | float:
     return int(value) if value.is_integer() else value
 
 
+def _steps(text: str) -> int | float | str:
+    """``--substeps``: ``auto`` (chosen from the flow each frame) or a count (:func:`_count`)."""
+    return text if text == "auto" else _count(text)
+
+
 #: The bubble-model options: flag, argparse keywords and what the option does; the defaults come
 #: from the parameter classes (``_model_default``), where they are written once.
 _BUBBLE_OPTIONS = (
@@ -33,7 +38,9 @@ _BUBBLE_OPTIONS = (
     ("velocity", {"choices": ["auto", "liquid", "gas", "nearest", "sph"]},
      "velocity that moves the bubbles; auto: gas when the data has it; particle data also: "
      "nearest (= liquid, the nearest particle's), sph (SPH-interpolated)"),
-    ("substeps", {"type": _count}, "secondary steps per stored frame"),
+    ("substeps", {"type": _steps},
+     "secondary steps per stored frame, or auto: enough that no bubble moves more than a cell "
+     "(grid) or a particle spacing (particles) per step"),
     ("eps", {"type": float}, "particle data: control factor of Eq. 7 in [0, 1)"),
     ("kernel", {"choices": ["cubic", "wendland2"]}, "particle data: SPH kernel of Eq. 5"),
     ("spawn_jitter", {"type": float, "metavar": "FRACTION"},
@@ -330,8 +337,11 @@ class _Progress:
             self.bar = tqdm(total=total, desc=self.desc, unit=self.unit, initial=done - 1)
         self.bar.update(done - self.bar.n)
         if row:
+            # the steps taken to this frame (chosen from the flow with --substeps auto)
             self.bar.set_postfix(
-                bubbles=row["n_small"] + row["n_medium"], eq1=f"{row['eq1_residual']:.1e}"
+                bubbles=row["n_small"] + row["n_medium"],
+                eq1=f"{row['eq1_residual']:.1e}",
+                steps=row.get("substeps", 0),
             )
 
     def close(self) -> None:

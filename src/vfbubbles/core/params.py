@@ -250,6 +250,8 @@ def describe(tp: Any) -> str:
                 return f"an array of tables ([[...]]) with keys {keys}"
             return f"a list of {_PLURAL_TEXT.get(args[0], describe(args[0]))}"
         return f"a list of {len(args)} {_PLURAL_TEXT.get(args[0], describe(args[0]))}"
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return " or ".join(describe(a) for a in typing.get_args(tp) if a is not type(None))
     return _SCALAR_TEXT.get(tp, getattr(tp, "__name__", str(tp)))
 
 
@@ -302,6 +304,13 @@ def _convert(tp: Any, value: Any, key: str, where: str) -> Any:
             if dataclasses.is_dataclass(args[0]):
                 raise
             raise ParamError(key, list(value), describe(tp)) from None
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):  # e.g. ``int | str``
+        for arg in typing.get_args(tp):
+            try:
+                return _convert(arg, value, key, where)
+            except ParamError:
+                continue
+        raise ParamError(key, value, describe(tp), wrong_type=True)
     return _scalar(tp, value, key)
 
 

@@ -11,21 +11,20 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from vfbubbles.core.failures import MAX_SUBSTEPS, check_count
 from vfbubbles.models import stats_kernels
+from vfbubbles.models.time_steps import check_substeps
 
 
 def check_model_params(
-    theta1: float, theta2: float, substeps: int, min_volume: float | None
+    theta1: float, theta2: float, substeps: int | str, min_volume: float | None
 ) -> None:
     """The checks both bubble models' parameters share (raises ``ValueError`` naming the field;
-    ``substeps`` at most ``core.failures.MAX_SUBSTEPS``)."""
+    ``substeps`` ``"auto"`` or at most ``core.failures.MAX_SUBSTEPS``)."""
     if not 0.0 < theta1 <= 1.0:
         raise ValueError(f"theta1 = {theta1}: expected a gas volume fraction in (0, 1]")
     if not 0.0 < theta2 <= 1.0:
         raise ValueError(f"theta2 = {theta2}: expected a gas mass fraction in (0, 1]")
-    # bounded above: a typo such as 1e21 would otherwise run for ever
-    check_count(substeps, "substeps", 1, MAX_SUBSTEPS)
+    check_substeps(substeps)
     if min_volume is not None and not (min_volume >= 0 and math.isfinite(min_volume)):
         raise ValueError(f"min_volume = {min_volume}: expected a volume >= 0 m^3")
 
@@ -73,6 +72,7 @@ class StepCounts:
     deleted_merged: int = 0
     eq5_l1: float = math.nan  # particles: L1 distance of the Eq. 5 estimate to the gas
     handed_over: int = 0  # bubbles moved to a neighbouring empty local volume instead of a spawn
+    substeps: int = 0  # secondary steps taken (``substeps = "auto"``: chosen from the flow)
 
 
 @dataclass
@@ -99,7 +99,7 @@ STATS_COLUMNS = (
     "eq1_residual_output", "spawned", "deleted_volume", "deleted_region", "deleted_outflow",
     "deleted_popped", "deleted_solid", "deleted_merged", "small_bubble_volume",
     "small_gas_volume", "median_age", "churn", "eq5_l1", "clipped_cells",
-    "handed_over",
+    "handed_over", "substeps",
 )  # fmt: skip
 
 
@@ -160,6 +160,7 @@ def stats_row(
         "eq5_l1": counts.eq5_l1,
         "clipped_cells": clipped_cells,
         "handed_over": counts.handed_over,
+        "substeps": counts.substeps,
     }
 
 

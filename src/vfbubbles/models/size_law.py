@@ -32,6 +32,11 @@ MAX_PER_VOLUME = 64
 DEFAULT_MEDIAN_DIAMETER = 3e-3
 #: The law's default spread, the standard deviation of ``ln d``: a choice (module docstring).
 DEFAULT_SPREAD = 0.35
+#: Existing bubbles grow (persistent correction) at most to the law's quantile at this many
+#: standard deviations above the median diameter (1.645: the 95th percentile), so a deficit
+#: that the bubbles of a local volume cannot take within the law spawns new ones: without a
+#: cap, bubbles born small keep growing, more so the more steps a frame has.
+GROWTH_CAP_SIGMAS = 3.0
 #: Particle data: the bubbles of one spawn are spread in a ball of this fraction of ``h`` where
 #: ``spawn_jitter`` is 0 (else they would all stand at the particle).
 SIZE_LAW_JITTER = 0.5
@@ -64,6 +69,18 @@ class LogNormalLaw:
         from scipy.special import erf
 
         return 0.5 * (1.0 + erf(z))
+
+
+def growth_cap(median_diameter: np.ndarray, spread: float) -> np.ndarray:
+    """The largest volume an existing bubble grows to, m^3: a sphere of the law's diameter
+    ``d_50 exp(GROWTH_CAP_SIGMAS sigma)``.
+
+    Args:
+        median_diameter: ``d_50`` per local volume, m.
+        spread: ``sigma`` of ``ln d``.
+    """
+    d = np.asarray(median_diameter, dtype=np.float64) * math.exp(GROWTH_CAP_SIGMAS * spread)
+    return (math.pi / 6.0) * d**3
 
 
 def check_law(median_diameter: float, spread: float) -> None:

@@ -350,10 +350,38 @@ def _merge_into_largest(perm, lo, hi, scaled, bubble_status, holes, h):
     return (scaled[big] if big >= 0 else 0.0), merged, h
 
 
+@njit(cache=True, inline="always")
+def _grow_within(lo, hi, scaled, total, gas, cap, min_volume):
+    """A persistent small cell's deficit under a size law: its bubbles grow together (scaled by
+    ``gas / total``) but none beyond ``cap`` (one already larger keeps its volume), so that
+    growth stays within the law; what they cannot take is spawned when it reaches
+    ``min_volume``. ``scaled[lo:hi]`` (volumes after Eq. 9, <= 0 for a bubble to delete) gets
+    the grown volumes. Returns ``(volume to spawn, factor still to apply)``: where the rest is
+    below ``min_volume`` the bubbles take it too (the factor that makes them sum to ``gas``),
+    so the cell ends at exactly ``gas`` either way."""
+    factor = gas / total
+    grown = 0.0
+    capped = False
+    for i in range(lo, hi):
+        v = scaled[i]
+        if v > 0.0:
+            w = v * factor
+            if w > cap:
+                w = max(v, cap)
+                capped = True
+            scaled[i] = w
+            grown += w
+    rest = gas - grown
+    # without a capped bubble ``rest`` is rounding only: no spawn
+    if capped and rest > 0.0 and rest >= min_volume:
+        return rest, 1.0
+    return 0.0, gas / grown
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def correct_cells(
     perm, cell_start, cell_alpha, cell_kind, cell_gas_volume, cell_permitted, cell_solid,
-    min_volume, persistent, chunk_cells, bubble_volume, bubble_alpha_prev, bubble_kind,
+    min_volume, persistent, cell_cap, chunk_cells, bubble_volume, bubble_alpha_prev, bubble_kind,
     bubble_status, scaled, work, cell_share, cell_spawn, cell_after, holes, chunk_out,
 ):  # fmt: skip
     """Eq. 9, deletion and Eq. 10 for every cell, from its run of bubbles, applied in place.
@@ -372,7 +400,9 @@ def correct_cells(
       scaled by ``alpha_g V / sum_b V'_b``, so they grow or shrink together and none is deleted
       but by its gas going away (``alpha_g = 0``: ``DEL_VOLUME``, dissolved). Only a cell without
       bubbles spawns, one bubble of its deficit when that is ``>= min_volume``. A medium cell
-      keeps one bubble, the largest; the others merge into it (``DEL_MERGED``).
+      keeps one bubble, the largest; the others merge into it (``DEL_MERGED``). With a size
+      law (``cell_cap`` not empty) a small cell's bubbles grow at most to its cap and the rest
+      of a deficit spawns (:func:`_grow_within`).
 
     Either way the cell ends at exactly ``alpha_g V`` (a deficit below ``min_volume`` aside).
     Each survivor gets its new volume, the cell's gas fraction as ``alpha_prev`` (for the next
@@ -387,6 +417,8 @@ def correct_cells(
         cell_solid: Whether a cell is solid, (n_cells,) bool (names the reason of a deletion).
         min_volume: Smallest volume spawned, m^3 (0 spawns every positive deficit).
         persistent: The persistent correction instead of the paper's (above).
+        cell_cap: Persistent with a size law: the largest volume a bubble of a small cell grows
+            to, (n_cells,) m^3; empty (shape (0,)) for no cap.
         chunk_cells: Cell bounds of the work chunks, (n_chunks + 1,) int64, ascending.
         bubble_volume, bubble_alpha_prev, bubble_kind, bubble_status: Bubble state, updated.
         scaled, work: Work arrays, (>= n_live,) float64.
@@ -443,7 +475,12 @@ def correct_cells(
                         total, merged, h = _merge_into_largest(perm, lo, hi, scaled,
                                                                bubble_status, holes, h)  # fmt: skip
                         n_merged += merged
-                    if total > 0.0:
+                    if total > 0.0 and dv > 0.0 and kind != MEDIUM and cell_cap.shape[0] > 0:
+                        spawn, factor = _grow_within(lo, hi, scaled, total, gas, cell_cap[c],
+                                                     min_volume)  # fmt: skip
+                        if spawn > 0.0:
+                            n_spawn += 1
+                    elif total > 0.0:
                         factor = gas / total
                     elif dv > 0.0 and dv >= min_volume:
                         spawn = dv

@@ -47,8 +47,10 @@ from vfbubbles.models.size_law import (
     DEFAULT_SPREAD,
     SizeLaw,
     check_law,
+    growth_cap,
     split,
 )
+from vfbubbles.models.time_steps import AUTO, grid_moves, steps_for
 
 __all__ = [
     "CellFields", "Correction", "EulerianBubbleModel", "EulerianParams", "Removal", "VelocitySource",
@@ -101,7 +103,9 @@ class EulerianParams:
             0.99 for water and air, so bubbles live up to the free surface and pop there.
         velocity: ``"auto"`` (gas velocity when the data has it, else liquid), ``"liquid"`` or
             ``"gas"``. Bubbles are gas, so the gas velocity is the physical choice.
-        substeps: Secondary steps per stored frame. 5, as the paper's Fig. 6.
+        substeps: Secondary steps per stored frame: a count (5, as the paper's Fig. 6), or
+            ``"auto"``: per frame interval, enough that no bubble moves more than a cell per
+            step (``models.time_steps``).
         min_volume: Smallest bubble spawned, m^3. None means ``1e-4`` of the cell volume, a bubble
             about 6% of a cell across, below what a renderer shows at the grid's resolution.
             Smaller deficits are not spawned; they are not lost either: the deficit is recomputed
@@ -128,7 +132,7 @@ class EulerianParams:
     theta1: float = 0.3
     theta2: float = 0.1
     velocity: VelocitySource = VelocitySource.AUTO
-    substeps: int = 5
+    substeps: int | str = 5
     min_volume: float | None = None
     seed: int = 0
     correction: Correction = Correction.PAPER
@@ -188,6 +192,10 @@ class CellFields:
     cell_u: np.ndarray
     cell_u4: np.ndarray
     cell_diameter: np.ndarray | None = None
+
+
+#: ``kernels.correct_cells``' cap for no size law: none.
+_NO_CAP = np.zeros(0)
 
 
 def _flat(a: np.ndarray) -> np.ndarray:
@@ -439,7 +447,8 @@ class EulerianBubbleModel:
                 f"frame {index}: time {frame.time} s is not after frame {p_index} "
                 f"({p_frame.time} s); frames must be in increasing time"
             )
-        n = self.params.substeps
+        n = self.step_count(p_frame, frame)
+        counts.substeps = n
         dt = (frame.time - p_frame.time) / n
         for j in range(n):
             if j == 0 and self._frames.prev_end is not None:
@@ -464,6 +473,20 @@ class EulerianBubbleModel:
             _accumulate(counts, step)
             self._settle(None)
         return end
+
+    def step_count(self, a: GridFrame, b: GridFrame) -> int:
+        """The substeps from frame ``a`` to the later frame ``b``: ``params.substeps``, or with
+        ``"auto"`` enough that no bubble moves more than a cell per step
+        (``models.time_steps``)."""
+        if self.params.substeps != AUTO:
+            return int(self.params.substeps)
+        gas = self._frames.use_gas
+        u = [np.asarray(f.cell_u_gas if gas else f.cell_u_liquid, np.float64).reshape(-1, 3)
+             for f in (a, b)]  # fmt: skip
+        solid = _flat_solid(a, self.grid.n_cells) | _flat_solid(b, self.grid.n_cells)
+        where = ((_flat(a.cell_alpha_g) > 0) | (_flat(b.cell_alpha_g) > 0)) & ~solid
+        moves = grid_moves(u[0], u[1], where, np.asarray(self.grid.cell_size), b.time - a.time)
+        return steps_for(moves)
 
     def _stats(
         self, index: int, f: CellFields, counts: StepCounts, clipped_cells: int
@@ -560,11 +583,14 @@ class EulerianBubbleModel:
         cell_after = np.empty(n_cells)
         out = self._chunk_out
         self._holes = _grown(self._holes, n_live)
+        law = self.params.size_law is SizeLaw.LOGNORMAL
+        d50 = median_diameter(f, self.params.bubble_diameter) if law else None
+        cap = growth_cap(d50, self.params.diameter_spread) if law and persistent else _NO_CAP
         k.correct_cells(
             self._perm, self._cell_start, f.cell_alpha, kind, f.cell_gas_volume,
-            f.cell_permitted, f.cell_solid, self.min_volume, persistent, chunk_cells, b.bubble_volume,
-            b.bubble_alpha_prev, b.bubble_kind, b.bubble_status, self._scaled, self._work,
-            self._share, self._spawn, cell_after, self._holes, out,
+            f.cell_permitted, f.cell_solid, self.min_volume, persistent, cap, chunk_cells,
+            b.bubble_volume, b.bubble_alpha_prev, b.bubble_kind, b.bubble_status, self._scaled,
+            self._work, self._share, self._spawn, cell_after, self._holes, out,
         )  # fmt: skip
         n_spawn, n_volume, n_region, n_solid, n_merged = (int(t) for t in out.sum(axis=0))
         first = np.zeros(n_chunks, np.int64)
@@ -574,9 +600,9 @@ class EulerianBubbleModel:
             [self._holes[a : a + m] for a, m in zip(starts, out[:, 1:].sum(axis=1), strict=True)]
         )
         items = None
-        if self.params.size_law is SizeLaw.LOGNORMAL and n_spawn:
-            items = split(self.rng, self._spawn, median_diameter(f, self.params.bubble_diameter),
-                          self.params.diameter_spread, self.min_volume)  # fmt: skip
+        if law and n_spawn:
+            items = split(self.rng, self._spawn, d50, self.params.diameter_spread,
+                          self.min_volume)  # fmt: skip
             n_spawn = items[0].shape[0]
         n_new = max(0, n_spawn - holes.shape[0])
         b.reserve(n + n_new)
@@ -753,6 +779,7 @@ def _accumulate(total: StepCounts, step: StepCounts) -> None:
     total.deleted_solid += step.deleted_solid
     total.deleted_merged += step.deleted_merged
     total.handed_over += step.handed_over
+    total.substeps += step.substeps
     total.eq1_residual = max(total.eq1_residual, step.eq1_residual)
 
 

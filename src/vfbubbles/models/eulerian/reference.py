@@ -159,7 +159,14 @@ def cell_corrections(
 
 
 def persistent_corrections(
-    volume, cell, status, cell_gas, cell_permitted, cell_kind, min_volume: float
+    volume,
+    cell,
+    status,
+    cell_gas,
+    cell_permitted,
+    cell_kind,
+    min_volume: float,
+    cell_cap: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The persistent Eq. 10: each cell's bubbles scaled together to hold its gas; a medium cell
     keeps its largest bubble (the first of equals) and the others merge into it; only a cell
@@ -171,13 +178,17 @@ def persistent_corrections(
         cell_permitted: Whether a cell may hold bubbles, (n_cells,) bool.
         cell_kind: Category per cell, (n_cells,) int8.
         min_volume: Smallest deficit spawned, m^3.
+        cell_cap: With a size law, the largest volume a bubble of a small cell grows to on a
+            deficit (one already larger keeps its volume), (n_cells,) m^3; what the bubbles
+            cannot take is spawned when it reaches ``min_volume``, else they take it too.
 
     Returns:
-        ``(factor, spawn, status)``: the scale of each cell's bubbles, the volume to spawn per
-        cell (0 for none), and the status with the merged bubbles marked ``DEL_MERGED``.
+        ``(new, spawn, status)``: each bubble's volume after the correction (its input volume
+        where it is not corrected), the volume to spawn per cell (0 for none), and the status
+        with the merged bubbles marked ``DEL_MERGED``.
     """
     n_cells = cell_gas.size
-    factor = np.ones(n_cells)
+    new = volume.astype(np.float64).copy()
     spawn = np.zeros(n_cells)
     status = status.copy()
     for c in range(n_cells):
@@ -189,20 +200,32 @@ def persistent_corrections(
             status[mine[mine != big]] = DEL_MERGED
             mine = np.array([big])
         total = volume[mine].sum()
-        if total > 0:
-            factor[c] = cell_gas[c] / total
-        elif cell_gas[c] > 0 and cell_gas[c] >= min_volume:
-            spawn[c] = cell_gas[c]
-    return factor, spawn, status
+        gas = cell_gas[c]
+        if total > 0 and cell_cap is not None and cell_kind[c] != MEDIUM and gas > total:
+            v = volume[mine]
+            grown = np.where(v * gas / total > cell_cap[c], np.maximum(v, cell_cap[c]),
+                             v * gas / total)  # fmt: skip
+            rest = gas - grown.sum()
+            if np.any(v * gas / total > cell_cap[c]) and rest > 0 and rest >= min_volume:
+                spawn[c] = rest
+                new[mine] = grown
+            else:
+                new[mine] = grown * (gas / grown.sum())
+        elif total > 0:
+            new[mine] = volume[mine] * (gas / total)
+        elif gas > 0 and gas >= min_volume:
+            spawn[c] = gas
+    return new, spawn, status
 
 
 def correct(x, alpha_prev, volume, origin, dx, shape, cell_alpha, cell_kind, cell_gas, permitted,
-            min_volume, persistent: bool = False):  # fmt: skip
+            min_volume, persistent: bool = False, cell_cap=None):  # fmt: skip
     """Eq. 9, deletion, Eq. 10 and the update of the survivors, for live bubbles at ``x``.
 
     The arguments are those of :func:`locate_and_scale` and :func:`cell_corrections`, with
     ``cell_kind`` (n_cells,) int8 the category per cell; ``persistent`` selects
-    :func:`persistent_corrections` instead of the paper's equal shares.
+    :func:`persistent_corrections` instead of the paper's equal shares (with ``cell_cap``,
+    its size-law cap).
 
     Returns ``(volume, alpha_prev, kind, status, share, spawn, cell_after, keep)``: the survivors'
     new state (unchanged entries elsewhere; ``kind`` is that of each bubble's cell), status 0
@@ -212,11 +235,10 @@ def correct(x, alpha_prev, volume, origin, dx, shape, cell_alpha, cell_kind, cel
         x, alpha_prev, volume, origin, dx, shape, cell_alpha, permitted
     )
     if persistent:
-        factor, spawn, status = persistent_corrections(
-            scaled, cell, status, cell_gas, permitted, cell_kind, min_volume
+        v, spawn, status = persistent_corrections(
+            scaled, cell, status, cell_gas, permitted, cell_kind, min_volume, cell_cap
         )
         share = np.zeros(cell_gas.size)
-        v = scaled * factor[cell]
     else:
         share, spawn = cell_corrections(scaled, cell, status, cell_gas, permitted, min_volume)
         v = scaled - share[cell]

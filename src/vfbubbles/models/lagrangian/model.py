@@ -101,6 +101,7 @@ from vfbubbles.models.size_law import (
     SizeLaw,
     check_law,
 )
+from vfbubbles.models.time_steps import AUTO, particle_moves, steps_for
 
 __all__ = [
     "ESTIMATE_PARTS",
@@ -163,7 +164,9 @@ class LagrangianParams:
         eps: Control factor of Eq. 7 in [0, 1): a particle spawns a bubble when the bubbles'
             estimate falls short of its gas fraction by more than ``eps`` of it. 0.5 (paper).
         velocity: ``"auto"``, ``"nearest"``, ``"gas"`` or ``"sph"`` (see ``LagrangianVelocity``).
-        substeps: Secondary steps per stored frame. 8, as the paper's Figs. 3 and 4.
+        substeps: Secondary steps per stored frame: a count (8, as the paper's Figs. 3 and 4),
+            or ``"auto"``: per frame interval, enough that no bubble moves more than a particle
+            spacing per step (``models.time_steps``).
         min_volume: Smallest bubble spawned, m^3. None means ``1e-4`` of the mean particle volume
             of the first frame (``resolved_min_volume``): a bubble about 1/20 of a particle
             across, below what a renderer shows at the particles' resolution. A smaller deficit is
@@ -209,7 +212,7 @@ class LagrangianParams:
     theta2: float = 0.1
     eps: float = 0.5
     velocity: LagrangianVelocity = LagrangianVelocity.AUTO
-    substeps: int = 8
+    substeps: int | str = 8
     min_volume: float | None = None
     seed: int = 0
     kernel: str = "cubic"
@@ -413,8 +416,9 @@ class LagrangianBubbleModel:
                     f"frame {index}: time {frame.time} s is not after frame {prev.index} "
                     f"({prev.frame.time} s); frames must be in increasing time"
                 )
-            seg = self.segment(prev, cur)
-            n_sub = self.params.substeps
+            n_sub = self.step_count(prev, cur)
+            counts.substeps = n_sub
+            seg = self.segment(prev, cur, n_sub)
             dt = (frame.time - prev.frame.time) / n_sub
             for j in range(n_sub):
                 self.step(seg, j / n_sub, dt, counts, advect=True, on_step=self.on_step)
@@ -462,11 +466,26 @@ class LagrangianBubbleModel:
         """The per-particle quantities of a frame (``segment.frame_data``)."""
         return frame_data(self.phases, self.params, index, frame, use_gas)
 
-    def segment(self, a: FrameData, b: FrameData) -> Segment:
-        """The particles between two frames (``a is b`` at the first frame); in the persistent
-        correction A's particles start from the categories of the frame the bubbles stand at
-        (the last frame's medium bubbles, by particle id), unless this is a first frame."""
-        seg = Segment(a, b, self.params, self.work)
+    def step_count(self, a: FrameData, b: FrameData) -> int:
+        """The secondary steps from frame ``a`` to the later frame ``b``: ``params.substeps``, or
+        with ``"auto"`` enough that no bubble moves more than a particle spacing (the cube root
+        of the median particle volume) per step (``models.time_steps``)."""
+        if self.params.substeps != AUTO:
+            return int(self.params.substeps)
+        spacing = float(np.median(np.concatenate([a.volume, b.volume]))) ** (1.0 / 3.0)
+        moves = particle_moves(a.u, b.u, a.alpha_g > 0, b.alpha_g > 0, spacing,
+                               b.frame.time - a.frame.time)  # fmt: skip
+        return steps_for(moves)
+
+    def segment(self, a: FrameData, b: FrameData, steps: int | None = None) -> Segment:
+        """The particles between two frames (``a is b`` at the first frame) for ``steps``
+        secondary steps (None: ``params.substeps``, 1 where that is ``"auto"``); in the
+        persistent correction A's particles start from the categories of the frame the bubbles
+        stand at (the last frame's medium bubbles, by particle id), unless this is a first
+        frame."""
+        if steps is None:
+            steps = 1 if self.params.substeps == AUTO else int(self.params.substeps)
+        seg = Segment(a, b, self.params, self.work, steps)
         if seg.state is not None and self._prev is not None:
             na = a.ids.shape[0]
             seg.state[:na] = _member(a.ids, self._medium_id)

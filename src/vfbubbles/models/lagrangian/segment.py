@@ -198,8 +198,9 @@ class Segment:
     """
 
     def __init__(
-        self, a: FrameData, b: FrameData, params: LagrangianParams, work: ScanWorkspace
-    ) -> None:
+        self, a: FrameData, b: FrameData, params: LagrangianParams, work: ScanWorkspace,
+        steps: int,
+    ) -> None:  # fmt: skip
         self.a, self.b = a, b
         self.work = work
         self.theta1, self.theta2 = params.theta1, params.theta2
@@ -236,7 +237,7 @@ class Segment:
         # Buckets are rebuilt every 1/n_blocks of the interval so that no particle moves more
         # than SKIN_FRACTION h from where it was bucketed (one build a frame for slow flows).
         need = self.dmax / (2.0 * SKIN_FRACTION * self.h_max) if self.h_max > 0 else 1.0
-        self.n_blocks = int(min(params.substeps, max(1, math.ceil(need))))
+        self.n_blocks = int(min(steps, max(1, math.ceil(need))))
         self._block = -1
         self._first_bounds = (lo, hi)
         self._keeps_order: bool | None = None
