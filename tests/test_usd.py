@@ -15,7 +15,14 @@ from vfbubbles.core.categories import BubbleKind
 from vfbubbles.geometry.foam import icosphere
 from vfbubbles.geometry.surfaces import write_mesh_ply
 from vfbubbles.io import usd
-from vfbubbles.io.ply import StatsCsv, frame_name, read_bubbles_ply, write_bubbles_ply
+from vfbubbles.io.ply import (
+    StatsCsv,
+    frame_name,
+    read_bubbles_ply,
+    vertex_field_from_faces,
+    write_bubbles_ply,
+)
+from vfbubbles.io.ply import write_mesh_ply as ply_write_mesh
 from vfbubbles.io.usd import read_usd_bubbles, read_usd_mesh, write_usd
 
 FPS = 25.0
@@ -230,6 +237,30 @@ def test_foam_bubble_id_is_uniform_int_primvar(scene):
     i = FRAMES[0]
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Foam"))
     assert len(pv.Get(i)) == len(mesh.GetFaceVertexCountsAttr().Get(i))
+
+
+def test_foam_bubble_id_per_vertex_as_write_foam_writes_it(tmp_path):
+    """``outputs.write_foam`` stores ``bubble_id`` per vertex (meshio reads no per-face PLY
+    property): the stage still gets the foam's per-face ``bubble_id`` primvar, each face the id
+    of the bubble whose piece it is."""
+    fv, ff = icosphere(1)
+    pieces = 3
+    v = np.concatenate([fv * 0.1 + j for j in range(pieces)])
+    f = np.concatenate([ff + j * len(fv) for j in range(pieces)])
+    owner = np.repeat(np.arange(pieces, dtype=np.int64) + 700, len(ff))
+    for i in (0, 1):
+        write_bubbles_ply(tmp_path / "bubbles" / frame_name(i, "ply"), random_bubbles(4, i, i), i)
+        path = tmp_path / "foam" / frame_name(i, "ply")
+        bid = vertex_field_from_faces(f, owner + i, len(v))
+        ply_write_mesh(path, v, f, "vfbubbles foam", vertex_fields={"bubble_id": bid})
+        assert "bubble_id" not in PlyData.read(str(path))["face"].data.dtype.names
+    stage = Usd.Stage.Open(str(write_usd(tmp_path)))
+    pv = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/World/Foam")).GetPrimvar("bubble_id")
+    assert pv and pv.GetInterpolation() == UsdGeom.Tokens.uniform
+    for i in (0, 1):
+        np.testing.assert_array_equal(
+            read_usd_mesh(stage, "/World/Foam", i)["bubble_id"], owner + i
+        )
 
 
 def test_options_fps_up_axis_path(run_dir, tmp_path):

@@ -16,9 +16,10 @@ stage that Blender, Houdini and usdview open as an animation:
   ``UsdGeom.Mesh`` prims with time-sampled ``points``, ``faceVertexCounts``,
   ``faceVertexIndices``, ``normals`` (area-weighted, per vertex) and ``extent``, subdivision
   scheme ``none``, right-handed, each with a preview material; the foam also gets a uniform int
-  primvar ``bubble_id`` (the bubble owning each face) when its PLY files have that face
-  property. Their topology changes from frame to frame and they have no velocities, so they
-  carry ``motion:blurScale = 0`` (no motion blur).
+  primvar ``bubble_id`` (the bubble owning each face) when its PLY files have that field (per
+  vertex, as ``workflow.outputs.write_foam`` writes it, or per face). Their topology changes
+  from frame to frame and they have no velocities, so they carry ``motion:blurScale = 0`` (no
+  motion blur).
 
 Bubble ids and order change between frames, so positions must not be interpolated between
 samples; USD's rule for point-based data with ``velocities`` does exactly that (a time between
@@ -60,7 +61,7 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdShade, Vt
 from vfbubbles import __version__
 from vfbubbles.core.categories import BubbleKind
 from vfbubbles.geometry.foam import icosphere
-from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply
+from vfbubbles.io.ply import mesh_field_names, read_bubbles_ply, read_mesh_ply
 from vfbubbles.io.run_domain import DOMAIN, grid_from_record
 from vfbubbles.io.runfolder import (
     BUBBLES,
@@ -511,7 +512,8 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
     if fm is not None:
         _no_motion_blur(fm)
         _bind(fm.GetPrim(), define_material(stage, "/World/Looks/foam", LOOKS["foam"]))
-        has_ids = any("bubble_id" in _face_props(p) for p in foam.values())
+        # per vertex in the foam files we write, per face in older ones: either reads per face
+        has_ids = any("bubble_id" in mesh_field_names(p) for p in foam.values())
         if has_ids:
             foam_id = UsdGeom.PrimvarsAPI(fm).CreatePrimvar(
                 "bubble_id", Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.uniform
@@ -550,26 +552,6 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
     cam = fit_camera(lo, hi, view.camera, up=view.data_up)
     define_camera(stage, cam, view.rotation, float(np.linalg.norm(hi - lo)))
     define_lights(stage, cam, view.rotation)
-
-
-def _face_props(path: Path) -> set[str]:
-    """Names of the face element's properties in a PLY header (empty when unreadable)."""
-    try:
-        with open(path, "rb") as f:
-            names, in_face = set(), False
-            for raw in f:
-                line = raw.decode("ascii", "replace").split()
-                if not line:
-                    continue
-                if line[0] == "element":
-                    in_face = line[1] == "face"
-                elif line[0] == "property" and in_face:
-                    names.add(line[-1])
-                elif line[0] == "end_header":
-                    break
-            return names
-    except OSError:
-        return set()
 
 
 def _open(stage: str | os.PathLike | Usd.Stage) -> Usd.Stage:
