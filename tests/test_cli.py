@@ -362,3 +362,61 @@ def test_demo_end_to_end(tmp_path, capsys):
     assert FrameCache.open(root / "flow.zarr").indices.tolist() == [0, 1, 2]
     summary = capsys.readouterr().out
     assert "pipe (preview) finished" in summary and str(root / "scene.usdc") in summary
+
+
+def stage_bubbles_at(out: Path, frame: int) -> tuple[str, np.ndarray, np.ndarray]:
+    """The stage's up axis, and a frame's bubble positions in the stage and in its PLY file
+    (both in id order, as the stage writes them)."""
+    from pxr import Usd, UsdGeom
+
+    from vfbubbles.io.usd import bubble_order, read_usd_bubbles
+
+    stage = Usd.Stage.Open(str(out / "scene.usdc"))
+    cols, _ = read_bubbles_ply(out / "bubbles" / f"frame_{frame:06d}.ply")
+    ply = np.stack([cols["x"], cols["y"], cols["z"]], axis=1)[bubble_order(cols["id"])]
+    return str(UsdGeom.GetStageUpAxis(stage)), read_usd_bubbles(stage, frame)["positions"], ply
+
+
+@pytest.mark.parametrize(
+    ("options", "stage_up", "turn"),
+    [
+        ((), "Z", lambda p: p),  # z-up data in the default Z-up stage: as written
+        (("--usd-up", "y"), "Y", lambda p: np.stack([p[:, 0], p[:, 2], -p[:, 1]], axis=1)),
+        # x-up data (refused before the stage could turn it): x becomes the stage's z
+        (("--up", "x"), "Z", lambda p: np.stack([-p[:, 2], p[:, 1], p[:, 0]], axis=1)),
+    ],
+)
+def test_usd_up_turns_the_data_onto_the_stage_axis(cache, tmp_path, options, stage_up, turn):
+    out = tmp_path / "out"
+    fast = ("--frames", "0:2", "--no-surfaces", "--no-foam")
+    assert bubbles(cache, out, *fast, *options) == 0
+    up, got, ply = stage_bubbles_at(out, 1)
+    assert up == stage_up
+    assert len(got) > 0
+    want = turn(ply).astype(np.float32)
+    np.testing.assert_array_equal(got, want)  # a signed permutation: exact in float32
+    # the turned data's vertical axis is the stage's: its extent along it is the data's
+    axis = "xyz".index(dict(zip(options[::2], options[1::2], strict=True)).get("--up", "z"))
+    span = np.ptp(ply[:, axis])
+    assert np.ptp(got[:, "xyz".index(stage_up.lower())]) == pytest.approx(span, rel=1e-6)
+
+
+def test_usd_up_change_on_resume_rewrites_only_the_stage(cache, tmp_path):
+    out = tmp_path / "out"
+    fast = ("--frames", "0:2", "--no-surfaces", "--no-foam")
+    assert bubbles(cache, out, *fast) == 0
+    first = (out / "bubbles" / "frame_000001.ply").read_bytes()
+    assert bubbles(cache, out, *fast, "--resume", "--usd-up", "y") == 0
+    assert stage_bubbles_at(out, 1)[0] == "Y"
+    assert (out / "bubbles" / "frame_000001.ply").read_bytes() == first
+    assert bubbles(cache, out, *fast, "--resume") == 0
+    assert stage_bubbles_at(out, 1)[0] == "Z"
+
+
+def test_usd_up_bad_value_exits_2(cache, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        bubbles(cache, tmp_path / "out", "--usd-up", "x")
+    assert e.value.code == 2
+    assert "--usd-up" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+    assert "--usd-up" in help_text(["bubbles", "--help"], capsys)

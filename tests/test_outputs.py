@@ -128,3 +128,49 @@ def test_foam_is_the_bubbles_in_contact_at_the_free_surface(swirl, tmp_path):
     (out / "surfaces" / frame_name(0, "ply")).unlink()
     (path,) = write_foam(out, swirl, [0])
     assert set(np.unique(read_mesh_ply(path)[2]["bubble_id"])) == {10, 11, 20, 21, 30, 31}
+
+
+def stage_view(path) -> tuple[str, np.ndarray]:
+    """A stage's up axis and its camera's position (stage axes)."""
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(path))
+    cam = UsdGeom.Camera(stage.GetPrimAtPath("/World/Camera"))
+    eye = cam.ComputeLocalToWorldTransform(Usd.TimeCode.Default()).ExtractTranslation()
+    return str(UsdGeom.GetStageUpAxis(stage)), np.array(eye)
+
+
+def test_stage_settings_are_its_identity_on_resume(swirl, tmp_path):
+    """The stage is kept on resume only for the same data up, stage up and camera; another of
+    any of them writes it again (the camera given in the simulation's axes, turned with it)."""
+    from vfbubbles.viz.camera import Camera, camera_from_dict
+    from vfbubbles.workflow.outputs import camera_identity, timed_outputs
+    from vfbubbles.workflow.pipeline import add_bubbles
+    from vfbubbles.workflow.scene import Outputs
+
+    out = tmp_path / "out"
+    add_bubbles(swirl.path, out, frames=slice(0, 2))
+    only_usd = Outputs(surfaces=False, foam=False, usd=True)
+
+    def stage(**settings):
+        calls = []
+        written = timed_outputs(out, swirl, only_usd, 0.1, None, "z", True,
+                                lambda name: lambda d, t: calls.append((d, t)),
+                                **settings)["usd"]  # fmt: skip
+        return written, calls
+
+    path, calls = stage()
+    assert calls == [(1, 2), (2, 2)] and stage_view(path)[0] == "Z"
+    assert stage()[1] == [(1, 1)]  # same settings: kept
+    eye = (0.5, -2.0, 0.7)
+    cam = Camera(position=eye)
+    assert stage(camera=cam)[1] == [(1, 2), (2, 2)]
+    np.testing.assert_allclose(stage_view(path)[1], eye)
+    assert stage(camera=cam)[1] == [(1, 1)]
+    assert stage(camera=cam, stage_up="y")[1] == [(1, 2), (2, 2)]
+    up, turned = stage_view(path)
+    assert up == "Y"
+    np.testing.assert_allclose(turned, (eye[0], eye[2], -eye[1]))  # z up -> y up
+    # a scene table with integers is the same camera as its floats
+    assert camera_identity(camera_from_dict({"position": [0.5, -2, 0.7]})) == camera_identity(cam)
+    assert camera_identity(None) == "null"

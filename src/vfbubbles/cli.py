@@ -211,8 +211,11 @@ def _bubbles_command(sub, verbosity: argparse.ArgumentParser) -> None:
                    help="also OUT/vtk/: the bubbles, surfaces and foam of each frame as VTK "
                    "PolyData (.vtp) with a .pvd collection per series, for ParaView")  # fmt: skip
     o.add_argument("--up", choices=["x", "y", "z"],
-                   help="vertical axis written into the USD stage (default: the domain's longest "
-                   "side, as the pictures; z for particle data)")  # fmt: skip
+                   help="the simulation's vertical axis (default: the domain's longest side, as "
+                   "the pictures; z for particle data)")  # fmt: skip
+    o.add_argument("--usd-up", choices=["y", "z"], default="z",
+                   help="up axis of OUT/scene.usdc, that of the tool it is for (default z: "
+                   "Blender; y: Houdini, Maya); the data is turned so that --up points up")  # fmt: skip
 
 
 def _info_command(sub, verbosity: argparse.ArgumentParser) -> None:
@@ -374,7 +377,7 @@ def cmd_bubbles(args) -> int:
                       foam=not args.no_foam, usd=not args.no_usd, vtk=args.vtk)  # fmt: skip
     t0 = time.perf_counter()
     r = run_bubbles(
-        args.source, args.out, outputs, args.up, _stage_bars(args.quiet),
+        args.source, args.out, outputs, args.up, _stage_bars(args.quiet), args.usd_up,
         params=_overrides(args), config=args.config, resume=args.resume,
         extend=args.extend, overwrite=args.overwrite,
         frames=parse_slice(args.frames) if args.frames else None,
@@ -471,7 +474,8 @@ def cmd_render(args) -> int:
 
 _STAGE_LABEL = {"simulate": ("primary simulation", "frame"), "bubbles": ("bubbles", "frame"),
                 "surfaces": ("surfaces", "frame"), "foam": ("foam", "frame"),
-                "usd": ("USD stage", "frame"), "render": ("pictures", "frame")}  # fmt: skip
+                "vtk": ("VTK files", "frame"), "usd": ("USD stage", "frame"),
+                "render": ("pictures", "frame")}  # fmt: skip
 
 
 def _stage_bars(quiet: bool):
@@ -498,8 +502,8 @@ def _scene_summary(s, t0: float) -> list[str]:
         )
     labels = {"flow": "flow (frame cache)", "bubbles": "bubbles (PLY)", "stats": "statistics",
               "surfaces": "liquid surface (PLY)", "foam": "foam membranes (PLY)",
-              "usd": "USD stage", "frames": "pictures", "video": "video",
-              "stats_plot": "statistics plot"}  # fmt: skip
+              "vtk": "ParaView files (VTP)", "usd": "USD stage", "frames": "pictures",
+              "video": "video", "stats_plot": "statistics plot"}  # fmt: skip
     for key, label in labels.items():
         if key in s.written:
             path = s.written[key]

@@ -24,6 +24,7 @@ written, each timed and with its progress bar (:func:`stage`).
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -44,12 +45,17 @@ from vfbubbles.io.ply import (
     vertex_field_from_faces,
     write_mesh_ply,
 )
+from vfbubbles.viz.camera import Camera
 from vfbubbles.workflow.scene import Outputs
 
 log = logging.getLogger("vfbubbles")
 
 #: A stage's progress callback: ``(done, total)``.
 Progress = Callable[[int, int], None]
+#: Up axes a USD stage can declare (``io.usd_scene.STAGE_UP_AXES``, which needs usd-core).
+STAGE_UP_AXES = ("y", "z")
+#: The USD stage's up axis unless asked otherwise: Blender's (which also converts from Y).
+DEFAULT_STAGE_UP = "z"
 
 
 def frame_surface(
@@ -363,6 +369,9 @@ def timed_outputs(
     resume: bool = False,
     progress: Callable[[str], Progress | None] | None = None,
     seconds: dict[str, float] | None = None,
+    *,
+    stage_up: str = DEFAULT_STAGE_UP,
+    camera: Camera | None = None,
 ) -> dict[str, Path]:
     """Surfaces, foam, the VTK files and the USD stage of a run folder whose bubbles are
     written.
@@ -373,11 +382,16 @@ def timed_outputs(
         outputs: What to write.
         theta2: The bubble model's ``theta2`` (gas samples of particle data).
         fps: Frames per second of the USD stage; None to take it from the frame times.
-        up: Vertical axis, ``"x"``, ``"y"`` or ``"z"``.
+        up: The simulation's vertical axis, ``"x"``, ``"y"`` or ``"z"`` (the USD stage turns it
+            onto ``stage_up``; its default camera looks with it up).
         resume: Keep the finished files of an earlier run (checked against the manifest); the
             USD stage is kept when it and every file it was made from are unchanged.
         progress: Called with a stage name; returns its ``(done, total)`` callback or None.
         seconds: Filled with wall seconds per stage.
+        stage_up: The USD stage's up axis, ``"y"`` or ``"z"`` (any case): the convention of the
+            tool it is meant for (Blender: Z; Houdini, Maya: Y).
+        camera: The USD stage's camera in the simulation's axes (a scene's ``[render]`` table
+            through ``viz.camera.camera_from_dict``); None fields automatic, as the pictures'.
 
     Returns:
         Output name -> path for what was written.
@@ -407,25 +421,45 @@ def timed_outputs(
         run("vtk", lambda bar: write_vtk(folder, series, indices, resume, bar))
         written["vtk"] = out / rf.VTK
     if outputs.usd:
-        written["usd"] = run("usd", lambda bar: write_stage(folder, fps, up, resume, bar))
+        written["usd"] = run("usd", lambda bar: write_stage(folder, fps, up, resume, bar,
+                                                            stage_up, camera))  # fmt: skip
     return written
 
 
-def write_stage(folder: rf.RunFolder, fps: float | None, up: str, resume: bool, progress) -> Path:
+def camera_identity(camera: Camera | None) -> str:
+    """The camera asked of the USD stage as the manifest records it: its fields as sorted JSON
+    (``null``: automatic), so that a resumed run with another camera writes the stage again."""
+    return json.dumps(None if camera is None else dataclasses.asdict(camera), sort_keys=True)
+
+
+def write_stage(
+    folder: rf.RunFolder,
+    fps: float | None,
+    up: str,
+    resume: bool,
+    progress,
+    stage_up: str = DEFAULT_STAGE_UP,
+    camera: Camera | None = None,
+) -> Path:
     """``OUT/scene.usdc`` (``io.usd.write_usd``), recorded in the manifest with a digest of
-    every file it is made from; with ``resume`` an unchanged stage of unchanged files is kept."""
+    every file it is made from and of its settings (``fps``, the data's ``up``, ``stage_up``,
+    ``camera``; see :func:`timed_outputs`); with ``resume`` an unchanged stage of unchanged
+    files and settings is kept."""
     from vfbubbles.io.usd import write_usd
 
     path = folder.path / rf.USD_STAGE
     m = folder.manifest
     stats = folder.stats_csv
+    stage_up = stage_up.upper()
     inputs = m.inputs_digest([rf.BUBBLES, rf.SURFACES, rf.FOAM]) + f" fps={fps} up={up}"
+    inputs += f" stage_up={stage_up} camera={camera_identity(camera)}"
     inputs += rf.file_digest(stats) if stats.exists() else ""
     if resume and m.verified("usd", path) and m.identity("usd_inputs") == inputs:
         if progress is not None:
             progress(1, 1)
         return path
-    write_usd(folder.path, fps=fps, up_axis=up.upper(), progress=progress)
+    write_usd(folder.path, fps=fps, up_axis=stage_up, data_up=up, camera=camera,
+              progress=progress)  # fmt: skip
     m.record("usd", path)
     m.set_identity("usd_inputs", inputs)
     return path

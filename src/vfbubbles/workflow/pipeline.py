@@ -30,6 +30,7 @@ from vfbubbles.models.eulerian.model import (
     EulerianBubbleModel,
     resolve_velocity,
 )
+from vfbubbles.viz.camera import AXIS_NAMES, view_axes
 from vfbubbles.workflow.bubble_frames import BubbleFrameWriter, write_frames, write_run_json
 from vfbubbles.workflow.run_modes import Mode, check_identities, mode_of, plan_run, run_session
 
@@ -351,13 +352,16 @@ class BubblesRunSummary:
 
     Attributes:
         bubbles: The bubble model's run (``add_bubbles``).
-        written: Output name -> path of the meshes and the stage (``surfaces``, ``foam``, ``usd``).
-        up: The vertical axis written into the USD stage.
+        written: Output name -> path of the meshes and the stage (``surfaces``, ``foam``, ``vtk``,
+            ``usd``).
+        up: The simulation's vertical axis (given, or the one found).
+        stage_up: The USD stage's up axis, ``"y"`` or ``"z"`` (the data turned onto it).
     """
 
     bubbles: RunSummary
     written: dict[str, Path]
     up: str
+    stage_up: str = "z"
 
 
 def run_bubbles(
@@ -366,6 +370,7 @@ def run_bubbles(
     outputs=None,
     up: str | None = None,
     stage_progress: Callable[[str], Callable | None] | None = None,
+    stage_up: str = "z",  # workflow.outputs.DEFAULT_STAGE_UP (imported lazily)
     **options: Any,
 ) -> BubblesRunSummary:
     """What ``vfbubbles bubbles`` does: the bubbles of a stored simulation, then the meshes beside
@@ -375,21 +380,30 @@ def run_bubbles(
         source: As ``add_bubbles``.
         out: The run folder.
         outputs: ``workflow.scene.Outputs``: which meshes and whether the USD stage; default all.
-        up: Vertical axis of the USD stage, ``"y"`` or ``"z"`` (``"x"`` only without a stage);
-            default the domain's longest side (as the pictures), z for particle data.
+        up: The simulation's vertical axis, ``"x"``, ``"y"`` or ``"z"``; default the domain's
+            longest side (as the pictures), z for particle data.
         stage_progress: Called with a stage name (``"bubbles"``, ``"surfaces"``, ``"foam"``,
-            ``"usd"``); returns that stage's ``(done, total)`` callback or None.
+            ``"vtk"``, ``"usd"``); returns that stage's ``(done, total)`` callback or None.
+        stage_up: The USD stage's up axis, ``"y"`` or ``"z"`` (any case): the data is turned a
+            quarter turn when ``up`` differs (``io.usd.write_usd``'s ``data_up``).
         options: The other keyword arguments of :func:`add_bubbles` (params, frames, times,
             resume, gas, cell_size, field_map, densities, open_faces, smoothing_length, config).
     """
-    from vfbubbles.workflow.outputs import output_identities, stage, timed_outputs
+    from vfbubbles.workflow.outputs import (
+        STAGE_UP_AXES,
+        output_identities,
+        stage,
+        timed_outputs,
+    )
     from vfbubbles.workflow.scene import Outputs
 
     outputs = Outputs() if outputs is None else outputs
     if outputs.surface_threshold is not None and not 0.0 < outputs.surface_threshold < 1.0:
         raise ValueError(f"surface_threshold = {outputs.surface_threshold}: expected (0, 1)")
-    if outputs.usd and up is not None and up.lower() == "x":  # refused before any work
-        raise ValueError("up = 'x': a USD stage's up axis is y or z; give --up y or z, or --no-usd")
+    if stage_up.lower() not in STAGE_UP_AXES:  # refused before any work
+        raise ValueError(f"stage_up = {stage_up!r}: a USD stage's up axis is 'y' or 'z'")
+    if up is not None and up.lower() not in AXIS_NAMES:
+        raise ValueError(f"up = {up!r}: expected one of {list(AXIS_NAMES)}")
     mode = mode_of(*(bool(options.get(k)) for k in ("resume", "extend", "overwrite")))
     seconds: dict[str, float] = {}
 
@@ -402,11 +416,10 @@ def run_bubbles(
         s = stage("bubbles", stage_progress, seconds, bubbles)
         grid = s.source.grid
         if up is None:
-            from vfbubbles.viz.camera import AXIS_NAMES, view_axes
-
             up = "z" if grid is None else AXIS_NAMES[view_axes(None, grid.origin, grid.upper)[2]]
+        up = up.lower()
         written: dict[str, Path] = {}
         if outputs.surfaces or outputs.foam or outputs.usd or outputs.vtk:
             written = timed_outputs(folder, s.source, outputs, s.params.theta2, None, up, True,
-                                    stage_progress, seconds)  # fmt: skip
-    return BubblesRunSummary(s, written, up)
+                                    stage_progress, seconds, stage_up=stage_up)  # fmt: skip
+    return BubblesRunSummary(s, written, up, stage_up.lower())

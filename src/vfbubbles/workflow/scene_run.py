@@ -7,7 +7,8 @@ run where it stopped):
 1. ``flow.zarr``: the primary simulation's frame cache (``solvers.grid`` or ``solvers.sph``);
 2. ``bubbles/``, ``stats.csv``, ``run.json``: the bubble model (``pipeline.add_bubbles``);
 3. ``surfaces/``, ``foam/``: per-frame meshes (``outputs``);
-4. ``scene.usdc``: one USD stage of the whole run (``usd.write_usd``);
+4. ``scene.usdc``: one USD stage of the whole run (``usd.write_usd``), Z up, with the pictures'
+   camera (the scene's ``[render]`` table);
 5. ``frames/``, ``video.mp4``, ``stats.png``: pictures (``render``, ``video``).
 """
 
@@ -25,6 +26,7 @@ import numpy as np
 from vfbubbles.core.failures import MAX_FRAMES, MAX_SUBSTEPS, check_count
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io.ply import atomic_write_bytes
+from vfbubbles.viz.camera import camera_from_dict
 from vfbubbles.workflow.outputs import Progress, stage, timed_outputs
 from vfbubbles.workflow.run_modes import (
     Mode,
@@ -298,8 +300,11 @@ def _run_scene(
     summary.written["stats"] = out / rf.STATS_CSV
     cache = FrameCache.open(flow)
     # finished meshes are kept where the manifest vouches for them (a fresh folder has none)
+    # the stage's camera is the pictures' ([render] less its up, which is up_axis)
+    stage_camera = camera_from_dict(scene.render, f"{scene.name}: render")
     written = timed_outputs(out, cache, scene.outputs, scene.bubble_params.theta2, scene.fps,
-                            up_axis(scene), True, progress, summary.seconds)  # fmt: skip
+                            up_axis(scene), True, progress, summary.seconds,
+                            camera=stage_camera)  # fmt: skip
     summary.written.update(written)
     if not pictures:
         return summary
