@@ -23,10 +23,18 @@ $(STAMP): pyproject.toml | sysdeps
 	@rm -f $(VENV)/.installed-*
 	@touch $@
 
+# Blender as a module, for tests/test_usd_blender.py only (make test, not make demo: 820 MB).
+# bpy 5.0.1 asks for numpy<2 but imports, reads our stages and renders with numpy 2: --no-deps
+# keeps the project's numpy.
+BPY_STAMP := $(VENV)/.bpy-5.0.1
+$(BPY_STAMP): $(STAMP)
+	$(PY) -m pip install -q --no-deps 'bpy==5.0.1'
+	@touch $@
+
 demo: $(STAMP)
 	$(VENV)/bin/vfbubbles demo --out out
 
-test: $(STAMP)
+test: $(STAMP) $(BPY_STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
