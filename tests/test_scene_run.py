@@ -41,6 +41,14 @@ def test_coupled_soap_writes_every_output(tmp_path):
     assert json.loads((out / "run.json").read_text())["coupled"] is True
     for key in ("flow", "surfaces", "foam", "usd"):
         assert s.written[key].exists(), key
+    # the stage's camera is the scene's [render] view (z up: the stage's axes are the scene's)
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(s.written["usd"]))
+    cam = UsdGeom.Camera(stage.GetPrimAtPath("/World/Camera"))
+    eye = cam.ComputeLocalToWorldTransform(Usd.TimeCode.Default()).ExtractTranslation()
+    np.testing.assert_allclose(eye, scene.render["position"], atol=1e-12)
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
     assert s.primary["gas_balance_rel_error"] < 1e-6
     assert s.seconds["bubbles (in the loop)"] > 0
 
