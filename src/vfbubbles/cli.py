@@ -298,6 +298,14 @@ def _render_command(sub, verbosity: argparse.ArgumentParser) -> None:
         help="picture size in pixels (default 1280x720)",
     )
     r.add_argument("--force", action="store_true", help="redraw pictures that are up to date")
+    r.add_argument("--thin", type=int, metavar="N",
+                   help="draw one small bubble in N, those with id %% N == 0 (the same ones every "
+                        "frame); medium and large all (default: the scene's thin, else 1)")  # fmt: skip
+    r.add_argument("--clip", metavar="OX,OY,OZ,NX,NY,NZ",
+                   help="cut away what is in front of the plane through O (m) with normal N "
+                        "(pointing to the removed side); 'none': no cut (default: the scene's)")  # fmt: skip
+    r.add_argument("--colour", choices=["kind", "speed"],
+                   help="colour bubbles by kind or by speed (default: the scene's, else kind)")  # fmt: skip
 
 
 def _scene_options(p: argparse.ArgumentParser) -> None:
@@ -438,6 +446,36 @@ def _triple(text: str, option: str) -> list[float]:
     return values
 
 
+def _clip_option(text: str) -> dict | None:
+    """``--clip``: ``"none"``, or six numbers (the plane's origin, m, and its normal)."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 6:
+        raise ValueError(f"--clip {text!r}: expected six numbers OX,OY,OZ,NX,NY,NZ or 'none'")
+    return {"origin": values[:3], "normal": values[3:]}
+
+
+def _view_options(args, camera: dict) -> None:
+    """Put ``--thin``, ``--clip`` and ``--colour`` into the ``[render]`` table ``camera``, checked."""
+    from vfbubbles.viz.views import view_from_dict
+
+    if args.thin is not None:
+        camera["thin"] = args.thin
+    if args.clip is not None:
+        clip = _clip_option(args.clip)
+        if clip is None:
+            camera.pop("clip", None)
+        else:
+            camera["clip"] = clip
+    if args.colour is not None:
+        camera["colour"] = args.colour
+    view_from_dict(camera, "render options")
+
+
 def cmd_render(args) -> int:
     import json
 
@@ -453,6 +491,7 @@ def cmd_render(args) -> int:
         camera["zoom"] = args.zoom
     if args.up is not None:
         camera["up"] = args.up
+    _view_options(args, camera)
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))
     except ValueError:

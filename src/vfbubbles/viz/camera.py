@@ -16,10 +16,14 @@ from typing import Any
 
 import numpy as np
 
+from vfbubbles.viz.views import VIEW_KEYS
+
 #: Names of the world axes.
 AXIS_NAMES = ("x", "y", "z")
 #: Keys of a camera table (``up`` is the renderer's, checked here so a whole table validates).
 CAMERA_KEYS = ("position", "focal_point", "view_up", "zoom", "up")
+#: Every key of a ``[render]`` table: the camera's and the view's (checked by ``viz.views``).
+RENDER_KEYS = CAMERA_KEYS + VIEW_KEYS
 #: Default picture size, pixels (width, height).
 SIZE = (1280, 720)
 #: Vertical view angle of the camera, degrees (VTK's default).
@@ -81,7 +85,8 @@ def camera_from_dict(d: Mapping[str, Any] | None, where: str = "camera") -> Came
     Keys: ``position``, ``focal_point``, ``view_up`` (3 numbers each, m), ``zoom`` (a number > 0),
     all optional. ``up`` (``"x"``, ``"y"`` or ``"z"``) is checked and otherwise ignored here: it is
     the ``up`` argument of :func:`render_frames`, accepted so that a whole ``[render]`` table
-    validates.
+    validates. The view keys (``thin``, ``clip``, ``colour``, ``speed_max``) are accepted and
+    left to :func:`vfbubbles.viz.views.view_from_dict`.
 
     Args:
         d: The table; None or empty gives the automatic camera.
@@ -99,8 +104,8 @@ def camera_from_dict(d: Mapping[str, Any] | None, where: str = "camera") -> Came
     if not isinstance(d, Mapping):
         raise ValueError(f"{where}: expected a table, got {type(d).__name__}")
     for key in d:
-        if key not in CAMERA_KEYS:
-            raise ValueError(f"{where}: unknown key {key!r}; expected some of {list(CAMERA_KEYS)}")
+        if key not in RENDER_KEYS:
+            raise ValueError(f"{where}: unknown key {key!r}; expected some of {list(RENDER_KEYS)}")
     vec = {k: vec3(d[k], f"{where}.{k}") for k in ("position", "focal_point", "view_up") if k in d}
     zoom = d.get("zoom", 1.0)
     if isinstance(zoom, bool) or not isinstance(zoom, int | float) or not math.isfinite(zoom):

@@ -13,6 +13,12 @@ Each picture shows, in one perspective view of the domain:
 - obstacles (solid cells, or any mesh) as an opaque grey surface, and the domain box outline;
 - a caption (frame, time, number of bubbles) and a legend with the number of bubbles of each kind.
 
+What of a frame is drawn is its :class:`vfbubbles.viz.views.View` (a scene's ``[render]``
+``thin``, ``clip``, ``colour``, ``speed_max``): one small bubble in ``thin`` chosen by id (the
+paper's Fig. 6, bottom), a cut-away plane in front of which bubbles, foam, liquid surface and
+outline are not drawn (obstacles are), and the bubbles coloured by kind or by speed
+(``SPEED_RAMP``); the caption says what the view leaves out.
+
 Spheres are drawn as sphere impostors: one camera-facing square per bubble (VTK's
 ``vtkPointGaussianMapper``, ``style="points_gaussian"``) whose half-size is the bubble's radius,
 with a fragment shader that cuts the disc and shades it as a sphere (diffuse plus a highlight).
@@ -77,6 +83,7 @@ from vfbubbles.viz.run_inputs import (
     frame_inputs,
     obstacles_of_run,
 )
+from vfbubbles.viz.views import ColourBy, View, caption_line, drawn_bubbles, view_from_dict
 
 if TYPE_CHECKING:
     import pyvista as pv
@@ -111,6 +118,19 @@ MULTI_SAMPLES = 0
 MIN_RADIUS_PX = 0.75
 #: Foam membranes: edges sharper than this (degrees) are drawn sharp (split normals).
 FOAM_FEATURE_ANGLE = 50.0
+#: Colour ramp of the bubbles' speed (``colour = "speed"``), stops at 0, 1/4, ... 1 of
+#: ``speed_max``: dark violet (slow, still water) through magenta and orange to yellow (fast),
+#: a ramp of rising lightness (matplotlib's "plasma") that neither the grey obstacles nor the
+#: blue liquid take part in.
+SPEED_RAMP: tuple[tuple[float, float, float], ...] = (
+    (0.050, 0.030, 0.528),
+    (0.494, 0.012, 0.658),
+    (0.798, 0.280, 0.470),
+    (0.973, 0.585, 0.252),
+    (0.940, 0.975, 0.131),
+)
+#: Legend of the speed colours: entries at these fractions of ``speed_max``.
+SPEED_LEGEND = (0.0, 0.5, 1.0)
 
 #: Fragment shader of a bubble impostor: offsetVCVSOutput is the position in the square, -1..1.
 #: Cut the disc, shade it as a sphere lit from the upper left front (view coordinates).
@@ -137,6 +157,29 @@ _FRESNEL = """//VTK::Light::Impl
 Progress = Callable[[int, int], None]
 
 
+def speed_rgb(speed: np.ndarray, speed_max: float) -> np.ndarray:
+    """The colour of each bubble by its speed: ``(n,)`` m/s to ``(n, 3)`` uint8 RGB on
+    ``SPEED_RAMP`` from 0 to ``speed_max`` (faster: the top colour)."""
+    t = np.clip(np.asarray(speed, dtype=np.float64).reshape(-1) / speed_max, 0.0, 1.0)
+    stops = np.linspace(0.0, 1.0, len(SPEED_RAMP))
+    ramp = np.asarray(SPEED_RAMP)
+    rgb = np.column_stack([np.interp(t, stops, ramp[:, c]) for c in range(3)])
+    return np.rint(255 * rgb).astype(np.uint8).reshape(-1, 3)
+
+
+def bubble_speed(bubbles: Mapping[str, np.ndarray]) -> np.ndarray:
+    """``(n,)`` speed of each bubble, m/s, from its ``vx vy vz`` columns.
+
+    Raises:
+        ValueError: the columns have no velocity.
+    """
+    missing = [c for c in ("vx", "vy", "vz") if c not in bubbles]
+    if missing:
+        raise ValueError(f"render: colour = 'speed' needs the bubbles' velocity; no {missing}")
+    v = np.column_stack([np.asarray(bubbles[c], dtype=np.float64) for c in ("vx", "vy", "vz")])
+    return np.linalg.norm(v, axis=1)
+
+
 def kind_rgb(kind: np.ndarray) -> np.ndarray:
     """The colour of each bubble by its kind: ``(n,)`` int kinds to ``(n, 3)`` uint8 RGB
     (``KIND_COLOURS``, ``OTHER_COLOUR`` for any other kind)."""
@@ -159,6 +202,7 @@ class FrameRenderer:
         up: Up axis of the automatic camera; None: the longest side of the box.
         size: Picture size, pixels (width, height).
         obstacles: Solid cells ``(grid, bool mask)`` or a pyvista mesh, drawn opaque grey.
+        view: What of each frame is drawn (thinning, cut-away, colours); None: all, by kind.
     """
 
     def __init__(
@@ -169,6 +213,7 @@ class FrameRenderer:
         up: str | None = None,
         size: tuple[int, int] = SIZE,
         obstacles: Any = None,
+        view: View | None = None,
     ) -> None:
         import pyvista as pv
 
@@ -180,6 +225,7 @@ class FrameRenderer:
         self.lo = np.asarray(lo, dtype=np.float64)
         self.hi = np.asarray(hi, dtype=np.float64)
         self.camera = fit_camera(self.lo, self.hi, camera, up, w / h)
+        self.view = View() if view is None else view
         # no multisampling: pyvista's default (8 samples) makes software GL 2.5x slower
         p = pv.Plotter(off_screen=True, window_size=[w, h])
         p.ren_win.SetMultiSamples(MULTI_SAMPLES)  # before the first render creates the buffers
@@ -199,10 +245,13 @@ class FrameRenderer:
     def _add_box_and_obstacles(self, obstacles: Any) -> bool:
         """The domain box outline and the obstacles; whether there are obstacles to draw."""
         pv, p = self._pv, self.plotter
+        outline = pv.Box(
+            bounds=(self.lo[0], self.hi[0], self.lo[1], self.hi[1], self.lo[2], self.hi[2])
+        ).outline()
+        #: the domain's edges as drawn (cut by the view's plane)
+        self.outline = self._clipped(outline)
         p.add_mesh(
-            pv.Box(
-                bounds=(self.lo[0], self.hi[0], self.lo[1], self.hi[1], self.lo[2], self.hi[2])
-            ).outline(),
+            self.outline,
             color=OUTLINE_COLOUR,
             line_width=1.5,
             lighting=False,
@@ -291,6 +340,14 @@ class FrameRenderer:
         dist = float(np.linalg.norm(np.subtract(cam.position, cam.focal_point)))
         return 2.0 * dist * math.tan(math.radians(VIEW_ANGLE) / 2.0) / cam.zoom / h
 
+    def _clipped(self, mesh: pv.PolyData) -> pv.PolyData:
+        """``mesh`` less what lies in front of the view's plane (cut along it), or ``mesh``."""
+        clip = self.view.clip
+        if clip is None or mesh.n_points == 0:
+            return mesh
+        # invert=True keeps the side the normal points away from: the half-space behind
+        return mesh.clip(normal=clip.normal, origin=clip.origin, invert=True)
+
     def _placeholder_mesh(self) -> pv.PolyData:
         return polydata(np.zeros((3, 3)) + self.lo, np.array([[0, 1, 2]]))
 
@@ -347,17 +404,25 @@ class FrameRenderer:
         kind = np.asarray(bubbles["kind"], dtype=np.int64).reshape(-1)
         counts = {k: int(np.count_nonzero(kind == k)) for k in BubbleKind}
         n_other = int(kind.size - sum(counts.values()))
-        rgb = kind_rgb(kind)
-        keep = self._show_foam(foam, bubbles, rgb)
-        self._show_spheres(pos, radius, rgb, keep)
+        view = self.view
+        if view.colour is ColourBy.SPEED:
+            rgb = speed_rgb(bubble_speed(bubbles), view.speed_max)
+        else:
+            rgb = kind_rgb(kind)
+        drawn = drawn_bubbles(bubbles, view)
+        spheres = self._show_foam(foam, bubbles, rgb, drawn)
+        self._show_spheres(pos, radius, rgb, spheres)
         self._show_surface(surface)
 
-        n_foam = int(np.count_nonzero(~keep))
+        n_foam = int(np.count_nonzero(drawn & ~spheres))
         head = "frame" if index is None else f"frame {index}"
         if time is not None:
             head += f"    t = {time:.4f} s"
         total = int(kind.size)
-        head += f"\n{total:,} bubbles" + (f" ({n_foam:,} as foam)" if n_foam else "")
+        head += f"\n{total:,} bubbles" + (f" ({n_foam:,} drawn as foam)" if n_foam else "")
+        extra = caption_line(view)
+        if extra:
+            head += f", {int(np.count_nonzero(drawn)):,} drawn\n{extra}"
         self._caption.SetText(2, head)  # 2: upper left corner of the corner annotation
         self._legend(counts, n_other, self._surface_actor.visibility)
 
@@ -372,34 +437,49 @@ class FrameRenderer:
         foam: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
         bubbles: Mapping[str, np.ndarray],
         rgb: np.ndarray,
+        drawn: np.ndarray,
     ) -> np.ndarray:
-        """Show the foam membranes (or hide them: none given, or no face).
+        """Show the foam membranes of the drawn bubbles (or hide them: none given, no face).
+
+        A membrane is drawn when its bubble is (``drawn``); one of a bubble not in the frame
+        when its centroid is not cut away.
 
         Args:
             foam: ``(vertices (m, 3), faces (k, 3), face bubble_id (k,))``, or None.
             bubbles: Bubble columns (``id`` is read when there are membranes).
-            rgb: ``(n,)`` uint8 RGB colour of each bubble (:func:`kind_rgb`).
+            rgb: ``(n,)`` uint8 RGB colour of each bubble (:func:`kind_rgb`, :func:`speed_rgb`).
+            drawn: ``(n,)`` bool, the bubbles the view draws.
 
         Returns:
-            ``(n,)`` bool: the bubbles still drawn as spheres (those without membranes).
+            ``(n,)`` bool: the bubbles to draw as spheres (drawn, without membranes).
         """
         if foam is None or not len(foam[1]):
             self._foam_actor.visibility = False
-            return np.ones(len(rgb), dtype=bool)
+            return drawn.copy()
         fv, ff, owner = foam
+        ff = np.asarray(ff, dtype=np.int64).reshape(-1, 3)
         owner = np.asarray(owner, dtype=np.int64)
         ids = np.asarray(bubbles["id"], dtype=np.int64)
-        # each face takes the colour of its bubble's kind (grey for an id not in the frame)
+        # each face takes the colour of its bubble (grey for an id not in the frame)
         face_rgb = np.empty((ff.shape[0], 3), dtype=np.uint8)
         face_rgb[:] = np.rint(255 * np.asarray(OTHER_COLOUR))
+        face_kept = np.ones(ff.shape[0], dtype=bool)
+        found = np.zeros(ff.shape[0], dtype=bool)
         if ids.size:
             order = np.argsort(ids, kind="stable")
             at = np.minimum(np.searchsorted(ids[order], owner), ids.size - 1)
             found = ids[order][at] == owner
             face_rgb[found] = rgb[order[at[found]]]
-        keep = ~np.isin(ids, owner)
-        mesh = polydata(fv, ff)
-        mesh.cell_data["rgb"] = face_rgb
+            face_kept[found] = drawn[order[at[found]]]
+        if self.view.clip is not None and not found.all():
+            centroid = np.asarray(fv, dtype=np.float64)[ff[~found]].mean(axis=1)
+            face_kept[~found] = ~self.view.clip.in_front(centroid)
+        spheres = drawn & ~np.isin(ids, owner)
+        if not face_kept.any():
+            self._foam_actor.visibility = False
+            return spheres
+        mesh = polydata(fv, ff[face_kept])
+        mesh.cell_data["rgb"] = face_rgb[face_kept]
         mesh = mesh.compute_normals(
             cell_normals=False,
             split_vertices=True,
@@ -408,7 +488,7 @@ class FrameRenderer:
         )
         self._foam.copy_from(mesh)
         self._foam_actor.visibility = True
-        return keep
+        return spheres
 
     def _show_spheres(
         self, pos: np.ndarray, radius: np.ndarray, rgb: np.ndarray, keep: np.ndarray
@@ -440,6 +520,10 @@ class FrameRenderer:
         mesh = polydata(*surface).compute_normals(
             cell_normals=False, split_vertices=False, consistent_normals=False
         )
+        mesh = self._clipped(mesh)
+        if mesh.n_cells == 0:
+            self._surface_actor.visibility = False
+            return
         self._surface.copy_from(mesh)
         self._surface_actor.visibility = True
 
@@ -466,9 +550,14 @@ class FrameRenderer:
         The legend actor is made again only when its entries change (not their counts: those are
         set in place), because adding a legend renders the scene.
         """
-        entries = [(BubbleKind(k).label, KIND_COLOURS[k], counts[k]) for k in BubbleKind]
-        if n_other:
-            entries.append(("other", OTHER_COLOUR, n_other))
+        if self.view.colour is ColourBy.SPEED:
+            top = self.view.speed_max
+            entries = [(f"{f * top:g} m/s", tuple(speed_rgb(np.array([f * top]), top)[0] / 255),
+                        None) for f in SPEED_LEGEND]  # fmt: skip
+        else:
+            entries = [(BubbleKind(k).label, KIND_COLOURS[k], counts[k]) for k in BubbleKind]
+            if n_other:
+                entries.append(("other", OTHER_COLOUR, n_other))
         if liquid:
             entries.append(("liquid surface", LIQUID_COLOUR, None))
         if self.has_obstacles:
@@ -523,6 +612,7 @@ def render_frames(
     progress: Progress | None = None,
     force: bool = False,
     domain: UniformGrid | tuple[Sequence[float], Sequence[float]] | None = None,
+    view: View | None = None,
 ) -> list[Path]:
     """Draw ``OUT/bubbles/frame_*.ply`` (with surfaces and foam) to ``OUT/frames/frame_NNNNNN.png``.
 
@@ -540,6 +630,9 @@ def render_frames(
         force: Draw every frame, also those whose PNG is newer than its inputs.
         domain: Domain box, a grid or ``(lo, hi)``; None: the obstacles' grid, else the grid of
             the run's source (``run.json``), else the box around the bubbles of the frames.
+        view: What of each frame is drawn (:class:`vfbubbles.viz.views.View`: thinning,
+            cut-away, colours); None: everything, coloured by kind. A picture drawn with another
+            view is kept unless ``force`` (as with another camera).
 
     Returns:
         The PNG of every selected frame (drawn now or kept), in frame order.
@@ -574,7 +667,7 @@ def render_frames(
     if not todo:
         return pngs
     lo, hi = domain_box(out_dir, domain, obstacles, [plys[i] for i in indices])
-    with FrameRenderer(lo, hi, camera, up, size, obstacles) as r:
+    with FrameRenderer(lo, hi, camera, up, size, obstacles, view) as r:
         for i, png in todo:
             digest = atomic_write_bytes(png, _encode_png(draw_frame(r, out_dir, i)))
             manifest.record(FRAMES, png, digest)
@@ -626,6 +719,7 @@ def render_frame(
     size: tuple[int, int] = SIZE,
     obstacles: Any = None,
     domain: UniformGrid | tuple[Sequence[float], Sequence[float]] | None = None,
+    view: View | None = None,
 ) -> np.ndarray:
     """Draw one frame of a run folder and return the picture (no file is written).
 
@@ -637,6 +731,7 @@ def render_frame(
         size: Picture size, pixels (width, height).
         obstacles: Obstacles (see :func:`render_frames`).
         domain: Domain box (see :func:`render_frames`).
+        view: What of the frame is drawn (see :func:`render_frames`).
 
     Returns:
         uint8 RGB picture, shape (height, width, 3).
@@ -646,11 +741,12 @@ def render_frame(
     if not ply.is_file():
         raise FileNotFoundError(f"render: no bubble file {ply}")
     lo, hi = domain_box(out_dir, domain, obstacles, [ply])
-    with FrameRenderer(lo, hi, camera, up, size, obstacles) as r:
+    with FrameRenderer(lo, hi, camera, up, size, obstacles, view) as r:
         return draw_frame(r, out_dir, index)
 
 
-# Camera, camera_from_dict and fit_camera (viz.camera), domain_of_run and obstacles_of_run
+# Camera, camera_from_dict and fit_camera (viz.camera), View and view_from_dict (viz.views),
+# domain_of_run and obstacles_of_run
 # (viz.run_inputs), obstacle_mesh (viz.meshes) are the arguments render_frames takes and stay
 # importable from here.
 __all__ = [
@@ -659,7 +755,9 @@ __all__ = [
     "SIZE",
     "VIEW_ANGLE",
     "Camera",
+    "ColourBy",
     "FrameRenderer",
+    "View",
     "camera_from_dict",
     "domain_of_run",
     "draw_frame",
@@ -669,4 +767,6 @@ __all__ = [
     "obstacles_of_run",
     "render_frame",
     "render_frames",
+    "speed_rgb",
+    "view_from_dict",
 ]

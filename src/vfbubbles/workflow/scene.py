@@ -12,7 +12,8 @@ A scene file has these tables (the shipped ones are in ``vfbubbles/scenes/``)::
     [solver]                  # the solver's parameters (its params_from_dict)
     [bubbles]                 # bubble-model parameters (EulerianParams / LagrangianParams fields)
     [outputs]                 # surfaces, foam, usd (true), vtk (false), surface_threshold
-    [render]                  # camera: position, focal_point, view_up (m), zoom, up ("x"|"y"|"z")
+    [render]                  # camera: position, focal_point, view_up (m), zoom, up ("x"|"y"|"z");
+                              # view: thin, clip = {origin, normal} (m), colour, speed_max (m/s)
     [preview]                 # the same tables again: values that replace the above at --quality preview
 
 Every key is checked on load; a wrong key, type or value is a ``SceneError`` naming the file and
@@ -120,7 +121,9 @@ class Scene:
         solver_params: The solver's parameter object (``GridSolverParams`` / ``SphParams``).
         bubble_params: ``EulerianParams`` or ``LagrangianParams``.
         outputs: What is written beside the bubbles.
-        render: Camera settings for the renderer (``vfbubbles.viz.render.camera_from_dict`` keys).
+        render: The ``[render]`` table, checked: the camera (``vfbubbles.viz.camera.camera_from_dict``
+            keys) and the view (``vfbubbles.viz.views.View``: ``thin``, ``clip``, ``colour``,
+            ``speed_max``).
     """
 
     name: str
@@ -198,6 +201,26 @@ def _table(where: str, data: dict, name: str) -> dict:
     return t
 
 
+def check_render(render: dict, where: str) -> None:
+    """Check a ``[render]`` table: its camera keys (``viz.camera.camera_from_dict``: unknown keys,
+    vectors, zoom, up) and its view keys (``viz.views.View``: ``thin`` an integer in
+    [1, ``viz.views.MAX_THIN``], ``clip`` a table of ``origin`` and a non-zero ``normal``, 3
+    numbers each in m, ``colour`` ``"kind"`` or ``"speed"``, ``speed_max`` a number > 0 in m/s).
+    Both modules are pure NumPy: a scene is checked whole without the renderer.
+
+    Raises:
+        SceneError: one line naming ``where`` and the key.
+    """
+    from vfbubbles.viz.camera import camera_from_dict
+    from vfbubbles.viz.views import view_from_dict
+
+    try:
+        camera_from_dict(render, where)
+        view_from_dict(render, where)
+    except ValueError as e:
+        raise SceneError(str(e)) from None
+
+
 def load_scene(name_or_path: str | os.PathLike, quality: str | Quality = Quality.PREVIEW) -> Scene:
     """Load and validate a scene.
 
@@ -252,15 +275,7 @@ def load_scene(name_or_path: str | os.PathLike, quality: str | Quality = Quality
         raise SceneError(str(e)) from None
     outputs = _checked(Outputs, _table(where, data, "outputs"), where, "outputs")
     render = _table(where, data, "render")
-    try:
-        from vfbubbles.viz.render import camera_from_dict
-    except ImportError:  # the renderer is optional for loading; render() checks again
-        pass
-    else:
-        try:
-            camera_from_dict(render, f"{where}: render")
-        except ValueError as e:
-            raise SceneError(str(e)) from None
+    check_render(render, f"{where}: render")
     return Scene(
         name=path.stem,
         path=path,

@@ -328,8 +328,9 @@ def render_outputs(
 
     Args:
         out: The run folder (``bubbles/`` written; ``surfaces/``, ``foam/`` drawn when there).
-        camera: A ``[render]`` table (``render.camera_from_dict`` keys, ``up`` included); None
-            for the one saved by ``run_scene`` in ``OUT/render.json``, else automatic.
+        camera: A ``[render]`` table (``render.camera_from_dict`` keys, ``up`` included, and
+            the view's ``thin``, ``clip``, ``colour``, ``speed_max``); None for the one saved by
+            ``run_scene`` in ``OUT/render.json``, else automatic.
         fps: Video frames per second.
         size: Picture width and height, pixels.
         force: Redraw pictures that are newer than their inputs.
@@ -344,7 +345,12 @@ def render_outputs(
 
 def _render_outputs(out: Path, camera, fps, size, force, progress) -> dict:
     """:func:`render_outputs` in its locked folder."""
-    from vfbubbles.viz.render import camera_from_dict, obstacles_of_run, render_frames
+    from vfbubbles.viz.render import (
+        camera_from_dict,
+        obstacles_of_run,
+        render_frames,
+        view_from_dict,
+    )
     from vfbubbles.viz.stats_plot import plot_stats
     from vfbubbles.viz.video import write_video
 
@@ -354,7 +360,8 @@ def _render_outputs(out: Path, camera, fps, size, force, progress) -> dict:
     table = dict(camera or {})
     up = table.pop("up", None)
     cam = camera_from_dict(table, f"{out}: render")
+    view = view_from_dict(table, f"{out}: render")  # thin, clip, colour: what is drawn
     render_frames(out, camera=cam, up=up, size=size, obstacles=obstacles_of_run(out),
-                  progress=progress, force=force)  # fmt: skip
+                  progress=progress, force=force, view=view)  # fmt: skip
     return {"frames": out / "frames", "video": write_video(out, fps=fps),
             "stats_plot": plot_stats(out)}  # fmt: skip
