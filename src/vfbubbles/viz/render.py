@@ -257,7 +257,9 @@ class FrameRenderer:
             lighting=False,
         )
         mesh = self._obstacle_mesh(obstacles)
-        if mesh is None or mesh.n_points == 0:
+        #: the obstacles as drawn (never cut away), None without any
+        self.obstacles = mesh if mesh is not None and mesh.n_points else None
+        if self.obstacles is None:
             return False
         actor = p.add_mesh(
             mesh,
