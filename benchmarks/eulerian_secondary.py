@@ -11,7 +11,10 @@ frame is asked for: the use of a writer that writes every frame before going on,
 does; a copy of every bubble per frame (``copy=True``, the default) costs about 2-3 ms more.
 
 The paper: 33 ms per frame on an NVIDIA GTX 980. Our target: at most 10 ms on two CPU cores.
-The last line is ``ms_per_frame=<median>``.
+The last line is ``ms_per_frame=<median>``. With ``--scaling`` it first prints, for a quarter,
+once and four times the cells (the cross-section scaled, the height kept), at one and at two
+threads, the cost per bubble per step (``ns_per_bubble_step``) and the speed-up from one thread
+to two.
 """
 
 from __future__ import annotations
@@ -20,21 +23,28 @@ import argparse
 import statistics
 import time
 
+import numba
+
 from vfbubbles import EulerianBubbleModel, EulerianParams, run_eulerian
 from vfbubbles.solvers.synthetic import swirl_frame, swirl_grid
 
 PAPER_MS = 33.0
 PAPER_BUBBLES = 139_000
+SUBSTEPS = 5  # the paper's Fig. 6
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--warmup", type=int, default=30, help="frames before timing (default 30)")
-    ap.add_argument("--frames", type=int, default=40, help="frames timed (default 40)")
-    args = ap.parse_args()
-    grid = swirl_grid()
-    params = EulerianParams(substeps=5)
-    n_total = args.warmup + args.frames
+#: ``--scaling``: the grid at a quarter, once and four times the cells (the same height: the
+#: cross-section scales), each timed at one and at two threads.
+SCALES = (0.25, 1.0, 4.0)
+
+
+def measure(
+    shape: tuple[int, int, int], warmup: int, n_frames: int
+) -> tuple[list[float], list[int]]:
+    """Milliseconds per frame and live bubbles of each timed frame on the swirl grid ``shape``."""
+    grid = swirl_grid(shape)
+    params = EulerianParams(substeps=SUBSTEPS)
+    n_total = warmup + n_frames
     frames = [(i, swirl_frame(grid, i / 25.0)) for i in range(n_total)]
     model = EulerianBubbleModel(grid, params)
     times, counts = [], []
@@ -43,11 +53,46 @@ def main() -> None:
         t0 = time.perf_counter()
         result = next(it)
         dt = time.perf_counter() - t0
-        if i >= args.warmup:
+        if i >= warmup:
             times.append(dt * 1e3)
             counts.append(result.stats["n_small"] + result.stats["n_medium"])
+    return times, counts
+
+
+def scaling(warmup: int, n_frames: int) -> None:
+    """Cost per bubble per step at each of ``SCALES`` and the speed-up from one thread to two."""
+    base = swirl_grid().shape
+    threads = [t for t in (1, 2) if t <= numba.config.NUMBA_NUM_THREADS]
+    for scale in SCALES:
+        side = max(1, round(base[0] * scale**0.5))
+        shape = (side, side, base[2])
+        ms = {}
+        for t in threads:
+            numba.set_num_threads(t)
+            times, counts = measure(shape, warmup, n_frames)
+            ms[t] = statistics.median(times)
+            per = ms[t] * 1e6 / (statistics.median(counts) * SUBSTEPS)
+            print(f"scale={scale:g} grid={shape} threads={t} bubbles={int(statistics.median(counts))} "
+                  f"ms_per_frame={ms[t]:.2f} ns_per_bubble_step={per:.1f}")  # fmt: skip
+        if len(ms) == 2:
+            print(f"scale={scale:g} speedup_1_to_2_threads={ms[1] / ms[2]:.2f}")
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--warmup", type=int, default=30, help="frames before timing (default 30)")
+    ap.add_argument("--frames", type=int, default=40, help="frames timed (default 40)")
+    ap.add_argument("--scaling", action="store_true",
+                    help="first time a quarter, once and four times the grid at one and two "
+                         "threads (cost per bubble per step, thread speed-up)")  # fmt: skip
+    args = ap.parse_args()
+    if args.scaling:
+        scaling(args.warmup, args.frames)
+    shape = swirl_grid().shape
+    times, counts = measure(shape, args.warmup, args.frames)
     ms = statistics.median(times)
-    print(f"grid={grid.shape} substeps={params.substeps} frames_timed={len(times)}")
+    print(f"grid={shape} substeps={SUBSTEPS} frames_timed={len(times)}")
     print(f"live_bubbles_min={min(counts)} live_bubbles_median={int(statistics.median(counts))} "
           f"(paper Fig. 6: {PAPER_BUBBLES})")  # fmt: skip
     print(f"ms_per_frame_p10={sorted(times)[len(times) // 10]:.2f} "

@@ -11,7 +11,10 @@ and advection, the output test, the medium and large bubbles, the statistics). M
 is outside the timing.
 
 The paper: 56 ms per frame on an NVIDIA GTX 980. Our target: at most 40 ms on two CPU cores.
-The last line is ``ms_per_frame=<median>``.
+The last line is ``ms_per_frame=<median>``. With ``--scaling`` it first prints, for a quarter,
+once and four times the particles (the cross-section scaled, the height kept), at one and at
+two threads, the cost per particle per step (``ns_per_particle_step``) and the speed-up from one
+thread to two.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import argparse
 import statistics
 import time
 
+import numba
 import numpy as np
 
 from vfbubbles.core.frames import ParticleFrame
@@ -37,19 +41,22 @@ SHAPE = (58, 58, 60)  # 201,840 particles
 FPS = 25.0
 
 
-def make_scene(seed: int = 0):
+def make_scene(seed: int = 0, shape: tuple[int, int, int] = SHAPE):
     """Lattice positions with jitter, ids shuffled once (ids need not follow memory order)."""
     rng = np.random.default_rng(seed)
-    axes = [(np.arange(n) + 0.5) * DX for n in SHAPE]
+    axes = [(np.arange(n) + 0.5) * DX for n in shape]
     x0 = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     x0 += rng.uniform(-0.1, 0.1, x0.shape) * DX
     ids = rng.permutation(x0.shape[0]).astype(np.int64)
     return x0, ids
 
 
-def frame_at(x0: np.ndarray, ids: np.ndarray, t: float) -> ParticleFrame:
-    """The particles at time ``t``: a swirl about the tank's axis and the plume's gas fraction."""
-    lx, ly, lz = (n * DX for n in SHAPE)
+def frame_at(
+    x0: np.ndarray, ids: np.ndarray, t: float, shape: tuple[int, int, int] = SHAPE
+) -> ParticleFrame:
+    """The particles at time ``t``: a swirl about the tank's axis and the plume's gas fraction
+    (the plume's size in particle spacings whatever the tank's ``shape``)."""
+    lx, ly, lz = (n * DX for n in shape)
     cx, cy = 0.5 * lx, 0.5 * ly
     rx, ry = x0[:, 0] - cx, x0[:, 1] - cy
     omega = 0.6  # rad/s
@@ -80,15 +87,18 @@ def frame_at(x0: np.ndarray, ids: np.ndarray, t: float) -> ParticleFrame:
     return ParticleFrame(t, ids, x, v, fr, rho0 * DX**3, rho0, 2.0 * DX, vg)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--warmup", type=int, default=12, help="frames before timing (default 12)")
-    ap.add_argument("--frames", type=int, default=20, help="frames timed (default 20)")
-    args = ap.parse_args()
-    x0, ids = make_scene()
-    params = LagrangianParams(substeps=8)
-    n_total = args.warmup + args.frames
-    frames = [(i, frame_at(x0, ids, i / FPS)) for i in range(n_total)]
+#: ``--scaling``: the tank at a quarter, once and four times the particles (the same height:
+#: the cross-section scales), each timed at one and at two threads.
+SCALES = (0.25, 1.0, 4.0)
+SUBSTEPS = 8  # the paper's Figs. 3 and 4
+
+
+def measure(shape: tuple[int, int, int], warmup: int, n_frames: int):
+    """(milliseconds per timed frame, their stats rows, large particles per frame, particles)."""
+    x0, ids = make_scene(shape=shape)
+    params = LagrangianParams(substeps=SUBSTEPS)
+    n_total = warmup + n_frames
+    frames = [(i, frame_at(x0, ids, i / FPS, shape)) for i in range(n_total)]
     model = LagrangianBubbleModel(PHASES, params)
     it = run_lagrangian(iter(frames), PHASES, params, model=model)
     times, rows, n_large = [], [], []
@@ -96,13 +106,47 @@ def main() -> None:
         t0 = time.perf_counter()
         result = next(it)
         dt = time.perf_counter() - t0
-        if i >= args.warmup:
+        if i >= warmup:
             times.append(dt * 1e3)
             rows.append(result.stats)
             n_large.append(result.large["index"].size)
+    return times, rows, n_large, x0.shape[0]
+
+
+def scaling(warmup: int, n_frames: int) -> None:
+    """Cost per particle per step at each of ``SCALES`` and the speed-up from one thread to two."""
+    threads = [t for t in (1, 2) if t <= numba.config.NUMBA_NUM_THREADS]
+    for scale in SCALES:
+        side = max(1, round(SHAPE[0] * scale**0.5))
+        shape = (side, side, SHAPE[2])
+        ms = {}
+        for t in threads:
+            numba.set_num_threads(t)
+            times, rows, _, n = measure(shape, warmup, n_frames)
+            ms[t] = statistics.median(times)
+            small = statistics.median(r["n_small"] for r in rows)
+            print(f"scale={scale:g} particles={n} threads={t} n_small={small:.0f} "
+                  f"ms_per_frame={ms[t]:.2f} "
+                  f"ns_per_particle_step={ms[t] * 1e6 / (n * SUBSTEPS):.1f}")  # fmt: skip
+        if len(ms) == 2:
+            print(f"scale={scale:g} speedup_1_to_2_threads={ms[1] / ms[2]:.2f}")
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--warmup", type=int, default=12, help="frames before timing (default 12)")
+    ap.add_argument("--frames", type=int, default=20, help="frames timed (default 20)")
+    ap.add_argument("--scaling", action="store_true",
+                    help="first time a quarter, once and four times the particles at one and two "
+                         "threads (cost per particle per step, thread speed-up)")  # fmt: skip
+    args = ap.parse_args()
+    if args.scaling:
+        scaling(args.warmup, args.frames)
+    times, rows, n_large, n = measure(SHAPE, args.warmup, args.frames)
     ms = statistics.median(times)
     med = lambda key: statistics.median(r[key] for r in rows)  # noqa: E731
-    print(f"particles={x0.shape[0]} substeps={params.substeps} frames_timed={len(times)}")
+    print(f"particles={n} substeps={SUBSTEPS} frames_timed={len(times)}")
     print(f"n_small_median={med('n_small'):.0f} n_medium_median={med('n_medium'):.0f} "
           f"n_large_particles={statistics.median(n_large):.0f}")  # fmt: skip
     print(f"spawned_per_frame={med('spawned'):.0f} deleted_volume_per_frame={med('deleted_volume'):.0f} "

@@ -378,6 +378,21 @@ def _grow_within(lo, hi, scaled, total, gas, cap, min_volume):
     return 0.0, gas / grown
 
 
+@njit(cache=True, inline="always")
+def _persistent_change(lo, hi, scaled, total, gas, cap, min_volume):
+    """The persistent correction of one cell whose bubbles (after Eq. 9) sum to ``total``:
+    ``(volume to spawn, factor for the bubbles)``. Bubbles there: scaled together to ``gas``,
+    within ``cap`` on a deficit (:func:`_grow_within`; ``inf`` for none); none: a spawn of the
+    gas when it reaches ``min_volume``."""
+    if total > 0.0:
+        if gas > total and cap < np.inf:
+            return _grow_within(lo, hi, scaled, total, gas, cap, min_volume)
+        return 0.0, gas / total
+    if gas > 0.0 and gas >= min_volume:
+        return gas, 1.0
+    return 0.0, 1.0
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def correct_cells(
     perm, cell_start, cell_alpha, cell_kind, cell_gas_volume, cell_permitted, cell_solid,
@@ -475,15 +490,9 @@ def correct_cells(
                         total, merged, h = _merge_into_largest(perm, lo, hi, scaled,
                                                                bubble_status, holes, h)  # fmt: skip
                         n_merged += merged
-                    if total > 0.0 and dv > 0.0 and kind != MEDIUM and cell_cap.shape[0] > 0:
-                        spawn, factor = _grow_within(lo, hi, scaled, total, gas, cell_cap[c],
-                                                     min_volume)  # fmt: skip
-                        if spawn > 0.0:
-                            n_spawn += 1
-                    elif total > 0.0:
-                        factor = gas / total
-                    elif dv > 0.0 and dv >= min_volume:
-                        spawn = dv
+                    cap = cell_cap[c] if cell_cap.shape[0] > 0 and kind != MEDIUM else np.inf
+                    spawn, factor = _persistent_change(lo, hi, scaled, total, gas, cap, min_volume)
+                    if spawn > 0.0:
                         n_spawn += 1
                 elif dv < 0.0:
                     share = _equal_share(scaled, work, lo, hi, total, gas, count, smallest)

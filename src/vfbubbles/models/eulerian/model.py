@@ -286,6 +286,17 @@ def median_diameter(f: CellFields, default: float) -> np.ndarray:
     return np.where(np.isfinite(d) & (d > 0), d, default)
 
 
+def law_sizes(params: EulerianParams, f: CellFields) -> tuple[np.ndarray | None, np.ndarray]:
+    """The size law's median diameter per cell (m; None without a law) and the persistent
+    correction's growth cap per cell (m^3, ``size_law.growth_cap``; empty for none)."""
+    if params.size_law is not SizeLaw.LOGNORMAL:
+        return None, _NO_CAP
+    d50 = median_diameter(f, params.bubble_diameter)
+    if params.correction is not Correction.PERSISTENT:
+        return d50, _NO_CAP
+    return d50, growth_cap(d50, params.diameter_spread)
+
+
 def eq1_residual(cell_bubble_volume: np.ndarray, fields: CellFields) -> float:
     """``sum |sum_b V_b - alpha_g V| / sum alpha_g V`` over the cells that may hold bubbles."""
     r, _ = k.eq1_residual(cell_bubble_volume, fields.cell_gas_volume, fields.cell_permitted)
@@ -447,7 +458,7 @@ class EulerianBubbleModel:
                 f"frame {index}: time {frame.time} s is not after frame {p_index} "
                 f"({p_frame.time} s); frames must be in increasing time"
             )
-        n = self.step_count(p_frame, frame)
+        n = step_count(self.params, self.grid, self._frames.use_gas, p_frame, frame)
         counts.substeps = n
         dt = (frame.time - p_frame.time) / n
         for j in range(n):
@@ -473,20 +484,6 @@ class EulerianBubbleModel:
             _accumulate(counts, step)
             self._settle(None)
         return end
-
-    def step_count(self, a: GridFrame, b: GridFrame) -> int:
-        """The substeps from frame ``a`` to the later frame ``b``: ``params.substeps``, or with
-        ``"auto"`` enough that no bubble moves more than a cell per step
-        (``models.time_steps``)."""
-        if self.params.substeps != AUTO:
-            return int(self.params.substeps)
-        gas = self._frames.use_gas
-        u = [np.asarray(f.cell_u_gas if gas else f.cell_u_liquid, np.float64).reshape(-1, 3)
-             for f in (a, b)]  # fmt: skip
-        solid = _flat_solid(a, self.grid.n_cells) | _flat_solid(b, self.grid.n_cells)
-        where = ((_flat(a.cell_alpha_g) > 0) | (_flat(b.cell_alpha_g) > 0)) & ~solid
-        moves = grid_moves(u[0], u[1], where, np.asarray(self.grid.cell_size), b.time - a.time)
-        return steps_for(moves)
 
     def _stats(
         self, index: int, f: CellFields, counts: StepCounts, clipped_cells: int
@@ -583,9 +580,7 @@ class EulerianBubbleModel:
         cell_after = np.empty(n_cells)
         out = self._chunk_out
         self._holes = _grown(self._holes, n_live)
-        law = self.params.size_law is SizeLaw.LOGNORMAL
-        d50 = median_diameter(f, self.params.bubble_diameter) if law else None
-        cap = growth_cap(d50, self.params.diameter_spread) if law and persistent else _NO_CAP
+        d50, cap = law_sizes(self.params, f)
         k.correct_cells(
             self._perm, self._cell_start, f.cell_alpha, kind, f.cell_gas_volume,
             f.cell_permitted, f.cell_solid, self.min_volume, persistent, cap, chunk_cells,
@@ -600,7 +595,7 @@ class EulerianBubbleModel:
             [self._holes[a : a + m] for a, m in zip(starts, out[:, 1:].sum(axis=1), strict=True)]
         )
         items = None
-        if law and n_spawn:
+        if d50 is not None and n_spawn:
             items = split(self.rng, self._spawn, d50, self.params.diameter_spread,
                           self.min_volume)  # fmt: skip
             n_spawn = items[0].shape[0]
@@ -714,6 +709,27 @@ class EulerianBubbleModel:
             b.n, b.bubble_x, b.bubble_volume, b.bubble_status, self._origin, self._inv_dx,
             self._shape, self.grid.n_cells,
         )  # fmt: skip
+
+
+def step_count(
+    params: EulerianParams, grid: UniformGrid, use_gas: bool, a: GridFrame, b: GridFrame
+) -> int:
+    """The substeps from frame ``a`` to the later frame ``b``: ``params.substeps``, or with
+    ``"auto"`` enough that no bubble moves more than a cell per step (``models.time_steps``).
+
+    Args:
+        params: The model's parameters.
+        grid: The frames' grid.
+        use_gas: Whether the gas velocity advects the bubbles (else the liquid's).
+        a, b: The two frames.
+    """
+    if params.substeps != AUTO:
+        return int(params.substeps)
+    u = [np.asarray(f.cell_u_gas if use_gas else f.cell_u_liquid, np.float64).reshape(-1, 3)
+         for f in (a, b)]  # fmt: skip
+    solid = _flat_solid(a, grid.n_cells) | _flat_solid(b, grid.n_cells)
+    where = ((_flat(a.cell_alpha_g) > 0) | (_flat(b.cell_alpha_g) > 0)) & ~solid
+    return steps_for(grid_moves(u[0], u[1], where, np.asarray(grid.cell_size), b.time - a.time))
 
 
 def resolve_velocity(params: EulerianParams, frame: GridFrame, where: str) -> bool:
