@@ -4,8 +4,9 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 
-# Debian packages VTK (pyvista) needs to load headless: GL/EGL through Mesa's software renderer.
-SYSPKGS := libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libxrender1
+# Debian packages VTK (pyvista) needs to load headless: GL/EGL through Mesa's software renderer;
+# libllvm19: the LLVM that Mitsuba 3's CPU variant (llvm_ad_rgb, render --final) compiles with.
+SYSPKGS := libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libxrender1 libllvm19
 
 .PHONY: demo test bench lint clean sysdeps
 

@@ -251,6 +251,9 @@ def _demo_command(sub, verbosity: argparse.ArgumentParser) -> None:
     d.add_argument("scene", nargs="?", help="scene to run (default: soap)")
     d.add_argument("--out", type=Path, default=Path("out"), help="output root (default out/)")
     d.add_argument("--frames", type=int, help="number of frames (default: the scene's preview)")
+    d.add_argument("--final", action="store_true",
+                   help="then render the last 5 frames with Mitsuba 3 (physically based, 640x360, "
+                   "64 samples per pixel): OUT/SCENE/final/, final.mp4")  # fmt: skip
     _run_mode_options(d, extend=True)
     _bubble_options(d, config=False)
 
@@ -298,6 +301,21 @@ def _render_command(sub, verbosity: argparse.ArgumentParser) -> None:
         help="picture size in pixels (default 1280x720)",
     )
     r.add_argument("--force", action="store_true", help="redraw pictures that are up to date")
+    f = r.add_argument_group("final render (Mitsuba 3, physically based: OUT/final/frame_NNNNNN.png, "
+                             "OUT/final.mp4)")  # fmt: skip
+    f.add_argument("--final", action="store_true",
+                   help="render the final pictures instead of the previews: refracting liquid, "
+                   "bubbles as air in it, foam as thin films, a floor and a sky")  # fmt: skip
+    f.add_argument("--samples", type=int, metavar="N",
+                   help="with --final: samples per pixel (default 64)")  # fmt: skip
+    f.add_argument("--denoise", choices=["auto", "oidn", "optix", "none"],
+                   help="with --final: denoiser; auto: OptiX on the GPU, else Intel OIDN where "
+                   "the 'oidn' package is installed, else none (default auto)")  # fmt: skip
+    f.add_argument("--variant", choices=["auto", "llvm_ad_rgb", "cuda_ad_rgb"],
+                   help="with --final: Mitsuba variant; auto: cuda_ad_rgb where a CUDA GPU is "
+                   "there, else llvm_ad_rgb on the CPU (default auto)")  # fmt: skip
+    f.add_argument("--last", type=int, metavar="N",
+                   help="with --final: only the last N frames (default: all)")  # fmt: skip
     r.add_argument("--thin", type=int, metavar="N",
                    help="draw one small bubble in N, those with id %% N == 0 (the same ones every "
                         "frame); medium and large all (default: the scene's thin, else 1)")  # fmt: skip
@@ -502,12 +520,45 @@ def cmd_render(args) -> int:
 
     if not (args.out / rf.BUBBLES).is_dir():
         raise FileNotFoundError(f"{args.out}: no bubbles/ folder; run 'vfbubbles bubbles' first")
+    if args.final:
+        return _final(args.out, camera, (w, h), args.samples, args.denoise, args.variant,
+                      args.last, args.fps, args.force, args.quiet)  # fmt: skip
+    for name in ("samples", "denoise", "variant", "last"):
+        if getattr(args, name) is not None:
+            raise ValueError(f"--{name} is an option of the final render: add --final")
     bar = _Progress(not args.quiet, "pictures")
     try:
         paths = render_outputs(args.out, camera, args.fps, (w, h), args.force, bar)
     finally:
         bar.close()
     log.info("wrote %s/, %s and %s", paths["frames"], paths["video"], paths["stats_plot"])
+    return 0
+
+
+def _final(out: Path, camera: dict | None, size: tuple[int, int], samples: int | None,
+           denoise: str | None, variant: str | None, last: int | None, fps: float, force: bool,
+           quiet: bool) -> int:  # fmt: skip
+    """The final render of a run folder (``render --final``, ``demo --final``; None: the
+    default), with a progress bar that shows the seconds of each frame."""
+    from vfbubbles.viz.final_render import SAMPLES, Settings, final_outputs
+
+    samples = SAMPLES if samples is None else samples
+    if samples < 1:
+        raise ValueError(f"--samples {samples}: expected at least 1 sample per pixel")
+    bar = _Progress(not quiet, "final render")
+
+    def progress(done: int, total: int, seconds: float | None) -> None:
+        bar(done, total)
+        if bar.bar is not None and seconds is not None:
+            bar.bar.set_postfix_str(f"{seconds:.1f} s/frame")
+
+    try:
+        paths = final_outputs(out, camera, Settings(size=size, samples=samples), last=last,
+                              denoise=denoise or "auto", variant=variant or "auto", fps=fps,
+                              force=force, progress=progress)  # fmt: skip
+    finally:
+        bar.close()
+    log.info("wrote %s/ and %s", paths["final"], paths["final_video"])
     return 0
 
 
@@ -623,6 +674,11 @@ def cmd_demo(args) -> int:
                       progress=_stage_bars(args.quiet))  # fmt: skip
         if not args.quiet:
             print("\n".join(_scene_summary(s, t0)))
+        if args.final:
+            from vfbubbles.viz import final_render as fr
+
+            return _final(args.out / sc.name, None, fr.DEMO_SIZE, None, None, None,
+                          fr.DEMO_FRAMES, sc.fps, False, args.quiet)  # fmt: skip
         return 0
     raise ValueError("no scene to run: the built-in solvers are missing from this install")
 

@@ -15,6 +15,7 @@
         surfaces.pvd, surfaces/  the liquid surface likewise
         foam.pvd, foam/          the foam membranes likewise
       frames/frame_NNNNNN.png    pictures; video.mp4 and stats.png beside them
+      final/frame_NNNNNN.png     physically based pictures (render --final, Mitsuba); final.mp4
       flow.zarr                  scene runs: the primary simulation's frame cache
       .state/                    checkpoints and the manifest (``manifest.jsonl``)
       .lock                      held while a run writes here (pid and host inside)
@@ -54,6 +55,8 @@ RUN_JSON = "run.json"
 STATS_CSV = "stats.csv"
 STATS_PNG = "stats.png"
 VIDEO = "video.mp4"
+FINAL = "final"
+FINAL_VIDEO = "final.mp4"
 USD_STAGE = "scene.usdc"
 VTK = "vtk"
 #: The file extensions of the VTK files: one PolyData file per frame, one collection per series.
@@ -69,8 +72,8 @@ PREVIOUS = ".previous"
 
 #: Every name a run writes at the top of its folder (anything else there is not ours).
 OWN_NAMES = frozenset({BUBBLES, SURFACES, FOAM, FRAMES, RUN_JSON, STATS_CSV, STATS_PNG, VIDEO,
-                       USD_STAGE, VTK, FLOW, RENDER_JSON, STATE, LOCK, PREVIOUS,
-                       "obstacles.npy"})  # fmt: skip
+                       FINAL, FINAL_VIDEO, USD_STAGE, VTK, FLOW, RENDER_JSON, STATE, LOCK,
+                       PREVIOUS, "obstacles.npy"})  # fmt: skip
 
 _FRAME_RE = re.compile(r"frame_(\d+)\.([A-Za-z0-9]+)")
 

@@ -1,0 +1,704 @@
+"""Final pictures of a run: physically based frames rendered with Mitsuba 3.
+
+``vfbubbles render OUT --final`` writes ``OUT/final/frame_NNNNNN.png`` and ``OUT/final.mp4``
+beside the previews (:mod:`vfbubbles.viz.render`): the bubbles as air in the liquid, the liquid
+surface and its cavities as a refracting dielectric, the foam as thin films, obstacles, a floor
+and a sky (the scene: :mod:`vfbubbles.viz.final_scene`), seen by the previews' camera
+(:mod:`vfbubbles.viz.camera`).
+
+- The Mitsuba variant: ``cuda_ad_rgb`` where a CUDA GPU is there, else ``llvm_ad_rgb`` on the CPU
+  (which needs the LLVM shared library: Debian ``libllvm19``, installed by ``make sysdeps``);
+  ``variant`` forces one. A missing Mitsuba or LLVM is one line naming what to install
+  (:class:`RendererMissing`).
+- The denoiser: ``optix`` (Mitsuba's ``OptixDenoiser``, CUDA only), ``oidn`` (Intel Open Image
+  Denoise through the PyPI package ``oidn``, where installed), ``none``; ``auto`` takes the first
+  there is for the variant and logs which.
+- Same run, same settings, same Mitsuba: the same PNG bytes on the CPU (a fixed sampler seed,
+  the box pixel filter; Mitsuba's CPU backend adds each pixel's samples in a fixed order). The
+  GPU's order of atomic additions is not fixed, so its bytes may differ.
+- A PNG is kept (not rendered again) while it is newer than its frame's inputs, has the bytes the
+  run folder's manifest records and was made with the same settings, camera and renderer (the
+  manifest's ``inputs`` digest of them), unless ``force``. Every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import logging
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vfbubbles.io.ply import atomic_write_bytes, read_bubbles_ply, read_mesh_ply
+from vfbubbles.io.runfolder import (
+    BUBBLES,
+    FINAL,
+    FINAL_VIDEO,
+    FOAM,
+    SURFACES,
+    RunFolder,
+    frame_files,
+    frame_name,
+)
+from vfbubbles.viz.camera import AXIS_NAMES, Camera, fit_camera
+from vfbubbles.viz.final_scene import (
+    LIQUID,
+    FrameGeometry,
+    MeshSpec,
+    Settings,
+    scene_spec,
+)
+from vfbubbles.viz.run_inputs import PLY, PNG, bubble_files, domain_box, frame_inputs
+
+log = logging.getLogger("vfbubbles")
+
+#: Mitsuba variants: the GPU's and the CPU's; "auto" picks the GPU's where CUDA is there.
+CUDA_VARIANT = "cuda_ad_rgb"
+LLVM_VARIANT = "llvm_ad_rgb"
+VARIANTS = ("auto", CUDA_VARIANT, LLVM_VARIANT)
+#: Denoisers ("auto": optix on the GPU, else oidn where installed, else none).
+DENOISERS = ("auto", "oidn", "optix", "none")
+#: Default samples per pixel.
+SAMPLES = 64
+#: Frames of ``vfbubbles demo --final``: the last few, at this size (the CPU takes a while).
+DEMO_FRAMES = 5
+DEMO_SIZE = (640, 360)
+#: Bumped when the picture made from the same inputs and settings changes (re-renders frames).
+RENDERER_VERSION = 1
+#: Direction of the rays that tell whether a bubble is in the liquid: no axis (an axis-aligned
+#: ray from a cell-centred point can run along the edges of a marching-cubes mesh).
+INSIDE_RAY = (0.2672612419124244, 0.5345224838248488, 0.8017837257372732)
+#: PNG compression level (bytes depend on it; 6 is zlib's default trade-off).
+PNG_COMPRESSION = 6
+
+#: ``(done, total, seconds of the frame just rendered or None for a kept one)``.
+Progress = Callable[[int, int, float | None], None]
+
+
+class RendererMissing(OSError):
+    """Mitsuba, its variant or a library it needs is not there (one line: what to install)."""
+
+
+# --------------------------------------------------------------------------------------------------
+# Mitsuba: variant, denoiser
+
+
+def load_mitsuba(variant: str = "auto") -> tuple[Any, str]:
+    """Import Mitsuba 3 and set its variant.
+
+    Args:
+        variant: ``"auto"`` (``cuda_ad_rgb`` where a CUDA GPU is there, else ``llvm_ad_rgb``), or
+            one of those two.
+
+    Returns:
+        ``(the mitsuba module, the variant set)``.
+
+    Raises:
+        RendererMissing: Mitsuba is not installed, lacks the variant, or the variant's backend
+            (LLVM, CUDA) cannot start; the message names what to install.
+        ValueError: an unknown variant.
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"--variant {variant}: expected one of {list(VARIANTS)}")
+    # Dr.Jit prints its backend's start-up failures itself (C stdio, at import or first use):
+    # held back here, so that a missing library is one line (ours), and logged for -v
+    with _held_stderr() as held:
+        try:
+            mi, chosen = _set_variant(variant)
+        except RendererMissing:
+            log.debug("final render: Dr.Jit said: %s", held.read().strip())
+            raise
+    return mi, chosen
+
+
+def _set_variant(variant: str) -> tuple[Any, str]:
+    """:func:`load_mitsuba` itself (its stderr held back)."""
+    try:
+        import drjit as dr
+        import mitsuba as mi
+    except ImportError as e:
+        raise RendererMissing(
+            f"final render: Mitsuba 3 is not installed ({e}); pip install 'mitsuba>=3.5'"
+        ) from None
+    chosen = variant
+    if variant == "auto":
+        chosen = CUDA_VARIANT if _has_cuda(mi, dr) else LLVM_VARIANT
+    if chosen not in mi.variants():
+        raise RendererMissing(
+            f"final render: this Mitsuba build has no {chosen} variant (it has "
+            f"{', '.join(mi.variants())})"
+        )
+    try:
+        mi.set_variant(chosen)
+        np.asarray(mi.Float([1.0]) + 1.0)  # starts the backend: a missing library fails here
+    except (ImportError, RuntimeError) as e:
+        raise RendererMissing(_backend_missing(chosen, e)) from None
+    return mi, chosen
+
+
+class _Held:
+    """What :func:`_held_stderr` held back (``read`` once the block is over)."""
+
+    def __init__(self) -> None:
+        self.text = ""
+
+    def read(self) -> str:
+        return self.text
+
+
+@contextlib.contextmanager
+def _held_stderr() -> Iterator[_Held]:
+    """Hold back what is written to file descriptor 2 (C libraries' stderr) in the block; on
+    leaving without an error it is written out after all (warnings are not lost), with an error
+    it is kept in the yielded object only."""
+    held = _Held()
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        ok = False
+        try:
+            yield held
+            ok = True
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            held.text = tmp.read().decode(errors="replace")
+            if ok and held.text:
+                sys.stderr.write(held.text)
+
+
+def _has_cuda(mi: Any, dr: Any) -> bool:
+    """Whether Mitsuba has its CUDA variant and Dr.Jit finds a CUDA device."""
+    if CUDA_VARIANT not in mi.variants():
+        return False
+    try:
+        return bool(dr.has_backend(dr.JitBackend.CUDA))
+    except (RuntimeError, AttributeError):
+        return False
+
+
+def _backend_missing(variant: str, e: BaseException) -> str:
+    """The one line for a variant whose backend did not start."""
+    text = " ".join(str(e).split())
+    # Dr.Jit's first sentence says what failed; the rest is advice we give in our own words
+    first = text.split("! ")[0].rstrip("!") if text else type(e).__name__
+    if variant == LLVM_VARIANT:
+        return ("final render: Mitsuba's llvm_ad_rgb variant needs the LLVM shared library "
+                "(Debian: apt-get install libllvm19, or make sysdeps; or set DRJIT_LIBLLVM_PATH "
+                f"to a libLLVM.so): {first}")  # fmt: skip
+    return (f"final render: Mitsuba's {variant} variant needs an NVIDIA GPU and its driver "
+            f"(libcuda); --variant llvm_ad_rgb renders on the CPU: {first}")  # fmt: skip
+
+
+def choose_denoiser(requested: str, variant: str) -> str:
+    """The denoiser to use: ``"optix"``, ``"oidn"`` or ``"none"``.
+
+    Args:
+        requested: ``"auto"``, ``"optix"``, ``"oidn"`` or ``"none"``.
+        variant: The Mitsuba variant set (OptiX needs the CUDA one).
+
+    Raises:
+        RendererMissing: the requested denoiser is not there.
+        ValueError: an unknown name.
+    """
+    if requested not in DENOISERS:
+        raise ValueError(f"--denoise {requested}: expected one of {list(DENOISERS)}")
+    optix = variant.startswith("cuda")
+    oidn = _has_oidn()
+    if requested == "optix" and not optix:
+        raise RendererMissing(
+            "final render: --denoise optix needs the GPU variant (cuda_ad_rgb, an NVIDIA GPU); "
+            f"this run uses {variant}"
+        )
+    if requested == "oidn" and not oidn:
+        raise RendererMissing(
+            "final render: --denoise oidn needs Intel Open Image Denoise: pip install oidn"
+        )
+    if requested != "auto":
+        return requested
+    return "optix" if optix else "oidn" if oidn else "none"
+
+
+def _has_oidn() -> bool:
+    """Whether the ``oidn`` package (Intel Open Image Denoise's Python binding) imports."""
+    try:
+        import oidn  # noqa: F401
+    except (ImportError, OSError):
+        return False
+    return True
+
+
+def denoise(mi: Any, image: Any, which: str) -> np.ndarray:
+    """Denoise a linear RGB image.
+
+    Args:
+        mi: The mitsuba module (variant set).
+        image: The render, a Mitsuba tensor or array, ``(h, w, 3)``.
+        which: ``"optix"``, ``"oidn"`` or ``"none"``.
+
+    Returns:
+        ``(h, w, 3)`` float32, linear RGB.
+    """
+    if which == "optix":
+        h, w = image.shape[0], image.shape[1]
+        return np.asarray(mi.OptixDenoiser(input_size=[w, h])(image), dtype=np.float32)
+    img = np.ascontiguousarray(np.asarray(image, dtype=np.float32)[:, :, :3])
+    if which == "none":
+        return img
+    import oidn
+
+    out = np.zeros_like(img)
+    device = oidn.NewDevice()
+    oidn.CommitDevice(device)
+    try:
+        f = oidn.NewFilter(device, "RT")
+        h, w = img.shape[:2]
+        oidn.SetSharedFilterImage(f, "color", img, oidn.FORMAT_FLOAT3, w, h)
+        oidn.SetSharedFilterImage(f, "output", out, oidn.FORMAT_FLOAT3, w, h)
+        oidn.SetFilter1b(f, "hdr", True)  # the render is linear radiance, not display values
+        oidn.CommitFilter(f)
+        oidn.ExecuteFilter(f)
+        oidn.ReleaseFilter(f)
+    finally:
+        oidn.ReleaseDevice(device)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# the scene in Mitsuba
+
+
+def to_mitsuba(mi: Any, spec: Any, name: str = "scene") -> Any:
+    """The Mitsuba form of a scene spec (:func:`vfbubbles.viz.final_scene.scene_spec`):
+    :class:`MeshSpec` to ``mi.Mesh``, 4 x 4 matrices to transforms, images to bitmaps, the
+    sensor's ``look_at`` to its ``to_world``."""
+    if isinstance(spec, MeshSpec):
+        return mitsuba_mesh(mi, name, spec)
+    if isinstance(spec, np.ndarray):
+        if spec.shape == (4, 4):
+            if name == "to_uv":  # a texture transform is 2D (3 x 3) since Mitsuba 3.5
+                return mi.ScalarTransform3f(spec[[0, 1, 3]][:, [0, 1, 3]].tolist())
+            return mi.ScalarTransform4f(spec.tolist())
+        if spec.ndim == 3:
+            return mi.Bitmap(np.ascontiguousarray(spec, dtype=np.float32))
+        return spec.tolist()
+    if isinstance(spec, dict):
+        out = {}
+        for key, value in spec.items():
+            if key == "look_at":
+                origin, target, up = (list(map(float, p)) for p in value)
+                out["to_world"] = mi.ScalarTransform4f().look_at(
+                    origin=origin, target=target, up=up
+                )
+            else:
+                out[key] = to_mitsuba(mi, value, key)
+        return out
+    return spec
+
+
+def mitsuba_mesh(mi: Any, name: str, m: MeshSpec) -> Any:
+    """A Mitsuba triangle mesh made in memory from a :class:`MeshSpec`."""
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict(to_mitsuba(mi, m.bsdf))
+    smooth = m.normals is not None or m.smooth
+    if not smooth:
+        props["face_normals"] = True
+    mesh = mi.Mesh(name, len(m.vertices), len(m.faces), props=props, has_vertex_normals=smooth)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = mi.Float(np.asarray(m.vertices, dtype=np.float32).ravel())
+    params["faces"] = mi.UInt32(np.asarray(m.faces, dtype=np.uint32).ravel())
+    if m.normals is not None:
+        params["vertex_normals"] = mi.Float(np.asarray(m.normals, dtype=np.float32).ravel())
+    params.update()
+    if m.normals is None and m.smooth:
+        mesh.recompute_vertex_normals()
+    return mesh
+
+
+def bubbles_in_liquid(
+    mi: Any, surface: tuple[np.ndarray, np.ndarray] | None, centres: np.ndarray
+) -> np.ndarray | None:
+    """Whether each bubble centre lies inside the liquid surface mesh.
+
+    A ray from the centre (direction ``INSIDE_RAY``) leaves the liquid through the first face
+    it meets when that face's normal (liquid to gas) points along the ray.
+
+    Args:
+        mi: The mitsuba module (variant set).
+        surface: ``(vertices (m, 3), faces (k, 3))`` of the liquid, or None.
+        centres: ``(n, 3)`` bubble centres, m.
+
+    Returns:
+        ``(n,)`` bool; None when there is no surface (then every bubble counts as in liquid).
+    """
+    if surface is None or not len(surface[1]):
+        return None
+    n = len(centres)
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    import drjit as dr
+
+    liquid = mitsuba_mesh(mi, LIQUID, MeshSpec(*surface, {"type": "null"}))
+    scene = mi.load_dict({"type": "scene", LIQUID: liquid})
+    c = np.asarray(centres, dtype=np.float32).reshape(-1, 3)
+    origin = mi.Point3f(c[:, 0], c[:, 1], c[:, 2])
+    d = mi.Vector3f(*(mi.Float(np.full(n, v, dtype=np.float32)) for v in INSIDE_RAY))
+    si = scene.ray_intersect(mi.Ray3f(origin, d))
+    inside = si.is_valid() & (dr.dot(si.n, d) > 0)
+    return np.asarray(inside, dtype=bool).reshape(n)
+
+
+# --------------------------------------------------------------------------------------------------
+# frames
+
+
+def to_srgb8(linear: np.ndarray) -> np.ndarray:
+    """Linear RGB radiance (1 = white) to 8-bit sRGB: clipped, the sRGB transfer curve."""
+    x = np.clip(np.nan_to_num(np.asarray(linear, dtype=np.float64), nan=0.0), 0.0, 1.0)
+    srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+    return np.rint(255.0 * srgb).astype(np.uint8)
+
+
+def png_bytes(img: np.ndarray, software: str) -> bytes:
+    """An RGB uint8 image as PNG bytes, with ``software`` (what made it) in a text chunk."""
+    from PIL import Image, PngImagePlugin
+
+    meta = PngImagePlugin.PngInfo()
+    meta.add_text("Software", software)
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG", compress_level=PNG_COMPRESSION, pnginfo=meta)
+    return buf.getvalue()
+
+
+def read_geometry(out_dir: Path, index: int, obstacles: tuple[np.ndarray, np.ndarray] | None
+                  ) -> FrameGeometry:  # fmt: skip
+    """The bubbles, surface and foam of one frame of a run folder.
+
+    Args:
+        out_dir: Run folder.
+        index: Frame index (``OUT/bubbles/frame_NNNNNN.ply`` must exist).
+        obstacles: Obstacle triangles ``(vertices, faces)`` (the same every frame), or None.
+
+    Raises:
+        FileNotFoundError: the frame has no bubble file.
+    """
+    files = frame_inputs(out_dir, index)
+    if BUBBLES not in files:
+        raise FileNotFoundError(
+            f"final render: no bubble file {out_dir / BUBBLES / frame_name(index, PLY)}"
+        )
+    cols, _ = read_bubbles_ply(files[BUBBLES])
+    centres = np.column_stack([np.asarray(cols[a], dtype=np.float64) for a in AXIS_NAMES])
+    surface = foam = None
+    if SURFACES in files:
+        v, f, _ = read_mesh_ply(files[SURFACES])
+        surface = (v, f)
+    if FOAM in files:
+        v, f, fields = read_mesh_ply(files[FOAM])
+        if "bubble_id" in fields:
+            foam = (v, f, fields["bubble_id"])
+        else:
+            log.warning("final render: %s has no bubble_id; its bubbles stay spheres", files[FOAM])
+    return FrameGeometry(
+        centres=centres.reshape(-1, 3),
+        radii=np.asarray(cols["radius"], dtype=np.float64).reshape(-1),
+        ids=np.asarray(cols["id"], dtype=np.int64).reshape(-1),
+        surface=surface,
+        foam=foam,
+        obstacles=obstacles,
+    )
+
+
+def obstacle_triangles(obstacles: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """Obstacle triangles ``(vertices (m, 3), faces (k, 3))`` from ``(grid, bool cell mask)`` or
+    a pyvista mesh (:func:`vfbubbles.viz.meshes.obstacle_mesh`); None for none."""
+    if obstacles is None:
+        return None
+    import pyvista as pv
+
+    from vfbubbles.viz.meshes import obstacle_mesh
+
+    mesh = obstacles if isinstance(obstacles, pv.DataSet) else obstacle_mesh(*obstacles)
+    if not isinstance(mesh, pv.PolyData):
+        mesh = mesh.extract_surface()
+    if mesh.n_points == 0:
+        return None
+    tri = mesh.triangulate()
+    return np.asarray(tri.points, dtype=np.float64), tri.faces.reshape(-1, 4)[:, 1:].copy()
+
+
+def render_geometry(
+    mi: Any,
+    geometry: FrameGeometry,
+    camera: Camera,
+    lo: Sequence[float],
+    hi: Sequence[float],
+    settings: Settings,
+    denoiser: str = "none",
+) -> np.ndarray:
+    """Render one frame's geometry.
+
+    Args:
+        mi: The mitsuba module (variant set, :func:`load_mitsuba`).
+        geometry: Bubbles and meshes of the frame.
+        camera: The camera, every field set.
+        lo: Lower corner of the domain, m.
+        hi: Upper corner of the domain, m.
+        settings: Size, samples, path length, seed.
+        denoiser: ``"optix"``, ``"oidn"`` or ``"none"``.
+
+    Returns:
+        uint8 sRGB picture, ``(height, width, 3)``.
+    """
+    inside = bubbles_in_liquid(mi, geometry.surface, geometry.centres)
+    spec = scene_spec(geometry, camera, lo, hi, settings, inside)
+    scene = mi.load_dict(to_mitsuba(mi, spec))
+    image = mi.render(scene, spp=int(settings.samples), seed=int(settings.seed))
+    return to_srgb8(denoise(mi, image, denoiser))
+
+
+def _up_to_date(png: Path, inputs: list[Path]) -> bool:
+    """The PNG exists and is at least as new as every input."""
+    try:
+        t = png.stat().st_mtime_ns
+        return all(t >= p.stat().st_mtime_ns for p in inputs)
+    except FileNotFoundError:
+        return False
+
+
+def _identity(settings: Settings, camera: Camera, variant: str, denoiser: str, mi: Any) -> str:
+    """A digest of what a final PNG is made with besides its files (the manifest's inputs)."""
+    what = {"size": list(settings.size), "samples": settings.samples, "seed": settings.seed,
+            "max_depth": settings.max_depth, "variant": variant, "denoiser": denoiser,
+            "camera": [camera.position, camera.focal_point, camera.view_up, camera.zoom],
+            "mitsuba": mi.__version__, "renderer": RENDERER_VERSION}  # fmt: skip
+    return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()
+
+
+def select_frames(
+    available: Sequence[int], frames: Sequence[int] | None, last: int | None
+) -> list[int]:
+    """The frames to render: ``frames`` (each must be available), else all, then the ``last``
+    of them.
+
+    Raises:
+        FileNotFoundError: a requested frame has no bubble file.
+        ValueError: ``last`` is not a positive count.
+    """
+    indices = sorted(available) if frames is None else [int(i) for i in frames]
+    missing = sorted(set(indices) - set(available))
+    if missing:
+        raise FileNotFoundError(f"final render: no bubble file for frame(s) {missing[:10]}")
+    if last is not None:
+        if isinstance(last, bool) or int(last) != last or last < 1:
+            raise ValueError(f"--last {last}: expected a number of frames >= 1")
+        indices = indices[-int(last) :]
+    return indices
+
+
+def render_final_frames(
+    out_dir: str | os.PathLike,
+    camera: Camera | None = None,
+    up: str | None = None,
+    settings: Settings | None = None,
+    frames: Sequence[int] | None = None,
+    last: int | None = None,
+    denoise: str = "auto",
+    variant: str = "auto",
+    obstacles: Any = None,
+    progress: Progress | None = None,
+    force: bool = False,
+) -> list[Path]:
+    """Render frames of a run folder to ``OUT/final/frame_NNNNNN.png``.
+
+    Args:
+        out_dir: Run folder holding ``bubbles/`` (and optionally ``surfaces/``, ``foam/``,
+            ``run.json``).
+        camera: The camera; None or None fields: automatic (:func:`fit_camera`), as the previews.
+        up: Up axis of the automatic camera (``"x"``, ``"y"``, ``"z"``); None: the longest side.
+        settings: Size (pixels), samples per pixel, path length, seed; None: the defaults.
+        frames: Frame indices; None: every bubble file.
+        last: Only the last this many of those frames; None: all.
+        denoise: ``"auto"``, ``"optix"``, ``"oidn"`` or ``"none"`` (:func:`choose_denoiser`).
+        variant: ``"auto"``, ``"cuda_ad_rgb"`` or ``"llvm_ad_rgb"`` (:func:`load_mitsuba`).
+        obstacles: ``(grid, bool cell mask)`` or a pyvista mesh; None: none (pass
+            :func:`vfbubbles.viz.run_inputs.obstacles_of_run` for the run's).
+        progress: Called with ``(done, total, seconds of that frame or None)``.
+        force: Render frames that are up to date too.
+
+    Returns:
+        The PNG of every selected frame (rendered now or kept), in frame order.
+
+    Raises:
+        FileNotFoundError: no ``OUT/bubbles`` folder, or a requested frame has no bubble file.
+        RendererMissing: Mitsuba, its variant, LLVM or the denoiser is missing.
+    """
+    out_dir = Path(out_dir)
+    settings = settings or Settings()
+    plys = dict(bubble_files(out_dir))
+    indices = select_frames(list(plys), frames, last)
+    w, h = settings.size
+    if not (isinstance(settings.samples, int) and settings.samples >= 1):
+        raise ValueError(f"--samples {settings.samples}: expected a whole number >= 1")
+    lo, hi = domain_box(out_dir, None, obstacles, [plys[i] for i in indices])
+    cam = fit_camera(lo, hi, camera, up, w / h)
+    mi, chosen = load_mitsuba(variant)
+    which = choose_denoiser(denoise, chosen)
+    log.info("final render: Mitsuba %s, variant %s, denoiser %s%s, %d x %d, %d samples per pixel",
+             mi.__version__, chosen, which,
+             " (none there for the CPU: pip install oidn adds one)" if denoise == "auto"
+             and which == "none" else "", w, h, settings.samples)  # fmt: skip
+    identity = _identity(settings, cam, chosen, which, mi)
+    software = (f"vfbubbles final render (Mitsuba {mi.__version__} {chosen}, {settings.samples} "
+                f"spp, max depth {settings.max_depth}, seed {settings.seed}, denoiser {which})")  # fmt: skip
+    pngs = [out_dir / FINAL / frame_name(i, PNG) for i in indices]
+    manifest = RunFolder.of(out_dir).manifest
+    todo = [(i, png) for i, png in zip(indices, pngs, strict=True)
+            if force or not _up_to_date(png, list(frame_inputs(out_dir, i).values()))
+            or not manifest.verified(FINAL, png, inputs=identity)]  # fmt: skip
+    total, done = len(indices), len(indices) - len(todo)
+    if progress and done:
+        progress(done, total, None)
+    tris = obstacle_triangles(obstacles) if todo else None
+    for i, png in todo:
+        t0 = time.perf_counter()
+        img = render_geometry(mi, read_geometry(out_dir, i, tris), cam, lo, hi, settings, which)
+        digest = atomic_write_bytes(png, png_bytes(img, software))
+        manifest.record(FINAL, png, digest, inputs=identity)
+        done += 1
+        seconds = time.perf_counter() - t0
+        log.debug("final render: frame %d in %.1f s", i, seconds)
+        if progress:
+            progress(done, total, seconds)
+    return pngs
+
+
+# --------------------------------------------------------------------------------------------------
+# video, and the whole stage
+
+
+def write_final_video(out_dir: str | os.PathLike, fps: float = 25.0) -> Path:
+    """Encode ``OUT/final/frame_N.png`` (by frame number) to ``OUT/final.mp4``, as
+    :func:`vfbubbles.viz.video.write_video` does the previews (H.264, yuv420p, even sides,
+    through a temporary file renamed into place).
+
+    Raises:
+        RuntimeError: there are no final frames.
+        ValueError: ``fps`` is not > 0.
+    """
+    import imageio.v2 as iio
+
+    from vfbubbles.viz.video import check_video, fit_image, rgb_image
+
+    out_dir = Path(out_dir)
+    if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
+        raise ValueError(f"final video: fps must be > 0, got {fps}")
+    frames = [p for _, p in frame_files(out_dir / FINAL, PNG)]
+    if not frames:
+        raise RuntimeError(
+            f"final video: no frames in {out_dir / FINAL} (vfbubbles render --final)"
+        )
+    first = rgb_image(iio.imread(frames[0]))
+    h, w = first.shape[0] + first.shape[0] % 2, first.shape[1] + first.shape[1] % 2
+    final = out_dir / FINAL_VIDEO
+    tmp = out_dir / f".final.{os.getpid()}.tmp.mp4"
+    try:
+        writer = iio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
+                                pixelformat="yuv420p", macro_block_size=1,
+                                ffmpeg_log_level="quiet")  # fmt: skip
+        try:
+            for p in frames:
+                writer.append_data(fit_image(rgb_image(iio.imread(p)), h, w))
+        finally:
+            writer.close()
+        check_video(tmp, len(frames), final)
+        os.replace(tmp, final)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return final
+
+
+def final_outputs(
+    out: str | os.PathLike,
+    camera: dict | None = None,
+    settings: Settings | None = None,
+    frames: Sequence[int] | None = None,
+    last: int | None = None,
+    denoise: str = "auto",
+    variant: str = "auto",
+    fps: float = 25.0,
+    force: bool = False,
+    progress: Progress | None = None,
+) -> dict[str, Path]:
+    """The final frames and their video of a run folder, holding the folder's lock.
+
+    Args:
+        out: The run folder (``bubbles/`` written).
+        camera: A ``[render]`` table (camera keys and ``up``); None: the one a scene run saved
+            in ``OUT/render.json``, else automatic.
+        settings: Size, samples, path length, seed; None: the defaults.
+        frames: Frame indices; None: all.
+        last: Only the last this many frames.
+        denoise: Denoiser (:func:`choose_denoiser`).
+        variant: Mitsuba variant (:func:`load_mitsuba`).
+        fps: Video frames per second.
+        force: Render frames that are up to date too.
+        progress: ``(done, total, seconds)`` callback.
+
+    Returns:
+        ``final`` (the folder) and ``final_video`` paths.
+
+    Raises:
+        FileNotFoundError: no such run folder or no ``bubbles/`` in it.
+    """
+    from vfbubbles.io.runfolder import RENDER_JSON
+    from vfbubbles.viz.camera import camera_from_dict
+    from vfbubbles.viz.run_inputs import obstacles_of_run
+    from vfbubbles.workflow.run_modes import run_session
+
+    out = Path(out)
+    if not (out / BUBBLES).is_dir():
+        raise FileNotFoundError(
+            f"{out}: no {BUBBLES}/ folder; run 'vfbubbles bubbles' or 'simulate' first"
+        )
+    if camera is None and (out / RENDER_JSON).exists():
+        camera = json.loads((out / RENDER_JSON).read_text())
+    table = dict(camera or {})
+    up = table.pop("up", None)
+    cam = camera_from_dict(table, f"{out}: render")
+    with run_session(out) as folder:
+        render_final_frames(folder.path, cam, up, settings, frames, last, denoise, variant,
+                            obstacles_of_run(folder.path), progress, force)  # fmt: skip
+        return {"final": folder.path / FINAL, "final_video": write_final_video(folder.path, fps)}
+
+
+__all__ = [
+    "DEMO_FRAMES",
+    "DEMO_SIZE",
+    "DENOISERS",
+    "SAMPLES",
+    "VARIANTS",
+    "RendererMissing",
+    "Settings",
+    "choose_denoiser",
+    "final_outputs",
+    "load_mitsuba",
+    "render_final_frames",
+    "render_geometry",
+    "to_mitsuba",
+    "write_final_video",
+]
