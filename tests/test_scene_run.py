@@ -83,6 +83,21 @@ def test_pipe_primary_only_then_resume(tmp_path):
     assert s.primary["resumed_from"] == 2  # the first frame computed by this call
 
 
+def test_a_new_view_resumes_the_same_simulation(tmp_path):
+    """[render] is the view: changing it (camera, thinning) continues the run, not refused."""
+    import dataclasses
+
+    out = tmp_path / "pipe"
+    scene = load_scene("pipe")
+    run_scene(scene, out, frames=2, bubbles=False)
+    other = dataclasses.replace(scene, render={**scene.render, "thin": 3, "zoom": 2.0})
+    s = run_scene(other, out, frames=2, bubbles=False, resume=True)
+    assert s.primary["resumed_from"] == 2  # nothing simulated again
+    changed = dataclasses.replace(scene, fps=scene.fps * 2)  # a setting of the simulation
+    with pytest.raises(FinishedWorkError, match="other settings"):
+        run_scene(changed, out, frames=2, bubbles=False, resume=True)
+
+
 def test_up_axis_follows_gravity():
     assert up_axis(load_scene("dambreak")) == "y"
     assert up_axis(load_scene("soap")) == "z"

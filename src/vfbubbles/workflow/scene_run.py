@@ -252,7 +252,10 @@ def _scene_plan(folder, identity: dict, mode) -> bool:
         if folder.has_work() or (folder.path / rf.FLOW).exists():
             raise refusal(folder, "output files of an unknown run")
         return False
-    diff = differences(recorded, identity, ignore=("frames",))
+    # the view ([render]) decides only the stage's camera and the pictures, which have their own
+    # inputs (the stage is rewritten when its camera changes; pictures with --force): a new view
+    # goes on with the same simulation
+    diff = differences(recorded, identity, ignore=("frames", "render"))
     if diff:
         raise refusal(folder, f"a scene run with other settings ({'; '.join(diff[:3])})")
     old, new = recorded["frames"], identity["frames"]
