@@ -205,6 +205,19 @@ def test_denoiser_choice() -> None:
         choose_denoiser("magic", "llvm_ad_rgb")
 
 
+def test_oidn_denoiser_smooths_noise() -> None:
+    """Where Intel OIDN is installed (the optional ``oidn`` package), it takes the noise out of a
+    noisy grey picture and keeps its level."""
+    from vfbubbles.viz.final_render import _has_oidn, denoise
+
+    if not _has_oidn():
+        pytest.skip("Intel OIDN (the optional 'oidn' package, with libtbb12) is not installed")
+    noisy = np.random.default_rng(0).uniform(0.2, 0.6, (48, 64, 3)).astype(np.float32)
+    out = denoise(None, noisy, "oidn")
+    assert out.shape == noisy.shape and out.std() < 0.5 * noisy.std()
+    assert abs(out.mean() - noisy.mean()) < 0.05
+
+
 def test_bubbles_in_liquid() -> None:
     """Inside the ball: in liquid; outside it and inside its gas cavity (a large bubble): not."""
     from vfbubbles.viz.final_render import bubbles_in_liquid

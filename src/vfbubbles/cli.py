@@ -545,19 +545,26 @@ def _final(out: Path, camera: dict | None, size: tuple[int, int], samples: int |
     samples = SAMPLES if samples is None else samples
     if samples < 1:
         raise ValueError(f"--samples {samples}: expected at least 1 sample per pixel")
-    bar = _Progress(not quiet, "final render")
+    bars: list = []  # made at the first call, when the kept frames are known
 
     def progress(done: int, total: int, seconds: float | None) -> None:
-        bar(done, total)
-        if bar.bar is not None and seconds is not None:
-            bar.bar.set_postfix_str(f"{seconds:.1f} s/frame")
+        if quiet:
+            return
+        if not bars:
+            from tqdm import tqdm
+
+            bars.append(tqdm(total=total, initial=done, desc="final render", unit="frame"))
+        bars[0].update(done - bars[0].n)
+        if seconds is not None:
+            bars[0].set_postfix_str(f"last frame {seconds:.1f} s")
 
     try:
         paths = final_outputs(out, camera, Settings(size=size, samples=samples), last=last,
                               denoise=denoise or "auto", variant=variant or "auto", fps=fps,
                               force=force, progress=progress)  # fmt: skip
     finally:
-        bar.close()
+        for bar in bars:
+            bar.close()
     log.info("wrote %s/ and %s", paths["final"], paths["final_video"])
     return 0
 

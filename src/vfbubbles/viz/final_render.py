@@ -225,7 +225,8 @@ def choose_denoiser(requested: str, variant: str) -> str:
         )
     if requested == "oidn" and not oidn:
         raise RendererMissing(
-            "final render: --denoise oidn needs Intel Open Image Denoise: pip install oidn"
+            "final render: --denoise oidn needs Intel Open Image Denoise: pip install oidn "
+            "(and its TBB library, Debian: apt-get install libtbb12)"
         )
     if requested != "auto":
         return requested
@@ -260,6 +261,9 @@ def denoise(mi: Any, image: Any, which: str) -> np.ndarray:
         return img
     import oidn
 
+    hdr = hasattr(oidn, "SetFilter1b")
+    if not hdr:  # the binding cannot say "hdr": give OIDN what the PNG will show, 0..1 (linear)
+        img = np.clip(np.nan_to_num(img, nan=0.0), 0.0, 1.0)
     out = np.zeros_like(img)
     device = oidn.NewDevice()
     oidn.CommitDevice(device)
@@ -268,7 +272,8 @@ def denoise(mi: Any, image: Any, which: str) -> np.ndarray:
         h, w = img.shape[:2]
         oidn.SetSharedFilterImage(f, "color", img, oidn.FORMAT_FLOAT3, w, h)
         oidn.SetSharedFilterImage(f, "output", out, oidn.FORMAT_FLOAT3, w, h)
-        oidn.SetFilter1b(f, "hdr", True)  # the render is linear radiance, not display values
+        if hdr:
+            oidn.SetFilter1b(f, "hdr", True)  # the render is linear radiance, not 0..1
         oidn.CommitFilter(f)
         oidn.ExecuteFilter(f)
         oidn.ReleaseFilter(f)
@@ -559,7 +564,7 @@ def render_final_frames(
     which = choose_denoiser(denoise, chosen)
     log.info("final render: Mitsuba %s, variant %s, denoiser %s%s, %d x %d, %d samples per pixel",
              mi.__version__, chosen, which,
-             " (none there for the CPU: pip install oidn adds one)" if denoise == "auto"
+             " (none there for the CPU: pip install oidn, with libtbb12, adds OIDN)" if denoise == "auto"
              and which == "none" else "", w, h, settings.samples)  # fmt: skip
     identity = _identity(settings, cam, chosen, which, mi)
     software = (f"vfbubbles final render (Mitsuba {mi.__version__} {chosen}, {settings.samples} "
@@ -570,7 +575,7 @@ def render_final_frames(
             if force or not _up_to_date(png, list(frame_inputs(out_dir, i).values()))
             or not manifest.verified(FINAL, png, inputs=identity)]  # fmt: skip
     total, done = len(indices), len(indices) - len(todo)
-    if progress and done:
+    if progress:  # also with nothing done yet: the bar's clock starts before the first frame
         progress(done, total, None)
     tris = obstacle_triangles(obstacles) if todo else None
     for i, png in todo:
@@ -632,6 +637,57 @@ def write_final_video(out_dir: str | os.PathLike, fps: float = 25.0) -> Path:
     return final
 
 
+def _camera_table(out: Path, camera: dict | None) -> tuple[Camera, str | None]:
+    """The camera and up axis of a ``[render]`` table; None: ``OUT/render.json`` (saved by a
+    scene run) where it is there, else automatic."""
+    from vfbubbles.io.runfolder import RENDER_JSON
+    from vfbubbles.viz.camera import camera_from_dict
+
+    if camera is None and (out / RENDER_JSON).exists():
+        camera = json.loads((out / RENDER_JSON).read_text())
+    table = dict(camera or {})
+    up = table.pop("up", None)
+    return camera_from_dict(table, f"{out}: render"), up
+
+
+def final_frame(
+    out: str | os.PathLike,
+    index: int,
+    camera: dict | None = None,
+    settings: Settings | None = None,
+    denoise: str = "auto",
+    variant: str = "auto",
+) -> np.ndarray:
+    """Render one frame of a run folder finally and return the picture (no file is written).
+
+    Args:
+        out: The run folder.
+        index: Frame index (``OUT/bubbles/frame_NNNNNN.ply`` must exist).
+        camera: A ``[render]`` table; None: ``OUT/render.json``, else automatic.
+        settings: Size, samples, path length, seed; None: the defaults.
+        denoise: Denoiser (:func:`choose_denoiser`).
+        variant: Mitsuba variant (:func:`load_mitsuba`).
+
+    Returns:
+        uint8 sRGB picture, ``(height, width, 3)``.
+    """
+    from vfbubbles.viz.run_inputs import obstacles_of_run
+
+    out = Path(out)
+    settings = settings or Settings()
+    cam, up = _camera_table(out, camera)
+    ply = out / BUBBLES / frame_name(index, PLY)
+    if not ply.is_file():
+        raise FileNotFoundError(f"final render: no bubble file {ply}")
+    obstacles = obstacles_of_run(out)
+    lo, hi = domain_box(out, None, obstacles, [ply])
+    cam = fit_camera(lo, hi, cam, up, settings.size[0] / settings.size[1])
+    mi, chosen = load_mitsuba(variant)
+    which = choose_denoiser(denoise, chosen)
+    geometry = read_geometry(out, index, obstacle_triangles(obstacles))
+    return render_geometry(mi, geometry, cam, lo, hi, settings, which)
+
+
 def final_outputs(
     out: str | os.PathLike,
     camera: dict | None = None,
@@ -665,8 +721,6 @@ def final_outputs(
     Raises:
         FileNotFoundError: no such run folder or no ``bubbles/`` in it.
     """
-    from vfbubbles.io.runfolder import RENDER_JSON
-    from vfbubbles.viz.camera import camera_from_dict
     from vfbubbles.viz.run_inputs import obstacles_of_run
     from vfbubbles.workflow.run_modes import run_session
 
@@ -675,11 +729,7 @@ def final_outputs(
         raise FileNotFoundError(
             f"{out}: no {BUBBLES}/ folder; run 'vfbubbles bubbles' or 'simulate' first"
         )
-    if camera is None and (out / RENDER_JSON).exists():
-        camera = json.loads((out / RENDER_JSON).read_text())
-    table = dict(camera or {})
-    up = table.pop("up", None)
-    cam = camera_from_dict(table, f"{out}: render")
+    cam, up = _camera_table(out, camera)
     with run_session(out) as folder:
         render_final_frames(folder.path, cam, up, settings, frames, last, denoise, variant,
                             obstacles_of_run(folder.path), progress, force)  # fmt: skip
@@ -695,6 +745,7 @@ __all__ = [
     "RendererMissing",
     "Settings",
     "choose_denoiser",
+    "final_frame",
     "final_outputs",
     "load_mitsuba",
     "render_final_frames",

@@ -49,8 +49,11 @@ FILM_IOR = LIQUID_IOR
 #: tracer) and lets the clear liquid read against the floor.
 LIQUID_TINT = (0.88, 0.95, 1.0)
 #: Path length: dielectric paths bounce many times (in and out of each bubble, total internal
-#: reflection in the liquid); too few bounces turn bubbles black.
-MAX_DEPTH = 24
+#: reflection in the liquid); a path cut short is black, so too few bounces darken bubbles.
+#: Measured at 640 x 360, 32 samples: the dense pipe flow (40,000 bubbles) is 13% brighter with
+#: 48 than with 24 (the whiteness of a dense bubbly liquid is light that bounced many times)
+#: for 14% more time; the soap scene does not change (and costs the same).
+MAX_DEPTH = 48
 #: Russian roulette from this depth on (unbiased; it ends the long paths cheaply).
 RR_DEPTH = 10
 #: Floor: reflectance of the two checker colours and the checker squares per domain span.
