@@ -175,6 +175,34 @@ def test_floor_and_sky_face_the_pictures_up() -> None:
     assert bitmap[0, 0, 2] > bitmap[0, 0, 0]
 
 
+def test_obstacle_triangles_close_the_solid() -> None:
+    """Solid cells become a closed triangle mesh wound outward (positive volume = the cells')."""
+    pytest.importorskip("pyvista")
+    from vfbubbles.geometry.surfaces import is_closed_manifold, mesh_volume
+    from vfbubbles.viz.final_render import obstacle_triangles
+
+    solid = np.zeros(GRID.shape, dtype=bool)
+    solid[5:8, 5:9, 0:4] = True
+    v, f = obstacle_triangles((GRID, solid))
+    assert is_closed_manifold(f)
+    assert mesh_volume(v, f) == pytest.approx(solid.sum() * np.prod(GRID.cell_size))
+    assert obstacle_triangles((GRID, np.zeros(GRID.shape, dtype=bool))) is None
+    assert obstacle_triangles(None) is None
+
+
+def test_thin_keeps_one_small_bubble_in_n(tmp_path: Path) -> None:
+    """The [render] table's thin: one small bubble in N by id, every medium one."""
+    from vfbubbles.viz.final_render import _render_table, read_geometry
+
+    b = bubbles(np.full((10, 3), 0.1), 0.005)
+    b["kind"][8:] = 1
+    out = write_run(tmp_path / "run", b, surface=False)
+    _, up, settings = _render_table(out, {"thin": 3, "up": "z"}, None)
+    assert settings.thin == 3 and up == "z"
+    assert read_geometry(out, 0, None, settings.thin).ids.tolist() == [0, 3, 6, 8, 9]
+    assert read_geometry(out, 0, None).ids.size == 10
+
+
 def test_srgb_curve() -> None:
     from vfbubbles.viz.final_render import to_srgb8
 

@@ -24,6 +24,7 @@ and a sky (the scene: :mod:`vfbubbles.viz.final_scene`), seen by the previews' c
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import io
 import json
@@ -59,6 +60,7 @@ from vfbubbles.viz.final_scene import (
     scene_spec,
 )
 from vfbubbles.viz.run_inputs import PLY, PNG, bubble_files, domain_box, frame_inputs
+from vfbubbles.viz.views import thinned, view_from_dict
 
 log = logging.getLogger("vfbubbles")
 
@@ -78,6 +80,8 @@ RENDERER_VERSION = 1
 #: Direction of the rays that tell whether a bubble is in the liquid: no axis (an axis-aligned
 #: ray from a cell-centred point can run along the edges of a marching-cubes mesh).
 INSIDE_RAY = (0.2672612419124244, 0.5345224838248488, 0.8017837257372732)
+#: What the log adds where ``auto`` finds no denoiser on the CPU.
+NO_CPU_DENOISER = " (none there for the CPU: pip install oidn, with libtbb12, adds OIDN)"
 #: PNG compression level (bytes depend on it; 6 is zlib's default trade-off).
 PNG_COMPRESSION = 6
 
@@ -388,14 +392,16 @@ def png_bytes(img: np.ndarray, software: str) -> bytes:
     return buf.getvalue()
 
 
-def read_geometry(out_dir: Path, index: int, obstacles: tuple[np.ndarray, np.ndarray] | None
-                  ) -> FrameGeometry:  # fmt: skip
+def read_geometry(
+    out_dir: Path, index: int, obstacles: tuple[np.ndarray, np.ndarray] | None, thin: int = 1
+) -> FrameGeometry:
     """The bubbles, surface and foam of one frame of a run folder.
 
     Args:
         out_dir: Run folder.
         index: Frame index (``OUT/bubbles/frame_NNNNNN.ply`` must exist).
         obstacles: Obstacle triangles ``(vertices, faces)`` (the same every frame), or None.
+        thin: Keep one small bubble in ``thin`` (:func:`vfbubbles.viz.views.thinned`).
 
     Raises:
         FileNotFoundError: the frame has no bubble file.
@@ -417,10 +423,12 @@ def read_geometry(out_dir: Path, index: int, obstacles: tuple[np.ndarray, np.nda
             foam = (v, f, fields["bubble_id"])
         else:
             log.warning("final render: %s has no bubble_id; its bubbles stay spheres", files[FOAM])
+    ids = np.asarray(cols["id"], dtype=np.int64).reshape(-1)
+    keep = thinned(ids, cols["kind"], thin)
     return FrameGeometry(
-        centres=centres.reshape(-1, 3),
-        radii=np.asarray(cols["radius"], dtype=np.float64).reshape(-1),
-        ids=np.asarray(cols["id"], dtype=np.int64).reshape(-1),
+        centres=centres.reshape(-1, 3)[keep],
+        radii=np.asarray(cols["radius"], dtype=np.float64).reshape(-1)[keep],
+        ids=ids[keep],
         surface=surface,
         foam=foam,
         obstacles=obstacles,
@@ -487,7 +495,8 @@ def _up_to_date(png: Path, inputs: list[Path]) -> bool:
 def _identity(settings: Settings, camera: Camera, variant: str, denoiser: str, mi: Any) -> str:
     """A digest of what a final PNG is made with besides its files (the manifest's inputs)."""
     what = {"size": list(settings.size), "samples": settings.samples, "seed": settings.seed,
-            "max_depth": settings.max_depth, "variant": variant, "denoiser": denoiser,
+            "max_depth": settings.max_depth, "thin": settings.thin, "variant": variant,
+            "denoiser": denoiser,
             "camera": [camera.position, camera.focal_point, camera.view_up, camera.zoom],
             "mitsuba": mi.__version__, "renderer": RENDERER_VERSION}  # fmt: skip
     return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()
@@ -562,13 +571,14 @@ def render_final_frames(
     cam = fit_camera(lo, hi, camera, up, w / h)
     mi, chosen = load_mitsuba(variant)
     which = choose_denoiser(denoise, chosen)
-    log.info("final render: Mitsuba %s, variant %s, denoiser %s%s, %d x %d, %d samples per pixel",
-             mi.__version__, chosen, which,
-             " (none there for the CPU: pip install oidn, with libtbb12, adds OIDN)" if denoise == "auto"
-             and which == "none" else "", w, h, settings.samples)  # fmt: skip
+    why = NO_CPU_DENOISER if denoise == "auto" and which == "none" else ""
+    log.info("final render: Mitsuba %s, variant %s, denoiser %s%s, %d x %d, %d samples per "
+             "pixel%s", mi.__version__, chosen, which, why, w, h, settings.samples,
+             f", one small bubble in {settings.thin}" if settings.thin > 1 else "")  # fmt: skip
     identity = _identity(settings, cam, chosen, which, mi)
-    software = (f"vfbubbles final render (Mitsuba {mi.__version__} {chosen}, {settings.samples} "
-                f"spp, max depth {settings.max_depth}, seed {settings.seed}, denoiser {which})")  # fmt: skip
+    software = (f"vfbubbles final render (Mitsuba {mi.__version__} {chosen}, "
+                f"{settings.samples} spp, max depth {settings.max_depth}, seed {settings.seed}, "
+                f"denoiser {which})")  # fmt: skip
     pngs = [out_dir / FINAL / frame_name(i, PNG) for i in indices]
     manifest = RunFolder.of(out_dir).manifest
     todo = [(i, png) for i, png in zip(indices, pngs, strict=True)
@@ -580,7 +590,8 @@ def render_final_frames(
     tris = obstacle_triangles(obstacles) if todo else None
     for i, png in todo:
         t0 = time.perf_counter()
-        img = render_geometry(mi, read_geometry(out_dir, i, tris), cam, lo, hi, settings, which)
+        geometry = read_geometry(out_dir, i, tris, settings.thin)
+        img = render_geometry(mi, geometry, cam, lo, hi, settings, which)
         digest = atomic_write_bytes(png, png_bytes(img, software))
         manifest.record(FINAL, png, digest, inputs=identity)
         done += 1
@@ -637,9 +648,17 @@ def write_final_video(out_dir: str | os.PathLike, fps: float = 25.0) -> Path:
     return final
 
 
-def _camera_table(out: Path, camera: dict | None) -> tuple[Camera, str | None]:
-    """The camera and up axis of a ``[render]`` table; None: ``OUT/render.json`` (saved by a
-    scene run) where it is there, else automatic."""
+def _render_table(
+    out: Path, camera: dict | None, settings: Settings | None
+) -> tuple[Camera, str | None, Settings]:
+    """The camera, up axis and settings of a ``[render]`` table; None: ``OUT/render.json``
+    (saved by a scene run) where it is there, else automatic.
+
+    Of the view keys (:mod:`vfbubbles.viz.views`) the final render takes ``thin`` (the paper's
+    Fig. 6 renders one bubble in 30); ``clip`` is not applied (a cut liquid surface is no longer
+    closed, so what is inside and outside the liquid, and with it the refraction, is lost) and
+    ``colour`` is the previews' only (bubbles are air here).
+    """
     from vfbubbles.io.runfolder import RENDER_JSON
     from vfbubbles.viz.camera import camera_from_dict
 
@@ -647,7 +666,12 @@ def _camera_table(out: Path, camera: dict | None) -> tuple[Camera, str | None]:
         camera = json.loads((out / RENDER_JSON).read_text())
     table = dict(camera or {})
     up = table.pop("up", None)
-    return camera_from_dict(table, f"{out}: render"), up
+    view = view_from_dict(table, f"{out}: render")
+    if view.clip is not None:
+        log.info("final render: the view's clip plane is left out (a cut liquid would not refract "
+                 "as liquid); the whole scene is rendered")  # fmt: skip
+    settings = dataclasses.replace(settings or Settings(), thin=view.thin)
+    return camera_from_dict(table, f"{out}: render"), up, settings
 
 
 def final_frame(
@@ -663,8 +687,10 @@ def final_frame(
     Args:
         out: The run folder.
         index: Frame index (``OUT/bubbles/frame_NNNNNN.ply`` must exist).
-        camera: A ``[render]`` table; None: ``OUT/render.json``, else automatic.
-        settings: Size, samples, path length, seed; None: the defaults.
+        camera: A ``[render]`` table (camera keys, ``up``, ``thin``); None: ``OUT/render.json``,
+            else automatic.
+        settings: Size, samples, path length, seed; None: the defaults (``thin`` is the
+            table's).
         denoise: Denoiser (:func:`choose_denoiser`).
         variant: Mitsuba variant (:func:`load_mitsuba`).
 
@@ -674,8 +700,7 @@ def final_frame(
     from vfbubbles.viz.run_inputs import obstacles_of_run
 
     out = Path(out)
-    settings = settings or Settings()
-    cam, up = _camera_table(out, camera)
+    cam, up, settings = _render_table(out, camera, settings)
     ply = out / BUBBLES / frame_name(index, PLY)
     if not ply.is_file():
         raise FileNotFoundError(f"final render: no bubble file {ply}")
@@ -684,7 +709,7 @@ def final_frame(
     cam = fit_camera(lo, hi, cam, up, settings.size[0] / settings.size[1])
     mi, chosen = load_mitsuba(variant)
     which = choose_denoiser(denoise, chosen)
-    geometry = read_geometry(out, index, obstacle_triangles(obstacles))
+    geometry = read_geometry(out, index, obstacle_triangles(obstacles), settings.thin)
     return render_geometry(mi, geometry, cam, lo, hi, settings, which)
 
 
@@ -704,9 +729,10 @@ def final_outputs(
 
     Args:
         out: The run folder (``bubbles/`` written).
-        camera: A ``[render]`` table (camera keys and ``up``); None: the one a scene run saved
-            in ``OUT/render.json``, else automatic.
-        settings: Size, samples, path length, seed; None: the defaults.
+        camera: A ``[render]`` table (camera keys, ``up``, ``thin``); None: the one a scene run
+            saved in ``OUT/render.json``, else automatic.
+        settings: Size, samples, path length, seed; None: the defaults (``thin`` is the
+            table's).
         frames: Frame indices; None: all.
         last: Only the last this many frames.
         denoise: Denoiser (:func:`choose_denoiser`).
@@ -729,7 +755,7 @@ def final_outputs(
         raise FileNotFoundError(
             f"{out}: no {BUBBLES}/ folder; run 'vfbubbles bubbles' or 'simulate' first"
         )
-    cam, up = _camera_table(out, camera)
+    cam, up, settings = _render_table(out, camera, settings)
     with run_session(out) as folder:
         render_final_frames(folder.path, cam, up, settings, frames, last, denoise, variant,
                             obstacles_of_run(folder.path), progress, force)  # fmt: skip

@@ -98,12 +98,15 @@ class Settings:
         samples: Samples per pixel.
         max_depth: Longest path, bounces (``MAX_DEPTH``).
         seed: Seed of the sampler (the same each frame: the noise does not crawl in a video).
+        thin: Draw one small bubble in ``thin``, those with ``id % thin == 0`` (the ``[render]``
+            table's ``thin``, :func:`vfbubbles.viz.views.thinned`); 1: all.
     """
 
     size: tuple[int, int] = (1280, 720)
     samples: int = 64
     max_depth: int = MAX_DEPTH
     seed: int = 0
+    thin: int = 1
 
 
 @dataclass
