@@ -10,7 +10,7 @@ import pytest
 
 from vfbubbles.core.failures import FinishedWorkError
 from vfbubbles.io.ply import StatsCsv, read_bubbles_ply
-from vfbubbles.workflow.scene import load_scene, scenes_dir
+from vfbubbles.workflow.scene import SceneError, load_scene, scenes_dir
 from vfbubbles.workflow.scene_run import run_scene, up_axis
 
 
@@ -96,6 +96,32 @@ def test_a_new_view_resumes_the_same_simulation(tmp_path):
     changed = dataclasses.replace(scene, fps=scene.fps * 2)  # a setting of the simulation
     with pytest.raises(FinishedWorkError, match="other settings"):
         run_scene(changed, out, frames=2, bubbles=False, resume=True)
+
+
+def test_render_final_in_the_scene_renders_the_last_frames(tmp_path):
+    """[render] final = true: after the previews the scene run renders its last frames finally
+    (Mitsuba); the keys are checked when the scene loads."""
+    import dataclasses
+
+    from vfbubbles.viz.final_render import RendererMissing, load_mitsuba
+
+    try:
+        load_mitsuba("llvm_ad_rgb")
+    except RendererMissing as e:
+        pytest.skip(str(e))
+    scene = load_scene("pipe")
+    render = {**scene.render, "final": True, "samples": 2, "final_last": 1}
+    out = tmp_path / "pipe"
+    s = run_scene(dataclasses.replace(scene, render=render), out, frames=2)
+    assert sorted(p.name for p in (out / "final").glob("*.png")) == ["frame_000001.png"]
+    assert s.written["final_video"].is_file()
+    bad = tmp_path / "bad.toml"
+    text = (
+        (scenes_dir() / "pipe.toml").read_text().replace("[render]\n", "[render]\nsamples = 0\n", 1)
+    )
+    bad.write_text(text)
+    with pytest.raises(SceneError, match="samples"):
+        load_scene(bad)
 
 
 def test_up_axis_follows_gravity():

@@ -572,7 +572,7 @@ def _final(out: Path, camera: dict | None, size: tuple[int, int], samples: int |
 _STAGE_LABEL = {"simulate": ("primary simulation", "frame"), "bubbles": ("bubbles", "frame"),
                 "surfaces": ("surfaces", "frame"), "foam": ("foam", "frame"),
                 "vtk": ("VTK files", "frame"), "usd": ("USD stage", "frame"),
-                "render": ("pictures", "frame")}  # fmt: skip
+                "render": ("pictures", "frame"), "final": ("final render", "frame")}  # fmt: skip
 
 
 def _stage_bars(quiet: bool):

@@ -16,14 +16,15 @@ from typing import Any
 
 import numpy as np
 
-from vfbubbles.viz.views import VIEW_KEYS
+from vfbubbles.viz.views import FINAL_KEYS, VIEW_KEYS
 
 #: Names of the world axes.
 AXIS_NAMES = ("x", "y", "z")
 #: Keys of a camera table (``up`` is the renderer's, checked here so a whole table validates).
 CAMERA_KEYS = ("position", "focal_point", "view_up", "zoom", "up")
-#: Every key of a ``[render]`` table: the camera's and the view's (checked by ``viz.views``).
-RENDER_KEYS = CAMERA_KEYS + VIEW_KEYS
+#: Every key of a ``[render]`` table: the camera's, the view's and the final render's (checked by
+#: ``viz.views``).
+RENDER_KEYS = CAMERA_KEYS + VIEW_KEYS + FINAL_KEYS
 #: Default picture size, pixels (width, height).
 SIZE = (1280, 720)
 #: Vertical view angle of the camera, degrees (VTK's default).

@@ -60,7 +60,7 @@ from vfbubbles.viz.final_scene import (
     scene_spec,
 )
 from vfbubbles.viz.run_inputs import PLY, PNG, bubble_files, domain_box, frame_inputs
-from vfbubbles.viz.views import thinned, view_from_dict
+from vfbubbles.viz.views import FINAL_SAMPLES, thinned, view_from_dict
 
 log = logging.getLogger("vfbubbles")
 
@@ -71,7 +71,7 @@ VARIANTS = ("auto", CUDA_VARIANT, LLVM_VARIANT)
 #: Denoisers ("auto": optix on the GPU, else oidn where installed, else none).
 DENOISERS = ("auto", "oidn", "optix", "none")
 #: Default samples per pixel.
-SAMPLES = 64
+SAMPLES = FINAL_SAMPLES
 #: Frames of ``vfbubbles demo --final``: the last few, at this size (the CPU takes a while).
 DEMO_FRAMES = 5
 DEMO_SIZE = (640, 360)

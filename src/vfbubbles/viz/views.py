@@ -40,6 +40,10 @@ MAX_THIN = 100_000
 SPEED_MAX = 1.0
 #: Keys of a ``[render]`` table that the view (not the camera) reads.
 VIEW_KEYS = ("thin", "clip", "colour", "speed_max")
+#: Keys of a ``[render]`` table that ask a scene run for final frames (:class:`FinalTable`).
+FINAL_KEYS = ("final", "samples", "final_last")
+#: Samples per pixel of a final frame unless asked otherwise (``vfbubbles render --final``).
+FINAL_SAMPLES = 64
 
 
 class ColourBy(StrEnum):
@@ -92,6 +96,30 @@ class View:
     clip: ClipPlane | None = None
     colour: ColourBy = ColourBy.KIND
     speed_max: float = param(SPEED_MAX, unit="m/s", bounds="> 0")
+
+
+@dataclass(frozen=True)
+class FinalTable:
+    """A scene run's final render (``[render]`` keys; ``vfbubbles render OUT --final`` renders
+    any run folder the same way by hand).
+
+    Attributes:
+        final: Render the final frames (Mitsuba 3, ``viz.final_render``) after the previews.
+        samples: Samples per pixel.
+        final_last: Only the last this many frames (0: all of them).
+    """
+
+    final: bool = False
+    samples: int = param(FINAL_SAMPLES, bounds="[1, 65536]")
+    final_last: int = param(0, bounds="[0, 1000000]")
+
+
+def final_from_dict(d: Mapping[str, Any] | None, where: str = "render") -> FinalTable:
+    """The :class:`FinalTable` of a ``[render]`` table (its other keys left to the camera and
+    the view); a wrong value is a ``ValueError`` naming ``where`` and the key."""
+    if not d:
+        return FinalTable()
+    return from_table(FinalTable, {k: v for k, v in d.items() if k in FINAL_KEYS}, where)
 
 
 def view_from_dict(d: Mapping[str, Any] | None, where: str = "render") -> View:

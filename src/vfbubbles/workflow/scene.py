@@ -205,18 +205,20 @@ def check_render(render: dict, where: str) -> None:
     """Check a ``[render]`` table: its camera keys (``viz.camera.camera_from_dict``: unknown keys,
     vectors, zoom, up) and its view keys (``viz.views.View``: ``thin`` an integer in
     [1, ``viz.views.MAX_THIN``], ``clip`` a table of ``origin`` and a non-zero ``normal``, 3
-    numbers each in m, ``colour`` ``"kind"`` or ``"speed"``, ``speed_max`` a number > 0 in m/s).
+    numbers each in m, ``colour`` ``"kind"`` or ``"speed"``, ``speed_max`` a number > 0 in m/s)
+    and its final-render keys (``viz.views.FinalTable``: ``final``, ``samples``, ``final_last``).
     Both modules are pure NumPy: a scene is checked whole without the renderer.
 
     Raises:
         SceneError: one line naming ``where`` and the key.
     """
     from vfbubbles.viz.camera import camera_from_dict
-    from vfbubbles.viz.views import view_from_dict
+    from vfbubbles.viz.views import final_from_dict, view_from_dict
 
     try:
         camera_from_dict(render, where)
         view_from_dict(render, where)
+        final_from_dict(render, where)
     except ValueError as e:
         raise SceneError(str(e)) from None
 

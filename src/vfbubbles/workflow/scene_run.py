@@ -27,6 +27,7 @@ from vfbubbles.core.failures import MAX_FRAMES, MAX_SUBSTEPS, check_count
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io.ply import atomic_write_bytes
 from vfbubbles.viz.camera import camera_from_dict
+from vfbubbles.viz.views import final_from_dict
 from vfbubbles.workflow.outputs import Progress, stage, timed_outputs
 from vfbubbles.workflow.run_modes import (
     Mode,
@@ -316,6 +317,19 @@ def _run_scene(
     written = stage("render", progress, summary.seconds,
                      lambda bar: render_outputs(out, camera, scene.fps, progress=bar))  # fmt: skip
     summary.written.update(written)
+    final = final_from_dict(scene.render, f"{scene.name}: render")
+    if final.final:  # [render] final = true: the physically based frames after the previews
+        from vfbubbles.viz.final_render import Settings, final_outputs
+
+        settings = Settings(samples=final.samples)
+
+        def frames(bar):  # a stage bar takes (done, total); the frame seconds are left out
+            tick = None if bar is None else (lambda done, total, seconds: bar(done, total))
+            return final_outputs(out, camera, settings, last=final.final_last or None,
+                                 fps=scene.fps, progress=tick)  # fmt: skip
+
+        written = stage("final", progress, summary.seconds, frames)
+        summary.written.update(written)
     return summary
 
 
