@@ -48,9 +48,9 @@ from pathlib import Path
 from vfbubbles.core.frames import ParticleFrame
 from vfbubbles.models.coupled import CoupledBubbles
 from vfbubbles.models.lagrangian import model as lagrangian
-from vfbubbles.workflow.scene import Scene, load_scene
+from vfbubbles.workflow.scene import Scene, load_scene, scenes_dir
 
-SCENE = Path(__file__).resolve().parents[1] / "src" / "vfbubbles" / "scenes" / "soap.toml"
+SCENE = scenes_dir() / "soap.toml"
 
 
 class Timers:
