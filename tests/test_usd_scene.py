@@ -218,6 +218,16 @@ def test_default_camera_frames_the_data_without_domain(run):
     np.testing.assert_allclose(got["eye"], want.position, rtol=1e-6, atol=1e-6)
 
 
+def test_particle_runs_record_no_domain_and_frame_the_data(run):
+    """A particle run's ``run.json`` has ``"domain": null``: the camera frames the data, as
+    without a record (it used to refuse the record as malformed)."""
+    without = write_usd(run, up_axis="Y", data_up="y")
+    want = _camera_frame(Usd.Stage.Open(str(without)))
+    (run / "run.json").write_text(json.dumps({"domain": None}))
+    got = _camera_frame(Usd.Stage.Open(str(write_usd(run, up_axis="Y", data_up="y"))))
+    np.testing.assert_allclose(got["eye"], want["eye"], rtol=1e-12)
+
+
 def test_lights(run):
     stage = Usd.Stage.Open(str(write_usd(run, up_axis="Y", data_up="z")))
     assert UsdLux.DomeLight(stage.GetPrimAtPath(DOME_PATH))

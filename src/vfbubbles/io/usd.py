@@ -463,7 +463,7 @@ def _domain_box(out: Path, run: dict, seen: list[np.ndarray]) -> tuple[np.ndarra
     Raises:
         FrameError: ``run.json``'s ``domain`` is malformed (the message names the file).
     """
-    if DOMAIN in run:
+    if run.get(DOMAIN) is not None:  # particle runs record ``"domain": null``: no grid
         grid = grid_from_record(run[DOMAIN], f"{out / RUN_JSON}: {DOMAIN}")
         return grid.origin.astype(np.float64), np.asarray(grid.upper, np.float64)
     lo, hi = (np.asarray(v, np.float64) for v in seen)
