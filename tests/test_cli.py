@@ -177,6 +177,32 @@ def test_resume_after_interrupt_gives_the_uninterrupted_files(cache, reference, 
     assert_same_outputs(out, reference)
 
 
+def test_resume_of_a_checkpoint_from_before_a_stats_column(cache, tmp_path):
+    """A run stopped by a version whose stats rows had no ``substeps`` column resumes: the earlier
+    rows get it empty (it used to end in "error: 'substeps'")."""
+    import json
+
+    from vfbubbles.io.ply import atomic_write_npz, read_npz
+
+    out = tmp_path / "out"
+
+    def stop_after_third(done, total, row):
+        if done == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        pipeline.add_bubbles(cache, out, progress=stop_after_third)
+    path = out / ".state" / "checkpoint.npz"
+    arrays = read_npz(path)
+    meta = json.loads(str(arrays.pop("meta")))
+    for r in meta["rows"]:
+        del r["substeps"]
+    atomic_write_npz(path, {"meta": np.array(json.dumps(meta)), **arrays})
+    assert main(["bubbles", str(cache), "--out", str(out), "--resume", "-q"]) == 0
+    rows = StatsCsv.read(out / "stats.csv")
+    assert [r["substeps"] for r in rows[:3]] == ["", "", ""] and rows[3]["substeps"] == "5"
+
+
 def test_resume_with_other_parameters_is_refused(cache, tmp_path, capsys):
     out = tmp_path / "out"
     assert bubbles(cache, out, "--frames", "0:2") == 0

@@ -203,6 +203,38 @@ def test_thin_keeps_one_small_bubble_in_n(tmp_path: Path) -> None:
     assert read_geometry(out, 0, None).ids.size == 10
 
 
+def test_thin_drops_the_membranes_of_thinned_bubbles(tmp_path: Path) -> None:
+    """Foam faces of a bubble that thinning leaves out are not rendered (as in the previews)."""
+    from vfbubbles.viz.final_render import read_geometry
+
+    b = bubbles(np.full((4, 3), 0.1), 0.005)
+    out = write_run(tmp_path / "run", b, surface=False)
+    v = np.zeros((9, 3))
+    f = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])
+    from vfbubbles.io.ply import write_mesh_ply as write_fields_ply
+
+    owner = np.array([0, 0, 0, 1, 1, 1, 3, 3, 3], np.uint32)
+    write_fields_ply(out / "foam" / frame_name(0, "ply"), v, f, vertex_fields={"bubble_id": owner})
+    got = read_geometry(out, 0, None, 3).foam
+    assert got[1].tolist() == [[0, 1, 2], [6, 7, 8]] and got[2].tolist() == [0, 3]
+    assert read_geometry(out, 0, None).foam[1].shape[0] == 3
+
+
+def test_video_holds_the_frames_asked_for(tmp_path: Path) -> None:
+    """--last 1 after a render of both frames: the video has one frame, not the older two."""
+    import imageio.v2 as iio
+
+    _mitsuba()
+    out = write_run(tmp_path / "run", bubbles([[0.1, 0.1, 0.1]], 0.02))
+    write_bubbles_ply(out / "bubbles" / frame_name(1, "ply"), bubbles([[0.1, 0.1, 0.12]], 0.02),
+                      0.04)  # fmt: skip
+    args = ["--final", "--size", f"{SIZE[0]}x{SIZE[1]}", "--samples", "2", "--denoise", "none",
+            "--variant", "llvm_ad_rgb", "-q"]  # fmt: skip
+    assert main(["render", str(out), *args]) == 0
+    assert main(["render", str(out), *args, "--last", "1"]) == 0
+    assert sum(1 for _ in iio.get_reader(out / FINAL_VIDEO)) == 1
+
+
 def test_srgb_curve() -> None:
     from vfbubbles.viz.final_render import to_srgb8
 

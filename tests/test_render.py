@@ -22,6 +22,7 @@ from vfbubbles.geometry.surfaces import liquid_surface, write_mesh_ply
 from vfbubbles.io import ply as writers
 from vfbubbles.io.ply import frame_name, write_bubbles_ply
 from vfbubbles.viz import camera, render
+from vfbubbles.viz.views import View
 
 #: a small tank, 0.2 x 0.2 x 0.3 m (z is the longest side: up)
 GRID = UniformGrid(origin=np.zeros(3), cell_size=np.full(3, 0.01), shape=(20, 20, 30))
@@ -338,6 +339,13 @@ def test_up_to_date_pictures_are_kept(tmp_path: Path, monkeypatch: pytest.Monkey
     drawn.clear()
     render.render_frames(out, size=(160, 120), domain=GRID, force=True, frames=[0])
     assert drawn == [0]
+    # another view or size draws the frame again: the pictures of a run never mix two views
+    # (frame 0: frame 1's surface is dated a second ahead, so it is drawn again until then)
+    for view, size, again in ((View(thin=3), (160, 120), [0]), (View(thin=3), (160, 120), []),
+                              (View(thin=3), (200, 120), [0]), (None, (200, 120), [0])):  # fmt: skip
+        drawn.clear()
+        render.render_frames(out, size=size, domain=GRID, view=view, frames=[0])
+        assert drawn == again
 
 
 def test_frame_selection_and_missing_frames(tmp_path: Path) -> None:

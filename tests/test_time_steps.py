@@ -95,3 +95,13 @@ def test_particle_auto_picks_the_count_and_equals_that_fixed_count():
     fixed = list(run_lagrangian(iter(frames[:2]), PHASES, LagrangianParams(substeps=n, **params)))
     for key in ("x", "volume", "id"):
         np.testing.assert_array_equal(auto[1].bubbles[key], fixed[1].bubbles[key])
+
+
+def test_particle_auto_takes_one_step_where_there_is_no_gas():
+    """No gas in either frame (an empty frame included): one step, not the cap (the spacing of
+    an empty frame is not a number)."""
+    frames = [(i, dataclasses.replace(f, particle_alpha=np.stack(
+        [np.ones(f.particle_alpha.shape[0]), np.zeros(f.particle_alpha.shape[0])], axis=1)))
+        for i, f in random_sequence(3, n_frames=2, churn=False)]  # fmt: skip
+    got = list(run_lagrangian(iter(frames), PHASES, LagrangianParams(substeps="auto")))
+    assert got[1].stats["substeps"] == 1

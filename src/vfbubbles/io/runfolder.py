@@ -478,7 +478,7 @@ class RunFolder:
         the USD stage's and the video's) in the folder, its stage folders and ``.state/``.
         Only called with the lock held: no live run is writing them. Returns what was removed."""
         removed = []
-        stages = (BUBBLES, SURFACES, FOAM, FRAMES, VTK, *(f"{VTK}/{s}" for s in VTK_SERIES))
+        stages = (BUBBLES, SURFACES, FOAM, FRAMES, FINAL, VTK, *(f"{VTK}/{s}" for s in VTK_SERIES))
         for folder in (self.path, self.state, *(self.path / d for d in stages)):
             if not folder.is_dir():
                 continue

@@ -33,9 +33,10 @@ DEFAULT_MEDIAN_DIAMETER = 3e-3
 #: The law's default spread, the standard deviation of ``ln d``: a choice (module docstring).
 DEFAULT_SPREAD = 0.35
 #: Existing bubbles grow (persistent correction) at most to the law's quantile at this many
-#: standard deviations above the median diameter (1.645: the 95th percentile), so a deficit
-#: that the bubbles of a local volume cannot take within the law spawns new ones: without a
-#: cap, bubbles born small keep growing, more so the more steps a frame has.
+#: standard deviations above the median diameter (3: the 99.9th percentile), so a deficit that
+#: the bubbles of a local volume cannot take within the law spawns new ones. Not tighter: at
+#: 1.645 (the 95th percentile) bubbles at the cap spawn on every rise of their cell's gas while
+#: a fall shrinks them, and bubbleColumn3D's churn went from 0.131 to 0.25 (README).
 GROWTH_CAP_SIGMAS = 3.0
 #: Particle data: the bubbles of one spawn are spread in a ball of this fraction of ``h`` where
 #: ``spawn_jitter`` is 0 (else they would all stand at the particle).

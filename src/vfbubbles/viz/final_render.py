@@ -413,6 +413,8 @@ def read_geometry(
         )
     cols, _ = read_bubbles_ply(files[BUBBLES])
     centres = np.column_stack([np.asarray(cols[a], dtype=np.float64) for a in AXIS_NAMES])
+    ids = np.asarray(cols["id"], dtype=np.int64).reshape(-1)
+    keep = thinned(ids, cols["kind"], thin)
     surface = foam = None
     if SURFACES in files:
         v, f, _ = read_mesh_ply(files[SURFACES])
@@ -420,11 +422,11 @@ def read_geometry(
     if FOAM in files:
         v, f, fields = read_mesh_ply(files[FOAM])
         if "bubble_id" in fields:
-            foam = (v, f, fields["bubble_id"])
+            owner = np.asarray(fields["bubble_id"]).reshape(-1)
+            drawn = np.isin(owner, ids[keep])  # a thinned-out bubble's membranes go with it
+            foam = (v, f[drawn], owner[drawn])
         else:
             log.warning("final render: %s has no bubble_id; its bubbles stay spheres", files[FOAM])
-    ids = np.asarray(cols["id"], dtype=np.int64).reshape(-1)
-    keep = thinned(ids, cols["kind"], thin)
     return FrameGeometry(
         centres=centres.reshape(-1, 3)[keep],
         radii=np.asarray(cols["radius"], dtype=np.float64).reshape(-1)[keep],
@@ -492,9 +494,12 @@ def _up_to_date(png: Path, inputs: list[Path]) -> bool:
         return False
 
 
-def _identity(settings: Settings, camera: Camera, variant: str, denoiser: str, mi: Any) -> str:
-    """A digest of what a final PNG is made with besides its files (the manifest's inputs)."""
+def _identity(settings: Settings, camera: Camera, variant: str, denoiser: str, mi: Any,
+              box: tuple[np.ndarray, np.ndarray]) -> str:  # fmt: skip
+    """A digest of what a final PNG is made with besides its files (the manifest's inputs): the
+    settings, the camera, the renderer and the box the floor and sky are set by."""
     what = {"size": list(settings.size), "samples": settings.samples, "seed": settings.seed,
+            "box": [np.asarray(b, np.float64).tolist() for b in box],
             "max_depth": settings.max_depth, "thin": settings.thin, "variant": variant,
             "denoiser": denoiser,
             "camera": [camera.position, camera.focal_point, camera.view_up, camera.zoom],
@@ -567,7 +572,9 @@ def render_final_frames(
     w, h = settings.size
     if not (isinstance(settings.samples, int) and settings.samples >= 1):
         raise ValueError(f"--samples {settings.samples}: expected a whole number >= 1")
-    lo, hi = domain_box(out_dir, None, obstacles, [plys[i] for i in indices])
+    # the box of the whole run (as the previews), not of the frames selected: the floor, the sky
+    # and an automatic camera are then the same whichever frames are rendered
+    lo, hi = domain_box(out_dir, None, obstacles, list(plys.values()))
     cam = fit_camera(lo, hi, camera, up, w / h)
     mi, chosen = load_mitsuba(variant)
     which = choose_denoiser(denoise, chosen)
@@ -575,7 +582,7 @@ def render_final_frames(
     log.info("final render: Mitsuba %s, variant %s, denoiser %s%s, %d x %d, %d samples per "
              "pixel%s", mi.__version__, chosen, which, why, w, h, settings.samples,
              f", one small bubble in {settings.thin}" if settings.thin > 1 else "")  # fmt: skip
-    identity = _identity(settings, cam, chosen, which, mi)
+    identity = _identity(settings, cam, chosen, which, mi, (lo, hi))
     software = (f"vfbubbles final render (Mitsuba {mi.__version__} {chosen}, "
                 f"{settings.samples} spp, max depth {settings.max_depth}, seed {settings.seed}, "
                 f"denoiser {which})")  # fmt: skip
@@ -606,8 +613,11 @@ def render_final_frames(
 # video, and the whole stage
 
 
-def write_final_video(out_dir: str | os.PathLike, fps: float = 25.0) -> Path:
-    """Encode ``OUT/final/frame_N.png`` (by frame number) to ``OUT/final.mp4``, as
+def write_final_video(
+    out_dir: str | os.PathLike, fps: float = 25.0, frames: Sequence[Path] | None = None
+) -> Path:
+    """Encode ``frames`` (the PNGs just rendered or kept, in frame order; None: every
+    ``OUT/final/frame_N.png``, by frame number) to ``OUT/final.mp4``, as
     :func:`vfbubbles.viz.video.write_video` does the previews (H.264, yuv420p, even sides,
     through a temporary file renamed into place).
 
@@ -622,7 +632,9 @@ def write_final_video(out_dir: str | os.PathLike, fps: float = 25.0) -> Path:
     out_dir = Path(out_dir)
     if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
         raise ValueError(f"final video: fps must be > 0, got {fps}")
-    frames = [p for _, p in frame_files(out_dir / FINAL, PNG)]
+    if frames is None:
+        frames = [p for _, p in frame_files(out_dir / FINAL, PNG)]
+    frames = list(frames)
     if not frames:
         raise RuntimeError(
             f"final video: no frames in {out_dir / FINAL} (vfbubbles render --final)"
@@ -757,9 +769,11 @@ def final_outputs(
         )
     cam, up, settings = _render_table(out, camera, settings)
     with run_session(out) as folder:
-        render_final_frames(folder.path, cam, up, settings, frames, last, denoise, variant,
-                            obstacles_of_run(folder.path), progress, force)  # fmt: skip
-        return {"final": folder.path / FINAL, "final_video": write_final_video(folder.path, fps)}
+        pngs = render_final_frames(folder.path, cam, up, settings, frames, last, denoise, variant,
+                                   obstacles_of_run(folder.path), progress, force)  # fmt: skip
+        # the video of the frames asked for: not older final frames of another selection
+        video = write_final_video(folder.path, fps, pngs)
+        return {"final": folder.path / FINAL, "final_video": video}
 
 
 __all__ = [

@@ -51,7 +51,10 @@ Headless use needs an EGL-capable VTK (the PyPI wheels are) and an EGL driver (M
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import io
+import json
 import logging
 import math
 import os
@@ -83,7 +86,14 @@ from vfbubbles.viz.run_inputs import (
     frame_inputs,
     obstacles_of_run,
 )
-from vfbubbles.viz.views import ColourBy, View, caption_line, drawn_bubbles, view_from_dict
+from vfbubbles.viz.views import (
+    ColourBy,
+    View,
+    caption_line,
+    drawn_bubbles,
+    view_from_dict,
+    view_to_dict,
+)
 
 if TYPE_CHECKING:
     import pyvista as pv
@@ -596,6 +606,16 @@ def _up_to_date(png: Path, inputs: Iterable[Path]) -> bool:
         return False
 
 
+def picture_settings(
+    camera: Camera | None, up: str | None, size: tuple[int, int], view: View | None
+) -> str:
+    """A digest of what a preview picture is drawn with besides its files (the manifest's
+    inputs of ``OUT/frames/``): the camera, the up axis, the size and the view."""
+    what = {"camera": None if camera is None else dataclasses.asdict(camera), "up": up,
+            "size": list(size), "view": None if view is None else view_to_dict(view)}  # fmt: skip
+    return hashlib.sha256(json.dumps(what, sort_keys=True, default=list).encode()).hexdigest()
+
+
 def _encode_png(img: np.ndarray) -> bytes:
     from PIL import Image
 
@@ -634,7 +654,8 @@ def render_frames(
             the run's source (``run.json``), else the box around the bubbles of the frames.
         view: What of each frame is drawn (:class:`vfbubbles.viz.views.View`: thinning,
             cut-away, colours); None: everything, coloured by kind. A picture drawn with another
-            view is kept unless ``force`` (as with another camera).
+            camera, up axis, size or view is drawn again (:func:`picture_settings`), so the
+            pictures of a run never mix two views.
 
     Returns:
         The PNG of every selected frame (drawn now or kept), in frame order.
@@ -655,12 +676,14 @@ def render_frames(
             )
     pngs = [out_dir / FRAMES / frame_name(i, PNG) for i in indices]
     manifest = RunFolder.of(out_dir).manifest
+    settings = picture_settings(camera, up, size, view)
     todo = [
         (i, png)
         for i, png in zip(indices, pngs, strict=True)
         if force
         or not _up_to_date(png, frame_inputs(out_dir, i).values())
-        or not manifest.verified(FRAMES, png)  # deleted, truncated or altered since drawn
+        # deleted, truncated or altered since drawn, or drawn with other settings
+        or not manifest.verified(FRAMES, png, inputs=settings)
     ]
     total = len(indices)
     done = total - len(todo)
@@ -672,7 +695,7 @@ def render_frames(
     with FrameRenderer(lo, hi, camera, up, size, obstacles, view) as r:
         for i, png in todo:
             digest = atomic_write_bytes(png, _encode_png(draw_frame(r, out_dir, i)))
-            manifest.record(FRAMES, png, digest)
+            manifest.record(FRAMES, png, digest, inputs=settings)
             done += 1
             if progress:
                 progress(done, total)

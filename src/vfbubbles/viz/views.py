@@ -12,8 +12,9 @@ table holds the camera (:mod:`vfbubbles.viz.camera`) and these view keys, checke
 - **Thinning** (the paper's Fig. 6, bottom: "only one out of every 30 bubbles is rendered")
   keeps the small bubbles whose ``id % thin == 0``: the id is the bubble's for its whole life,
   so the same bubbles stay drawn from frame to frame and each one's path can be followed.
-  Medium and large bubbles are always drawn: they are few (in the pipe 74 of 41,000), they are
-  the resolved gas the eye reads the flow from, and the foam membranes belong to them.
+  Medium and large bubbles are always drawn: they are few (in the pipe 74 of 41,000) and they
+  are the resolved gas the eye reads the flow from. Foam membranes follow their bubble (a
+  thinned-out small bubble's membranes are not drawn either).
 - **Cut-away**: :class:`ClipPlane` removes what lies in front of a plane (on the side its
   normal points to, the camera's side): bubbles by their centre, foam membranes by their
   bubble, the liquid surface and the domain outline cut along the plane. Obstacles are never

@@ -126,7 +126,8 @@ class BubbleFrameWriter:
                 "use a new output folder or start afresh (resume off)"
             )
         model.restore(arrays, state)
-        self.stats.rows = rows
+        # a column newer than the checkpoint (``substeps``) is left empty in its earlier rows
+        self.stats.rows = [{c: r.get(c, "") for c in self.stats.columns} for r in rows]
         return frame
 
 

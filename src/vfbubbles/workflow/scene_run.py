@@ -254,8 +254,8 @@ def _scene_plan(folder, identity: dict, mode) -> bool:
             raise refusal(folder, "output files of an unknown run")
         return False
     # the view ([render]) decides only the stage's camera and the pictures, which have their own
-    # inputs (the stage is rewritten when its camera changes; pictures with --force): a new view
-    # goes on with the same simulation
+    # inputs (the stage, the previews and the final frames are made again when it changes): a
+    # new view goes on with the same simulation
     diff = differences(recorded, identity, ignore=("frames", "render"))
     if diff:
         raise refusal(folder, f"a scene run with other settings ({'; '.join(diff[:3])})")

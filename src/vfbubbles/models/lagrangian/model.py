@@ -472,9 +472,11 @@ class LagrangianBubbleModel:
         of the median particle volume) per step (``models.time_steps``)."""
         if self.params.substeps != AUTO:
             return int(self.params.substeps)
+        gas_a, gas_b = a.alpha_g > 0, b.alpha_g > 0
+        if not (gas_a.any() or gas_b.any()):
+            return 1  # no gas, no bubble to move (and no spacing to measure in an empty frame)
         spacing = float(np.median(np.concatenate([a.volume, b.volume]))) ** (1.0 / 3.0)
-        moves = particle_moves(a.u, b.u, a.alpha_g > 0, b.alpha_g > 0, spacing,
-                               b.frame.time - a.frame.time)  # fmt: skip
+        moves = particle_moves(a.u, b.u, gas_a, gas_b, spacing, b.frame.time - a.frame.time)
         return steps_for(moves)
 
     def segment(self, a: FrameData, b: FrameData, steps: int | None = None) -> Segment:
