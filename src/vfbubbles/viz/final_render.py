@@ -625,9 +625,7 @@ def write_final_video(
         RuntimeError: there are no final frames.
         ValueError: ``fps`` is not > 0.
     """
-    import imageio.v2 as iio
-
-    from vfbubbles.viz.video import check_video, fit_image, rgb_image
+    from vfbubbles.viz.video import encode_video
 
     out_dir = Path(out_dir)
     if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
@@ -639,25 +637,7 @@ def write_final_video(
         raise RuntimeError(
             f"final video: no frames in {out_dir / FINAL} (vfbubbles render --final)"
         )
-    first = rgb_image(iio.imread(frames[0]))
-    h, w = first.shape[0] + first.shape[0] % 2, first.shape[1] + first.shape[1] % 2
-    final = out_dir / FINAL_VIDEO
-    tmp = out_dir / f".final.{os.getpid()}.tmp.mp4"
-    try:
-        writer = iio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                pixelformat="yuv420p", macro_block_size=1,
-                                ffmpeg_log_level="quiet")  # fmt: skip
-        try:
-            for p in frames:
-                writer.append_data(fit_image(rgb_image(iio.imread(p)), h, w))
-        finally:
-            writer.close()
-        check_video(tmp, len(frames), final)
-        os.replace(tmp, final)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return final
+    return encode_video(frames, out_dir / FINAL_VIDEO, fps)
 
 
 def _render_table(

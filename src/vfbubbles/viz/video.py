@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -35,8 +36,6 @@ def write_video(out_dir: str | os.PathLike, fps: float = 25.0) -> Path:
         RuntimeError: there are no frames.
         ValueError: ``fps`` is not > 0.
     """
-    import imageio.v2 as iio
-
     out_dir = Path(out_dir)
     if not fps > 0:
         raise ValueError(f"write_video: fps must be > 0, got {fps}")
@@ -45,11 +44,19 @@ def write_video(out_dir: str | os.PathLike, fps: float = 25.0) -> Path:
         raise RuntimeError(
             f"write_video: no frames in {out_dir / FRAMES} (draw them first: vfbubbles render)"
         )
+    return encode_video(frames, out_dir / VIDEO, fps)
+
+
+def encode_video(frames: Sequence[Path], final: Path, fps: float) -> Path:
+    """Encode the PNG ``frames`` (in order, at least one) to the MP4 ``final``, as
+    :func:`write_video` describes (H.264, yuv420p, even sides; through a temporary file beside it,
+    ``.NAME.PID.tmp.mp4``, renamed into place); returns ``final``."""
+    import imageio.v2 as iio
+
     first = rgb_image(iio.imread(frames[0]))
     # yuv420p halves the chroma resolution: the sides must be even
     h, w = first.shape[0] + first.shape[0] % 2, first.shape[1] + first.shape[1] % 2
-    final = out_dir / VIDEO
-    tmp = out_dir / f".video.{os.getpid()}.tmp.mp4"
+    tmp = final.parent / f".{final.stem}.{os.getpid()}.tmp.mp4"
     try:
         writer = iio.get_writer(
             tmp,
