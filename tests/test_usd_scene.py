@@ -204,17 +204,14 @@ def test_default_camera_frames_recorded_domain(run):
 
 
 def test_default_camera_frames_the_data_without_domain(run):
+    """Without a recorded domain the camera frames what the preview pictures frame: the padded
+    box of every bubble of the run (``viz.run_inputs.bubble_extent``)."""
+    from vfbubbles.viz.run_inputs import bubble_extent
+
     p = write_usd(run, up_axis="Y", data_up="y")  # not turned: stage axes = simulation's
-    stage = Usd.Stage.Open(str(p))
-    # the box of everything the run holds: bubble spheres and surface points
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for i in (0, 1, 2):
-        b = read_usd_bubbles(stage, i)
-        m = read_usd_mesh(stage, "/World/LiquidSurface", i)["points"]
-        lo = np.minimum.reduce([lo, (b["positions"] - b["scales"]).min(0), m.min(0)])
-        hi = np.maximum.reduce([hi, (b["positions"] + b["scales"]).max(0), m.max(0)])
+    lo, hi = bubble_extent(sorted((run / "bubbles").glob("frame_*.ply")))
     want = fit_camera(lo, hi, None, up="y")
-    got = _camera_frame(stage)
+    got = _camera_frame(Usd.Stage.Open(str(p)))
     np.testing.assert_allclose(got["eye"], want.position, rtol=1e-6, atol=1e-6)
 
 

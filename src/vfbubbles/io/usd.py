@@ -455,10 +455,13 @@ def _run_record(out: Path) -> dict:
     return run if isinstance(run, dict) else {}
 
 
-def _domain_box(out: Path, run: dict, seen: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """The box the default camera frames, simulation axes (m): ``run.json``'s ``domain`` when
-    recorded (as the pictures), else ``seen`` (every bubble and mesh point of the run), else
-    :data:`FALLBACK_BOX`.
+def _domain_box(
+    out: Path, run: dict, plys: list[Path], seen: list[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The box the default camera frames, simulation axes (m), as the preview pictures take it
+    from the run folder: ``run.json``'s ``domain`` when recorded, else the padded box of the
+    bubbles of ``plys`` (``viz.run_inputs.bubble_extent``; particle runs), else ``seen`` (every
+    mesh point of a run without bubble files), else :data:`FALLBACK_BOX`.
 
     Raises:
         FrameError: ``run.json``'s ``domain`` is malformed (the message names the file).
@@ -466,6 +469,10 @@ def _domain_box(out: Path, run: dict, seen: list[np.ndarray]) -> tuple[np.ndarra
     if run.get(DOMAIN) is not None:  # particle runs record ``"domain": null``: no grid
         grid = grid_from_record(run[DOMAIN], f"{out / RUN_JSON}: {DOMAIN}")
         return grid.origin.astype(np.float64), np.asarray(grid.upper, np.float64)
+    if plys:
+        from vfbubbles.viz.run_inputs import bubble_extent
+
+        return bubble_extent(plys)
     lo, hi = (np.asarray(v, np.float64) for v in seen)
     return (lo, hi) if np.all(hi >= lo) else FALLBACK_BOX
 
@@ -548,7 +555,7 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
         if progress:
             progress(done, len(frames))
 
-    lo, hi = _domain_box(out, run, seen)
+    lo, hi = _domain_box(out, run, [bubbles[i] for i in sorted(bubbles)], seen)
     cam = fit_camera(lo, hi, view.camera, up=view.data_up)
     define_camera(stage, cam, view.rotation, float(np.linalg.norm(hi - lo)))
     define_lights(stage, cam, view.rotation)
