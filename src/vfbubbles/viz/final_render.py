@@ -13,9 +13,10 @@ and a sky (the scene: :mod:`vfbubbles.viz.final_scene`), seen by the previews' c
 - The denoiser: ``optix`` (Mitsuba's ``OptixDenoiser``, CUDA only), ``oidn`` (Intel Open Image
   Denoise through the PyPI package ``oidn``, where installed), ``none``; ``auto`` takes the first
   there is for the variant and logs which.
-- Same run, same settings, same Mitsuba: the same PNG bytes on the CPU (a fixed sampler seed,
-  the box pixel filter; Mitsuba's CPU backend adds each pixel's samples in a fixed order). The
-  GPU's order of atomic additions is not fixed, so its bytes may differ.
+- Same run, same settings, same Mitsuba: the same PNG bytes (a fixed sampler seed, the box
+  pixel filter, and one sample per pixel per ``mi.render`` pass, the passes summed in order by
+  :func:`accumulate`: within one pass of many samples the order of the atomic additions of a
+  pixel's samples is not fixed, on the CPU's threads either).
 - A PNG is kept (not rendered again) while it is newer than its frame's inputs, has the bytes the
   run folder's manifest records and was made with the same settings, camera and renderer (the
   manifest's ``inputs`` digest of them), unless ``force``. Every file is written atomically.
@@ -481,8 +482,26 @@ def render_geometry(
     inside = bubbles_in_liquid(mi, geometry.surface, geometry.centres)
     spec = scene_spec(geometry, camera, lo, hi, settings, inside)
     scene = mi.load_dict(to_mitsuba(mi, spec))
-    image = mi.render(scene, spp=int(settings.samples), seed=int(settings.seed))
-    return to_srgb8(denoise(mi, image, denoiser))
+    image = accumulate(mi, scene, int(settings.samples), int(settings.seed))
+    return to_srgb8(denoise(mi, mi.TensorXf(image.astype(np.float32)), denoiser))
+
+
+def accumulate(mi: Any, scene: Any, samples: int, seed: int) -> np.ndarray:
+    """The mean of ``samples`` passes of one sample per pixel, summed here in pass order, so the
+    same scene gives the same picture: within one ``mi.render`` call the samples of a pixel are
+    added by atomic scatters whose order the CPU backend's threads do not fix (two identical
+    renders of 64 samples differed in the last bits, and a rounding to 8 bits now and then); with
+    one sample per pixel (and the box filter) each pixel gets one addition. Pass ``k`` has seed
+    ``seed * samples + k``.
+
+    Returns:
+        The linear RGB picture, ``(height, width, 3)`` float64.
+    """
+    total = None
+    for k in range(samples):
+        img = np.asarray(mi.render(scene, spp=1, seed=seed * samples + k), dtype=np.float64)
+        total = img if total is None else total + img
+    return total / samples
 
 
 def _up_to_date(png: Path, inputs: list[Path]) -> bool:
