@@ -41,13 +41,11 @@ from typing import Any
 
 import numpy as np
 
-from vfbubbles.io.ply import atomic_write_bytes, read_bubbles_ply, read_mesh_ply
+from vfbubbles.io.ply import atomic_write_bytes
 from vfbubbles.io.runfolder import (
     BUBBLES,
     FINAL,
     FINAL_VIDEO,
-    FOAM,
-    SURFACES,
     RunFolder,
     frame_files,
     frame_name,
@@ -60,7 +58,14 @@ from vfbubbles.viz.final_scene import (
     Settings,
     scene_spec,
 )
-from vfbubbles.viz.run_inputs import PLY, PNG, bubble_files, domain_box, frame_inputs
+from vfbubbles.viz.run_inputs import (
+    PLY,
+    PNG,
+    bubble_files,
+    domain_box,
+    frame_inputs,
+    read_frame,
+)
 from vfbubbles.viz.views import FINAL_SAMPLES, thinned, view_from_dict
 
 log = logging.getLogger("vfbubbles")
@@ -407,27 +412,16 @@ def read_geometry(
     Raises:
         FileNotFoundError: the frame has no bubble file.
     """
-    files = frame_inputs(out_dir, index)
-    if BUBBLES not in files:
-        raise FileNotFoundError(
-            f"final render: no bubble file {out_dir / BUBBLES / frame_name(index, PLY)}"
-        )
-    cols, _ = read_bubbles_ply(files[BUBBLES])
+    frame = read_frame(out_dir, index, "final render")
+    cols = frame.bubbles
     centres = np.column_stack([np.asarray(cols[a], dtype=np.float64) for a in AXIS_NAMES])
     ids = np.asarray(cols["id"], dtype=np.int64).reshape(-1)
     keep = thinned(ids, cols["kind"], thin)
-    surface = foam = None
-    if SURFACES in files:
-        v, f, _ = read_mesh_ply(files[SURFACES])
-        surface = (v, f)
-    if FOAM in files:
-        v, f, fields = read_mesh_ply(files[FOAM])
-        if "bubble_id" in fields:
-            owner = np.asarray(fields["bubble_id"]).reshape(-1)
-            drawn = np.isin(owner, ids[keep])  # a thinned-out bubble's membranes go with it
-            foam = (v, f[drawn], owner[drawn])
-        else:
-            log.warning("final render: %s has no bubble_id; its bubbles stay spheres", files[FOAM])
+    surface, foam = frame.surface, frame.foam
+    if foam is not None:  # a thinned-out bubble's membranes go with it
+        v, f, owner = foam
+        drawn = np.isin(owner, ids[keep])
+        foam = (v, f[drawn], owner[drawn])
     return FrameGeometry(
         centres=centres.reshape(-1, 3)[keep],
         radii=np.asarray(cols["radius"], dtype=np.float64).reshape(-1)[keep],

@@ -66,8 +66,8 @@ import numpy as np
 
 from vfbubbles.core.categories import BubbleKind
 from vfbubbles.core.frames import UniformGrid
-from vfbubbles.io.ply import atomic_write_bytes, read_bubbles_ply, read_mesh_ply
-from vfbubbles.io.runfolder import BUBBLES, FOAM, FRAMES, SURFACES, RunFolder, frame_name
+from vfbubbles.io.ply import atomic_write_bytes
+from vfbubbles.io.runfolder import BUBBLES, FRAMES, RunFolder, frame_name
 from vfbubbles.viz.camera import (
     AXIS_NAMES,
     SIZE,
@@ -85,6 +85,7 @@ from vfbubbles.viz.run_inputs import (
     domain_of_run,
     frame_inputs,
     obstacles_of_run,
+    read_frame,
 )
 from vfbubbles.viz.views import (
     ColourBy,
@@ -716,24 +717,8 @@ def draw_frame(r: FrameRenderer, out_dir: Path, index: int) -> np.ndarray:
     Raises:
         FileNotFoundError: the frame has no bubble file.
     """
-    files = frame_inputs(out_dir, index)
-    if BUBBLES not in files:
-        raise FileNotFoundError(
-            f"render: no bubble file {out_dir / BUBBLES / frame_name(index, PLY)}"
-        )
-    cols, time = read_bubbles_ply(files[BUBBLES])
-    surface = foam = None
-    if SURFACES in files:
-        v, f, _ = read_mesh_ply(files[SURFACES])
-        surface = (v, f)
-    if FOAM in files:
-        v, f, fields = read_mesh_ply(files[FOAM])
-        owner = fields.get("bubble_id")
-        if owner is None:
-            log.warning("render: %s has no per-face bubble_id; drawn as spheres", files[FOAM])
-        else:
-            foam = (v, f, owner)
-    return r.draw(cols, time, index, surface, foam)
+    frame = read_frame(out_dir, index, "render")
+    return r.draw(frame.bubbles, frame.time, index, frame.surface, frame.foam)
 
 
 def render_frame(

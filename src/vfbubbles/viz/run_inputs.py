@@ -20,12 +20,12 @@ import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from vfbubbles.core.frames import FrameError, UniformGrid
-from vfbubbles.io.ply import read_bubbles_ply
+from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply
 from vfbubbles.io.run_domain import DOMAIN, grid_from_record, read_obstacles
 from vfbubbles.io.runfolder import (
     BUBBLES,
@@ -74,6 +74,55 @@ def frame_inputs(out_dir: Path, index: int) -> dict[str, Path]:
         if p.is_file():
             found[folder] = p
     return found
+
+
+class FrameFiles(NamedTuple):
+    """One frame of a run folder as the renderers read it (:func:`read_frame`).
+
+    Attributes:
+        bubbles: The bubble file's columns (:func:`vfbubbles.io.ply.read_bubbles_ply`).
+        time: The frame's time, s.
+        surface: The liquid surface ``(vertices (m, 3) m, faces (k, 3))``, or None.
+        foam: The foam ``(vertices, faces, bubble_id per face)``, or None (no file, or one
+            without ``bubble_id``: its bubbles are drawn as spheres).
+    """
+
+    bubbles: dict[str, np.ndarray]
+    time: float
+    surface: tuple[np.ndarray, np.ndarray] | None
+    foam: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+
+
+def read_frame(out_dir: Path, index: int, what: str) -> FrameFiles:
+    """The bubbles, liquid surface and foam of frame ``index`` of a run folder.
+
+    Args:
+        out_dir: Run folder.
+        index: Frame index (``OUT/bubbles/frame_NNNNNN.ply`` must exist).
+        what: Who reads it (``"render"``, ``"final render"``), the start of messages.
+
+    Raises:
+        FileNotFoundError: the frame has no bubble file.
+    """
+    files = frame_inputs(out_dir, index)
+    if BUBBLES not in files:
+        raise FileNotFoundError(
+            f"{what}: no bubble file {out_dir / BUBBLES / frame_name(index, PLY)}"
+        )
+    cols, time = read_bubbles_ply(files[BUBBLES])
+    surface = foam = None
+    if SURFACES in files:
+        v, f, _ = read_mesh_ply(files[SURFACES])
+        surface = (v, f)
+    if FOAM in files:
+        v, f, fields = read_mesh_ply(files[FOAM])
+        owner = fields.get("bubble_id")
+        if owner is None:
+            log.warning("%s: %s has no bubble_id; its bubbles are drawn as spheres", what,
+                        files[FOAM])  # fmt: skip
+        else:
+            foam = (v, f, np.asarray(owner).reshape(-1))
+    return FrameFiles(cols, time, surface, foam)
 
 
 def bubble_extent(plys: list[Path]) -> tuple[np.ndarray, np.ndarray]:
