@@ -23,19 +23,13 @@ import argparse
 import statistics
 import time
 
-import numba
-
+from scaling import thread_scaling
 from vfbubbles import EulerianBubbleModel, EulerianParams, run_eulerian
 from vfbubbles.solvers.synthetic import swirl_frame, swirl_grid
 
 PAPER_MS = 33.0
 PAPER_BUBBLES = 139_000
 SUBSTEPS = 5  # the paper's Fig. 6
-
-
-#: ``--scaling``: the grid at a quarter, once and four times the cells (the same height: the
-#: cross-section scales), each timed at one and at two threads.
-SCALES = (0.25, 1.0, 4.0)
 
 
 def measure(
@@ -60,23 +54,15 @@ def measure(
 
 
 def scaling(warmup: int, n_frames: int) -> None:
-    """Cost per bubble per step at each of ``SCALES`` and the speed-up from one thread to two."""
-    base = swirl_grid().shape
-    threads = [t for t in (1, 2) if t <= numba.config.NUMBA_NUM_THREADS]
-    for scale in SCALES:
-        side = max(1, round(base[0] * scale**0.5))
-        shape = (side, side, base[2])
-        ms = {}
-        for t in threads:
-            numba.set_num_threads(t)
-            times, counts = measure(shape, warmup, n_frames)
-            ms[t] = statistics.median(times)
-            per = ms[t] * 1e6 / (statistics.median(counts) * SUBSTEPS)
-            print(f"scale={scale:g} grid={shape} threads={t} bubbles={int(statistics.median(counts))} "
-                  f"ms_per_frame={ms[t]:.2f} ns_per_bubble_step={per:.1f}")  # fmt: skip
-        if len(ms) == 2:
-            print(f"scale={scale:g} speedup_1_to_2_threads={ms[1] / ms[2]:.2f}")
-    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    """Cost per bubble per step at a quarter, once and four times the grid, and the speed-up
+    from one thread to two (``scaling.thread_scaling``)."""
+
+    def time_shape(shape):
+        times, counts = measure(shape, warmup, n_frames)
+        bubbles = statistics.median(counts)
+        return statistics.median(times), bubbles, f"grid={shape} bubbles={int(bubbles)}"
+
+    thread_scaling(swirl_grid().shape, time_shape, "bubble", SUBSTEPS)
 
 
 def main() -> None:

@@ -23,9 +23,9 @@ import argparse
 import statistics
 import time
 
-import numba
 import numpy as np
 
+from scaling import thread_scaling
 from vfbubbles.core.frames import ParticleFrame
 from vfbubbles.core.phases import Phases
 from vfbubbles.models.lagrangian.model import (
@@ -87,9 +87,6 @@ def frame_at(
     return ParticleFrame(t, ids, x, v, fr, rho0 * DX**3, rho0, 2.0 * DX, vg)
 
 
-#: ``--scaling``: the tank at a quarter, once and four times the particles (the same height:
-#: the cross-section scales), each timed at one and at two threads.
-SCALES = (0.25, 1.0, 4.0)
 SUBSTEPS = 8  # the paper's Figs. 3 and 4
 
 
@@ -114,23 +111,15 @@ def measure(shape: tuple[int, int, int], warmup: int, n_frames: int):
 
 
 def scaling(warmup: int, n_frames: int) -> None:
-    """Cost per particle per step at each of ``SCALES`` and the speed-up from one thread to two."""
-    threads = [t for t in (1, 2) if t <= numba.config.NUMBA_NUM_THREADS]
-    for scale in SCALES:
-        side = max(1, round(SHAPE[0] * scale**0.5))
-        shape = (side, side, SHAPE[2])
-        ms = {}
-        for t in threads:
-            numba.set_num_threads(t)
-            times, rows, _, n = measure(shape, warmup, n_frames)
-            ms[t] = statistics.median(times)
-            small = statistics.median(r["n_small"] for r in rows)
-            print(f"scale={scale:g} particles={n} threads={t} n_small={small:.0f} "
-                  f"ms_per_frame={ms[t]:.2f} "
-                  f"ns_per_particle_step={ms[t] * 1e6 / (n * SUBSTEPS):.1f}")  # fmt: skip
-        if len(ms) == 2:
-            print(f"scale={scale:g} speedup_1_to_2_threads={ms[1] / ms[2]:.2f}")
-    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    """Cost per particle per step at a quarter, once and four times the particles, and the
+    speed-up from one thread to two (``scaling.thread_scaling``)."""
+
+    def time_shape(shape):
+        times, rows, _, n = measure(shape, warmup, n_frames)
+        small = statistics.median(r["n_small"] for r in rows)
+        return statistics.median(times), n, f"particles={n} n_small={small:.0f}"
+
+    thread_scaling(SHAPE, time_shape, "particle", SUBSTEPS)
 
 
 def main() -> None:
