@@ -63,7 +63,7 @@ from vfbubbles.viz.run_inputs import (
     PNG,
     bubble_files,
     domain_box,
-    frame_inputs,
+    frame_up_to_date,
     read_frame,
 )
 from vfbubbles.viz.views import FINAL_SAMPLES, thinned, view_from_dict
@@ -498,15 +498,6 @@ def accumulate(mi: Any, scene: Any, samples: int, seed: int) -> np.ndarray:
     return total / samples
 
 
-def _up_to_date(png: Path, inputs: list[Path]) -> bool:
-    """The PNG exists and is at least as new as every input."""
-    try:
-        t = png.stat().st_mtime_ns
-        return all(t >= p.stat().st_mtime_ns for p in inputs)
-    except FileNotFoundError:
-        return False
-
-
 def _identity(settings: Settings, camera: Camera, variant: str, denoiser: str, mi: Any,
               box: tuple[np.ndarray, np.ndarray]) -> str:  # fmt: skip
     """A digest of what a final PNG is made with besides its files (the manifest's inputs): the
@@ -602,7 +593,7 @@ def render_final_frames(
     pngs = [out_dir / FINAL / frame_name(i, PNG) for i in indices]
     manifest = RunFolder.of(out_dir).manifest
     todo = [(i, png) for i, png in zip(indices, pngs, strict=True)
-            if force or not _up_to_date(png, list(frame_inputs(out_dir, i).values()))
+            if force or not frame_up_to_date(png, out_dir, i)
             or not manifest.verified(FINAL, png, inputs=identity)]  # fmt: skip
     total, done = len(indices), len(indices) - len(todo)
     if progress:  # also with nothing done yet: the bar's clock starts before the first frame

@@ -83,7 +83,7 @@ from vfbubbles.viz.run_inputs import (
     bubble_files,
     domain_box,
     domain_of_run,
-    frame_inputs,
+    frame_up_to_date,
     obstacles_of_run,
     read_frame,
 )
@@ -598,15 +598,6 @@ class FrameRenderer:
 # frames
 
 
-def _up_to_date(png: Path, inputs: Iterable[Path]) -> bool:
-    """The PNG exists and is at least as new as every input."""
-    try:
-        t = png.stat().st_mtime_ns
-        return all(t >= p.stat().st_mtime_ns for p in inputs)
-    except FileNotFoundError:
-        return False
-
-
 def picture_settings(
     camera: Camera | None, up: str | None, size: tuple[int, int], view: View | None
 ) -> str:
@@ -682,7 +673,7 @@ def render_frames(
         (i, png)
         for i, png in zip(indices, pngs, strict=True)
         if force
-        or not _up_to_date(png, frame_inputs(out_dir, i).values())
+        or not frame_up_to_date(png, out_dir, i)
         # deleted, truncated or altered since drawn, or drawn with other settings
         or not manifest.verified(FRAMES, png, inputs=settings)
     ]

@@ -76,6 +76,16 @@ def frame_inputs(out_dir: Path, index: int) -> dict[str, Path]:
     return found
 
 
+def frame_up_to_date(picture: Path, out_dir: Path, index: int) -> bool:
+    """Whether ``picture`` exists and is at least as new as every input file of frame ``index``
+    (:func:`frame_inputs`) of the run folder ``out_dir``."""
+    try:
+        t = picture.stat().st_mtime_ns
+        return all(t >= p.stat().st_mtime_ns for p in frame_inputs(out_dir, index).values())
+    except FileNotFoundError:
+        return False
+
+
 class FrameFiles(NamedTuple):
     """One frame of a run folder as the renderers read it (:func:`read_frame`).
 
