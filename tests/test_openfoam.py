@@ -218,7 +218,12 @@ def test_cli_on_an_openfoam_case_matches_the_api_and_info_describes_it(tmp_path,
     from pxr import Usd, UsdGeom
 
     stage = Usd.Stage.Open(str(tmp_path / "cli" / "scene.usdc"))
-    assert UsdGeom.GetStageUpAxis(stage) == "Y"  # the column stands along OpenFOAM's y
+    # The column stands along OpenFOAM's y; the stage is Z-up (the default --usd-up, Blender's)
+    # and the data is turned so that the column's height runs along the stage's z.
+    assert UsdGeom.GetStageUpAxis(stage) == "Z"
+    box = UsdGeom.BBoxCache(6.0, ["default"]).ComputeWorldBound(stage.GetPrimAtPath("/World"))
+    size = np.asarray(box.ComputeAlignedRange().GetSize())
+    assert size[2] > 5 * max(size[0], size[1])  # 1 m high, 0.15 m wide
     assert sorted(p.name for p in (tmp_path / "cli" / "surfaces").iterdir()) == names
     capsys.readouterr()
     assert main(["info", str(src)]) == 0
