@@ -96,10 +96,12 @@ def expected_events(n_frames: int = N_FRAMES) -> list[tuple[str, str]]:
     bubbles before its stats row and its checkpoint, each file recorded right after its rename."""
     ev = [("replace", rf.RUN_JSON)]
     for i in range(n_frames):
+        table = f"{rf.LARGE}/{rf.frame_name(i, rf.LARGE_TABLE)}"  # the large bubbles' table
         ev += [("replace", frame_file(rf.BUBBLES, i)), ("record", f"{rf.BUBBLES}:{frame_file(rf.BUBBLES, i)}"),
+               ("replace", table), ("record", f"{rf.LARGE}:{table}"),
                ("replace", rf.STATS_CSV), ("replace", ".state/checkpoint.npz")]  # fmt: skip
     ev += [("identity", rf.SURFACES), ("identity", rf.FOAM)]
-    for stage in (rf.SURFACES, rf.FOAM):
+    for stage in (rf.SURFACES, rf.LARGE, rf.FOAM):  # the large meshes: the surfaces' cavities
         for i in range(n_frames):
             ev += [("replace", frame_file(stage, i)), ("record", f"{stage}:{frame_file(stage, i)}")]
     ev += [("replace", rf.USD_STAGE), ("record", f"usd:{rf.USD_STAGE}"), ("identity", "usd_inputs")]

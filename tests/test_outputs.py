@@ -119,7 +119,9 @@ def test_foam_is_the_bubbles_in_contact_at_the_free_surface(swirl, tmp_path):
     out = tmp_path / "run"
     write_bubbles_ply(out / "bubbles" / frame_name(0, "ply"), _bubbles(x, [r] * 7, ids), 0.0)
     write_surfaces(out, swirl, [0])
-    (path,) = write_foam(out, swirl, [0], depth=0.02)
+    # the liquid surface is the large-category boundary, the top face of the last cells with
+    # c_g < theta2 (z = 0.92, two cells above the swirl's alpha_g = 0.5 level): 0.024 above
+    (path,) = write_foam(out, swirl, [0], depth=0.03)
     _, f, fields = read_mesh_ply(path)
     assert set(np.unique(fields["bubble_id"])) == {10, 11}
     for b in (10, 11):  # each piece closed: a sphere cut by the membrane

@@ -35,7 +35,7 @@ from vfbubbles.workflow.outputs import frame_times
 from vfbubbles.workflow.scene import Outputs, load_scene, scenes_dir
 
 N_FRAMES = 3
-SERIES = (rf.BUBBLES, rf.SURFACES, rf.FOAM)
+SERIES = (rf.BUBBLES, rf.SURFACES, rf.FOAM, rf.LARGE)  # large: its meshes, often empty
 VELOCITY = ("vx", "vy", "vz")
 
 
@@ -374,6 +374,10 @@ def test_plyfile_reads_every_ply_of_a_run_with_its_arrays(run):
             assert names[:3] == ["x", "y", "z"]
             assert ("bubble_id" in names) == (series == rf.FOAM)
             assert [p.name for p in ply["face"].properties] == ["vertex_indices"]
+            assert ("large_id" in names) == (series == rf.LARGE)
+            if ply["face"].count == 0:  # a frame without large bubbles: an empty mesh
+                assert len(read_mesh_ply(path)[1]) == 0
+                continue
             np.testing.assert_array_equal(np.stack(ply["face"]["vertex_indices"]),
                                           read_mesh_ply(path)[1])  # fmt: skip
 

@@ -6,9 +6,15 @@ marching cubes as a closed, consistently oriented triangle mesh around the liqui
 bubble inside the liquid shows up as a cavity (an inner closed component whose normals point into
 the gas). The rest of the module measures such meshes and writes them as PLY.
 
-Threshold convention: the surface is the set where the cell-centred gas fraction ``alpha_g`` equals
-``threshold`` (by default 0.5); the liquid side is ``alpha_g < threshold``. Internally the liquid
-fraction ``1 - alpha_g`` is contoured at ``1 - threshold``, which is the same surface.
+Two surfaces:
+
+- :func:`category_surface` (what ``vfbubbles`` writes by default): the boundary of the large
+  category (``c_g >= theta2``, ``core.categories``), so that every cell that may hold small or
+  medium bubbles lies inside the liquid mesh, whole, and every large bubble inside the liquid
+  (``geometry.large``) is one cavity. See its docstring for the field it contours.
+- :func:`liquid_surface`: the set where the cell-centred gas fraction ``alpha_g`` equals
+  ``threshold``; the liquid side is ``alpha_g < threshold``. Internally the liquid fraction
+  ``1 - alpha_g`` is contoured at ``1 - threshold``, which is the same surface.
 """
 
 from __future__ import annotations
@@ -78,6 +84,171 @@ def liquid_surface(
     padded = np.pad(liquid, 1, mode="constant", constant_values=0.0)  # a layer of gas outside
     # Padded index p is grid cell p - 1, whose centre is origin + (p - 1 + 0.5) * cell_size.
     return contour_outward(padded, level, grid.origin, grid.cell_size, index_offset=-0.5)
+
+
+#: Smallest magnitude of a sample of :func:`category_field`, so that no sample is on the
+#: iso-level itself (the surface keeps a positive distance from every liquid cell).
+CATEGORY_EPS = 1e-3
+#: Weight of a liquid cell's fill ``1 - alpha_g`` in :func:`category_field`: the surface lies
+#: ``w / (w + depth)`` of a half cell beyond a liquid cell's face (up to 0.1 cells with 0.25), so
+#: that it stays near the faces between the categories, where the large bubbles' gas begins
+#: (their cavities keep most of their cells' volume), and still moves with how full the last
+#: liquid cell is.
+FILL_WEIGHT = 0.25
+#: Where :func:`category_surface` crosses beyond a domain face that liquid touches, in half
+#: cells: just outside, so that bubbles on the face (the models keep them in the domain, and
+#: float32 files round them) are inside the liquid, and near enough to be the face, as
+#: :func:`liquid_surface`'s is.
+WALL_OFFSET = 1e-3
+#: Value of the samples outside the domain beside a gas sample.
+OUTSIDE = -1.0
+
+
+def _half_cell_sums(a: np.ndarray) -> np.ndarray:
+    """Per-cell values summed onto the samples of the half-cell lattice.
+
+    Sample ``k`` along an axis of ``n`` cells (``k = 0 .. 2 n``) lies at ``k / 2`` cells from the
+    domain's lower face: an odd ``k`` is the centre of cell ``(k - 1) / 2``, an even ``k`` the
+    face between cells ``k / 2 - 1`` and ``k / 2`` (one of them outside at the domain's faces).
+    Each sample gets the sum of ``a`` over the cells that touch it (1 to 8).
+
+    Args:
+        a: Values per cell, (nx, ny, nz).
+
+    Returns:
+        (2 nx + 1, 2 ny + 1, 2 nz + 1) float64.
+    """
+    out = np.asarray(a, dtype=np.float64)
+    for axis in range(3):
+        n = out.shape[axis]
+        moved = np.moveaxis(out, axis, 0)
+        s = np.zeros((2 * n + 1, *moved.shape[1:]))
+        s[1::2] = moved
+        s[2:-1:2] = moved[:-1] + moved[1:]
+        s[0] = moved[0]
+        s[-1] = moved[-1]
+        out = np.moveaxis(s, 0, axis)
+    return out
+
+
+def category_field(
+    grid: UniformGrid,
+    alpha_g: np.ndarray,
+    c_g: np.ndarray,
+    theta2: float,
+    solid: np.ndarray | None = None,
+    filled: np.ndarray | None = None,
+    inside: np.ndarray | None = None,
+) -> np.ndarray:
+    """The field :func:`category_surface` contours at 0, on the half-cell lattice.
+
+    Samples lie at the cell centres, face centres, edge midpoints and corners of the cells
+    (:func:`_half_cell_sums`). A cell is *liquid* when it is neither large (``c_g < theta2``) nor
+    solid, or is ``filled``. A sample that touches a liquid cell is positive: the mean over its
+    liquid cells of ``max(FILL_WEIGHT (1 - alpha_g), CATEGORY_EPS)``; any other is negative: minus the mean
+    over its cells of ``max((c_g - theta2) / (1 - theta2), CATEGORY_EPS)`` (1 for solid cells).
+    So every sample of a liquid cell's box is positive and the surface never enters it (marching
+    cubes puts no triangle in a cube of one sign); it lies between a liquid cell's face and the
+    centre of the large cell beyond, nearer the centre the fuller the liquid cell and the less
+    deep the gas. Along an axis of one cell (2D data), the samples on the domain's faces that
+    touch only ``inside`` cells are ``+CATEGORY_EPS``: a thin film that closes the bubble there,
+    so that a bubble of 2D data is a cavity too, not a hole through the slab.
+
+    Args:
+        grid: The grid.
+        alpha_g: Gas volume fraction per cell, ``grid.shape``.
+        c_g: Gas mass fraction per cell, ``grid.shape``.
+        theta2: Gas mass fraction at and above which a cell is large, in (0, 1].
+        solid: Solid cells (bool, ``grid.shape``) or None.
+        filled: Large cells counted as liquid (the inside gas regions too small to be large
+            bubbles, ``geometry.large``), bool, or None.
+        inside: Cells of the large bubbles (closed by films on one-cell axes), bool, or None.
+
+    Returns:
+        ``(2 nx + 1, 2 ny + 1, 2 nz + 1)`` float64, positive in the liquid; no sample is 0.
+    """
+    a = np.clip(np.asarray(alpha_g, dtype=np.float64), 0.0, 1.0)
+    c = np.asarray(c_g, dtype=np.float64)
+    liquid = c < theta2
+    if filled is not None:
+        liquid |= np.asarray(filled, dtype=bool)
+    depth = np.maximum((c - theta2) / max(1.0 - theta2, CATEGORY_EPS), CATEGORY_EPS)
+    if solid is not None:
+        s = np.asarray(solid, dtype=bool)
+        liquid &= ~s
+        depth = np.where(s, 1.0, depth)
+    fill = np.maximum(FILL_WEIGHT * (1.0 - a), CATEGORY_EPS)
+    n_liquid = _half_cell_sums(liquid)
+    n_cells = _half_cell_sums(np.ones(grid.shape))
+    wet = _half_cell_sums(np.where(liquid, fill, 0.0))
+    dry = _half_cell_sums(np.where(liquid, 0.0, depth))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        field = np.where(n_liquid > 0, wet / n_liquid, -dry / (n_cells - n_liquid))
+    if inside is not None:
+        cavity = _half_cell_sums(np.asarray(inside, dtype=bool) & ~liquid)
+        for axis, n in enumerate(grid.shape):
+            if n != 1:
+                continue
+            faces, touching = np.moveaxis(field, axis, 0), np.moveaxis(cavity, axis, 0)
+            for k in (0, 2):  # the two faces of the axis (views: written into field)
+                faces[k][(touching[k] > 0) & (faces[k] < 0)] = CATEGORY_EPS
+    return field
+
+
+def category_surface(
+    grid: UniformGrid,
+    alpha_g: np.ndarray,
+    c_g: np.ndarray,
+    theta2: float,
+    solid: np.ndarray | None = None,
+    filled: np.ndarray | None = None,
+    inside: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The liquid surface of a grid frame at the large-category boundary, a closed mesh.
+
+    Marching cubes of :func:`category_field` at 0 on the half-cell lattice, padded by one layer
+    of negative samples that put the surface :data:`WALL_OFFSET` half cells outside the domain's
+    faces where liquid touches them (on them, as :func:`liquid_surface`'s, to a thousandth). Every cell with ``c_g < theta2`` (and every ``filled``
+    cell) lies inside the mesh, its whole box, so no small or medium bubble lies outside the
+    liquid; each large bubble (``inside``: ``geometry.large.grid_regions``) is one cavity.
+
+    Args:
+        grid: The grid.
+        alpha_g: Gas volume fraction per cell, ``grid.shape``, in [0, 1].
+        c_g: Gas mass fraction per cell, ``grid.shape``, in [0, 1].
+        theta2: Gas mass fraction at and above which a cell is large, in (0, 1].
+        solid: Solid cells (bool) or None: neither liquid nor bubble, as gas in the mesh.
+        filled: Large cells the liquid takes in (too small inside regions), bool, or None.
+        inside: The large bubbles' cells, bool, or None (see :func:`category_field`).
+
+    Returns:
+        ``(vertices, faces)`` as :func:`liquid_surface`'s: (m, 3) float64 m, (k, 3) int64,
+        normals from the liquid into the gas; both empty without a liquid cell.
+
+    Raises:
+        FrameError: on a wrong shape, non-finite values or ``theta2`` outside (0, 1].
+    """
+    theta2 = float(theta2)
+    if not 0.0 < theta2 <= 1.0:
+        raise FrameError(f"category_surface: theta2 must be in (0, 1], got {theta2}")
+    for name, arr in (("alpha_g", alpha_g), ("c_g", c_g), ("solid", solid), ("filled", filled),
+                      ("inside", inside)):  # fmt: skip
+        if arr is not None and np.shape(arr) != grid.shape:
+            raise FrameError(
+                f"category_surface: {name} has shape {np.shape(arr)}, expected {grid.shape}"
+            )
+    for name, arr in (("alpha_g", alpha_g), ("c_g", c_g)):
+        if not np.all(np.isfinite(arr)):
+            raise FrameError(f"category_surface: {name} has non-finite values")
+    field = category_field(grid, alpha_g, c_g, theta2, solid, filled, inside)
+    edge = np.pad(field, 1, mode="edge")
+    # outside a positive sample w: -w (1 - t) / t puts the crossing at t = WALL_OFFSET from it,
+    # the same everywhere, so a wall of the domain is a plane
+    outside = np.where(edge > 0.0, -edge * (1.0 - WALL_OFFSET) / WALL_OFFSET, OUTSIDE)
+    padded = outside.copy()
+    padded[1:-1, 1:-1, 1:-1] = field
+    # padded sample p lies at origin + (p - 1) half cells
+    return contour_outward(padded, 0.0, grid.origin, 0.5 * grid.cell_size, index_offset=-1.0)
 
 
 def contour_outward(

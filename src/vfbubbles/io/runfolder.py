@@ -8,12 +8,16 @@
       bubbles/frame_NNNNNN.ply   the bubbles of each frame (``io.ply``)
       surfaces/frame_NNNNNN.ply  the liquid surface with the large bubbles
       foam/frame_NNNNNN.ply      the foam membranes
+      large/frame_NNNNNN.csv     the large bubbles (gas regions inside the liquid): id, volume,
+                                 centroid (``geometry.large``)
+      large/frame_NNNNNN.ply     their meshes, the liquid surface's cavities (per-vertex large_id)
       scene.usdc                 one USD stage of the whole run
       vtk/                       with the vtk output: the same for ParaView and CFD tools
         bubbles.pvd              a collection of the series' frames, each with its time
         bubbles/frame_NNNNNN.vtp the bubbles of each frame as VTK PolyData (``io.vtk_files``)
         surfaces.pvd, surfaces/  the liquid surface likewise
         foam.pvd, foam/          the foam membranes likewise
+        large.pvd, large/        the large bubbles' meshes likewise
       frames/frame_NNNNNN.png    pictures; video.mp4 and stats.png beside them
       final/frame_NNNNNN.png     physically based pictures (render --final, Mitsuba); final.mp4
       flow.zarr                  scene runs: the primary simulation's frame cache
@@ -50,6 +54,9 @@ log = logging.getLogger("vfbubbles")
 BUBBLES = "bubbles"
 SURFACES = "surfaces"
 FOAM = "foam"
+LARGE = "large"
+#: Extension of the large bubbles' per-frame table (``large/frame_NNNNNN.csv``).
+LARGE_TABLE = "csv"
 FRAMES = "frames"
 RUN_JSON = "run.json"
 STATS_CSV = "stats.csv"
@@ -62,7 +69,7 @@ VTK = "vtk"
 #: The file extensions of the VTK files: one PolyData file per frame, one collection per series.
 VTP, PVD = "vtp", "pvd"
 #: The per-frame series written as VTK files, each from the PLY files of the stage of its name.
-VTK_SERIES = (BUBBLES, SURFACES, FOAM)
+VTK_SERIES = (BUBBLES, SURFACES, FOAM, LARGE)
 FLOW = "flow.zarr"
 RENDER_JSON = "render.json"
 STATE = ".state"
@@ -71,7 +78,7 @@ LOCK = ".lock"
 PREVIOUS = ".previous"
 
 #: Every name a run writes at the top of its folder (anything else there is not ours).
-OWN_NAMES = frozenset({BUBBLES, SURFACES, FOAM, FRAMES, RUN_JSON, STATS_CSV, STATS_PNG, VIDEO,
+OWN_NAMES = frozenset({BUBBLES, SURFACES, FOAM, LARGE, FRAMES, RUN_JSON, STATS_CSV, STATS_PNG, VIDEO,
                        FINAL, FINAL_VIDEO, USD_STAGE, VTK, FLOW, RENDER_JSON, STATE, LOCK,
                        PREVIOUS, "obstacles.npy"})  # fmt: skip
 
@@ -447,7 +454,7 @@ class RunFolder:
         names = recorded if stages is None else stages
         if any(recorded.get(stage) for stage in names) or self.run_json.exists():
             return True
-        return any(frame_files(self.path / d, "ply") for d in (BUBBLES, SURFACES, FOAM))
+        return any(frame_files(self.path / d, "ply") for d in (BUBBLES, SURFACES, FOAM, LARGE))
 
     # -- replacing a run ----------------------------------------------------------------------
 

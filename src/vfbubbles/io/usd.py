@@ -20,6 +20,14 @@ stage that Blender, Houdini and usdview open as an animation:
   vertex, as ``workflow.outputs.write_foam`` writes it, or per face). Their topology changes
   from frame to frame and they have no velocities, so they carry ``motion:blurScale = 0`` (no
   motion blur).
+- ``/World/LargeBubbles`` (only when ``large/`` holds frames): the large bubbles (the gas
+  regions inside the liquid, ``geometry.large``) as one triangle mesh like the liquid surface,
+  its topology time-sampled, with the ``bubble_large`` look and a uniform int primvar
+  ``large_id`` (the bubble owning each face, its id tracked over the frames). Its triangles are
+  the liquid surface's cavities turned to face out of the gas: the liquid surface already
+  refracts at them, this prim names each bubble for selection and shading. The instancer's
+  ``large`` prototype stays (``protoIndices`` are the ``BubbleKind`` values) but no bubble file
+  holds a large bubble, so it has no instance.
 
 Bubble ids and order change between frames, so positions must not be interpolated between
 samples; USD's rule for point-based data with ``velocities`` does exactly that (a time between
@@ -61,11 +69,12 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdShade, Vt
 from vfbubbles import __version__
 from vfbubbles.core.categories import BubbleKind
 from vfbubbles.geometry.foam import icosphere
-from vfbubbles.io.ply import mesh_field_names, read_bubbles_ply, read_mesh_ply
+from vfbubbles.io.ply import mesh_field_names, read_bubbles_ply, read_mesh_ply, read_mesh_ply_all
 from vfbubbles.io.run_domain import DOMAIN, grid_from_record
 from vfbubbles.io.runfolder import (
     BUBBLES,
     FOAM,
+    LARGE,
     RUN_JSON,
     STATS_CSV,
     SURFACES,
@@ -101,6 +110,10 @@ FALLBACK_BOX = (np.zeros(3), np.ones(3))
 BUBBLES_PATH = "/World/Bubbles"
 SURFACE_PATH = "/World/LiquidSurface"
 FOAM_PATH = "/World/Foam"
+LARGE_PATH = "/World/LargeBubbles"
+#: The large bubbles' per-vertex id in their PLY files (``geometry.large.LARGE_ID_FIELD``) and
+#: their per-face primvar in the stage.
+LARGE_ID = "large_id"
 
 #: Save the layer to disk after this many bubbles / mesh points have been added since the last
 #: save: the crate file then holds those samples and the memory they took is released.
@@ -375,7 +388,8 @@ def write_usd(
     bubbles = _frames_in(out / BUBBLES)
     surfaces = _frames_in(out / SURFACES)
     foam = _frames_in(out / FOAM)
-    frames = sorted(set(bubbles) | set(surfaces) | set(foam))
+    large = _frames_in(out / LARGE)
+    frames = sorted(set(bubbles) | set(surfaces) | set(foam) | set(large))
     if not frames:
         raise FileNotFoundError(f"{out}: no frame_*.ply in {BUBBLES}/, {SURFACES}/ or {FOAM}/")
     stats_times = _stats_times(out / STATS_CSV)
@@ -398,8 +412,8 @@ def write_usd(
     try:
         stage = Usd.Stage.CreateNew(str(tmp))
         view = _View(rotation, (up if data_up is None else data_up).lower(), camera)
-        _fill_stage(stage, out, frames, times, float(fps), up, view, (bubbles, surfaces, foam),
-                    progress)  # fmt: skip
+        _fill_stage(stage, out, frames, times, float(fps), up, view,
+                    (bubbles, surfaces, foam, large), progress)  # fmt: skip
         stage.GetRootLayer().Save()
         stage = None  # release the layer (closing the file) before the rename
         os.replace(tmp, dest)
@@ -480,8 +494,8 @@ def _domain_box(
 def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress) -> None:
     """Author everything on ``stage`` (see the module docstring); saves the layer as it goes.
 
-    ``files`` is ``(bubbles, surfaces, foam)``, each ``{frame index: PLY path}``."""
-    bubbles, surfaces, foam = files
+    ``files`` is ``(bubbles, surfaces, foam, large)``, each ``{frame index: PLY path}``."""
+    bubbles, surfaces, foam, large = files
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if up == "Z" else UsdGeom.Tokens.y)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     stage.SetTimeCodesPerSecond(fps)
@@ -526,6 +540,16 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
                 "bubble_id", Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.uniform
             )
 
+    lg = _define_mesh(stage, LARGE_PATH, KIND_COLORS[BubbleKind.LARGE]) if large else None
+    large_id = None
+    if lg is not None:
+        _no_motion_blur(lg)
+        look = "bubble_large"  # defined with the instancer's prototypes, or here
+        _bind(lg.GetPrim(), define_material(stage, f"/World/Looks/{look}", LOOKS[look]))
+        large_id = UsdGeom.PrimvarsAPI(lg).CreatePrimvar(
+            LARGE_ID, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.uniform
+        )
+
     crate = Path(layer.realPath).suffix != ".usda"  # a text layer would be rewritten whole
     seen = [np.full(3, np.inf), np.full(3, -np.inf)]  # box of all points, simulation axes
     pending = 0
@@ -534,11 +558,11 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
         if inst is not None:
             cols = read_bubbles_ply(bubbles[i])[0] if i in bubbles else None
             pending += _set_bubbles(inst, cols, t, view.rotation, seen)
-        for mesh, files_of in ((surf, surfaces), (fm, foam)):
+        for mesh, files_of in ((surf, surfaces), (fm, foam), (lg, large)):
             if mesh is None:
                 continue
             if i in files_of:
-                pts, tris, props = read_mesh_ply(files_of[i])
+                pts, tris, props = _read_mesh(files_of[i])
                 counts, idx = np.full(len(tris), 3, np.int32), tris.reshape(-1)
             else:
                 pts, counts, idx, props = np.empty((0, 3)), np.empty(0), np.empty(0), {}
@@ -549,6 +573,8 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
             if mesh is fm and foam_id is not None:
                 bid = props.get("bubble_id", np.full(len(counts), -1))
                 foam_id.Set(_int(bid), t)
+            if mesh is lg:
+                large_id.Set(_int(props.get(LARGE_ID, np.full(len(counts), -1))), t)
         if crate and pending >= FLUSH_ELEMENTS:
             layer.Save()  # the crate file now holds these samples; their memory goes
             pending = 0
@@ -559,6 +585,18 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
     cam = fit_camera(lo, hi, view.camera, up=view.data_up)
     define_camera(stage, cam, view.rotation, float(np.linalg.norm(hi - lo)))
     define_lights(stage, cam, view.rotation)
+
+
+def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """A mesh PLY as :func:`read_mesh_ply` reads it, with the large bubbles' ``large_id`` per
+    face too (held per vertex: each bubble has its own vertices)."""
+    if path.parent.name == LARGE:
+        mesh = read_mesh_ply_all(path)
+        props = {}
+        if LARGE_ID in mesh.vertex_fields and len(mesh.faces):
+            props[LARGE_ID] = np.asarray(mesh.vertex_fields[LARGE_ID])[mesh.faces[:, 0]]
+        return mesh.vertices, mesh.faces, props
+    return read_mesh_ply(path)
 
 
 def _open(stage: str | os.PathLike | Usd.Stage) -> Usd.Stage:
@@ -604,13 +642,13 @@ def read_usd_mesh(
 
     Args:
         stage: The stage's file (``scene.usdc``), or the stage opened.
-        prim_path: ``"/World/LiquidSurface"`` or ``"/World/Foam"``.
+        prim_path: ``"/World/LiquidSurface"``, ``"/World/Foam"`` or ``"/World/LargeBubbles"``.
         time: Time code, i.e. the frame index.
 
     Returns:
         ``points`` (m, 3) float32 m, ``normals`` (m, 3) float32, ``face_vertex_counts`` (k,)
-        int32, ``face_vertex_indices`` (sum counts,) int32, and ``bubble_id`` (k,) int32 when
-        the mesh has that primvar.
+        int32, ``face_vertex_indices`` (sum counts,) int32, and ``bubble_id`` / ``large_id``
+        (k,) int32 when the mesh has that primvar.
 
     Raises:
         KeyError: The stage has no mesh at ``prim_path``.
@@ -626,7 +664,8 @@ def read_usd_mesh(
         "face_vertex_counts": _array(mesh.GetFaceVertexCountsAttr().Get(tc), np.int32),
         "face_vertex_indices": _array(mesh.GetFaceVertexIndicesAttr().Get(tc), np.int32),
     }
-    pv = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("bubble_id")
-    if pv and pv.HasValue():
-        res["bubble_id"] = _array(pv.Get(tc), np.int32)
+    for name in ("bubble_id", LARGE_ID):
+        pv = UsdGeom.PrimvarsAPI(mesh).GetPrimvar(name)
+        if pv and pv.HasValue():
+            res[name] = _array(pv.Get(tc), np.int32)
     return res

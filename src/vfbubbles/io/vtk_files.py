@@ -4,8 +4,9 @@
   endian, 64-bit block headers). Bubbles are points, each a vertex cell, with every per-bubble
   array of the bubble PLY file as point data (``velocity`` as one 3-vector, the others under
   their PLY names and dtypes: ``radius``, ``volume``, ``id``, ``kind``, ``age``). Meshes (the
-  liquid surface, the foam) are triangles with their fields as point data and, for the foam's
-  ``bubble_id`` (one bubble per piece), as cell data too. Every file holds the frame time as
+  liquid surface, the foam, the large bubbles) are triangles with their fields as point data
+  and, for the foam's ``bubble_id`` and the large bubbles' ``large_id`` (one bubble per piece),
+  as cell data too. Every file holds the frame time as
   field data ``TimeValue`` (ParaView's name for it).
 - ``<series>.pvd``: a VTK collection of a series' frames, one ``DataSet`` per frame with
   ``timestep`` = the frame time, so ParaView opens the series with time.

@@ -99,7 +99,7 @@ STATS_COLUMNS = (
     "eq1_residual_output", "spawned", "deleted_volume", "deleted_region", "deleted_outflow",
     "deleted_popped", "deleted_solid", "deleted_merged", "small_bubble_volume",
     "small_gas_volume", "median_age", "churn", "eq5_l1", "clipped_cells",
-    "handed_over", "substeps",
+    "handed_over", "substeps", "n_large", "large_volume",
 )  # fmt: skip
 
 
@@ -161,6 +161,10 @@ def stats_row(
         "clipped_cells": clipped_cells,
         "handed_over": counts.handed_over,
         "substeps": counts.substeps,
+        # the large bubbles are found from the frame by the writer (workflow.bubble_frames),
+        # which fills these two; empty where none looks
+        "n_large": "",
+        "large_volume": "",
     }
 
 

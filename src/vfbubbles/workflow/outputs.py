@@ -1,10 +1,17 @@
 """The per-frame meshes beside the bubbles: liquid surface (with large bubbles) and foam.
 
 - ``OUT/surfaces/frame_NNNNNN.ply``: the liquid surface of the frame, a closed triangle mesh whose
-  inner components are the large bubbles (Sec. 3.1, 4.3). Grid data: marching cubes of the gas
-  volume fraction at ``threshold`` (``surfaces.liquid_surface``). Particle data: the anisotropic
-  kernels of Yu and Turk 2013 on the particles that are not gas samples (``c_g < theta2``), at
-  colour-field level ``threshold`` (``surfaces_sph.particle_surface``).
+  inner components are the large bubbles (Sec. 3.1, 4.3). Grid data: by default the boundary of
+  the large category, ``c_g = theta2`` (``surfaces.category_surface``: every cell that may hold
+  small or medium bubbles inside it); with a ``threshold``, marching cubes of the gas volume
+  fraction at that level (``surfaces.liquid_surface``). Particle data: the anisotropic kernels
+  of Yu and Turk 2013 on the particles that are not gas samples (``c_g < theta2``), at
+  colour-field level ``threshold`` (``surfaces_sph.particle_surface``). Either way the gas
+  regions inside the liquid too small to be large bubbles (``geometry.large``) are filled.
+- ``OUT/large/frame_NNNNNN.ply``: the large bubbles' meshes, the cavities of the liquid surface
+  that enclose their samples, turned to face out of the gas, with the bubble's id per vertex
+  (``large_id``), made from the surface and ``OUT/large/frame_NNNNNN.csv`` (written with the
+  bubbles: ``workflow.bubble_frames``); so the two agree, triangle for triangle.
 - ``OUT/foam/frame_NNNNNN.ply``: bubbles in contact near the liquid surface, each its sphere
   clipped by its neighbours' radical planes (``foam.foam_mesh``), with the owning bubble's id per
   vertex (``bubble_id``: each bubble's piece has its own vertices; ``io.ply.read_mesh_ply`` gives
@@ -32,7 +39,15 @@ from pathlib import Path
 
 import numpy as np
 
-from vfbubbles.core.frames import GridFrame, ParticleFrame
+from vfbubbles.core.frames import FrameError, GridFrame, ParticleFrame
+from vfbubbles.geometry.large import (
+    LARGE_ID_FIELD,
+    LARGE_PLY_COMMENT,
+    LargeParams,
+    LargeTracker,
+    large_meshes,
+    read_csv,
+)
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io import vtk_files
 from vfbubbles.io.ply import (
@@ -59,22 +74,36 @@ DEFAULT_STAGE_UP = "z"
 
 
 def frame_surface(
-    cache, frame: GridFrame | ParticleFrame, threshold: float | None, theta2: float
+    cache,
+    frame: GridFrame | ParticleFrame,
+    threshold: float | None,
+    theta2: float,
+    large: LargeParams | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The liquid surface of one frame, as ``(vertices (m, 3) m, faces (k, 3))``.
 
     Args:
         cache: The frame source (its ``grid`` and ``phases`` are used).
         frame: The frame.
-        threshold: Gas fraction (grid, default 0.5) or colour-field level (particles, default
-            ``AnisotropicParams.iso``) on the surface, in (0, 1); None for the default.
-        theta2: Gas mass fraction at and above which a particle is a gas sample (particles only).
+        threshold: Gas fraction (grid; default: the large-category boundary ``c_g = theta2``)
+            or colour-field level (particles, default ``AnisotropicParams.iso``) on the surface,
+            in (0, 1); None for the default.
+        theta2: Gas mass fraction at and above which a sample is large.
+        large: How large bubbles are found (the run's ``run.json`` ``large``; default
+            ``LargeParams()``): the inside gas regions smaller than them are filled.
     """
+    regions = LargeTracker.of(cache, theta2, large).regions(frame)
     if isinstance(frame, GridFrame):
-        from vfbubbles.geometry.surfaces import liquid_surface
+        from vfbubbles.geometry.surfaces import category_surface, liquid_surface
 
-        level = 0.5 if threshold is None else threshold
-        return liquid_surface(cache.grid, frame.cell_alpha_g, level, frame.cell_solid)
+        if threshold is not None:
+            alpha = np.where(regions.filled, 0.0, frame.cell_alpha_g)
+            return liquid_surface(cache.grid, alpha, threshold, frame.cell_solid)
+        inside = np.zeros(cache.grid.n_cells, bool)
+        inside[regions.samples] = True
+        return category_surface(cache.grid, frame.cell_alpha_g, frame.cell_c_g, theta2,
+                                frame.cell_solid, regions.filled,
+                                inside.reshape(cache.grid.shape))  # fmt: skip
     from vfbubbles.geometry.surfaces_sph import AnisotropicParams, particle_surface
 
     phases = cache.phases
@@ -86,7 +115,8 @@ def frame_surface(
     params = AnisotropicParams(min_cavity=2.0)
     if threshold is not None:
         params = dataclasses.replace(params, iso=threshold)
-    return particle_surface(frame.particle_x, volume, spacing, params, gas_mask=c_g >= theta2)
+    gas = (c_g >= theta2) & ~regions.filled
+    return particle_surface(frame.particle_x, volume, spacing, params, gas_mask=gas)
 
 
 def write_surfaces(
@@ -97,6 +127,7 @@ def write_surfaces(
     theta2: float = 0.1,
     resume: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    large: LargeParams | None = None,
 ) -> list[Path]:
     """Write ``OUT/surfaces/frame_NNNNNN.ply`` for the given frames of ``cache``.
 
@@ -108,16 +139,92 @@ def write_surfaces(
         theta2: See :func:`frame_surface`.
         resume: Keep the finished files (recorded in the manifest, bytes unchanged).
         progress: Called with ``(done, total)`` after each frame.
+        large: See :func:`frame_surface`.
 
     Returns:
         The files, in frame order.
     """
 
     def one(i: int, path: Path) -> str:
-        v, f = frame_surface(cache, cache.frame(i), threshold, theta2)
+        v, f = frame_surface(cache, cache.frame(i), threshold, theta2, large)
         return write_mesh_ply(path, v, f, "vfbubbles liquid surface")
 
     return _per_frame(out, rf.SURFACES, indices, resume, progress, one)
+
+
+def run_large_params(out: str | Path | rf.RunFolder) -> LargeParams:
+    """The large-bubble parameters a run folder's bubbles were made with (``run.json``
+    ``large``; the defaults for a run that records none)."""
+    path = rf.RunFolder.of(out).run_json
+    record = json.loads(path.read_text()).get("large") if path.exists() else None
+    return LargeParams() if not record else LargeParams(**record)
+
+
+def large_frame_mesh(
+    out: Path, cache, index: int, theta2: float, large: LargeParams | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The large bubbles' meshes of one frame (``geometry.large.large_meshes``) from its liquid
+    surface file and its large-bubble table, as ``(vertices, faces, large_id per vertex)``.
+
+    Raises:
+        FrameError: the table does not name the frame's gas regions (made from another frame
+            or other parameters), naming the file.
+    """
+    table = out / rf.LARGE / rf.frame_name(index, rf.LARGE_TABLE)
+    rows = read_csv(table)
+    regions = LargeTracker.of(cache, theta2, large).regions(cache.frame(index))
+    by_first = dict(zip(rows["first_sample"].tolist(), rows["id"].tolist(), strict=True))
+    missing = [int(k) for k in regions.first_sample if int(k) not in by_first]
+    if missing or len(by_first) != len(regions):
+        raise FrameError(
+            f"{table}: lists {len(by_first)} large bubbles, frame {index} has {len(regions)} "
+            "(made from another frame or other parameters: run the bubbles again)"
+        )
+    ids = np.array([by_first[int(k)] for k in regions.first_sample], dtype=np.int64)
+    v, f, _ = read_mesh_ply(out / rf.SURFACES / rf.frame_name(index, "ply"))
+    return large_meshes(v, f, regions, ids)
+
+
+def write_large(
+    out: str | Path | rf.RunFolder,
+    cache,
+    indices: Sequence[int],
+    theta2: float,
+    large: LargeParams | None = None,
+    resume: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[Path]:
+    """Write ``OUT/large/frame_NNNNNN.ply`` (:func:`large_frame_mesh`) for the given frames,
+    each made from the frame's liquid surface and large-bubble table.
+
+    Args:
+        out: The run folder, holding ``surfaces/`` and ``large/*.csv`` of ``indices``.
+        cache: The frame source the bubbles were made from.
+        indices: Frame indices.
+        theta2: The bubble model's ``theta2``.
+        large: The run's large-bubble parameters (default :func:`run_large_params`).
+        resume: Keep the files the manifest verifies, made from the same inputs.
+        progress: Called with ``(done, total)`` after each frame.
+
+    Returns:
+        The files, in frame order.
+    """
+    run = rf.RunFolder.of(out)
+    large = run_large_params(run) if large is None else large
+
+    def one(i: int, path: Path) -> str:
+        v, f, owner = large_frame_mesh(run.path, cache, i, theta2, large)
+        return write_mesh_ply(path, v, f, LARGE_PLY_COMMENT,
+                              vertex_fields={LARGE_ID_FIELD: owner})  # fmt: skip
+
+    def inputs(i: int) -> str:
+        """Made from the frame's liquid surface and its large-bubble table."""
+        table = run.frame_path(rf.LARGE, i, rf.LARGE_TABLE)
+        digests = (run.manifest.digest(rf.SURFACES, run.frame_path(rf.SURFACES, i)),
+                   rf.file_digest(table) if table.exists() else None)  # fmt: skip
+        return "/".join(str(d) for d in digests)
+
+    return _per_frame(run, rf.LARGE, indices, resume, progress, one, inputs)
 
 
 def foam_depth_default(radii: np.ndarray) -> float:
@@ -251,7 +358,8 @@ def vtk_frame_bytes(series: str, source: Path, time: float) -> bytes:
     """The ``.vtp`` bytes of one frame of a VTK series, from the frame's PLY file.
 
     Args:
-        series: ``"bubbles"``, ``"surfaces"`` or ``"foam"`` (``io.runfolder.VTK_SERIES``).
+        series: ``"bubbles"``, ``"surfaces"``, ``"foam"`` or ``"large"``
+            (``io.runfolder.VTK_SERIES``).
         source: The frame's PLY file of that stage.
         time: The frame time, s.
     """
@@ -260,10 +368,20 @@ def vtk_frame_bytes(series: str, source: Path, time: float) -> bytes:
         return vtk_files.bubbles_vtp_bytes(cols, time)
     mesh = read_mesh_ply_all(source)
     cells = face_fields_with_pieces(mesh, source)  # the foam's bubble_id per triangle too
-    what = "vfbubbles liquid surface" if series == rf.SURFACES else "vfbubbles foam"
+    if LARGE_ID_FIELD in mesh.vertex_fields:  # each large bubble has its own vertices too
+        cells = dict(cells, **{LARGE_ID_FIELD: vertex_field_to_faces(mesh, LARGE_ID_FIELD)})
+    what = {rf.SURFACES: "vfbubbles liquid surface", rf.FOAM: "vfbubbles foam",
+            rf.LARGE: LARGE_PLY_COMMENT}[series]  # fmt: skip
     return vtk_files.mesh_vtp_bytes(
         mesh.vertices, mesh.faces, time, what, mesh.vertex_fields, cells
     )
+
+
+def vertex_field_to_faces(mesh, name: str) -> np.ndarray:
+    """A per-vertex field of a mesh whose pieces have their own vertices, per face (the value
+    of each face's first vertex)."""
+    return np.asarray(mesh.vertex_fields[name])[np.asarray(mesh.faces)[:, 0]] if len(
+        mesh.faces) else np.zeros(0, np.uint32)  # fmt: skip
 
 
 def frame_times(out: Path, indices: Sequence[int]) -> dict[int, float]:
@@ -407,17 +525,25 @@ def timed_outputs(
         return stage(name, progress, seconds, fn)
 
     written = {}
+    large = run_large_params(folder)
     if outputs.surfaces:
         run("surfaces", lambda bar: write_surfaces(folder, cache, indices,
                                                    outputs.surface_threshold, theta2, resume,
-                                                   bar))  # fmt: skip
+                                                   bar, large))  # fmt: skip
         written["surfaces"] = out / rf.SURFACES
+    # the large bubbles' meshes are the surface's cavities: made where both are
+    has_tables = all(folder.frame_path(rf.LARGE, i, rf.LARGE_TABLE).exists() for i in indices)
+    if outputs.surfaces and has_tables:
+        run("large", lambda bar: write_large(folder, cache, indices, theta2, large, resume, bar))
+        written["large"] = out / rf.LARGE
     if outputs.foam:
         run("foam", lambda bar: write_foam(folder, cache, indices, resume=resume, progress=bar))
         written["foam"] = out / rf.FOAM
     if outputs.vtk:
         series = [rf.BUBBLES] + [name for name, on in ((rf.SURFACES, outputs.surfaces),
-                                                       (rf.FOAM, outputs.foam)) if on]  # fmt: skip
+                                                       (rf.FOAM, outputs.foam),
+                                                       (rf.LARGE, "large" in written))
+                                 if on]  # fmt: skip
         run("vtk", lambda bar: write_vtk(folder, series, indices, resume, bar))
         written["vtk"] = out / rf.VTK
     if outputs.usd:
@@ -451,7 +577,7 @@ def write_stage(
     m = folder.manifest
     stats = folder.stats_csv
     stage_up = stage_up.upper()
-    inputs = m.inputs_digest([rf.BUBBLES, rf.SURFACES, rf.FOAM]) + f" fps={fps} up={up}"
+    inputs = m.inputs_digest([rf.BUBBLES, rf.SURFACES, rf.FOAM, rf.LARGE]) + f" fps={fps} up={up}"
     inputs += f" stage_up={stage_up} camera={camera_identity(camera)}"
     inputs += rf.file_digest(stats) if stats.exists() else ""
     if resume and m.verified("usd", path) and m.identity("usd_inputs") == inputs:

@@ -3,6 +3,8 @@
 ``add_bubbles`` is what ``vfbubbles bubbles`` calls. It writes into ``OUT/``:
 
 - ``bubbles/frame_NNNNNN.ply``: the bubbles of each frame (see ``io.ply.PLY_PROPERTIES``);
+- ``large/frame_NNNNNN.csv``: the large bubbles of each frame, ids tracked over the frames
+  (``geometry.large``);
 - ``stats.csv``: one row per frame (see ``models.base.STATS_COLUMNS``);
 - ``run.json``: the source, the parameters and the velocity used;
 - ``.state/checkpoint.npz``: the bubble model's state after the last finished frame, so that
@@ -22,6 +24,7 @@ import numpy as np
 
 from vfbubbles import __version__
 from vfbubbles.core.frames import FrameError
+from vfbubbles.geometry.large import LargeParams, LargeTracker
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io.readers import open_source
 from vfbubbles.io.run_domain import DOMAIN, domain_record, write_obstacles
@@ -184,6 +187,7 @@ def add_bubbles(
     extend: bool = False,
     overwrite: bool = False,
     fraction_tolerance: float | None = None,
+    large: LargeParams | None = None,
 ) -> RunSummary:
     """Add bubbles to a stored simulation and write its outputs.
 
@@ -218,6 +222,8 @@ def add_bubbles(
             finishes (``run_bubbles``: once its meshes and stage are written too).
         fraction_tolerance: Solver round-off taken in phase fractions (see ``open_source``);
             None: the reader's default. In ``run.json`` when given.
+        large: How the large bubbles are found (``geometry.large.LargeParams``; default its
+            defaults); recorded in ``run.json`` (a resumed run needs the same).
 
     Returns:
         A ``RunSummary``.
@@ -232,6 +238,8 @@ def add_bubbles(
         fraction_tolerance=fraction_tolerance,
     )  # fmt: skip
     params = resolve_params(cache.kind, params, config)
+    large = LargeParams() if large is None else large
+    large.validate()
     picked = _picked_frames(source, cache, frames, times)
     mode = mode_of(resume, extend, overwrite)
     with run_session(out) as folder:
@@ -249,12 +257,13 @@ def add_bubbles(
             "params": params.to_dict(),
             "velocity": "gas" if use_gas else "liquid",
             "min_volume_m3": min_volume,
+            "large": large.to_dict(),
         }
         plan = plan_run(folder, run, mode, list(cache.indices))
         if mode is Mode.OVERWRITE:
             folder.move_aside()
         run["frames"] = picked = plan.frames
-        writer = BubbleFrameWriter(folder, run)
+        writer = BubbleFrameWriter(folder, run, large=LargeTracker.of(cache, params.theta2, large))
         done = None if plan.action == "fresh" else _resume_point(writer, model, folder)
         if done is None and plan.action != "fresh":
             model = open_model(cache, params, first, f"{source} frame {start}")[0]
@@ -327,16 +336,19 @@ def _start_frame(folder, picked: list[int], mode) -> int:
 
 
 def _resume_point(writer: BubbleFrameWriter, model: BubbleModel, folder) -> int | None:
-    """The frame to continue after: the checkpoint's, when every bubble file up to it is the
-    one recorded in the manifest; None (start again from the first frame) when there is no
-    checkpoint or a finished file is missing, truncated or altered."""
+    """The frame to continue after: the checkpoint's, when every bubble file and large-bubble
+    table up to it is the one recorded in the manifest; None (start again from the first frame)
+    when there is no checkpoint or a finished file is missing, truncated or altered."""
     done = writer.resume(model)
     if done is None:
         return None
     frames = writer.run["frames"]
     for i in frames[: frames.index(done) + 1]:
         path = folder.frame_path(rf.BUBBLES, i)
-        if not folder.manifest.verified(rf.BUBBLES, path):
+        table = folder.frame_path(rf.LARGE, i, rf.LARGE_TABLE)
+        if not folder.manifest.verified(rf.LARGE, table):
+            path = table  # the large bubbles' ids run through the frames: all again
+        if not folder.manifest.verified(rf.BUBBLES, path) or path == table:
             log.warning(
                 "%s is missing or not the file this run wrote: the bubbles are made again "
                 "from frame %d", path, frames[0],

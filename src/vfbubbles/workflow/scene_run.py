@@ -101,6 +101,7 @@ def simulate_coupled(
         ``(primary summary, stats rows, bubble-model wall seconds)``.
     """
     from vfbubbles import __version__
+    from vfbubbles.geometry.large import LargeParams, LargeTracker
     from vfbubbles.models.coupled import CoupledBubbles
     from vfbubbles.solvers.sph.simulate import phases_of
     from vfbubbles.workflow.bubble_frames import BubbleFrameWriter, write_run_json
@@ -116,16 +117,20 @@ def simulate_coupled(
            "coupled_steps_per_frame": steps_per_frame,
            "source": str(flow.resolve()), "params": scene.bubble_params.to_dict(),
            "scene": scene.name, "quality": str(scene.quality)}  # fmt: skip
-    model = CoupledBubbles(phases_of(scene.solver_params), scene.bubble_params)
-    writer = BubbleFrameWriter(out, run, checkpoint=False)
+    phases = phases_of(scene.solver_params)
+    model = CoupledBubbles(phases, scene.bubble_params)
+    run["large"] = LargeParams().to_dict()
+    tracker = LargeTracker(scene.bubble_params.theta2, phases=phases)
+    writer = BubbleFrameWriter(out, run, checkpoint=False, large=tracker)
     writer.clear()
-    writer.write(model.step(mod.SphSolver(scene.solver_params).frame()), index=0)
+    first = mod.SphSolver(scene.solver_params).frame()
+    writer.write(model.step(first), index=0, frame=first)
 
     def on_step(frame) -> None:
         result = model.step(frame)
         f = frame.time * scene.fps
         if abs(f - round(f)) < 1e-6:  # the solver lands on every stored frame's time
-            writer.write(result, index=round(f))
+            writer.write(result, index=round(f), frame=frame)
 
     write_run_json(out, run)
     primary = mod.simulate_sph(scene.solver_params, flow, n, scene.fps, progress=progress,
