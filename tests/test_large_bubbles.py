@@ -399,3 +399,44 @@ def test_rising_bubble_run_files_stage_and_vtk(rising, tmp_path):
     for p in out.rglob("*"):
         if p.is_file() and rf.STATE not in p.parts:
             assert (again / p.relative_to(out)).read_bytes() == p.read_bytes(), p
+
+
+def test_rising_bubble_is_drawn_with_its_count(rising, tmp_path):
+    from vfbubbles.viz import render
+    from vfbubbles.workflow.pipeline import run_bubbles
+    from vfbubbles.workflow.scene import Outputs
+
+    out = tmp_path / "out"
+    run_bubbles(rising, out, Outputs(foam=False, usd=False), frames=slice(0, 1))
+    grid = column((16, 40, 16))[0]
+    with render.FrameRenderer(grid.origin, grid.upper, size=(320, 240)) as r:
+        with_large = render.draw_frame(r, out, 0)
+        assert r.large is not None and set(np.unique(r.large.cell_data["large_id"])) == {1}
+        labels = [r._legend_actor.GetEntryString(i) for i in range(3)]
+        assert "large 1" in labels
+        shutil.rmtree(out / rf.LARGE)
+        without = render.draw_frame(r, out, 0)
+        assert r.large is None
+        assert "large 0" in [r._legend_actor.GetEntryString(i) for i in range(3)]
+    # the bubble shows (magenta under the translucent liquid, behind the small bubbles)
+    changed = np.abs(with_large.astype(int) - without.astype(int)).max(axis=2) > 30
+    assert np.count_nonzero(changed) > 100
+
+
+def test_cli_large_min_samples(rising, tmp_path, capsys):
+    from vfbubbles.cli import main
+    from vfbubbles.core import failures
+
+    out = tmp_path / "out"
+    common = [str(rising), "--out", str(out), "--frames", "0:1", "--no-foam", "--no-usd", "-q"]
+    assert main(["bubbles", *common, "--large-min-samples", "0"]) == failures.BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert "--large-min-samples 0" in err and "\n" not in err and "Traceback" not in err
+    assert main(["bubbles", *common, "--large-min-samples", "1"]) == 0
+    # the one-cell pocket is a large bubble now, and a cavity of the liquid surface
+    assert [int(r["n_large"]) for r in StatsCsv.read(out / rf.STATS_CSV)] == [2]
+    assert json.loads((out / rf.RUN_JSON).read_text())["large"]["min_samples"] == 1
+    v, f, _ = read_mesh_ply(out / rf.SURFACES / "frame_000000.ply")
+    assert len(lg.cavities(v, f)) == 2
+    ids = read_mesh_ply_all(out / rf.LARGE / "frame_000000.ply").vertex_fields["large_id"]
+    assert set(ids.tolist()) == {1, 2}

@@ -202,8 +202,15 @@ def _bubbles_command(sub, verbosity: argparse.ArgumentParser) -> None:
         "--surface-threshold",
         type=float,
         metavar="LEVEL",
-        help="gas fraction (grid data, default 0.5) or colour-field level (particle data, "
-        "default 0.4) on the liquid surface",
+        help="gas fraction (grid data; default: the large-bubble boundary c_g = theta2) or "
+        "colour-field level (particle data, default 0.4) on the liquid surface",
+    )
+    o.add_argument(
+        "--large-min-samples",
+        type=int,
+        metavar="N",
+        help="fewest cells or particles of a large bubble (a gas region inside the liquid, "
+        "OUT/large/; default 8); smaller ones are filled by the liquid surface",
     )
     o.add_argument("--no-foam", action="store_true", help="no OUT/foam/ membrane meshes")
     o.add_argument("--no-usd", action="store_true", help="no OUT/scene.usdc")
@@ -401,6 +408,13 @@ def cmd_bubbles(args) -> int:
         raise ValueError(f"--surface-threshold {args.surface_threshold}: expected (0, 1)")
     outputs = Outputs(surfaces=not args.no_surfaces, surface_threshold=args.surface_threshold,
                       foam=not args.no_foam, usd=not args.no_usd, vtk=args.vtk)  # fmt: skip
+    large = None
+    if args.large_min_samples is not None:
+        from vfbubbles.geometry.large import LargeParams
+
+        if args.large_min_samples < 1:
+            raise ValueError(f"--large-min-samples {args.large_min_samples}: expected >= 1")
+        large = LargeParams(min_samples=args.large_min_samples)
     t0 = time.perf_counter()
     r = run_bubbles(
         args.source, args.out, outputs, args.up, _stage_bars(args.quiet), args.usd_up,
@@ -409,7 +423,7 @@ def cmd_bubbles(args) -> int:
         frames=parse_slice(args.frames) if args.frames else None,
         times=parse_time_range(args.times) if args.times else None,
         smoothing_length=args.smoothing_length, gas=args.gas, cell_size=args.cell_size,
-        allow_outside=args.allow_outside, **_source_values(args),
+        allow_outside=args.allow_outside, large=large, **_source_values(args),
     )  # fmt: skip
     s = r.bubbles
     last = s.stats[-1]
@@ -570,7 +584,8 @@ def _final(out: Path, camera: dict | None, size: tuple[int, int], samples: int |
 
 
 _STAGE_LABEL = {"simulate": ("primary simulation", "frame"), "bubbles": ("bubbles", "frame"),
-                "surfaces": ("surfaces", "frame"), "foam": ("foam", "frame"),
+                "surfaces": ("surfaces", "frame"), "large": ("large bubbles", "frame"),
+                "foam": ("foam", "frame"),
                 "vtk": ("VTK files", "frame"), "usd": ("USD stage", "frame"),
                 "render": ("pictures", "frame"), "final": ("final render", "frame")}  # fmt: skip
 
@@ -598,7 +613,8 @@ def _scene_summary(s, t0: float) -> list[str]:
             f"medium bubbles; max eq1_residual {max(r['eq1_residual'] for r in s.stats):.1e}"
         )
     labels = {"flow": "flow (frame cache)", "bubbles": "bubbles (PLY)", "stats": "statistics",
-              "surfaces": "liquid surface (PLY)", "foam": "foam membranes (PLY)",
+              "surfaces": "liquid surface (PLY)", "large": "large bubbles (CSV, PLY)",
+              "foam": "foam membranes (PLY)",
               "vtk": "ParaView files (VTP)", "usd": "USD stage", "frames": "pictures",
               "video": "video", "stats_plot": "statistics plot"}  # fmt: skip
     for key, label in labels.items():

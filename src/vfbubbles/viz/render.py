@@ -10,8 +10,12 @@ Each picture shows, in one perspective view of the domain:
 - the foam ``OUT/foam/frame_NNNNNN.ply`` (when there is one): the clipped bubble membranes are
   drawn, opaque and coloured by their bubble's kind, **instead of** the spheres of the bubbles they
   belong to (face field ``bubble_id``); the other bubbles stay spheres;
+- the large bubbles ``OUT/large/frame_NNNNNN.ply`` (when there is one): the gas regions inside the
+  liquid, opaque in the large kind's colour, pushed back in depth behind the liquid surface's
+  cavities they coincide with (the same triangles), so the liquid is drawn over them;
 - obstacles (solid cells, or any mesh) as an opaque grey surface, and the domain box outline;
-- a caption (frame, time, number of bubbles) and a legend with the number of bubbles of each kind.
+- a caption (frame, time, number of bubbles) and a legend with the number of bubbles of each kind
+  (``large``: the large bubbles drawn, one per ``large_id``).
 
 What of a frame is drawn is its :class:`vfbubbles.viz.views.View` (a scene's ``[render]``
 ``thin``, ``clip``, ``colour``, ``speed_max``): one small bubble in ``thin`` chosen by id (the
@@ -247,6 +251,7 @@ class FrameRenderer:
         self._bubbles, self._bubble_actor = self._add_spheres()
         self._foam, self._foam_actor = self._add_foam()
         self._surface, self._surface_actor = self._add_surface()
+        self._large, self._large_actor = self._add_large()
         self._caption = p.add_text("", position="upper_left", font_size=11, color=TEXT_COLOUR)
         self._legend_key: tuple | None = None
         self._legend_actor: Any = None
@@ -320,6 +325,23 @@ class FrameRenderer:
             specular_power=30.0,
         )
         return foam, actor
+
+    def _add_large(self) -> tuple[pv.PolyData, Any]:
+        """The large bubbles: opaque, the large kind's colour, behind the coincident liquid."""
+        large = self._placeholder_mesh()
+        actor = self.plotter.add_mesh(
+            large,
+            color=KIND_COLOURS[BubbleKind.LARGE],
+            smooth_shading=True,
+            specular=0.4,
+            specular_power=30.0,
+        )
+        # the liquid surface's cavities are the same triangles: push these back in depth so the
+        # translucent liquid is drawn over them instead of fighting them
+        actor.mapper.SetResolveCoincidentTopologyToPolygonOffset()
+        actor.mapper.SetRelativeCoincidentTopologyPolygonOffsetParameters(2.0, 8.0)
+        actor.visibility = False
+        return large, actor
 
     def _add_surface(self) -> tuple[pv.PolyData, Any]:
         """The liquid surface: translucent, specular."""
@@ -397,6 +419,7 @@ class FrameRenderer:
         index: int | None = None,
         surface: tuple[np.ndarray, np.ndarray] | None = None,
         foam: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        large: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
         """Draw one frame.
 
@@ -408,6 +431,7 @@ class FrameRenderer:
             surface: Liquid surface ``(vertices (m, 3), faces (k, 3))``, or None.
             foam: Foam membranes ``(vertices, faces, face bubble_id)``, or None; those bubbles are
                 drawn as their membranes instead of spheres.
+            large: Large bubbles ``(vertices, faces, face large_id)``, or None.
 
         Returns:
             The picture, uint8 RGB, shape (height, width, 3).
@@ -426,6 +450,7 @@ class FrameRenderer:
         spheres = self._show_foam(foam, bubbles, rgb, drawn)
         self._show_spheres(pos, radius, rgb, spheres)
         self._show_surface(surface)
+        counts[BubbleKind.LARGE] += self._show_large(large)
 
         n_foam = int(np.count_nonzero(drawn & ~spheres))
         head = "frame" if index is None else f"frame {index}"
@@ -539,6 +564,29 @@ class FrameRenderer:
             return
         self._surface.copy_from(mesh)
         self._surface_actor.visibility = True
+
+    def _show_large(self, large: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> int:
+        """Show the large bubbles ``(vertices, faces, face large_id)`` less what the view cuts
+        away (or hide them: none, empty); returns how many are drawn (ids with a face left)."""
+        if large is None or not len(large[1]):
+            self._large_actor.visibility = False
+            return 0
+        v, f, owner = large
+        mesh = polydata(v, f)
+        mesh.cell_data["large_id"] = np.asarray(owner, dtype=np.int64)
+        mesh = self._clipped(mesh.compute_normals(cell_normals=False, consistent_normals=False))
+        if mesh.n_cells == 0:
+            self._large_actor.visibility = False
+            return 0
+        self._large.copy_from(mesh)
+        self._large_actor.visibility = True
+        return int(np.unique(np.asarray(mesh.cell_data["large_id"])).size)
+
+    @property
+    def large(self) -> pv.PolyData | None:
+        """The large bubbles the last :meth:`draw` showed (cell data ``large_id``), None when it
+        showed none."""
+        return self._large if self._large_actor.visibility else None
 
     @property
     def spheres(self) -> pv.PolyData | None:
@@ -709,7 +757,7 @@ def draw_frame(r: FrameRenderer, out_dir: Path, index: int) -> np.ndarray:
         FileNotFoundError: the frame has no bubble file.
     """
     frame = read_frame(out_dir, index, "render")
-    return r.draw(frame.bubbles, frame.time, index, frame.surface, frame.foam)
+    return r.draw(frame.bubbles, frame.time, index, frame.surface, frame.foam, frame.large)
 
 
 def render_frame(

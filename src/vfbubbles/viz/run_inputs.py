@@ -3,7 +3,7 @@
 The names of the folder are those of :mod:`vfbubbles.io.runfolder`:
 
 - :func:`bubble_files`: the bubble frame files of a run, by index;
-- :func:`frame_inputs`: the bubble, surface and foam files of one frame;
+- :func:`frame_inputs`: the bubble, surface, foam and large-bubble files of one frame;
 - :func:`bubble_extent`: the box around the bubbles of some frames (when no domain is known);
 - :func:`domain_of_run`, :func:`obstacles_of_run`: the grid and the solid cells of the run, from
   the run folder itself (``run.json``'s ``domain`` and ``obstacles.npy``, see
@@ -25,11 +25,12 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from vfbubbles.core.frames import FrameError, UniformGrid
-from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply
+from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply, read_mesh_ply_all
 from vfbubbles.io.run_domain import DOMAIN, grid_from_record, read_obstacles
 from vfbubbles.io.runfolder import (
     BUBBLES,
     FOAM,
+    LARGE,
     RUN_JSON,
     SURFACES,
     frame_files,
@@ -41,6 +42,8 @@ log = logging.getLogger("vfbubbles")
 #: Extension of the per-frame mesh and bubble files, and of the pictures.
 PLY = "ply"
 PNG = "png"
+#: The large bubbles' per-vertex id (``geometry.large.LARGE_ID_FIELD``).
+LARGE_ID = "large_id"
 #: Padding of the bubbles' box, as a fraction of its side.
 EXTENT_PAD = 0.02
 
@@ -58,7 +61,8 @@ def bubble_files(out_dir: str | os.PathLike) -> list[tuple[int, Path]]:
 
 
 def frame_inputs(out_dir: Path, index: int) -> dict[str, Path]:
-    """The input files of one frame that exist, by folder: ``BUBBLES``, ``SURFACES``, ``FOAM``.
+    """The input files of one frame that exist, by folder: ``BUBBLES``, ``SURFACES``, ``FOAM``,
+    ``LARGE``.
 
     Args:
         out_dir: Run folder.
@@ -69,7 +73,7 @@ def frame_inputs(out_dir: Path, index: int) -> dict[str, Path]:
     """
     name = frame_name(index, PLY)
     found = {}
-    for folder in (BUBBLES, SURFACES, FOAM):
+    for folder in (BUBBLES, SURFACES, FOAM, LARGE):
         p = out_dir / folder / name
         if p.is_file():
             found[folder] = p
@@ -95,12 +99,15 @@ class FrameFiles(NamedTuple):
         surface: The liquid surface ``(vertices (m, 3) m, faces (k, 3))``, or None.
         foam: The foam ``(vertices, faces, bubble_id per face)``, or None (no file, or one
             without ``bubble_id``: its bubbles are drawn as spheres).
+        large: The large bubbles ``(vertices, faces, large_id per face)``, or None (no file);
+            the liquid surface's cavities, turned to face out of the gas.
     """
 
     bubbles: dict[str, np.ndarray]
     time: float
     surface: tuple[np.ndarray, np.ndarray] | None
     foam: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+    large: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 def read_frame(out_dir: Path, index: int, what: str) -> FrameFiles:
@@ -132,7 +139,15 @@ def read_frame(out_dir: Path, index: int, what: str) -> FrameFiles:
                         files[FOAM])  # fmt: skip
         else:
             foam = (v, f, np.asarray(owner).reshape(-1))
-    return FrameFiles(cols, time, surface, foam)
+    large = None
+    if LARGE in files:
+        mesh = read_mesh_ply_all(files[LARGE])
+        per_vertex = mesh.vertex_fields.get(LARGE_ID, np.zeros(len(mesh.vertices), np.int64))
+        # each bubble has its own vertices: a face's bubble is its first vertex's
+        owner = np.asarray(per_vertex, dtype=np.int64)[mesh.faces[:, 0]] if len(mesh.faces) else (
+            np.zeros(0, np.int64))  # fmt: skip
+        large = (mesh.vertices, mesh.faces, owner)
+    return FrameFiles(cols, time, surface, foam, large)
 
 
 def bubble_extent(plys: list[Path]) -> tuple[np.ndarray, np.ndarray]:
