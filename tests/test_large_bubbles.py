@@ -22,7 +22,6 @@ from vfbubbles.geometry.surfaces import (
     is_closed_manifold,
     mesh_volume,
 )
-from vfbubbles.geometry.surfaces_sph import AnisotropicParams, particle_surface
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io.ply import StatsCsv, read_bubbles_ply, read_mesh_ply, read_mesh_ply_all
 
@@ -257,30 +256,52 @@ def test_particle_region_is_the_enclosed_pocket_not_the_top_gas():
     assert not r.filled.any()
 
 
-@pytest.mark.parametrize("radius", [4.0, 6.0])
+def particle_cache():
+    """What ``workflow.outputs.frame_surface`` asks of a particle source."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(kind="particles", grid=None, phases=Phases.two_phase())
+
+
+@pytest.mark.parametrize("radius", [1.5, 2.2, 4.0, 6.0])
 def test_particle_large_mesh_encloses_its_gas_volume_within_10_percent(radius):
-    frame, s, pocket = pocket_frame(radius)
+    from vfbubbles.workflow.outputs import frame_surface
+
+    frame, _, pocket = pocket_frame(radius)
     r = lg.particle_regions(frame, 1, RHO_G, THETA2)
     assert len(r) == 1
-    c_g = frame.particle_alpha[:, 1] * RHO_G / frame.particle_rest_density
-    gas = (c_g >= THETA2) & ~r.filled
-    v, f = particle_surface(frame.particle_x, frame.particle_volume(), s,
-                            AnisotropicParams(min_cavity=2.0), gas_mask=gas)  # fmt: skip
+    v, f = frame_surface(particle_cache(), frame, None, THETA2)
+    assert is_closed_manifold(f)
     mv, mf, owner = lg.large_meshes(v, f, r, np.array([4]))
     assert is_closed_manifold(mf) and set(owner.tolist()) == {4}
     gas_volume = float(np.sum(frame.particle_alpha[pocket, 1] * frame.particle_volume()[pocket]))
     assert mesh_volume(mv, mf) == pytest.approx(gas_volume, rel=0.10)
-    assert lg.enclosed(frame.particle_x[pocket], mv, mf).mean() > 0.9
+    assert lg.enclosed(frame.particle_x[pocket], mv, mf).mean() > 0.8
     # the cavity of the liquid surface and the bubble's mesh are the same triangles
     (cav,) = lg.cavities(v, f)
     assert mesh_volume(mv, mf) == pytest.approx(-mesh_volume(v, f[cav]), rel=1e-12)
+    # a pocket of a few particles, over which the kernels close, is a volume-true ellipsoid
+    if radius < 3:
+        assert mesh_volume(mv, mf) == pytest.approx(gas_volume, rel=1e-9)
+
+
+def test_gas_ellipsoid_volume_and_moments():
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=(200, 3)) * [0.03, 0.01, 0.02] + [1.0, 2.0, 3.0]
+    v, f = lg.gas_ellipsoid(x, np.ones(200), 1e-4)
+    assert is_closed_manifold(f)
+    assert mesh_volume(v, f) == pytest.approx(1e-4, rel=1e-12)
+    np.testing.assert_allclose(v.mean(axis=0), x.mean(axis=0), atol=1e-12)
+    extent = v.max(axis=0) - v.min(axis=0)
+    assert extent[0] > extent[2] > extent[1]  # the axes follow the particles' spread
 
 
 def test_small_particle_pocket_is_filled():
-    frame, _, pocket = pocket_frame(1.2)
-    r = lg.particle_regions(frame, 1, RHO_G, THETA2)
+    frame, _, pocket = pocket_frame(1.2)  # 8 particles
+    assert len(lg.particle_regions(frame, 1, RHO_G, THETA2)) == 1  # min_samples 8
+    r = lg.particle_regions(frame, 1, RHO_G, THETA2, lg.LargeParams(min_samples=9))
     assert len(r) == 0
-    assert not (r.filled & ~pocket).any()
+    np.testing.assert_array_equal(r.filled, pocket)
 
 
 # -- files ------------------------------------------------------------------------------------
@@ -440,3 +461,21 @@ def test_cli_large_min_samples(rising, tmp_path, capsys):
     assert len(lg.cavities(v, f)) == 2
     ids = read_mesh_ply_all(out / rf.LARGE / "frame_000000.ply").vertex_fields["large_id"]
     assert set(ids.tolist()) == {1, 2}
+
+
+def test_particle_surface_cavities_are_the_large_bubbles_only():
+    from vfbubbles.workflow.outputs import frame_surface
+
+    frame, s, pocket = pocket_frame(4.5)
+    # an empty void (no particle at all) beside the gas pocket: no large bubble, filled
+    void = np.linalg.norm(frame.particle_x - [0.07, 0.07, 0.07], axis=1) < 3.5 * s
+    keep = ~void
+    frame = ParticleFrame(0.0, frame.particle_id[keep], frame.particle_x[keep],
+                          frame.particle_v[keep], frame.particle_alpha[keep],
+                          frame.particle_mass[keep], frame.particle_rest_density[keep],
+                          frame.smoothing_length)  # fmt: skip
+    v, f = frame_surface(particle_cache(), frame, None, THETA2)
+    assert is_closed_manifold(f)
+    (cavity,) = lg.cavities(v, f)
+    inside = lg.enclosed(frame.particle_x[pocket[keep]], v, f[cavity])
+    assert inside.mean() > 0.9

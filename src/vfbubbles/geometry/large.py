@@ -13,9 +13,10 @@ large samples that lies inside the liquid, of at least ``LargeParams.min_samples
 - **particles** (:func:`particle_regions`): the connected components of the large particles
   linked within ``LargeParams.link`` particle spacings; a component is inside the liquid when
   the liquid particles enclose it: on voxels of one spacing, the voxels of the liquid particles
-  dilated by one voxel leave empty space; a component is inside when some of its particles lie
-  in empty space that is not connected to the border of the voxel box and none in empty space
-  that is (the gas above the liquid, or the space around it).
+  dilated by one voxel, less the voxels of the large particles, leave empty space; a component
+  is inside when some of its particles lie in empty space that is not connected to the border
+  of the voxel box and none in empty space that is (the gas above the liquid, or the space
+  around it).
 
 Smaller inside regions are no resolved bubbles (sampling noise of a few gas samples): the
 liquid surface fills them (``geometry.surfaces.category_surface`` on grids, the particle
@@ -116,6 +117,8 @@ class Regions:
         points: One point per region strictly inside its gas (grids: the first cell's centre),
             or the region's particles (particles), with ``point_region`` their region, m.
         point_region: Region of each of ``points``, int64.
+        point_weight: Gas volume of each of ``points`` (particles), or the region's (grids),
+            m^3.
     """
 
     samples: np.ndarray
@@ -126,6 +129,7 @@ class Regions:
     filled: np.ndarray
     points: np.ndarray
     point_region: np.ndarray
+    point_weight: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.offsets.size - 1)
@@ -224,7 +228,7 @@ def grid_regions(
     points = grid.origin + (np.stack(np.unravel_index(first, shape), axis=1).reshape(-1, 3)
                             + 0.5) * grid.cell_size  # fmt: skip
     return Regions(samples, offsets, volume, centroid, velocity, filled, points,
-                   np.arange(nr, dtype=np.int64))  # fmt: skip
+                   np.arange(nr, dtype=np.int64), volume.copy())  # fmt: skip
 
 
 def particle_spacing(volume: np.ndarray) -> float:
@@ -243,7 +247,8 @@ def enclosed_particles(x: np.ndarray, liquid: np.ndarray, spacing: float) -> np.
 
     Returns:
         (n,) int8: 1 in empty space enclosed by the liquid, -1 in empty space connected to the
-        border of the voxel box, 0 in a liquid voxel (dilated by one voxel).
+        border of the voxel box, 0 in a liquid voxel (dilated by one voxel; liquid particles
+        only: a voxel with a particle that is not liquid is empty).
     """
     x = np.asarray(x, dtype=np.float64)
     state = np.zeros(x.shape[0], np.int8)
@@ -258,8 +263,11 @@ def enclosed_particles(x: np.ndarray, liquid: np.ndarray, spacing: float) -> np.
     lc = cell[liquid]
     occupied[lc[:, 0], lc[:, 1], lc[:, 2]] = True
     # one voxel of dilation closes the gaps of an irregular particle set (a voxel of one
-    # spacing holds about one particle)
+    # spacing holds about one particle); the voxels of the other particles stay empty, so that
+    # a pocket of a few gas particles is not covered by the liquid around it
     occupied = ndimage.binary_dilation(occupied, np.ones((3, 3, 3), bool))
+    gc = cell[~liquid]
+    occupied[gc[:, 0], gc[:, 1], gc[:, 2]] = False
     empty, _ = ndimage.label(~occupied, structure=FACE_NEIGHBOURS)
     border = np.zeros(int(empty.max()) + 1, bool)
     for axis in range(3):
@@ -332,7 +340,8 @@ def particle_regions(
     reg = region[order]
     vol, centroid = _weighted(reg, alpha_g[members] * volume[members], x[members], nr)
     _, velocity = _weighted(reg, alpha_g[members], np.asarray(frame.particle_v)[members], nr)
-    return Regions(samples, offsets, vol, centroid, velocity, filled, x[members].copy(), reg)
+    return Regions(samples, offsets, vol, centroid, velocity, filled, x[members].copy(), reg,
+                   alpha_g[members] * volume[members])  # fmt: skip
 
 
 # -- tracking -------------------------------------------------------------------------------
@@ -590,6 +599,127 @@ def enclosed(points: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
         tri = [np.ascontiguousarray(v[f[:, k]]) for k in range(3)]
         out[box] = points_in_mesh(np.ascontiguousarray(points[box]), *tri, RAY)
     return out
+
+
+#: A particle region's cavity may miss its gas volume by this fraction before
+#: :func:`fit_cavities` puts a volume-true ellipsoid in its place (the issue's tolerance).
+CAVITY_TOLERANCE = 0.10
+#: Icosphere subdivisions of those ellipsoids (2: 320 triangles).
+ELLIPSOID_SUBDIVISIONS = 2
+#: Smallest semi-axis of an ellipsoid relative to its largest (a flat or linear pocket of a
+#: few particles would otherwise give a degenerate one).
+ELLIPSOID_MIN_RATIO = 0.25
+
+
+def gas_ellipsoid(
+    points: np.ndarray, weight: np.ndarray, volume: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """A closed, outward ellipsoid of exactly ``volume`` with the second moments of ``points``.
+
+    Centre: the ``weight``-weighted mean; axes: the eigenvectors of the weighted covariance,
+    semi-axes proportional to the square roots of its eigenvalues (at least
+    :data:`ELLIPSOID_MIN_RATIO` of the largest), scaled so that the triangle mesh (not the
+    smooth ellipsoid) holds ``volume``.
+
+    Args:
+        points: The region's particle positions, (n, 3), m.
+        weight: Their gas volumes, (n,), m^3.
+        volume: The region's gas volume, m^3 (> 0).
+
+    Returns:
+        ``(vertices (m, 3) m, faces (k, 3) int64)``, normals outward.
+    """
+    from vfbubbles.geometry.foam import icosphere
+    from vfbubbles.geometry.surfaces import mesh_volume
+
+    w = np.asarray(weight, dtype=np.float64)
+    w = w / w.sum() if w.sum() > 0 else np.full(len(points), 1.0 / len(points))
+    centre = w @ points
+    d = points - centre
+    eigval, eigvec = np.linalg.eigh((d * w[:, None]).T @ d)
+    axes = np.sqrt(np.maximum(eigval, 0.0))
+    axes = np.maximum(axes, ELLIPSOID_MIN_RATIO * max(float(axes.max()), 1e-300))
+    if not axes.max() > 0:  # one particle: a sphere
+        axes = np.ones(3)
+    u, f = icosphere(ELLIPSOID_SUBDIVISIONS)
+    v = (u * axes) @ eigvec.T
+    if np.linalg.det(eigvec) < 0:  # a reflection would turn the faces inward
+        f = f[:, ::-1].copy()
+    v *= np.cbrt(volume / mesh_volume(v, f))
+    return v + centre, np.ascontiguousarray(f, dtype=np.int64)
+
+
+def fit_cavities(v: np.ndarray, f: np.ndarray, regions: Regions) -> tuple[np.ndarray, np.ndarray]:
+    """A particle liquid surface whose cavities hold their large bubbles' gas volumes.
+
+    The anisotropic kernels close over a pocket of a few gas particles (its cavity is small or
+    missing: a pocket of 11 particles keeps about a third of its volume). Each region whose
+    cavities (those enclosing most of its particles) miss its gas volume by more than
+    :data:`CAVITY_TOLERANCE` gets :func:`gas_ellipsoid` instead, turned inward as a cavity, when
+    the ellipsoid lies inside the liquid (each of its vertices enclosed by the surface less those
+    cavities); else its cavities stay as they are.
+
+    Args:
+        v: Vertices of the liquid surface, (m, 3), m.
+        f: Its triangles, (k, 3), normals from the liquid into the gas.
+        regions: The frame's large bubbles (``points``: their particles, ``point_weight``
+            their gas volumes).
+
+    Returns:
+        ``(vertices, faces)`` of the surface, still closed.
+    """
+    from vfbubbles.geometry.surfaces import mesh_volume
+
+    v = np.asarray(v, dtype=np.float64)
+    f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
+    if not len(regions):
+        return v, f
+    owner: dict[int, list[np.ndarray]] = {r: [] for r in range(len(regions))}
+    for comp in cavities(v, f):
+        inside = enclosed(regions.points, v, f[comp])
+        if inside.any():
+            count = np.bincount(regions.point_region[inside], minlength=len(regions))
+            owner[int(np.argmax(count))].append(comp)
+    drop, extra_v, extra_f = [], [], []
+    base = len(v)
+    for r, comps in owner.items():
+        gas = float(regions.volume[r])
+        have = -sum(mesh_volume(v, f[c]) for c in comps)
+        if gas <= 0 or abs(have - gas) <= CAVITY_TOLERANCE * gas:
+            continue
+        mine = regions.point_region == r
+        ev, ef = gas_ellipsoid(regions.points[mine], regions.point_weight[mine], gas)
+        rest = f if not comps else np.delete(f, np.concatenate(comps), axis=0)
+        if not enclosed(ev, v, rest).all():
+            continue  # it would cross the liquid surface: keep the cavity
+        drop.extend(comps)
+        extra_v.append(ev)
+        extra_f.append(ef[:, ::-1] + base)  # reversed: normals into the gas, as a cavity
+        base += len(ev)
+    if not extra_f:
+        return v, f
+    keep = np.ones(len(f), bool)
+    if drop:
+        keep[np.concatenate(drop)] = False
+    faces = np.concatenate([f[keep], *extra_f])
+    verts = np.concatenate([v, *extra_v])
+    used, inverse = np.unique(faces, return_inverse=True)
+    return np.ascontiguousarray(verts[used]), inverse.reshape(faces.shape).astype(np.int64)
+
+
+def without_empty_cavities(v: np.ndarray, f: np.ndarray, regions: Regions) -> np.ndarray:
+    """The faces of a liquid mesh less its cavities that enclose none of the large bubbles'
+    ``points`` (voids between particles with no gas in them): so that every cavity left is a
+    large bubble. Returns the kept faces, (k', 3) int64 (vertices unchanged, some unused)."""
+    f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
+    drop = [
+        c for c in cavities(v, f) if not len(regions) or not enclosed(regions.points, v, f[c]).any()
+    ]
+    if not drop:
+        return f
+    keep = np.ones(f.shape[0], bool)
+    keep[np.concatenate(drop)] = False
+    return f[keep]
 
 
 def large_meshes(

@@ -6,8 +6,12 @@
   small or medium bubbles inside it); with a ``threshold``, marching cubes of the gas volume
   fraction at that level (``surfaces.liquid_surface``). Particle data: the anisotropic kernels
   of Yu and Turk 2013 on the particles that are not gas samples (``c_g < theta2``), at
-  colour-field level ``threshold`` (``surfaces_sph.particle_surface``). Either way the gas
-  regions inside the liquid too small to be large bubbles (``geometry.large``) are filled.
+  colour-field level ``threshold`` (``surfaces_sph.particle_surface``), less the cavities that
+  hold no gas particle (voids of the particle sampling), and with a volume-true ellipsoid as the
+  cavity of a pocket of a few gas particles that the kernels close over
+  (``large.fit_cavities``). Either way the gas regions inside the
+  liquid too small to be large bubbles (``geometry.large``) are filled, so every cavity of a
+  particle surface is one large bubble (of a grid surface, one or an obstacle).
 - ``OUT/large/frame_NNNNNN.ply``: the large bubbles' meshes, the cavities of the liquid surface
   that enclose their samples, turned to face out of the gas, with the bubble's id per vertex
   (``large_id``), made from the surface and ``OUT/large/frame_NNNNNN.csv`` (written with the
@@ -45,8 +49,10 @@ from vfbubbles.geometry.large import (
     LARGE_PLY_COMMENT,
     LargeParams,
     LargeTracker,
+    fit_cavities,
     large_meshes,
     read_csv,
+    without_empty_cavities,
 )
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io import vtk_files
@@ -116,7 +122,14 @@ def frame_surface(
     if threshold is not None:
         params = dataclasses.replace(params, iso=threshold)
     gas = (c_g >= theta2) & ~regions.filled
-    return particle_surface(frame.particle_x, volume, spacing, params, gas_mask=gas)
+    v, f = particle_surface(frame.particle_x, volume, spacing, params, gas_mask=gas)
+    # every cavity a large bubble: voids with no gas particle in them are filled
+    f = without_empty_cavities(v, f, regions)
+    if len(f) and len(np.unique(f)) < len(v):
+        used, inverse = np.unique(f, return_inverse=True)
+        v, f = np.ascontiguousarray(v[used]), inverse.reshape(f.shape).astype(np.int64)
+    # and each holds its bubble's gas volume (pockets of a few particles: an ellipsoid)
+    return fit_cavities(v, f, regions)
 
 
 def write_surfaces(
