@@ -170,7 +170,14 @@ def run_large_params(out: str | Path | rf.RunFolder) -> LargeParams:
     ``large``; the defaults for a run that records none)."""
     path = rf.RunFolder.of(out).run_json
     record = json.loads(path.read_text()).get("large") if path.exists() else None
-    return LargeParams() if not record else LargeParams(**record)
+    if not record:
+        return LargeParams()
+    try:
+        params = LargeParams(**record)
+        params.validate()
+    except (TypeError, ValueError) as e:
+        raise FrameError(f"{path}: large {record!r} is not a large-bubble record ({e})") from None
+    return params
 
 
 def large_frame_mesh(
