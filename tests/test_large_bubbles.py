@@ -479,3 +479,22 @@ def test_particle_surface_cavities_are_the_large_bubbles_only():
     (cavity,) = lg.cavities(v, f)
     inside = lg.enclosed(frame.particle_x[pocket[keep]], v, f[cavity])
     assert inside.mean() > 0.9
+
+
+def test_obstacle_cavity_is_no_large_bubble_and_wet_cells_stay_inside():
+    grid, alpha = column()
+    solid = ball(grid, [0.1, 0.12, 0.1], 0.04)
+    bubble = ball(grid, [0.1, 0.22, 0.1], 0.03)
+    frame = grid_frame(np.where(bubble, 1.0, np.where(solid, 0.0, alpha)), solid)
+    r = lg.grid_regions(grid, frame, THETA2)
+    assert len(r) == 1 and r.first_sample[0] == np.flatnonzero(bubble.ravel())[0]
+    inside = np.zeros(grid.n_cells, bool)
+    inside[r.samples] = True
+    v, f = category_surface(grid, frame.cell_alpha_g, frame.cell_c_g, THETA2, solid, r.filled,
+                            inside.reshape(grid.shape))  # fmt: skip
+    assert is_closed_manifold(f) and len(lg.cavities(v, f)) == 2  # the obstacle and the bubble
+    wet = np.flatnonzero(((frame.cell_c_g < THETA2) & ~solid).ravel())
+    assert lg.enclosed(grid.cell_centres().reshape(-1, 3)[wet], v, f).all()
+    assert not lg.enclosed(grid.cell_centres().reshape(-1, 3)[solid.ravel()], v, f).any()
+    mv, mf, owner = lg.large_meshes(v, f, r, np.array([1]))
+    assert set(owner.tolist()) == {1} and len(lg.cavities(mv, mf[:, ::-1])) == 1
