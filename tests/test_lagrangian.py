@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy import ndimage
 
 from vfbubbles import BubbleKind, FrameError, ParticleFrame
 from vfbubbles.models.base import STATS_COLUMNS, StepCounts
@@ -662,13 +663,14 @@ def test_candidate_lists_keep_over_particles_entering(skin, monkeypatch):
 
 def test_dilate_cells_is_a_max_filter():
     rng = np.random.default_rng(4)
-    nx, ny, nz = 5, 7, 4
-    shift = rng.uniform(size=nx * ny * nz)
-    g = shift.reshape(nx, ny, nz)
-    for w in (0, 1, 3, 9):
+    for (nx, ny, nz), w in itertools.product(((5, 7, 4), (1, 6, 3), (8, 1, 1)), (0, 1, 3, 9)):
+        shift = rng.uniform(size=nx * ny * nz)
+        g = shift.reshape(nx, ny, nz)
         out = np.empty(nx * ny * nz)
         k.dilate_cells(shift, nx, ny, nz, w, out)
         want = [g[max(i - w, 0) : i + w + 1, max(j - w, 0) : j + w + 1,
                   max(m - w, 0) : m + w + 1].max()
                 for i in range(nx) for j in range(ny) for m in range(nz)]  # fmt: skip
         np.testing.assert_array_equal(out, want)
+        scipy_max = ndimage.maximum_filter(g, size=2 * w + 1, mode="nearest").reshape(-1)
+        np.testing.assert_array_equal(out, scipy_max)

@@ -61,7 +61,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
-from scipy import ndimage
 
 from vfbubbles.core.categories import BubbleKind
 from vfbubbles.core.sph import (
@@ -721,13 +720,35 @@ def cell_shift(cell_start, order, x, ref, out):
         out[c] = math.sqrt(d2)
 
 
+@njit(cache=True, inline="always")
+def _line_max(src, dst, start, stride, n, w):
+    """``dst[start + i stride] = max src[start + j stride]`` over ``|j - i| <= w`` (clipped at
+    the line's ends), for the ``n`` cells of one line of the grid."""
+    for i in range(n):
+        lo = max(i - w, 0)
+        hi = min(i + w, n - 1)
+        m = src[start + lo * stride]
+        for j in range(lo + 1, hi + 1):
+            m = max(m, src[start + j * stride])
+        dst[start + i * stride] = m
+
+
+@njit(cache=True, parallel=True)
 def dilate_cells(shift, nx, ny, nz, w, out):
     """``out[c] = max shift[c']`` over the cells ``c'`` within ``w`` cells of ``c`` along every
     axis (``(ix * ny + iy) * nz + iz``): with ``w`` at least one more than a scan's reach in
-    cells, a query in cell ``c`` walks no particle of a cell beyond ``out[c]``'s. scipy's
-    separable max filter (the window clipped at the grid's faces), not a numba kernel."""
-    g = ndimage.maximum_filter(shift.reshape(nx, ny, nz), size=2 * w + 1, mode="nearest")
-    out[:] = g.reshape(-1)
+    cells, a query in cell ``c`` walks no particle of a cell beyond ``out[c]``'s. A separable
+    max filter (z, then y, then x lines, each line on its own thread; the window clipped at the
+    grid's faces), the same as ``scipy.ndimage.maximum_filter(..., mode="nearest")``, which
+    runs on one thread and took 8 % of a frame of ``benchmarks/lagrangian_secondary.py``."""
+    tmp = np.empty_like(shift)
+    for row in prange(nx * ny):  # z lines: shift -> out
+        _line_max(shift, out, row * nz, 1, nz, w)
+    for line in prange(nx * nz):  # y lines: out -> tmp
+        ix, iz = line // nz, line % nz
+        _line_max(out, tmp, ix * ny * nz + iz, nz, ny, w)
+    for line in prange(ny * nz):  # x lines: tmp -> out
+        _line_max(tmp, out, line, ny * nz, nx, w)
 
 
 @njit(cache=True, inline="always")

@@ -212,7 +212,9 @@ class CandidateLists:
         shift[:] = 0.0
         if self.lst_n.shape[0]:
             self.lst_n[:] = -1
-        lo, hi = (ref.min(axis=0), ref.max(axis=0)) if n else (np.zeros(3), np.zeros(3))
+        lo, hi = np.zeros(3), np.zeros(3)
+        if n:  # NumPy's axis-0 min and max of (n, 3) took 13 % of a benchmark frame
+            sph.bounds(ref, lo, hi)
         radius = seg.h_max * (1.0 + LIST_SKIN)
         origin, cs, dims = sph.layout_from_bounds(lo, hi, n, radius * cell_factor)
         n_cells = int(np.prod(dims))
