@@ -114,7 +114,8 @@ def test_scan_matches_brute_force(seed, s, kernel):
     model.small.bubble_x[:nb] = bx
     model.small.bubble_volume[:nb] = 1e-9
     model.work.cap = 4  # small slots: the overflow and rescan path runs too
-    model.work.list_min_bubbles = 0 if seed % 2 else 10**9  # candidate lists or the buckets
+    model.work.use_lists = bool(seed % 2)  # candidate lists or the buckets
+    model.work.list_min_bubbles = 0
     model.work.reserve_bubbles(nb)
     skin = seg.buckets(s)
     model.work.scan(seg, s, 0, nb, skin, model.small)
@@ -605,6 +606,7 @@ def test_candidate_lists_give_the_bucket_scans_output(churn, skin, monkeypatch):
     buckets.work.use_lists = False
     want = run(frames, p, model=buckets)
     lists = LagrangianBubbleModel(PHASES, p)
+    lists.work.use_lists = True  # opt-in (the buckets are the default)
     lists.work.list_min_bubbles = 0
     got = run(frames, p, model=lists)
     assert lists.work.lists.owner is lists.small and buckets.work.lists.owner is None
@@ -641,6 +643,7 @@ def test_candidate_lists_keep_over_particles_entering(skin, monkeypatch):
     buckets.work.use_lists = False
     want = run(frames, p, model=buckets)
     lists = LagrangianBubbleModel(PHASES, p)
+    lists.work.use_lists = True  # opt-in (the buckets are the default)
     lists.work.list_min_bubbles = 0
     kept = []
     cand = lists.work.lists

@@ -644,6 +644,7 @@ def test_scan_reuse_lists_threads_and_resume_give_identical_output(churn):
     no_reuse = LagrangianBubbleModel(PHASES, p)
     no_reuse.reuse_scan = False
     lists = LagrangianBubbleModel(PHASES, p)
+    lists.work.use_lists = True  # opt-in (the buckets are the default)
     lists.work.list_min_bubbles = 0
     buckets = LagrangianBubbleModel(PHASES, p)
     buckets.work.use_lists = False

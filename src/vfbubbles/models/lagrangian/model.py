@@ -55,11 +55,12 @@ mid-frame positions, with the largest distance any particle of a z-row of cells 
 (``kernels``, ``segment.Segment``), so every substep's neighbour search is exact without rebuilding the
 buckets; fast flows rebuild them more often. Each step scans every bubble once: its nearest
 particle and the kernel weights of the particles within ``h``, which serve both evaluations of
-Eq. 5 (bubbles do not move between them) and the ``"sph"`` velocity. The scan reads each bubble's
-candidate list (a Verlet list: the particles within ``h (1 + LIST_SKIN)`` of it on reference
-positions, kept over steps and frames while the particles keep their indices) where that still
-holds every particle within ``h``, else the buckets (not with ``"sph"`` velocity, whose sums
-follow the pair order). A frame's first step reuses the scan and the Eq. 5 sums of the previous
+Eq. 5 (bubbles do not move between them) and the ``"sph"`` velocity. The scan reads the buckets;
+opt-in (``ScanWorkspace.use_lists``, off because its upkeep costs more than it saves on every
+workload measured), it reads each bubble's candidate list instead (a Verlet list: the particles
+within ``h (1 + LIST_SKIN)`` of it on reference positions, kept over steps and frames while the
+particles keep their indices) where that still holds every particle within ``h`` (not with
+``"sph"`` velocity, whose sums follow the pair order). A frame's first step reuses the scan and the Eq. 5 sums of the previous
 frame's output test when that is bit-identical (same particle order in both frames; not with
 ``"sph"`` velocity). The scan's arrays and the candidate lists live in ``workspace``; the model
 below is Algorithm 1 over them.

@@ -231,7 +231,7 @@ class ScanWorkspace:
     Attributes:
         kernel: ``sph`` kernel code of Eq. 5.
         cell_factor: Bucket cell edge as a fraction of the search reach ``h + skin``.
-        use_lists: Scan from the candidate lists (``lists``); never with ``sph_velocity``,
+        use_lists: Scan from the candidate lists (``lists``; default off); never with ``sph_velocity``,
             whose sums follow the pair order.
         list_min_bubbles: Scans of fewer bubbles read the buckets.
         lists: The candidate lists.
@@ -254,7 +254,12 @@ class ScanWorkspace:
         self.kernel = kernel
         self.sph_velocity = sph_velocity
         self.cell_factor = 0.5
-        self.use_lists = True
+        # Off by default: on benchmarks/lagrangian_secondary.py (200,000 particles, 3,000 small
+        # bubbles) the lists' upkeep (reference buckets, per-cell shifts and their dilation)
+        # cost more than the scans they save: 49 against 115 ms a frame; on the soap demo's
+        # flows (8,000 and 64,000 particles) 4.1 against 4.8 s and 3.8 against 4.5 s a run,
+        # the same outputs (2026-12-22)
+        self.use_lists = False
         self.list_min_bubbles = list_min_bubbles
         self.lists = CandidateLists()
         self._bufs: dict[str, np.ndarray] = {}
