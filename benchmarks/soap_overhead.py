@@ -19,8 +19,7 @@ wrapped around ``SphSolver`` methods in this process only, per coupled primary s
   coupled run builds it), counted on the bubble side.
 
 Stored frames, cache writes and checkpoints are not counted. A short run of the same scene into
-another temporary cache warms numba first (untimed; twice, the second time with every bubble
-scan on the candidate lists, so that those kernels compile there too). On a machine shared with
+another temporary cache warms numba first (untimed). On a machine shared with
 other jobs the totals swing with its load (numba's parallel kernels wait for descheduled
 threads; the bubble model's many small kernels suffer most), so ratios of the medians and 10th percentiles of the
 per-step times are printed too, with the load average (they miss the primary's occasional
@@ -47,7 +46,6 @@ from pathlib import Path
 
 from vfbubbles.core.frames import ParticleFrame
 from vfbubbles.models.coupled import CoupledBubbles
-from vfbubbles.models.lagrangian import model as lagrangian
 from vfbubbles.workflow.scene import Scene, load_scene, scenes_dir
 
 SCENE = scenes_dir() / "soap.toml"
@@ -183,17 +181,7 @@ def main() -> None:
     load0 = _loadavg()
     with tempfile.TemporaryDirectory(prefix="soap_overhead_") as tmp:
         warm = min(args.warm_frames, n_frames)
-        # numba compilation, untimed: once as the timed run scans and once with every bubble
-        # scan on the candidate lists, so that their kernels compile too (the short warm-up
-        # has too few bubbles for them)
-        run(scene, warm, 0.0, Path(tmp) / "warm.zarr")
-        min_bubbles = getattr(lagrangian, "LIST_MIN_BUBBLES", None)  # None: a model without lists
-        if min_bubbles is not None:
-            lagrangian.LIST_MIN_BUBBLES = 0
-            try:
-                run(scene, warm, 0.0, Path(tmp) / "warm.zarr")
-            finally:
-                lagrangian.LIST_MIN_BUBBLES = min_bubbles
+        run(scene, warm, 0.0, Path(tmp) / "warm.zarr")  # numba compilation, untimed
         coupler, wall, summary = run(scene, n_frames, args.start, Path(tmp) / "flow.zarr")
         rate = scene.bubble_params.substeps
         paper, _, paper_summary = run(scene, n_frames, args.start, Path(tmp) / "flow8.zarr",
