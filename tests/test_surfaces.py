@@ -151,3 +151,34 @@ def test_ply_round_trip(tmp_path):
     assert faces.dtype == np.int32
     np.testing.assert_array_equal(faces, f)
     assert not list(path.parent.glob(".*.tmp"))
+
+
+@pytest.mark.parametrize("fields", [(), ("bubble_id",), ("bubble_id", "large_id")])
+@pytest.mark.parametrize("on", ["vertex", "face"])
+def test_mesh_ply_bytes_are_plyfiles(fields, on):
+    """Our packed writer gives the bytes plyfile writes for the same mesh and fields."""
+    import io
+
+    from plyfile import PlyElement
+
+    from vfbubbles.io.ply import mesh_ply_bytes
+
+    rng = np.random.default_rng(len(fields))
+    v = rng.normal(size=(40, 3))
+    f = rng.integers(0, 40, size=(70, 3))
+    n = 40 if on == "vertex" else 70
+    values = {name: rng.integers(0, 2**32, size=n, dtype=np.uint64) for name in fields}
+    vertex = np.empty(40, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+                      + ([(k, "<u4") for k in fields] if on == "vertex" else []))  # fmt: skip
+    for a, name in enumerate("xyz"):
+        vertex[name] = v[:, a]
+    face = np.empty(70, dtype=[("vertex_indices", "<i4", (3,))]
+                    + ([(k, "<u4") for k in fields] if on == "face" else []))  # fmt: skip
+    face["vertex_indices"] = f
+    for name, a in values.items():
+        (vertex if on == "vertex" else face)[name] = a
+    buf = io.BytesIO()
+    PlyData([PlyElement.describe(vertex, "vertex"), PlyElement.describe(face, "face")],
+            text=False, byte_order="<", comments=["a mesh", "units x:m y:m z:m"]).write(buf)  # fmt: skip
+    kw = {"vertex_fields": values} if on == "vertex" else {"face_fields": values}
+    assert mesh_ply_bytes(v, f, "a mesh", **kw) == buf.getvalue()

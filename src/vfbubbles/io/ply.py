@@ -315,20 +315,24 @@ def mesh_ply_bytes(
         vertex[name] = v[:, a]
     for name, a in points.items():
         vertex[name] = a
+    # The bytes plyfile writes (tests/test_ply.py compares them), from packed records: plyfile
+    # writes a list property row by row, 74 of the 105 ms a frame of the grid surfaces stage.
     face = np.empty(
-        f.shape[0], dtype=[("vertex_indices", "<i4", (3,))] + [(n, "<u4") for n in faces]
+        f.shape[0],
+        dtype=[("count", "u1"), ("vertex_indices", "<i4", (3,))] + [(n, "<u4") for n in faces],
     )
+    face["count"] = 3
     face["vertex_indices"] = f
     for name, a in faces.items():
         face[name] = a
-    buf = io.BytesIO()
-    PlyData(
-        [PlyElement.describe(vertex, "vertex"), PlyElement.describe(face, "face")],
-        text=False,
-        byte_order="<",
-        comments=[comment, "units x:m y:m z:m"],
-    ).write(buf)
-    return buf.getvalue()
+    header = [
+        "ply", "format binary_little_endian 1.0", f"comment {comment}", "comment units x:m y:m z:m",
+        f"element vertex {v.shape[0]}", "property float x", "property float y", "property float z",
+        *(f"property uint {n}" for n in points), f"element face {f.shape[0]}",
+        "property list uchar int vertex_indices", *(f"property uint {n}" for n in faces),
+        "end_header",
+    ]  # fmt: skip
+    return ("\n".join(header) + "\n").encode("ascii") + vertex.tobytes() + face.tobytes()
 
 
 def write_mesh_ply(
