@@ -265,14 +265,14 @@ class FrameRenderer:
             bounds=(self.lo[0], self.hi[0], self.lo[1], self.hi[1], self.lo[2], self.hi[2])
         ).outline()
         #: the domain's edges as drawn (cut by the view's plane)
-        self.outline = self._clipped(outline)
+        self.outline = clipped(self.view, outline)
         p.add_mesh(
             self.outline,
             color=OUTLINE_COLOUR,
             line_width=1.5,
             lighting=False,
         )
-        mesh = self._obstacle_mesh(obstacles)
+        mesh = obstacles_surface(obstacles)
         #: the obstacles as drawn (never cut away), None without any
         self.obstacles = mesh if mesh is not None and mesh.n_points else None
         if self.obstacles is None:
@@ -375,32 +375,8 @@ class FrameRenderer:
         dist = float(np.linalg.norm(np.subtract(cam.position, cam.focal_point)))
         return 2.0 * dist * math.tan(math.radians(VIEW_ANGLE) / 2.0) / cam.zoom / h
 
-    def _clipped(self, mesh: pv.PolyData) -> pv.PolyData:
-        """``mesh`` less what lies in front of the view's plane (cut along it), or ``mesh``."""
-        clip = self.view.clip
-        if clip is None or mesh.n_points == 0:
-            return mesh
-        # invert=True keeps the side the normal points away from: the half-space behind
-        return mesh.clip(normal=clip.normal, origin=clip.origin, invert=True)
-
     def _placeholder_mesh(self) -> pv.PolyData:
         return polydata(np.zeros((3, 3)) + self.lo, np.array([[0, 1, 2]]))
-
-    def _obstacle_mesh(self, obstacles: Any) -> pv.PolyData | None:
-        pv = self._pv
-        if obstacles is None:
-            return None
-        if isinstance(obstacles, pv.DataSet):
-            mesh = obstacles if isinstance(obstacles, pv.PolyData) else obstacles.extract_surface()
-            return mesh
-        try:
-            grid, solid = obstacles
-        except (TypeError, ValueError):
-            raise TypeError(
-                "render: obstacles must be (UniformGrid, bool cell mask) or a pyvista mesh, got "
-                f"{type(obstacles).__name__}"
-            ) from None
-        return obstacle_mesh(grid, solid)
 
     def close(self) -> None:
         """Free the plotter and its GL context."""
@@ -558,7 +534,7 @@ class FrameRenderer:
         mesh = polydata(*surface).compute_normals(
             cell_normals=False, split_vertices=False, consistent_normals=False
         )
-        mesh = self._clipped(mesh)
+        mesh = clipped(self.view, mesh)
         if mesh.n_cells == 0:
             self._surface_actor.visibility = False
             return
@@ -574,7 +550,9 @@ class FrameRenderer:
         v, f, owner = large
         mesh = polydata(v, f)
         mesh.cell_data["large_id"] = np.asarray(owner, dtype=np.int64)
-        mesh = self._clipped(mesh.compute_normals(cell_normals=False, consistent_normals=False))
+        mesh = clipped(
+            self.view, mesh.compute_normals(cell_normals=False, consistent_normals=False)
+        )
         if mesh.n_cells == 0:
             self._large_actor.visibility = False
             return 0
@@ -611,18 +589,7 @@ class FrameRenderer:
         The legend actor is made again only when its entries change (not their counts: those are
         set in place), because adding a legend renders the scene.
         """
-        if self.view.colour is ColourBy.SPEED:
-            top = self.view.speed_max
-            entries = [(f"{f * top:g} m/s", tuple(speed_rgb(np.array([f * top]), top)[0] / 255),
-                        None) for f in SPEED_LEGEND]  # fmt: skip
-        else:
-            entries = [(BubbleKind(k).label, KIND_COLOURS[k], counts[k]) for k in BubbleKind]
-            if n_other:
-                entries.append(("other", OTHER_COLOUR, n_other))
-        if liquid:
-            entries.append(("liquid surface", LIQUID_COLOUR, None))
-        if self.has_obstacles:
-            entries.append(("obstacle", OBSTACLE_COLOUR, None))
+        entries = legend_entries(self.view, counts, n_other, liquid, self.has_obstacles)
         labels = [name if n is None else f"{name} {n:,}" for name, _, n in entries]
         key = tuple(name for name, _, _ in entries)
         if key != self._legend_key:
@@ -640,6 +607,55 @@ class FrameRenderer:
         else:
             for i, label in enumerate(labels):
                 self._legend_actor.SetEntryString(i, label)
+
+
+def obstacles_surface(obstacles: Any) -> pv.PolyData | None:
+    """The obstacles' surface: ``obstacles`` itself where it is a pyvista mesh (its surface
+    where it is another dataset), ``obstacle_mesh`` of a ``(UniformGrid, solid cell mask)``
+    pair, or None."""
+    import pyvista as pv
+
+    if obstacles is None:
+        return None
+    if isinstance(obstacles, pv.DataSet):
+        return obstacles if isinstance(obstacles, pv.PolyData) else obstacles.extract_surface()
+    try:
+        grid, solid = obstacles
+    except (TypeError, ValueError):
+        raise TypeError(
+            "render: obstacles must be (UniformGrid, bool cell mask) or a pyvista mesh, got "
+            f"{type(obstacles).__name__}"
+        ) from None
+    return obstacle_mesh(grid, solid)
+
+
+def clipped(view: View, mesh: pv.PolyData) -> pv.PolyData:
+    """``mesh`` less what lies in front of the view's clip plane (cut along it), or ``mesh``."""
+    clip = view.clip
+    if clip is None or mesh.n_points == 0:
+        return mesh
+    # invert=True keeps the side the normal points away from: the half-space behind
+    return mesh.clip(normal=clip.normal, origin=clip.origin, invert=True)
+
+
+def legend_entries(
+    view: View, counts: dict[int, int], n_other: int, liquid: bool, obstacles: bool
+) -> list[tuple[str, tuple[float, float, float], int | None]]:
+    """The legend's ``(name, colour, count or None)`` entries: the speed scale or one per bubble
+    kind with its count (and ``other``), then the liquid surface and the obstacles where drawn."""
+    if view.colour is ColourBy.SPEED:
+        top = view.speed_max
+        entries = [(f"{f * top:g} m/s", tuple(speed_rgb(np.array([f * top]), top)[0] / 255),
+                    None) for f in SPEED_LEGEND]  # fmt: skip
+    else:
+        entries = [(BubbleKind(k).label, KIND_COLOURS[k], counts[k]) for k in BubbleKind]
+        if n_other:
+            entries.append(("other", OTHER_COLOUR, n_other))
+    if liquid:
+        entries.append(("liquid surface", LIQUID_COLOUR, None))
+    if obstacles:
+        entries.append(("obstacle", OBSTACLE_COLOUR, None))
+    return entries
 
 
 # --------------------------------------------------------------------------------------------------

@@ -249,16 +249,12 @@ def add_bubbles(
         first = cache.frame(start)
         model, use_gas, min_volume = open_model(cache, params, first, f"{source} frame {start}")
         run = {
-            "vfbubbles": __version__,
-            "model": model.name,
-            "source": folder.relative(source),
+            "vfbubbles": __version__, "model": model.name, "source": folder.relative(source),
             **_source_record(cache, field_map, densities, open_faces, fraction_tolerance),
-            "frames": picked,
-            "params": params.to_dict(),
-            "velocity": "gas" if use_gas else "liquid",
-            "min_volume_m3": min_volume,
+            "frames": picked, "params": params.to_dict(),
+            "velocity": "gas" if use_gas else "liquid", "min_volume_m3": min_volume,
             "large": large.to_dict(),
-        }
+        }  # fmt: skip
         plan = plan_run(folder, run, mode, list(cache.indices))
         if mode is Mode.OVERWRITE:
             folder.move_aside()
