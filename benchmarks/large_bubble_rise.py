@@ -27,7 +27,10 @@ into 25 regions within 0.04 s. With ``--across 4`` (12,800 particles, 100 s): th
 slips out of it as dispersed gas and no particle is large after 0.1 s (``rise_ratio=nan``); with
 ``--drift hindrance=8`` it stays one region and rises at 0.18 m/s from 0.1 s and 0.23 m/s from
 0.25 s (``rise_ratio`` 0.52 and 0.67), until liquid seeping in takes its particles' ``alpha_g``
-below 0.989 (``c_g = theta2`` at this density ratio) at 0.36 s.
+below 0.989 (``c_g = theta2`` at this density ratio) at 0.36 s. With ``--drift
+hindered_by=resolved`` (no slip where the gas is resolved) the pocket keeps its gas pure to the
+end (``alpha_g`` 1.0000) and rises at 0.19 m/s from 0.2 s (``rise_ratio=0.552``), mostly one
+region, in two or three from 0.46 s, 3 cm below the surface.
 
 Usage::
 
@@ -63,7 +66,7 @@ LINK_SPACINGS = 1.5
 
 
 def tank_solver(
-    diameter: float, across: int, pressure: str | None, drift: dict[str, float] | None = None
+    diameter: float, across: int, pressure: str | None, drift: dict[str, float | str] | None = None
 ) -> tuple[SphSolver, float]:
     """The soap scene's solver on a still tank with a gas sphere (``drift``: fields of its
     ``DriftParams`` replaced); returns it and ``theta2``."""
@@ -126,12 +129,15 @@ def main() -> None:
     ap.add_argument("--pressure", choices=("wcsph", "dfsph"), default=None,
                     help="pressure solver (default: the soap scene's)")  # fmt: skip
     ap.add_argument("--drift", action="append", default=[], metavar="NAME=VALUE",
-                    help="replace a number of the scene's [solver.drift] (e.g. hindrance=4)")  # fmt: skip
+                    help="replace a field of the scene's [solver.drift] (e.g. hindrance=4, hindered_by=resolved)")  # fmt: skip
     args = ap.parse_args()
-    drift = {}
+    drift: dict[str, float | str] = {}
     for item in args.drift:
         name, _, value = item.partition("=")
-        drift[name] = float(value)
+        try:
+            drift[name] = float(value)
+        except ValueError:  # a choice, e.g. hindered_by=resolved
+            drift[name] = value
 
     solver, theta2 = tank_solver(args.diameter, args.across, args.pressure, drift)
     gas0 = solver.gas_initial_m3

@@ -600,9 +600,10 @@ def _lattice_pocket(n=5, s=0.01):
     return x, alpha, c
 
 
-def _fraction_step(x, alpha, hindrance, dt, h, hold=None):
+def _fraction_step(x, alpha, hindrance, dt, h, hold=None, resolved=False):
     """One limited fraction update by slip only (no drift velocities, no diffusion), hindered by
-    ``hold`` (default: the particles' own gas fractions)."""
+    ``hold`` (default: the particles' own gas fractions), with ``resolved`` no slip where it
+    says the gas is resolved."""
     n = x.shape[0]
     hold = np.ascontiguousarray(alpha[:, 1]) if hold is None else hold
     v0 = (0.5 * h) ** 3
@@ -613,7 +614,7 @@ def _fraction_step(x, alpha, hindrance, dt, h, hold=None):
     rho = np.array([1000.0, 1.2])
     args = (0, h, v0, dt, 0.0, 2e-5, hindrance, False, rho, np.array([0.0, 0.0, -9.81]), x,
             alpha, np.zeros((n, 2, 3)), np.zeros((n, 2, 3)), np.zeros((n, 3)),
-            hold, off, nbr)  # fmt: skip
+            hold, off, nbr, resolved)  # fmt: skip
     flux, tmp, lim, new = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2))
     f = K.FluxInputs(*args)
     K.fraction_outflow(f, flux, tmp, lim)
@@ -723,6 +724,51 @@ def test_kernel_hindrance_lets_an_unresolved_pocket_slip_and_keeps_a_resolved_on
     top = core & (x[:, 2] > x[c, 2] + 0.1 * h)
     # its top layer hands gas to the water above about as slowly as with the own fractions
     assert (1.0 - kern[top, 1]).sum() < 1.6 * (1.0 - own[top, 1]).sum()  # 1.48x
+
+
+def test_resolved_hindrance_keeps_every_bit_of_a_pocket_and_lets_a_lone_gas_particle_slip():
+    h = 0.02
+    x, alpha, c = _lattice_pocket(n=7, s=0.5 * h)
+    n = x.shape[0]
+    off = np.arange(n + 1, dtype=np.int64) * n
+    nbr = np.tile(np.arange(n, dtype=np.int64), n)
+    w = sph.kernel(np.linalg.norm(x[:, None] - x[None], axis=-1), h)
+    v0 = 1.0 / w.sum(1).max()
+    nd = v0 * w.sum(1)
+
+    def smoothed(a):
+        out = np.empty(n)
+        K.smoothed_gas_fraction(0, h, v0, 1, x, a, nd, off, nbr, out)
+        return out
+
+    # the share: 1 up to RESOLVED_FROM, 0 from RESOLVED_AT, symmetric, monotone between
+    grid = np.linspace(0.0, 1.0, 41)
+    share = np.array([[K.resolved_share(a, b) for b in grid] for a in grid])
+    np.testing.assert_array_equal(share, share.T)
+    assert share[grid <= K.RESOLVED_FROM][:, grid <= K.RESOLVED_FROM].min() == 1.0
+    assert share[grid >= K.RESOLVED_AT].max() == 0.0
+    assert (np.diff(share[0]) <= 0.0).all()
+    # a lone gas particle (smoothed 0.32) slips exactly as with the kernel's fractions
+    hold = smoothed(alpha)
+    kern, _ = _fraction_step(x, alpha, 2.0, 1e-4, h, hold)
+    res, _ = _fraction_step(x, alpha, 2.0, 1e-4, h, hold, resolved=True)
+    assert 1.0 - kern[c, 1] > 0.0
+    np.testing.assert_array_equal(res, kern)
+    # a 3 x 3 x 3 pocket: the kernel's fractions let its top layer leak, "resolved" keeps all
+    core = np.all(np.abs(x - x[c]) < 1.1 * 0.5 * h, axis=1)
+    pocket = np.where(core[:, None], [0.0, 1.0], [1.0, 0.0])
+    hold = smoothed(pocket)
+    kern, _ = _fraction_step(x, pocket, 2.0, 1e-4, h, hold)
+    res, _ = _fraction_step(x, pocket, 2.0, 1e-4, h, hold, resolved=True)
+    assert (1.0 - kern[core, 1]).sum() > 0.0
+    np.testing.assert_array_equal(res, pocket)  # no phase moved at all
+    # dilute gas everywhere (smoothed 0.01) slips as with "kernel": conservation exact
+    dil = np.tile([0.99, 0.01], (n, 1))
+    dil[: n // 2] = [1.0, 0.0]
+    a, _ = _fraction_step(x, dil, 2.0, 1e-4, h, smoothed(dil), resolved=True)
+    b, _ = _fraction_step(x, dil, 2.0, 1e-4, h, smoothed(dil))
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(a.sum(0), dil.sum(0), rtol=1e-13)
 
 
 def test_slip_acceleration_filter_is_exact_for_constant_acceleration_and_damps_ringing():

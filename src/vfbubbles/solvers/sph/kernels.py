@@ -462,10 +462,32 @@ def _face(muscl, particle_alpha, particle_galpha, k, i, j, rx, ry, rz):
     return a + 0.5 * min(2.0 * q, 0.5 * (1.0 + q), 2.0) * d
 
 
+#: ``DriftParams.hindered_by = "resolved"``: a pair slips fully while the larger of its two
+#: kernel-smoothed gas fractions is at most ``RESOLVED_FROM`` (one gas particle among liquid:
+#: 0.32) and not at all from ``RESOLVED_AT`` (the rim of a pocket a kernel wide and more), a
+#: smoothstep between (:func:`resolved_share`).
+RESOLVED_FROM = 0.36
+RESOLVED_AT = 0.5
+
+
+@njit(cache=True, inline="always")
+def resolved_share(hold_i, hold_j):
+    """The share of a pair's slip left where its gas may be resolved: 1 while ``max(hold_i,
+    hold_j) <= RESOLVED_FROM``, 0 from ``RESOLVED_AT``, ``1 - t^2 (3 - 2t)`` between (``t`` the
+    position in that interval). Symmetric in i and j, so the pair fluxes stay antisymmetric."""
+    m = max(hold_i, hold_j)
+    if m <= RESOLVED_FROM:
+        return 1.0
+    if m >= RESOLVED_AT:
+        return 0.0
+    t = (m - RESOLVED_FROM) / (RESOLVED_AT - RESOLVED_FROM)
+    return 1.0 - t * t * (3.0 - 2.0 * t)
+
+
 @njit(cache=True, inline="always")
 def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, hindrance, muscl, phase_density, gravity,
                  particle_x, particle_alpha, particle_galpha, particle_drift, particle_a,
-                 particle_hold, i, j, out):  # fmt: skip
+                 particle_hold, resolved, i, j, out):  # fmt: skip
     """Volume of each phase k moving from particle i to j in ``dt`` (before limiting) into
     ``out`` (K,) m^3; returns False when j is outside the support.
 
@@ -483,7 +505,8 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, hindrance, muscl, phase_densit
       kernel-smoothed, :func:`smoothed_gas_fraction`), ``(1 - holdbar_ij)^hindrance``
       (Richardson and Zaki 1954: a swarm slips slower than one bubble; where the gas is
       resolved, a gas-rich region rises by its own buoyancy instead of handing its gas to the
-      liquid above it);
+      liquid above it); with ``resolved`` also by :func:`resolved_share` of the two
+      ``particle_hold`` (no slip at all where the gas is resolved: a pocket keeps its gas);
     - pressure drift: ``dt V0^2 (alpha_ki u_ki + alpha_kj u_kj) . grad_i W_ij`` with the drift
       velocities ``u`` of :func:`drift_velocities` (the SPH divergence of ``alpha_k u_k``,
       Ren et al. 2014, Eq. 9, in conservative pair form);
@@ -508,6 +531,8 @@ def _pair_fluxes(kind, h, eps, v0, dt, diff, tau, hindrance, muscl, phase_densit
     sg = (g0 * dx + g1 * dy + g2 * dz) * f
     if hindrance > 0.0:  # symmetric in i and j, so the pair fluxes stay antisymmetric
         sg *= (1.0 - 0.5 * (particle_hold[i] + particle_hold[j])) ** hindrance
+    if resolved:
+        sg *= resolved_share(particle_hold[i], particle_hold[j])
     nk = particle_alpha.shape[1]
     for k in range(nk):
         ai = particle_alpha[i, k]
@@ -547,6 +572,7 @@ class FluxInputs(NamedTuple):
         particle_drift: Drift velocities, (n, K, 3) m/s.  particle_a: Slip acceleration,
             (n, 3) m/s^2.  particle_hold: Hindering gas fraction, (n,) 1.
         offsets, nbr: CSR neighbour lists, int64.
+        resolved: No slip where the gas is resolved (:func:`resolved_share`).
     """
 
     kind: int
@@ -567,6 +593,7 @@ class FluxInputs(NamedTuple):
     particle_hold: np.ndarray
     offsets: np.ndarray
     nbr: np.ndarray
+    resolved: bool = False
 
 
 @njit(cache=True, inline="always")
@@ -585,8 +612,8 @@ def _summed_fluxes(limited, f, particle_limit, i, fl, out):
             continue
         if _pair_fluxes(f.kind, f.h, eps, f.v0, f.dt, f.diff, f.tau, f.hindrance, f.muscl,
                         f.phase_density, f.gravity, f.particle_x, f.particle_alpha,
-                        f.particle_galpha, f.particle_drift, f.particle_a, f.particle_hold, i, j,
-                        fl):  # fmt: skip
+                        f.particle_galpha, f.particle_drift, f.particle_a, f.particle_hold,
+                        f.resolved, i, j, fl):  # fmt: skip
             if limited:
                 lam = min(particle_limit[i], particle_limit[j])
                 for k in range(nk):

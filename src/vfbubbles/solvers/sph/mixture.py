@@ -104,14 +104,14 @@ class Mixture:
         else:
             s.drift[:] = 0.0
         hold = s.hold
-        if d.hindered_by == "kernel":
+        if d.hindered_by in ("kernel", "resolved"):
             K.smoothed_gas_fraction(m.kind, m.h, m.vk, m.ig, s.x, s.alpha, s.n, nl.offsets,
                                     nl.nbr, hold)  # fmt: skip
         else:
             hold[:] = s.alpha[:, m.ig]
         f = K.FluxInputs(m.kind, m.h, m.vk, dt, d.diffusion, d.tau, d.hindrance, muscl,
                          m.phase_density, m.gravity, s.x, s.alpha, s.galpha, s.drift, s.a_mix,
-                         hold, nl.offsets, nl.nbr)  # fmt: skip
+                         hold, nl.offsets, nl.nbr, d.hindered_by == "resolved")  # fmt: skip
         K.fraction_outflow(f, s.flux, s.sum, s.limit)
         K.fraction_update(f, s.limit, s.flux, s.sum, s.alpha_new)
         s.alpha, s.alpha_new = s.alpha_new, s.alpha

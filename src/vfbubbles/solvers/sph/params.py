@@ -28,7 +28,7 @@ KERNEL_NAMES = ("cubic", "wendland2")
 PRESSURE_SOLVERS = ("wcsph", "dfsph")
 #: Reconstructions of the slip flux, ``DriftParams.slip_scheme``.
 SLIP_SCHEMES = ("upwind", "muscl")
-HINDERED_BY = ("particle", "kernel")
+HINDERED_BY = ("particle", "kernel", "resolved")
 
 
 @dataclass(frozen=True)
@@ -178,6 +178,13 @@ class DriftParams:
             at 25 cm/s, as a real 2 cm bubble. With ``"kernel"`` such a pocket is hindered only
             as much as its smoothed fraction says (a gas particle among liquid: 0.32), so its
             gas slips up as dispersed gas, while a resolved pocket or foam layer keeps its gas.
+            ``"resolved"``: the kernel-smoothed fractions as ``"kernel"``, and no slip at all
+            where the larger of the pair's is 0.5 or more (a smoothstep from 0.36:
+            ``kernels.resolved_share``): a pocket a kernel wide or more keeps all its gas and
+            rises by its buoyancy alone, while gas particles alone among liquid slip as with
+            ``"kernel"``. Opt-in, no scene uses it yet: in ``benchmarks/large_bubble_rise.py``
+            (4 spacings across) the pocket with ``"kernel"`` dissolves into dispersed gas within
+            0.1 s; with ``"resolved"`` it stays one region of pure gas (2026-12-22).
     """
 
     tau: float = param(2e-5, bounds=">= 0")
