@@ -66,13 +66,20 @@ LINK_SPACINGS = 1.5
 
 
 def tank_solver(
-    diameter: float, across: int, pressure: str | None, drift: dict[str, float | str] | None = None
+    diameter: float,
+    across: int,
+    pressure: str | None,
+    drift: dict[str, float | str] | None = None,
+    viscosity: float | None = None,
 ) -> tuple[SphSolver, float]:
     """The soap scene's solver on a still tank with a gas sphere (``drift``: fields of its
-    ``DriftParams`` replaced); returns it and ``theta2``."""
+    ``DriftParams`` replaced; ``viscosity``: its kinematic viscosity, m^2/s); returns it and
+    ``theta2``."""
     scene = load_scene("soap")
     base = scene.solver_params
     base = dataclasses.replace(base, drift=dataclasses.replace(base.drift, **(drift or {})))
+    if viscosity is not None:
+        base = dataclasses.replace(base, viscosity=viscosity)
     radius = diameter / across / 2.0
     width, depth = TANK_WIDTH * diameter, TANK_DEPTH * diameter
     params = dataclasses.replace(
@@ -130,6 +137,9 @@ def main() -> None:
                     help="pressure solver (default: the soap scene's)")  # fmt: skip
     ap.add_argument("--drift", action="append", default=[], metavar="NAME=VALUE",
                     help="replace a field of the scene's [solver.drift] (e.g. hindrance=4, hindered_by=resolved)")  # fmt: skip
+    ap.add_argument("--viscosity", type=float, default=None,
+                    help="kinematic viscosity, m^2/s (default: the scene's, 5e-4: a Reynolds "
+                         "number of about 16 for the law's speed, below the cap regime)")  # fmt: skip
     args = ap.parse_args()
     drift: dict[str, float | str] = {}
     for item in args.drift:
@@ -139,7 +149,7 @@ def main() -> None:
         except ValueError:  # a choice, e.g. hindered_by=resolved
             drift[name] = value
 
-    solver, theta2 = tank_solver(args.diameter, args.across, args.pressure, drift)
+    solver, theta2 = tank_solver(args.diameter, args.across, args.pressure, drift, args.viscosity)
     gas0 = solver.gas_initial_m3
     d = (6.0 * gas0 / math.pi) ** (1.0 / 3.0)
     u_ref = DAVIES_TAYLOR * math.sqrt(9.81 * d)
