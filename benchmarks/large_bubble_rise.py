@@ -14,23 +14,31 @@ The reference is the spherical-cap law of Davies and Taylor (1950), ``U = 0.707 
 with ``d`` the volume-equivalent diameter of the gas (Eotvos number ``rho g d^2 / sigma`` about
 80 for 2.4 cm in water: the cap regime, where the law holds within about 10 %, Clift, Grace and
 Weber 1978, Fig. 2.5). Our rise velocity is the slope of a straight-line fit of the biggest
-component's centroid height from ``--fit-from`` to the end (after the start-up). Gas is counted
+component's centroid height from ``--fit-from`` (after the start-up) until it comes within 1.5
+diameters of the surface; the slope over the fit's last third is printed beside it
+(``u_last_third``: about ``u`` once the rise is terminal, above it while it still accelerates). Gas is counted
 as ``V0 sum alpha_g``: its change over the run over the initial volume is printed
 (``gas_change``, the issue's 1e-9). The last line is ``rise_ratio=<ours / Davies-Taylor>``
 (the issue's target: 0.8 to 1.2).
 
-Measured 2026-12-22 (the solver as it is: the issue's figure is not reached). With the default 8
-spacings across (102,400 particles) the weakly compressible step is about 1.5e-5 s (the gas's
-sound speed, ``sqrt(gas_stiffness rho_l / rho_g)`` = 4.1 times the liquid's), so 0.4 s takes
-over an hour on two cores; with ``--pressure dfsph`` the pocket shoots up at 0.75 m/s and breaks
-into 25 regions within 0.04 s. With ``--across 4`` (12,800 particles, 100 s): the pocket's gas
-slips out of it as dispersed gas and no particle is large after 0.1 s (``rise_ratio=nan``); with
-``--drift hindrance=8`` it stays one region and rises at 0.18 m/s from 0.1 s and 0.23 m/s from
-0.25 s (``rise_ratio`` 0.52 and 0.67), until liquid seeping in takes its particles' ``alpha_g``
-below 0.989 (``c_g = theta2`` at this density ratio) at 0.36 s. With ``--drift
-hindered_by=resolved`` (no slip where the gas is resolved) the pocket keeps its gas pure to the
-end (``alpha_g`` 1.0000) and rises at 0.19 m/s from 0.2 s (``rise_ratio=0.552``), mostly one
-region, in two or three from 0.46 s, 3 cm below the surface.
+Measured 2026-12-22 (the issue's figure is not reached). With the default 8 spacings across
+(102,400 particles) the weakly compressible step is about 1.5e-5 s (the gas's sound speed,
+``sqrt(gas_stiffness rho_l / rho_g)`` = 4.1 times the liquid's), so 0.4 s takes over an hour on
+two cores; with ``--pressure dfsph`` the pocket shoots up at 0.75 m/s and breaks into 25 regions
+within 0.04 s. With ``--across 4`` (12,800 particles, about 150 s a run), ``--t-end 0.5
+--fit-from 0.2``:
+
+* the scene's settings: the pocket's gas slips out as dispersed gas and no particle is large
+  after 0.1 s (``rise_ratio=nan``); with ``--drift hindrance=8`` it holds until liquid seeping
+  in takes its ``alpha_g`` below 0.989 (``c_g = theta2`` at this density ratio) at 0.36 s;
+* ``--drift hindered_by=resolved``: pure gas to the end, ``rise_ratio=0.526``
+  (``u_last_third`` 0.217 m/s against ``u`` 0.179: still accelerating); with
+  ``--drift hindrance=0`` too, 0.599;
+* ``--drift hindered_by=resolved --viscosity 1e-4`` (the scene's 5e-4 puts the law's speed at
+  a Reynolds number of about 16, below the cap regime): ``rise_ratio=0.809``, but
+  ``u_last_third`` 0.396 m/s, above the law's 0.340: the pocket still accelerates when it nears
+  the surface, so this is no terminal velocity; in a tank 14 diameters deep (a larger sound
+  speed) the same pocket rose at only 0.08 m/s over 0.4 s. The rise depends on the numerics.
 
 Usage::
 
@@ -61,6 +69,9 @@ DAVIES_TAYLOR = 0.707
 TANK_WIDTH = 5.0
 TANK_DEPTH = 8.0
 RELEASE_HEIGHT = 3.0
+#: The velocity fit ends where the pocket's centroid comes this many diameters below the
+#: liquid's surface (the surface slows it).
+SURFACE_CLEARANCE = 1.5
 #: Two large particles closer than this many spacings belong to one pocket.
 LINK_SPACINGS = 1.5
 
@@ -167,10 +178,17 @@ def main() -> None:
               f"regions={n}  most alpha_g={most:.4f}  steps={solver.n_steps}", flush=True)  # fmt: skip
     wall = time.perf_counter() - t0
     t, z = np.array(rows).T
-    fit = (t >= args.fit_from) & np.isfinite(z)
-    u = float(np.polyfit(t[fit], z[fit], 1)[0]) if fit.sum() >= 2 else math.nan
+    # the fit ends where the pocket comes within SURFACE_CLEARANCE diameters of the surface
+    below = z <= TANK_DEPTH * args.diameter - SURFACE_CLEARANCE * args.diameter
+    fit = np.flatnonzero((t >= args.fit_from) & np.isfinite(z) & below)
+    u = float(np.polyfit(t[fit], z[fit], 1)[0]) if fit.size >= 2 else math.nan
+    # the slope over the fit's last third against the whole: near 1 once the rise is terminal
+    late = fit[2 * fit.size // 3 :]
+    u_late = float(np.polyfit(t[late], z[late], 1)[0]) if late.size >= 2 else math.nan
     change = abs(solver.gas_volume_m3() - gas0) / gas0
-    print(f"wall_s={wall:.1f} u={u:.4f} u_davies_taylor={u_ref:.4f} gas_change={change:.3e}")
+    print(f"wall_s={wall:.1f} fit_s={t[fit[0]] if fit.size else math.nan:.3f}.."
+          f"{t[fit[-1]] if fit.size else math.nan:.3f} u={u:.4f} u_last_third={u_late:.4f} "
+          f"u_davies_taylor={u_ref:.4f} gas_change={change:.3e}")  # fmt: skip
     print(f"rise_ratio={u / u_ref:.3f}")
 
 
