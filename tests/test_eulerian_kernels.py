@@ -178,8 +178,10 @@ def test_persistent_correction_matches_reference_and_holds_eq1_per_cell(seed, mi
     dead = rng.uniform(size=n) < 0.1
     status = np.where(dead, 1, 0).astype(np.int8)
     chunk_cells = np.concatenate([[0], np.sort(rng.integers(0, n_cells + 1, 2)), [n_cells]])
-    # a cap about the bubbles' own size, so that some grow to it and some cells spawn
-    cap = rng.uniform(0.5, 2.0, n_cells) * np.median(volume) if capped else None
+    # a cap about the bubbles' own size, so that some grow to it and some cells spawn (with no
+    # bubbles, about a cell's gas: the median of nothing is NaN, which no cap is)
+    typical = np.median(volume) if n else 0.05 * np.prod(dx)
+    cap = rng.uniform(0.5, 2.0, n_cells) * typical if capped else None
     got = correct(volume, alpha_prev, status, cell, alpha, kind, gas, permitted, min_volume,
                   chunk_cells.astype(np.int64), persistent=True, cell_cap=cap)  # fmt: skip
     live = ~dead
