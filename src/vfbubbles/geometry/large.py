@@ -69,8 +69,6 @@ FACE_NEIGHBOURS = ndimage.generate_binary_structure(3, 1)
 CSV_COLUMNS = ("id", "volume", "x", "y", "z", "n_samples", "diameter", "first_sample")
 #: First header comment of a large-bubble mesh PLY.
 LARGE_PLY_COMMENT = "vfbubbles large bubbles"
-#: Per-vertex field of the large-bubble PLY naming each vertex's bubble.
-LARGE_ID_FIELD = "large_id"
 
 
 @dataclass(frozen=True)

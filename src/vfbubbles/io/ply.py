@@ -254,11 +254,15 @@ def _fmt(value) -> str:
     return str(value)
 
 
-#: Per-vertex fields that name the piece of a mesh a vertex belongs to (the foam's ``bubble_id``:
-#: each bubble's piece has its own vertices). :func:`read_mesh_ply` gives them per face as well,
-#: so a reader asking for the face's bubble gets it whether the file holds it per vertex (as
-#: ours do: meshio 5 reads no PLY with per-face properties) or per face (older files).
-PIECE_FIELDS = ("bubble_id",)
+#: Per-vertex id of the large bubble a vertex belongs to, in ``OUT/large/*.ply``
+#: (``geometry.large``).
+LARGE_ID_FIELD = "large_id"
+#: Per-vertex fields that name the piece of a mesh a vertex belongs to (the foam's ``bubble_id``,
+#: the large bubbles' ``large_id``: each piece has its own vertices). :func:`read_mesh_ply` gives
+#: them per face as well, so a reader asking for the face's bubble gets it whether the file holds
+#: it per vertex (as ours do: meshio 5 reads no PLY with per-face properties) or per face (older
+#: files).
+PIECE_FIELDS = ("bubble_id", LARGE_ID_FIELD)
 
 
 def _uint_fields(fields: dict[str, np.ndarray] | None, n: int, what: str) -> dict[str, np.ndarray]:

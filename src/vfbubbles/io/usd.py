@@ -69,7 +69,12 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdShade, Vt
 from vfbubbles import __version__
 from vfbubbles.core.categories import BubbleKind
 from vfbubbles.geometry.foam import icosphere
-from vfbubbles.io.ply import mesh_field_names, read_bubbles_ply, read_mesh_ply, read_mesh_ply_all
+from vfbubbles.io.ply import (
+    LARGE_ID_FIELD,
+    mesh_field_names,
+    read_bubbles_ply,
+    read_mesh_ply,
+)
 from vfbubbles.io.run_domain import DOMAIN, grid_from_record
 from vfbubbles.io.runfolder import (
     BUBBLES,
@@ -111,9 +116,9 @@ BUBBLES_PATH = "/World/Bubbles"
 SURFACE_PATH = "/World/LiquidSurface"
 FOAM_PATH = "/World/Foam"
 LARGE_PATH = "/World/LargeBubbles"
-#: The large bubbles' per-vertex id in their PLY files (``geometry.large.LARGE_ID_FIELD``) and
-#: their per-face primvar in the stage.
-LARGE_ID = "large_id"
+#: The large bubbles' id: per vertex in their PLY files (``io.ply.LARGE_ID_FIELD``, given per
+#: face by ``read_mesh_ply``) and their per-face primvar in the stage.
+LARGE_ID = LARGE_ID_FIELD
 
 #: Save the layer to disk after this many bubbles / mesh points have been added since the last
 #: save: the crate file then holds those samples and the memory they took is released.
@@ -562,7 +567,7 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
             if mesh is None:
                 continue
             if i in files_of:
-                pts, tris, props = _read_mesh(files_of[i])
+                pts, tris, props = read_mesh_ply(files_of[i])
                 counts, idx = np.full(len(tris), 3, np.int32), tris.reshape(-1)
             else:
                 pts, counts, idx, props = np.empty((0, 3)), np.empty(0), np.empty(0), {}
@@ -585,18 +590,6 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
     cam = fit_camera(lo, hi, view.camera, up=view.data_up)
     define_camera(stage, cam, view.rotation, float(np.linalg.norm(hi - lo)))
     define_lights(stage, cam, view.rotation)
-
-
-def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """A mesh PLY as :func:`read_mesh_ply` reads it, with the large bubbles' ``large_id`` per
-    face too (held per vertex: each bubble has its own vertices)."""
-    if path.parent.name == LARGE:
-        mesh = read_mesh_ply_all(path)
-        props = {}
-        if LARGE_ID in mesh.vertex_fields and len(mesh.faces):
-            props[LARGE_ID] = np.asarray(mesh.vertex_fields[LARGE_ID])[mesh.faces[:, 0]]
-        return mesh.vertices, mesh.faces, props
-    return read_mesh_ply(path)
 
 
 def _open(stage: str | os.PathLike | Usd.Stage) -> Usd.Stage:

@@ -25,7 +25,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from vfbubbles.core.frames import FrameError, UniformGrid
-from vfbubbles.io.ply import read_bubbles_ply, read_mesh_ply, read_mesh_ply_all
+from vfbubbles.io.ply import LARGE_ID_FIELD, read_bubbles_ply, read_mesh_ply
 from vfbubbles.io.run_domain import DOMAIN, grid_from_record, read_obstacles
 from vfbubbles.io.runfolder import (
     BUBBLES,
@@ -42,8 +42,6 @@ log = logging.getLogger("vfbubbles")
 #: Extension of the per-frame mesh and bubble files, and of the pictures.
 PLY = "ply"
 PNG = "png"
-#: The large bubbles' per-vertex id (``geometry.large.LARGE_ID_FIELD``).
-LARGE_ID = "large_id"
 #: Padding of the bubbles' box, as a fraction of its side.
 EXTENT_PAD = 0.02
 
@@ -141,12 +139,10 @@ def read_frame(out_dir: Path, index: int, what: str) -> FrameFiles:
             foam = (v, f, np.asarray(owner).reshape(-1))
     large = None
     if LARGE in files:
-        mesh = read_mesh_ply_all(files[LARGE])
-        per_vertex = mesh.vertex_fields.get(LARGE_ID, np.zeros(len(mesh.vertices), np.int64))
-        # each bubble has its own vertices: a face's bubble is its first vertex's
-        owner = np.asarray(per_vertex, dtype=np.int64)[mesh.faces[:, 0]] if len(mesh.faces) else (
-            np.zeros(0, np.int64))  # fmt: skip
-        large = (mesh.vertices, mesh.faces, owner)
+        v, f, fields = read_mesh_ply(files[LARGE])  # large_id per face (io.ply.PIECE_FIELDS)
+        owner = fields.get(LARGE_ID_FIELD)
+        owner = np.zeros(len(f), np.int64) if owner is None else np.asarray(owner, np.int64)
+        large = (v, f, owner.reshape(-1))
     return FrameFiles(cols, time, surface, foam, large)
 
 

@@ -45,7 +45,6 @@ import numpy as np
 
 from vfbubbles.core.frames import FrameError, GridFrame, ParticleFrame
 from vfbubbles.geometry.large import (
-    LARGE_ID_FIELD,
     LARGE_PLY_COMMENT,
     LargeParams,
     LargeTracker,
@@ -57,6 +56,7 @@ from vfbubbles.geometry.large import (
 from vfbubbles.io import runfolder as rf
 from vfbubbles.io import vtk_files
 from vfbubbles.io.ply import (
+    LARGE_ID_FIELD,
     atomic_write_bytes,
     face_fields_with_pieces,
     read_bubbles_ply,
@@ -387,21 +387,13 @@ def vtk_frame_bytes(series: str, source: Path, time: float) -> bytes:
         cols, _ = read_bubbles_ply(source)
         return vtk_files.bubbles_vtp_bytes(cols, time)
     mesh = read_mesh_ply_all(source)
-    cells = face_fields_with_pieces(mesh, source)  # the foam's bubble_id per triangle too
-    if LARGE_ID_FIELD in mesh.vertex_fields:  # each large bubble has its own vertices too
-        cells = dict(cells, **{LARGE_ID_FIELD: vertex_field_to_faces(mesh, LARGE_ID_FIELD)})
+    # the foam's bubble_id and the large bubbles' large_id per triangle too
+    cells = face_fields_with_pieces(mesh, source)
     what = {rf.SURFACES: "vfbubbles liquid surface", rf.FOAM: "vfbubbles foam",
             rf.LARGE: LARGE_PLY_COMMENT}[series]  # fmt: skip
     return vtk_files.mesh_vtp_bytes(
         mesh.vertices, mesh.faces, time, what, mesh.vertex_fields, cells
     )
-
-
-def vertex_field_to_faces(mesh, name: str) -> np.ndarray:
-    """A per-vertex field of a mesh whose pieces have their own vertices, per face (the value
-    of each face's first vertex)."""
-    return np.asarray(mesh.vertex_fields[name])[np.asarray(mesh.faces)[:, 0]] if len(
-        mesh.faces) else np.zeros(0, np.uint32)  # fmt: skip
 
 
 def frame_times(out: Path, indices: Sequence[int]) -> dict[int, float]:
