@@ -58,7 +58,7 @@ from scipy.spatial import cKDTree
 
 from vfbubbles.core.frames import FrameError, GridFrame, ParticleFrame, UniformGrid
 from vfbubbles.geometry.large_kernels import RAY, points_in_mesh
-from vfbubbles.geometry.surfaces import face_components
+from vfbubbles.geometry.surfaces import component_volumes, mesh_volume, used_vertices_only
 
 #: 6-connectivity of cells (faces shared), for ``scipy.ndimage.label``.
 FACE_NEIGHBOURS = ndimage.generate_binary_structure(3, 1)
@@ -570,11 +570,7 @@ def cavities(v: np.ndarray, f: np.ndarray) -> list[np.ndarray]:
     f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
     if f.shape[0] == 0:
         return []
-    n, labels = face_components(f)
-    a, b, c = (np.asarray(v, dtype=np.float64)[f[:, k]] for k in range(3))
-    o = a[0]
-    tet = np.einsum("ij,ij->i", a - o, np.cross(b - o, c - o)) / 6.0
-    vols = np.bincount(labels, weights=tet, minlength=n)
+    n, labels, vols = component_volumes(v, f)
     order = np.argsort(labels, kind="stable")
     starts = np.searchsorted(labels[order], np.arange(n + 1))
     comps = [order[starts[j] : starts[j + 1]] for j in range(n)]
@@ -596,6 +592,26 @@ def enclosed(points: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
     if box.any():
         tri = [np.ascontiguousarray(v[f[:, k]]) for k in range(3)]
         out[box] = points_in_mesh(np.ascontiguousarray(points[box]), *tri, RAY)
+    return out
+
+
+def cavity_owners(v: np.ndarray, f: np.ndarray, regions: Regions) -> list[tuple[np.ndarray, int]]:
+    """Each cavity of a closed liquid mesh (:func:`cavities`, their order) with the region
+    that has the most of its ``points`` inside it (ties: the first in canonical order), or -1
+    where it encloses none (no large bubble: a void, an obstacle).
+
+    Returns:
+        ``[(face indices, region), ...]``.
+    """
+    f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
+    out = []
+    for comp in cavities(v, f):
+        inside = enclosed(regions.points, v, f[comp])
+        region = -1
+        if inside.any():
+            count = np.bincount(regions.point_region[inside], minlength=len(regions))
+            region = int(np.argmax(count))
+        out.append((comp, region))
     return out
 
 
@@ -628,7 +644,6 @@ def gas_ellipsoid(
         ``(vertices (m, 3) m, faces (k, 3) int64)``, normals outward.
     """
     from vfbubbles.geometry.foam import icosphere
-    from vfbubbles.geometry.surfaces import mesh_volume
 
     w = np.asarray(weight, dtype=np.float64)
     w = w / w.sum() if w.sum() > 0 else np.full(len(points), 1.0 / len(points))
@@ -666,18 +681,14 @@ def fit_cavities(v: np.ndarray, f: np.ndarray, regions: Regions) -> tuple[np.nda
     Returns:
         ``(vertices, faces)`` of the surface, still closed.
     """
-    from vfbubbles.geometry.surfaces import mesh_volume
-
     v = np.asarray(v, dtype=np.float64)
     f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
     if not len(regions):
         return v, f
     owner: dict[int, list[np.ndarray]] = {r: [] for r in range(len(regions))}
-    for comp in cavities(v, f):
-        inside = enclosed(regions.points, v, f[comp])
-        if inside.any():
-            count = np.bincount(regions.point_region[inside], minlength=len(regions))
-            owner[int(np.argmax(count))].append(comp)
+    for comp, r in cavity_owners(v, f, regions):
+        if r >= 0:
+            owner[r].append(comp)
     drop, extra_v, extra_f = [], [], []
     base = len(v)
     for r, comps in owner.items():
@@ -699,10 +710,7 @@ def fit_cavities(v: np.ndarray, f: np.ndarray, regions: Regions) -> tuple[np.nda
     keep = np.ones(len(f), bool)
     if drop:
         keep[np.concatenate(drop)] = False
-    faces = np.concatenate([f[keep], *extra_f])
-    verts = np.concatenate([v, *extra_v])
-    used, inverse = np.unique(faces, return_inverse=True)
-    return np.ascontiguousarray(verts[used]), inverse.reshape(faces.shape).astype(np.int64)
+    return used_vertices_only(np.concatenate([v, *extra_v]), np.concatenate([f[keep], *extra_f]))
 
 
 def without_empty_cavities(v: np.ndarray, f: np.ndarray, regions: Regions) -> np.ndarray:
@@ -710,9 +718,7 @@ def without_empty_cavities(v: np.ndarray, f: np.ndarray, regions: Regions) -> np
     ``points`` (voids between particles with no gas in them): so that every cavity left is a
     large bubble. Returns the kept faces, (k', 3) int64 (vertices unchanged, some unused)."""
     f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
-    drop = [
-        c for c in cavities(v, f) if not len(regions) or not enclosed(regions.points, v, f[c]).any()
-    ]
+    drop = [comp for comp, r in cavity_owners(v, f, regions) if r < 0]
     if not drop:
         return f
     keep = np.ones(f.shape[0], bool)
@@ -741,14 +747,10 @@ def large_meshes(
     v = np.asarray(v, dtype=np.float64)
     pieces: list[tuple[int, int, np.ndarray]] = []
     if len(regions):
-        for j, comp in enumerate(cavities(v, f)):
-            faces = np.asarray(f, dtype=np.int64)[comp]
-            inside = enclosed(regions.points, v, faces)
-            if not inside.any():
-                continue
-            count = np.bincount(regions.point_region[inside], minlength=len(regions))
-            r = int(np.argmax(count))  # ties: the first region in canonical order
-            pieces.append((int(ids[r]), j, faces))
+        f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
+        for j, (comp, r) in enumerate(cavity_owners(v, f, regions)):
+            if r >= 0:
+                pieces.append((int(ids[r]), j, f[comp]))
     pieces.sort(key=lambda t: (t[0], t[1]))
     verts, tris, owner = [], [], []
     base = 0

@@ -392,6 +392,35 @@ def face_components(f: np.ndarray) -> tuple[int, np.ndarray]:
     return int(labels.max()) + 1, labels.astype(np.int64)
 
 
+def component_volumes(v: np.ndarray, f: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+    """The signed volume of each connected component of a closed triangle mesh (negative for
+    a cavity: normals into it).
+
+    Args:
+        v: Vertices, (m, 3), m.
+        f: Triangles, (k, 3), consistently oriented.
+
+    Returns:
+        ``(n, labels, volumes)``: :func:`face_components` and each component's signed volume,
+        (n,) float64, m^3 (tetrahedra to the first face's first vertex).
+    """
+    f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
+    n, labels = face_components(f)
+    if n == 0:
+        return 0, labels, np.zeros(0)
+    a, b, c = (np.asarray(v, dtype=np.float64)[f[:, k]] for k in range(3))
+    o = a[0]
+    tet = np.einsum("ij,ij->i", a - o, np.cross(b - o, c - o)) / 6.0
+    return n, labels, np.bincount(labels, weights=tet, minlength=n)
+
+
+def used_vertices_only(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh ``(v, f)`` without the vertices no face uses (the rest in their order), its
+    faces re-indexed, int64."""
+    used, inverse = np.unique(f, return_inverse=True)
+    return np.ascontiguousarray(v[used]), inverse.reshape(np.shape(f)).astype(np.int64)
+
+
 #: First header comment of a liquid surface PLY.
 SURFACE_PLY_COMMENT = "vfbubbles liquid surface"
 

@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vfbubbles.core.sph import CellGrid, counting_sort
-from vfbubbles.geometry.surfaces import contour_outward, face_components
+from vfbubbles.geometry.surfaces import component_volumes, contour_outward, used_vertices_only
 from vfbubbles.geometry.surfaces_sph_kernels import (
     anisotropy_matrices,
     first_planes,
@@ -340,14 +340,8 @@ def fill_small_cavities(
         ``(vertices, faces)`` without the small cavities (unused vertices removed, faces
         re-indexed); still closed.
     """
-    n, labels = face_components(f)
-    a, b, c = (np.asarray(v, dtype=np.float64)[f[:, k]] for k in range(3))
-    o = a[0]
-    tet = np.einsum("ij,ij->i", a - o, np.cross(b - o, c - o)) / 6.0
-    vols = np.bincount(labels, weights=tet, minlength=n)
+    _, labels, vols = component_volumes(v, f)
     drop = (vols <= 0.0) & (vols > -float(min_volume))
     if not np.any(drop):
         return v, f
-    f = f[~drop[labels]]
-    used, inverse = np.unique(f, return_inverse=True)
-    return np.ascontiguousarray(v[used]), inverse.reshape(f.shape).astype(np.int64)
+    return used_vertices_only(v, f[~drop[labels]])

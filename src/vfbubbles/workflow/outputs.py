@@ -110,6 +110,7 @@ def frame_surface(
         return category_surface(cache.grid, frame.cell_alpha_g, frame.cell_c_g, theta2,
                                 frame.cell_solid, regions.filled,
                                 inside.reshape(cache.grid.shape))  # fmt: skip
+    from vfbubbles.geometry.surfaces import used_vertices_only
     from vfbubbles.geometry.surfaces_sph import AnisotropicParams, particle_surface
 
     phases = cache.phases
@@ -126,8 +127,7 @@ def frame_surface(
     # every cavity a large bubble: voids with no gas particle in them are filled
     f = without_empty_cavities(v, f, regions)
     if len(f) and len(np.unique(f)) < len(v):
-        used, inverse = np.unique(f, return_inverse=True)
-        v, f = np.ascontiguousarray(v[used]), inverse.reshape(f.shape).astype(np.int64)
+        v, f = used_vertices_only(v, f)
     # and each holds its bubble's gas volume (pockets of a few particles: an ellipsoid)
     return fit_cavities(v, f, regions)
 
