@@ -340,11 +340,12 @@ def _resume_point(writer: BubbleFrameWriter, model: BubbleModel, folder) -> int 
         return None
     frames = writer.run["frames"]
     for i in frames[: frames.index(done) + 1]:
-        path = folder.frame_path(rf.BUBBLES, i)
-        table = folder.frame_path(rf.LARGE, i, rf.LARGE_TABLE)
-        if not folder.manifest.verified(rf.LARGE, table):
-            path = table  # the large bubbles' ids run through the frames: all again
-        if not folder.manifest.verified(rf.BUBBLES, path) or path == table:
+        # a lost table counts as a lost bubble file: the large bubbles' ids run through the
+        # frames, so all of them again
+        files = ((rf.LARGE, folder.frame_path(rf.LARGE, i, rf.LARGE_TABLE)),
+                 (rf.BUBBLES, folder.frame_path(rf.BUBBLES, i)))  # fmt: skip
+        path = next((p for stage, p in files if not folder.manifest.verified(stage, p)), None)
+        if path is not None:
             log.warning(
                 "%s is missing or not the file this run wrote: the bubbles are made again "
                 "from frame %d", path, frames[0],
