@@ -116,9 +116,6 @@ BUBBLES_PATH = "/World/Bubbles"
 SURFACE_PATH = "/World/LiquidSurface"
 FOAM_PATH = "/World/Foam"
 LARGE_PATH = "/World/LargeBubbles"
-#: The large bubbles' id: per vertex in their PLY files (``io.ply.LARGE_ID_FIELD``, given per
-#: face by ``read_mesh_ply``) and their per-face primvar in the stage.
-LARGE_ID = LARGE_ID_FIELD
 
 #: Save the layer to disk after this many bubbles / mesh points have been added since the last
 #: save: the crate file then holds those samples and the memory they took is released.
@@ -552,7 +549,7 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
         look = "bubble_large"  # defined with the instancer's prototypes, or here
         _bind(lg.GetPrim(), define_material(stage, f"/World/Looks/{look}", LOOKS[look]))
         large_id = UsdGeom.PrimvarsAPI(lg).CreatePrimvar(
-            LARGE_ID, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.uniform
+            LARGE_ID_FIELD, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.uniform
         )
 
     crate = Path(layer.realPath).suffix != ".usda"  # a text layer would be rewritten whole
@@ -579,7 +576,7 @@ def _fill_stage(stage, out, frames, times, fps, up, view: _View, files, progress
                 bid = props.get("bubble_id", np.full(len(counts), -1))
                 foam_id.Set(_int(bid), t)
             if mesh is lg:
-                large_id.Set(_int(props.get(LARGE_ID, np.full(len(counts), -1))), t)
+                large_id.Set(_int(props.get(LARGE_ID_FIELD, np.full(len(counts), -1))), t)
         if crate and pending >= FLUSH_ELEMENTS:
             layer.Save()  # the crate file now holds these samples; their memory goes
             pending = 0
@@ -657,7 +654,7 @@ def read_usd_mesh(
         "face_vertex_counts": _array(mesh.GetFaceVertexCountsAttr().Get(tc), np.int32),
         "face_vertex_indices": _array(mesh.GetFaceVertexIndicesAttr().Get(tc), np.int32),
     }
-    for name in ("bubble_id", LARGE_ID):
+    for name in ("bubble_id", LARGE_ID_FIELD):
         pv = UsdGeom.PrimvarsAPI(mesh).GetPrimvar(name)
         if pv and pv.HasValue():
             res[name] = _array(pv.Get(tc), np.int32)
