@@ -602,3 +602,20 @@ def test_extend_after_a_damaged_frame_equals_one_long_run(run03, run05, cache, t
     (out / "bubbles" / "frame_000001.ply").unlink()
     assert bubbles(cache, out, "--frames", "3:5", "--extend") == 0, capsys.readouterr().err
     assert_same_files(out, run05)
+
+
+def test_remove_temporaries_clears_every_stage_folder_and_keeps_finished_files(tmp_path):
+    from vfbubbles.io import runfolder as rf
+
+    folder = rf.RunFolder(tmp_path / "run")
+    dirs = [*rf.PLY_STAGES, rf.FRAMES, rf.FINAL, rf.VTK, *(f"{rf.VTK}/{s}" for s in rf.VTK_SERIES)]
+    temps, kept = [], []
+    for d in dirs:
+        (folder.path / d).mkdir(parents=True, exist_ok=True)
+        temps.append(folder.path / d / ".frame_000001.ply.ab12.tmp")
+        kept.append(folder.path / d / "frame_000001.ply")
+    for p in temps + kept:
+        p.write_bytes(b"x")
+    assert sorted(folder.remove_temporaries()) == sorted(temps)
+    assert all(p.exists() for p in kept) and not any(p.exists() for p in temps)
+    assert rf.LARGE in rf.PLY_STAGES  # the large bubbles' folder among them

@@ -68,8 +68,10 @@ USD_STAGE = "scene.usdc"
 VTK = "vtk"
 #: The file extensions of the VTK files: one PolyData file per frame, one collection per series.
 VTP, PVD = "vtp", "pvd"
+#: The stages that write one PLY file per frame, each into the folder of its name.
+PLY_STAGES = (BUBBLES, SURFACES, FOAM, LARGE)
 #: The per-frame series written as VTK files, each from the PLY files of the stage of its name.
-VTK_SERIES = (BUBBLES, SURFACES, FOAM, LARGE)
+VTK_SERIES = PLY_STAGES
 FLOW = "flow.zarr"
 RENDER_JSON = "render.json"
 STATE = ".state"
@@ -454,7 +456,7 @@ class RunFolder:
         names = recorded if stages is None else stages
         if any(recorded.get(stage) for stage in names) or self.run_json.exists():
             return True
-        return any(frame_files(self.path / d, "ply") for d in (BUBBLES, SURFACES, FOAM, LARGE))
+        return any(frame_files(self.path / d, "ply") for d in PLY_STAGES)
 
     # -- replacing a run ----------------------------------------------------------------------
 
@@ -485,7 +487,7 @@ class RunFolder:
         the USD stage's and the video's) in the folder, its stage folders and ``.state/``.
         Only called with the lock held: no live run is writing them. Returns what was removed."""
         removed = []
-        stages = (BUBBLES, SURFACES, FOAM, FRAMES, FINAL, VTK, *(f"{VTK}/{s}" for s in VTK_SERIES))
+        stages = (*PLY_STAGES, FRAMES, FINAL, VTK, *(f"{VTK}/{s}" for s in VTK_SERIES))
         for folder in (self.path, self.state, *(self.path / d for d in stages)):
             if not folder.is_dir():
                 continue
