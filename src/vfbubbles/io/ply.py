@@ -319,7 +319,7 @@ def mesh_ply_bytes(
         vertex[name] = v[:, a]
     for name, a in points.items():
         vertex[name] = a
-    # The bytes plyfile writes (tests/test_ply.py compares them), from packed records: plyfile
+    # The bytes plyfile writes (tests/test_surfaces.py compares them), from packed records: plyfile
     # writes a list property row by row, 74 of the 105 ms a frame of the grid surfaces stage.
     face = np.empty(
         f.shape[0],
